@@ -1,1 +1,19 @@
-fn main() {}
+//! `dlg-analyze`: parse the flags, run the command, map errors to exit codes.
+
+use clap::Parser;
+
+fn main() {
+    // Small networks run fastest single-threaded; seeds run in parallel instead (one per core).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let cli = dlg_analyze::cli::Cli::parse();
+    if let Err(e) = dlg_analyze::cli::run(cli) {
+        eprintln!("error: {e}");
+        let code = match e {
+            dlg_analyze::Error::Config { .. } | dlg_analyze::Error::Exists { .. } => 2,
+            _ => 1,
+        };
+        std::process::exit(code);
+    }
+}

@@ -66,9 +66,21 @@ pub trait Game: Send {
     /// stores the answer with the episode (never re-evaluates it later, spec 9.1).
     fn comm_available(&self, trial: usize, receiver: usize) -> bool;
 
+    /// The reference code's backward-pass routing (spec 9.1, `routing = "paper"` only): is the
+    /// message received at `step` routed back to its sender when availability is re-evaluated
+    /// on the *current* (final) state? Games whose availability depends only on the step keep
+    /// the forward decision (true here); the DLG overrides this.
+    fn comm_available_paper(&self, _trial: usize, _receiver: usize, _step: usize) -> bool {
+        true
+    }
+
     /// Apply one joint action: `actions[trial * n_agents + agent]`. Writes the reward of this
     /// step to `rewards` (same layout) and sets `terminal[trial]` (sticky: once true stays true;
     /// rewards after a trial's terminal step are zero). Advances the step counter.
+    ///
+    /// Every action must be legal in the current state (terminal trials included; action 0 is
+    /// always legal), and at most `nsteps` steps may be taken per episode: both are trainer
+    /// bugs, so this panics instead of silently applying them.
     fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]);
 
     /// Whether `trial` has ended.
@@ -84,6 +96,140 @@ pub trait Game: Send {
     fn expert_action(&self, _trial: usize, _agent: usize) -> Option<usize> {
         None
     }
+}
+
+/// The games by what they test (paper Table 1 and Table 3 names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GameKind {
+    /// The Dungeon Lever Game: messages only while both agents stand on tile 1 (spec 1.2).
+    Dlg,
+    /// Derived game a): the DLG with a message at every step after the first (spec 1.2).
+    NoLimit,
+    /// Derived game b): one agent must remember its lever position (spec 1.3).
+    Memory,
+    /// Derived game c): only the step-1 messages are ever delivered (spec 1.5).
+    Waiting,
+    /// The stand-alone meta-controller game: agree on the goal max(lever values) (spec 1.6).
+    Upper,
+    /// The stand-alone controller game: pull at the step given by a goal (spec 1.4).
+    Lower,
+}
+
+impl GameKind {
+    pub const ALL: [GameKind; 6] = [
+        GameKind::Dlg,
+        GameKind::NoLimit,
+        GameKind::Memory,
+        GameKind::Waiting,
+        GameKind::Upper,
+        GameKind::Lower,
+    ];
+
+    /// The name used in configuration files and reports (the serde name).
+    pub fn name(self) -> &'static str {
+        match self {
+            GameKind::Dlg => "dlg",
+            GameKind::NoLimit => "no-limit",
+            GameKind::Memory => "memory",
+            GameKind::Waiting => "waiting",
+            GameKind::Upper => "upper",
+            GameKind::Lower => "lower",
+        }
+    }
+
+    /// The episode limit of the reference run scripts (spec section 1).
+    pub fn default_nsteps(self) -> usize {
+        match self {
+            GameKind::Dlg | GameKind::NoLimit | GameKind::Waiting => 8,
+            GameKind::Memory => 10,
+            GameKind::Upper => 2,
+            GameKind::Lower => 4,
+        }
+    }
+
+    /// The kind named `s` (exactly as [`GameKind::name`] spells it).
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+impl std::fmt::Display for GameKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A fresh game of `kind` with episode limit `nsteps` (call [`Game::reset`] before use).
+pub fn make_game(kind: GameKind, nsteps: usize) -> Box<dyn Game> {
+    match kind {
+        GameKind::Dlg => Box::new(Dlg::new(nsteps, true)),
+        GameKind::NoLimit => Box::new(Dlg::new(nsteps, false)),
+        GameKind::Memory => Box::new(Memory::new(nsteps)),
+        GameKind::Waiting => Box::new(Waiting::new(nsteps)),
+        GameKind::Upper => Box::new(Upper::new(nsteps)),
+        GameKind::Lower => Box::new(Lower::new(nsteps)),
+    }
+}
+
+/// Lever positions of the DLG and the waiting game (spec 1.2, 1.5): an index uniform in 0..4
+/// picks from (2, 2, 3, 4), so P(2) = 0.5 and P(3) = P(4) = 0.25.
+pub(crate) fn draw_dlg_lever(rng: &mut Rng) -> u32 {
+    use rand::Rng as _;
+    const LEVERS: [u32; 4] = [2, 2, 3, 4];
+    LEVERS[rng.random_range(0..4)]
+}
+
+/// The argument checks shared by every [`Game::step`]: buffer sizes, the episode limit and
+/// legality of every action.
+pub(crate) fn check_step<G: Game + ?Sized>(
+    game: &G,
+    actions: &[usize],
+    rewards: &[f32],
+    terminal: &[bool],
+) {
+    let n_agents = game.info().n_agents;
+    let batch = game.batch();
+    assert_eq!(
+        actions.len(),
+        batch * n_agents,
+        "actions: [batch * n_agents]"
+    );
+    assert_eq!(
+        rewards.len(),
+        batch * n_agents,
+        "rewards: [batch * n_agents]"
+    );
+    assert_eq!(terminal.len(), batch, "terminal: [batch]");
+    assert!(
+        game.step_count() <= game.info().nsteps,
+        "{}: step {} is past the episode limit {}",
+        game.info().name,
+        game.step_count(),
+        game.info().nsteps
+    );
+    for trial in 0..batch {
+        for agent in 0..n_agents {
+            let a = actions[trial * n_agents + agent];
+            assert!(
+                a < 8 && game.legal_actions(trial, agent) & (1 << a) != 0,
+                "{}: illegal action {a} of agent {agent} in trial {trial} at step {}",
+                game.info().name,
+                game.step_count()
+            );
+        }
+    }
+}
+
+/// The mask with exactly the actions `actions` legal.
+pub(crate) const fn mask_of(actions: &[usize]) -> ActionMask {
+    let mut m = 0;
+    let mut i = 0;
+    while i < actions.len() {
+        m |= 1 << actions[i];
+        i += 1;
+    }
+    m
 }
 
 /// Legal actions as indices.

@@ -1,0 +1,111 @@
+//! Speed of one full DIAL training epoch against the machine's own matrix-multiply speed,
+//! measured in the same run (shared machines are noisy, so only ratios are comparable).
+//! Used by `dlg-analyze bench` and `cargo bench --bench epoch`.
+
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+
+use crate::config::Config;
+use crate::error::Result;
+use crate::learn::Trainer;
+use crate::model::RnnKind;
+
+/// One row of the bench table.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchRow {
+    pub game: String,
+    pub rnn: String,
+    pub hidden: usize,
+    pub batch: usize,
+    pub ms_per_epoch: f64,
+    /// Multiply-add FLOPs of the epoch's matrix products (forward, target, backward).
+    pub gflop_per_epoch: f64,
+    /// Time the same FLOPs take as plain matrix multiplies of the model's main shape.
+    pub floor_ms: f64,
+    pub ratio: f64,
+    pub mean_steps: f64,
+}
+
+/// Matrix-product FLOPs of one forward step over `rows` rows.
+pub fn step_flops(cfg: &Config, rows: usize, n_actions: usize, comm_bits: usize) -> f64 {
+    let h = cfg.model.hidden as f64;
+    let gates = match cfg.model.rnn {
+        RnnKind::Lstm => 4.0,
+        RnnKind::Gru => 3.0,
+    };
+    let r = rows as f64;
+    let rnn = cfg.model.layers as f64 * 2.0 * r * (h * gates * h + h * gates * h);
+    let head = 2.0 * r * (h * h + h * (n_actions + comm_bits) as f64);
+    let msg = 2.0 * r * comm_bits as f64 * h;
+    rnn + head + msg
+}
+
+/// GFLOP/s of a plain `[rows, h] x [h, gates*h]` matmul, the model's dominant product.
+pub fn matmul_rate(rows: usize, h: usize, out: usize, min_seconds: f64) -> Result<f64> {
+    let dev = Device::Cpu;
+    let a = Tensor::ones((rows, h), DType::F32, &dev)?;
+    let b = Tensor::ones((h, out), DType::F32, &dev)?;
+    for _ in 0..3 {
+        a.matmul(&b)?;
+    }
+    let start = Instant::now();
+    let mut reps = 0u64;
+    while start.elapsed().as_secs_f64() < min_seconds {
+        a.matmul(&b)?;
+        reps += 1;
+    }
+    let flops = 2.0 * rows as f64 * h as f64 * out as f64 * reps as f64;
+    Ok(flops / start.elapsed().as_secs_f64() / 1e9)
+}
+
+/// Time `epochs` training epochs of `cfg` after `warmup` epochs.
+pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRow> {
+    let mut trainer = Trainer::new(cfg)?;
+    for _ in 0..warmup {
+        trainer.train_epoch()?;
+    }
+    let mut steps = 0usize;
+    let start = Instant::now();
+    for _ in 0..epochs {
+        let s = trainer.train_epoch()?;
+        steps += s.steps;
+    }
+    let ms = start.elapsed().as_secs_f64() * 1e3 / epochs as f64;
+    let q = &trainer.qnet_cfg;
+    let rows = q.n_agents * cfg.batch;
+    let mean_steps = steps as f64 / epochs as f64;
+    // online forward + target forward + backward (twice the forward's products)
+    let flops = 4.0 * mean_steps * step_flops(cfg, rows, q.n_actions, q.comm_bits);
+    let gates = match cfg.model.rnn {
+        RnnKind::Lstm => 4,
+        RnnKind::Gru => 3,
+    };
+    let rate = matmul_rate(rows, cfg.model.hidden, gates * cfg.model.hidden, 0.5)?;
+    let floor_ms = flops / (rate * 1e9) * 1e3;
+    Ok(BenchRow {
+        game: cfg.game.name().to_string(),
+        rnn: format!("{:?}", cfg.model.rnn).to_lowercase(),
+        hidden: cfg.model.hidden,
+        batch: cfg.batch,
+        ms_per_epoch: ms,
+        gflop_per_epoch: flops / 1e9,
+        floor_ms,
+        ratio: ms / floor_ms,
+        mean_steps,
+    })
+}
+
+/// The bench table as Markdown.
+pub fn markdown(rows: &[BenchRow]) -> String {
+    let mut s = String::from(
+        "| game | rnn | hidden | batch | steps/epoch | ms/epoch | GFLOP/epoch | FLOP-floor ms | ratio |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {:.1} | {:.2} | {:.3} | {:.2} | {:.1} |\n",
+            r.game, r.rnn, r.hidden, r.batch, r.mean_steps, r.ms_per_epoch, r.gflop_per_epoch, r.floor_ms, r.ratio
+        );
+    }
+    s
+}

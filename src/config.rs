@@ -1,0 +1,268 @@
+//! Run configuration: the TOML of an analysis (`analyses/*.toml`), parsed strictly (unknown keys
+//! are errors) and validated before any work starts, so a bad value fails with its name.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::game::GameKind;
+use crate::model::RnnKind;
+
+/// One training run of flat DIAL (or recurrent DQN for single-agent games).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Which game: dlg, no-limit, memory, waiting, upper, lower.
+    pub game: GameKind,
+    /// Episode limit; defaults to the game's (spec section 7).
+    #[serde(default)]
+    pub nsteps: Option<usize>,
+    pub seed: u64,
+    /// Training epochs (one epoch = one batch of trials, as in the paper).
+    pub epochs: usize,
+    /// Trials per batch.
+    pub batch: usize,
+    #[serde(default)]
+    pub model: ModelConfig,
+    #[serde(default)]
+    pub dru: DruConfig,
+    #[serde(default)]
+    pub train: TrainConfig,
+    #[serde(default)]
+    pub probe: ProbeConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    pub rnn: RnnKind,
+    pub hidden: usize,
+    pub layers: usize,
+    pub dropout: f32,
+    pub batch_norm: bool,
+    pub comm_bits: usize,
+    pub action_aware: bool,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            rnn: RnnKind::Lstm,
+            hidden: 128,
+            layers: 1,
+            dropout: 0.0,
+            batch_norm: true,
+            comm_bits: 2,
+            action_aware: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DruConfig {
+    /// Std of the Gaussian channel noise in training.
+    pub sigma: f32,
+    /// Test-time discretisation threshold on the logit: 0 (DIAL paper) or 0.5 (reference code).
+    pub test_threshold: f32,
+}
+
+impl Default for DruConfig {
+    fn default() -> Self {
+        Self {
+            sigma: 2.0,
+            test_threshold: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OptimizerKind {
+    /// RMSprop with PyTorch semantics (square average kept across steps).
+    Rmsprop,
+    Adam,
+    /// What the reference code effectively ran (spec 9.2): RMSprop whose state is reset every
+    /// step, i.e. `x -= lr * g / (0.1 |g| + 1e-8)`.
+    SignSgd,
+}
+
+/// How message gradients are routed back to the sender (spec 9.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Routing {
+    /// The availability decided in the forward pass is reused in the backward pass.
+    Correct,
+    /// The reference code's behaviour: availability re-evaluated on the final game state, which
+    /// discards the gradient of every DLG trial in which an agent walked.
+    Paper,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub gamma: f32,
+    pub epsilon: f32,
+    pub optimizer: OptimizerKind,
+    pub learning_rate: f64,
+    pub rmsprop_alpha: f64,
+    pub rmsprop_eps: f64,
+    pub momentum: f64,
+    /// Every gradient element is clamped to [-grad_clamp, grad_clamp] after dividing by
+    /// n_agents * batch.
+    pub grad_clamp: f64,
+    pub target_every: usize,
+    pub test_every: usize,
+    pub routing: Routing,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            gamma: 0.6,
+            epsilon: 0.05,
+            optimizer: OptimizerKind::Rmsprop,
+            learning_rate: 5e-4,
+            rmsprop_alpha: 0.99,
+            rmsprop_eps: 1e-8,
+            momentum: 0.0,
+            grad_clamp: 10.0,
+            target_every: 100,
+            test_every: 10,
+            routing: Routing::Correct,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProbeConfig {
+    /// A gradient counts as "above eps" when |g| > nonzero_eps.
+    pub nonzero_eps: f64,
+    /// Epochs (number of completed updates) at which per-trial records are taken.
+    pub checkpoints: Vec<usize>,
+    /// Trials per checkpoint probe (frozen weights, ordinary batches).
+    pub probe_trials: usize,
+    /// Also probe at the first test whose success reaches this level (the paper's Figure 4
+    /// was taken at 80 % test success).
+    pub at_test_success: Option<f64>,
+}
+
+impl Default for ProbeConfig {
+    fn default() -> Self {
+        Self {
+            nonzero_eps: 1e-8,
+            checkpoints: Vec::new(),
+            probe_trials: 3000,
+            at_test_success: None,
+        }
+    }
+}
+
+fn check(ok: bool, field: &str, allowed: &str) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::config(field, format!("must be {allowed}")))
+    }
+}
+
+impl Config {
+    /// Parse a TOML text; `origin` names it in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        // toml's message shows the offending line and key, and for enums the allowed values.
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
+    }
+
+    pub fn nsteps(&self) -> usize {
+        self.nsteps.unwrap_or_else(|| self.game.default_nsteps())
+    }
+
+    /// Check every value against its allowed range.
+    pub fn validate(&self) -> Result<()> {
+        let m = &self.model;
+        let t = &self.train;
+        let min_steps = match self.game {
+            GameKind::Upper => 2,
+            GameKind::Lower => 4,
+            GameKind::Memory => 7,
+            _ => 5,
+        };
+        check(
+            (min_steps..=32).contains(&self.nsteps()),
+            "nsteps",
+            &format!("an integer in {min_steps}..=32 for game {}", self.game.name()),
+        )?;
+        check(self.batch >= 2 && self.batch <= 4096, "batch", "an integer in 2..=4096")?;
+        check(self.epochs <= 10_000_000, "epochs", "at most 10000000")?;
+        check(m.hidden >= 1 && m.hidden <= 4096, "model.hidden", "an integer in 1..=4096")?;
+        check(m.layers >= 1 && m.layers <= 8, "model.layers", "an integer in 1..=8")?;
+        check(
+            (0.0..1.0).contains(&m.dropout),
+            "model.dropout",
+            "a probability in [0, 1)",
+        )?;
+        check(
+            (1..=8).contains(&m.comm_bits),
+            "model.comm_bits",
+            "an integer in 1..=8",
+        )?;
+        check(
+            self.dru.sigma.is_finite() && self.dru.sigma >= 0.0,
+            "dru.sigma",
+            "a finite number >= 0",
+        )?;
+        check(
+            self.dru.test_threshold.is_finite(),
+            "dru.test_threshold",
+            "a finite number (0 as in the DIAL paper, 0.5 as in the reference code)",
+        )?;
+        check((0.0..=1.0).contains(&t.gamma), "train.gamma", "in [0, 1]")?;
+        check((0.0..=1.0).contains(&t.epsilon), "train.epsilon", "in [0, 1]")?;
+        check(
+            t.learning_rate.is_finite() && t.learning_rate > 0.0,
+            "train.learning_rate",
+            "a finite number > 0",
+        )?;
+        check(
+            (0.0..1.0).contains(&t.rmsprop_alpha),
+            "train.rmsprop_alpha",
+            "in [0, 1)",
+        )?;
+        check(t.rmsprop_eps > 0.0, "train.rmsprop_eps", "> 0")?;
+        check((0.0..1.0).contains(&t.momentum), "train.momentum", "in [0, 1)")?;
+        check(
+            t.grad_clamp.is_finite() && t.grad_clamp > 0.0,
+            "train.grad_clamp",
+            "a finite number > 0",
+        )?;
+        check(t.target_every >= 1, "train.target_every", "an integer >= 1")?;
+        check(t.test_every >= 1, "train.test_every", "an integer >= 1")?;
+        check(
+            self.probe.nonzero_eps >= 0.0,
+            "probe.nonzero_eps",
+            "a number >= 0",
+        )?;
+        check(
+            self.probe.probe_trials >= 1 && self.probe.probe_trials <= 1_000_000,
+            "probe.probe_trials",
+            "an integer in 1..=1000000",
+        )?;
+        if let Some(level) = self.probe.at_test_success {
+            check((0.0..=1.0).contains(&level), "probe.at_test_success", "a success rate in [0, 1]")?;
+        }
+        if let Some(&c) = self.probe.checkpoints.iter().find(|&&c| c > self.epochs) {
+            return Err(Error::config(
+                "probe.checkpoints",
+                format!("checkpoint {c} is beyond epochs = {}; allowed: 0..={}", self.epochs, self.epochs),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,65 @@
+//! The library's one error type. Every fallible function returns [`Result`]; messages name the
+//! offending path or field so that a failed run can be diagnosed from the message alone.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the library.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A configuration value (or function argument) outside its allowed range.
+    #[error("invalid value for `{field}`: {message}")]
+    Config { field: String, message: String },
+
+    /// A filesystem operation failed on `path`.
+    #[error("I/O error on `{}`: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// Building, writing or reading a table (polars errors end up here).
+    #[error("table/CSV error: {0}")]
+    Csv(String),
+
+    /// Drawing or encoding a figure.
+    #[error("plot error: {0}")]
+    Plot(String),
+
+    #[error("candle error: {0}")]
+    Candle(#[from] candle_core::Error),
+
+    /// The output exists and the caller did not ask to replace it.
+    #[error("`{}` already exists; pass --force to overwrite", path.display())]
+    Exists { path: PathBuf },
+
+    #[error("{0}")]
+    Other(String),
+}
+
+/// The library's result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// An [`Error::Io`] for `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// An [`Error::Config`] for `field`.
+    pub fn config(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Config {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl From<polars::prelude::PolarsError> for Error {
+    fn from(e: polars::prelude::PolarsError) -> Self {
+        Error::Csv(e.to_string())
+    }
+}

@@ -1,0 +1,106 @@
+//! Many independent training runs on a few cores: a job queue served by `workers` threads, each
+//! run single-threaded (small networks are fastest that way), with one progress bar per run.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::run::{self, RunResult};
+
+/// A run to do. `config` is called when a worker takes the job, so it may wait for results of
+/// earlier jobs (e.g. an epoch another run found); `on_done` publishes what later jobs need
+/// (None when the run failed, so that nobody waits forever).
+pub struct Job<'a> {
+    pub label: String,
+    pub config: Box<dyn FnOnce() -> Result<Config> + Send + 'a>,
+    pub on_done: Option<Box<dyn FnOnce(Option<&RunResult>) + Send + 'a>>,
+}
+
+impl<'a> Job<'a> {
+    pub fn new(label: impl Into<String>, cfg: Config) -> Self {
+        Self {
+            label: label.into(),
+            config: Box::new(move || Ok(cfg)),
+            on_done: None,
+        }
+    }
+}
+
+/// The number of workers to use: `requested`, or one per core when 0.
+pub fn workers(requested: usize) -> usize {
+    if requested > 0 {
+        requested
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    }
+}
+
+/// Run every job; results in job order. Fails with the first error (naming its job).
+pub fn run_jobs(jobs: Vec<Job<'_>>, workers: usize, quiet: bool) -> Result<Vec<RunResult>> {
+    let n = jobs.len();
+    let multi = if quiet {
+        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
+    } else {
+        MultiProgress::new()
+    };
+    let total = multi.add(ProgressBar::new(n as u64));
+    total.set_style(
+        ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} runs {elapsed_precise}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    total.set_prefix("all runs");
+    let queue: Vec<Mutex<Option<Job>>> = jobs.into_iter().map(|j| Mutex::new(Some(j))).collect();
+    let results: Vec<Mutex<Option<Result<RunResult>>>> = (0..n).map(|_| Mutex::new(None)).collect();
+    let next = AtomicUsize::new(0);
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        for _ in 0..workers.max(1).min(n.max(1)) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= n || failed.load(Ordering::SeqCst) {
+                    break;
+                }
+                let job = queue[i].lock().expect("queue").take().expect("job taken once");
+                let label = job.label.clone();
+                let outcome = (job.config)().and_then(|cfg| {
+                    let pb = multi.add(crate::cli::progress_bar(cfg.epochs as u64, quiet, &label));
+                    let r = run::train(&cfg, &mut |row| {
+                        pb.inc(1);
+                        if let Some(t) = row.test_success {
+                            pb.set_message(format!("test {t:.2}"));
+                        }
+                    });
+                    pb.finish_and_clear();
+                    multi.remove(&pb);
+                    r
+                });
+                if let Some(done) = job.on_done {
+                    done(outcome.as_ref().ok());
+                }
+                let outcome = match outcome {
+                    Ok(r) => Ok(r),
+                    Err(e) => {
+                        failed.store(true, Ordering::SeqCst);
+                        Err(Error::Other(format!("run {label}: {e}")))
+                    }
+                };
+                total.inc(1);
+                *results[i].lock().expect("results") = Some(outcome);
+            });
+        }
+    });
+    total.finish_and_clear();
+    let mut out = Vec::with_capacity(n);
+    for r in results {
+        match r.into_inner().expect("results") {
+            Some(Ok(x)) => out.push(x),
+            Some(Err(e)) => return Err(e),
+            None => return Err(Error::Other("a run was not started because another failed".into())),
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,216 @@
+//! The Dungeon Lever Game (paper section 4.1) and derived game a) "no limit to communication"
+//! (reference-code spec section 1.2, SimplePlan). Two agents must pull their hidden levers together
+//! at the earliest possible step; in the DLG they can only talk while both still stand on tile 1.
+
+use super::{check_step, draw_dlg_lever, mask_of, ActionMask, Game, GameInfo};
+use crate::rng::Rng;
+
+const N_AGENTS: usize = 2;
+const STAY: usize = 0;
+const FORWARD: usize = 1;
+const PULL: usize = 2;
+/// The largest lever position of the distribution (2, 2, 3, 4).
+const MAX_LEVER: u32 = 4;
+
+/// A batch of DLG (`comm_limited`) or no-limit trials.
+#[derive(Debug, Clone)]
+pub struct Dlg {
+    info: GameInfo,
+    comm_limited: bool,
+    step: usize,
+    /// `[trial * 2 + agent]`
+    levers: Vec<u32>,
+    /// `[trial * 2 + agent]`, tile numbers from 1.
+    positions: Vec<u32>,
+    /// `[trial]`
+    terminal: Vec<bool>,
+}
+
+impl Dlg {
+    /// An empty game (batch 0); `comm_limited` selects the DLG (true) or game a) (false).
+    pub fn new(nsteps: usize, comm_limited: bool) -> Self {
+        assert!(nsteps >= 1, "nsteps must be at least 1");
+        Self {
+            info: GameInfo {
+                name: if comm_limited { "dlg" } else { "no-limit" },
+                n_agents: N_AGENTS,
+                n_actions: 3,
+                action_names: &["stay", "forward", "pull"],
+                communicates: true,
+                nsteps,
+                // The forced stay at step 1 means x <= max(1, t - 1), and t <= nsteps + 1
+                // (the state after the last step is observed too), so x <= nsteps.
+                state_rows: vec![MAX_LEVER as usize + 1, nsteps + 1],
+                pull_action: Some(PULL),
+            },
+            comm_limited,
+            step: 1,
+            levers: Vec::new(),
+            positions: Vec::new(),
+            terminal: Vec::new(),
+        }
+    }
+
+    /// A game reset to the given lever positions `[trial][agent]` (each in 2..=4).
+    pub fn from_levers(nsteps: usize, comm_limited: bool, levers: &[[u32; 2]]) -> Self {
+        let mut game = Self::new(nsteps, comm_limited);
+        game.reset_with_levers(levers);
+        game
+    }
+
+    /// Start `levers.len()` fresh trials with the given lever positions `[trial][agent]`.
+    pub fn reset_with_levers(&mut self, levers: &[[u32; 2]]) {
+        assert!(
+            levers.iter().flatten().all(|l| (2..=MAX_LEVER).contains(l)),
+            "DLG levers lie in 2..=4"
+        );
+        self.levers = levers.iter().flatten().copied().collect();
+        self.start();
+    }
+
+    /// Whether messages are limited to tile 1 (the DLG) or not (game a).
+    /// Both agents of `trial` stand on tile 1 now.
+    fn comm_available_now(&self, trial: usize, _receiver: usize) -> bool {
+        self.positions[trial * N_AGENTS..(trial + 1) * N_AGENTS]
+            .iter()
+            .all(|&x| x == 1)
+    }
+
+    pub fn comm_limited(&self) -> bool {
+        self.comm_limited
+    }
+
+    /// The tile `agent` stands on in `trial`.
+    pub fn position(&self, trial: usize, agent: usize) -> u32 {
+        self.positions[trial * N_AGENTS + agent]
+    }
+
+    /// The expert's message symbol (RIAL comm action of spec 1.2 made 0-based): L - 2, i.e.
+    /// 0, 1, 2 for lever 2, 3, 4. Emitted at every step, for imitation.
+    pub fn expert_message(&self, trial: usize, agent: usize) -> usize {
+        (self.lever(trial, agent) - 2) as usize
+    }
+
+    fn on_lever(&self, trial: usize, agent: usize) -> bool {
+        let k = trial * N_AGENTS + agent;
+        self.positions[k] == self.levers[k]
+    }
+
+    fn start(&mut self) {
+        let n = self.levers.len();
+        self.positions.clear();
+        self.positions.resize(n, 1);
+        self.terminal.clear();
+        self.terminal.resize(n / N_AGENTS, false);
+        self.step = 1;
+    }
+}
+
+impl Game for Dlg {
+    fn info(&self) -> &GameInfo {
+        &self.info
+    }
+
+    fn reset(&mut self, batch: usize, rng: &mut Rng) {
+        self.levers.clear();
+        self.levers
+            .extend((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
+        self.start();
+    }
+
+    fn batch(&self) -> usize {
+        self.terminal.len()
+    }
+
+    fn step_count(&self) -> usize {
+        self.step
+    }
+
+    fn observe(&self, trial: usize, agent: usize, out: &mut [u32]) {
+        let k = trial * N_AGENTS + agent;
+        out.copy_from_slice(&[self.levers[k], self.positions[k]]);
+    }
+
+    fn legal_actions(&self, trial: usize, agent: usize) -> ActionMask {
+        if self.on_lever(trial, agent) {
+            mask_of(&[STAY, FORWARD, PULL])
+        } else if self.step == 1 {
+            // Forced stay so that the step-1 messages reach both agents on tile 1.
+            mask_of(&[STAY])
+        } else {
+            mask_of(&[STAY, FORWARD])
+        }
+    }
+
+    fn comm_available(&self, trial: usize, receiver: usize) -> bool {
+        self.step > 1 && (!self.comm_limited || self.comm_available_now(trial, receiver))
+    }
+
+    /// The reference code re-evaluates `getCommLimited` on the final positions in the backward
+    /// pass (spec 9.1): a gradient survives only where both agents are still on tile 1.
+    fn comm_available_paper(&self, trial: usize, receiver: usize, _step: usize) -> bool {
+        !self.comm_limited || self.comm_available_now(trial, receiver)
+    }
+
+    fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
+        check_step(self, actions, rewards, terminal);
+        let t = self.step;
+        for b in 0..self.batch() {
+            let r = &mut rewards[b * N_AGENTS..(b + 1) * N_AGENTS];
+            r.fill(0.0);
+            if !self.terminal[b] {
+                let pulls = (0..N_AGENTS)
+                    .filter(|&i| actions[b * N_AGENTS + i] == PULL)
+                    .count();
+                if pulls == N_AGENTS {
+                    r.fill(1.0);
+                }
+                // Any pull ends the trial; so does the earliest joint step (checked after the
+                // pulls, so a joint pull at that step still pays) and the episode limit.
+                self.terminal[b] =
+                    pulls > 0 || t == self.earliest_joint_step(b) || t == self.info.nsteps;
+            }
+            terminal[b] = self.terminal[b];
+        }
+        self.step += 1;
+        // Every trial moves, terminal or not (spec 1.2).
+        for (x, &a) in self.positions.iter_mut().zip(actions) {
+            if a == FORWARD {
+                *x += 1;
+            }
+        }
+    }
+
+    fn is_terminal(&self, trial: usize) -> bool {
+        self.terminal[trial]
+    }
+
+    fn lever(&self, trial: usize, agent: usize) -> u32 {
+        self.levers[trial * N_AGENTS + agent]
+    }
+
+    fn earliest_joint_step(&self, trial: usize) -> usize {
+        // The forced stay at step 1 delays arrival at lever L to step L + 1.
+        let max = self.levers[trial * N_AGENTS..(trial + 1) * N_AGENTS]
+            .iter()
+            .max()
+            .copied()
+            .unwrap_or(0);
+        max as usize + 1
+    }
+
+    fn expert_action(&self, trial: usize, agent: usize) -> Option<usize> {
+        let k = trial * N_AGENTS + agent;
+        let (x, l) = (self.positions[k], self.levers[k]);
+        Some(if self.step == 1 || x > l {
+            STAY
+        } else if x < l {
+            FORWARD
+        } else if self.on_lever(trial, 1 - agent) {
+            PULL
+        } else {
+            // Wait at the lever for the other agent.
+            STAY
+        })
+    }
+}

@@ -1,0 +1,152 @@
+//! The stand-alone meta-controller game (paper Table 3 "Upper", reference-code spec section 1.6,
+//! UpperPlan): two agents see one lever value each, exchange the step-1 messages, and are paid
+//! iff both choose the goal max(value_1, value_2) at step 2.
+
+use super::{check_step, mask_of, ActionMask, Game, GameInfo};
+use crate::rng::Rng;
+use rand::Rng as _;
+
+const N_AGENTS: usize = 2;
+/// The step at which goals are chosen and paid (the step-1 messages arrive then).
+const GOAL_STEP: usize = 2;
+const MAX_VALUE: u32 = 3;
+
+/// A batch of meta-controller-game trials.
+///
+/// The reference also walks positions towards the levers; they are never observed nor used,
+/// so they are not kept.
+#[derive(Debug, Clone)]
+pub struct Upper {
+    info: GameInfo,
+    step: usize,
+    /// `[trial * 2 + agent]`, lever values in 1..=3 (already "lever - 1", i.e. goals).
+    values: Vec<u32>,
+    /// `[trial]`
+    terminal: Vec<bool>,
+}
+
+impl Upper {
+    /// An empty game (batch 0).
+    pub fn new(nsteps: usize) -> Self {
+        assert!(nsteps >= 1, "nsteps must be at least 1");
+        Self {
+            info: GameInfo {
+                name: "upper",
+                n_agents: N_AGENTS,
+                n_actions: 3,
+                action_names: &["goal 1", "goal 2", "goal 3"],
+                communicates: true,
+                nsteps,
+                state_rows: vec![MAX_VALUE as usize + 1],
+                pull_action: None,
+            },
+            step: 1,
+            values: Vec::new(),
+            terminal: Vec::new(),
+        }
+    }
+
+    /// A game reset to the given lever values `[trial][agent]` (each in 1..=3).
+    pub fn from_levers(nsteps: usize, values: &[[u32; 2]]) -> Self {
+        let mut game = Self::new(nsteps);
+        game.reset_with_levers(values);
+        game
+    }
+
+    /// Start `values.len()` fresh trials with the given lever values `[trial][agent]`.
+    pub fn reset_with_levers(&mut self, values: &[[u32; 2]]) {
+        assert!(
+            values.iter().flatten().all(|v| (1..=MAX_VALUE).contains(v)),
+            "upper-game lever values lie in 1..=3"
+        );
+        self.values = values.iter().flatten().copied().collect();
+        self.start();
+    }
+
+    /// The goal (1..=3) that action `a` chooses.
+    pub fn goal_of_action(a: usize) -> u32 {
+        a as u32 + 1
+    }
+
+    fn start(&mut self) {
+        self.terminal.clear();
+        self.terminal.resize(self.values.len() / N_AGENTS, false);
+        self.step = 1;
+    }
+}
+
+impl Game for Upper {
+    fn info(&self) -> &GameInfo {
+        &self.info
+    }
+
+    fn reset(&mut self, batch: usize, rng: &mut Rng) {
+        // Values (1, 1, 2, 3) by a uniform index: P(1) = 0.5, P(2) = P(3) = 0.25.
+        const VALUES: [u32; 4] = [1, 1, 2, 3];
+        self.values.clear();
+        self.values
+            .extend((0..batch * N_AGENTS).map(|_| VALUES[rng.random_range(0..4)]));
+        self.start();
+    }
+
+    fn batch(&self) -> usize {
+        self.terminal.len()
+    }
+
+    fn step_count(&self) -> usize {
+        self.step
+    }
+
+    fn observe(&self, trial: usize, agent: usize, out: &mut [u32]) {
+        out.copy_from_slice(&[self.values[trial * N_AGENTS + agent]]);
+    }
+
+    fn legal_actions(&self, _trial: usize, _agent: usize) -> ActionMask {
+        if self.step > 1 {
+            mask_of(&[0, 1, 2])
+        } else {
+            // Step 1 only sends messages.
+            mask_of(&[0])
+        }
+    }
+
+    fn comm_available(&self, _trial: usize, _receiver: usize) -> bool {
+        self.step == GOAL_STEP
+    }
+
+    fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
+        check_step(self, actions, rewards, terminal);
+        let t = self.step;
+        for (b, done) in self.terminal.iter_mut().enumerate() {
+            let agents = b * N_AGENTS..(b + 1) * N_AGENTS;
+            let r = &mut rewards[agents.clone()];
+            r.fill(0.0);
+            if !*done {
+                let target = self.values[agents.clone()].iter().max().copied();
+                if t == GOAL_STEP
+                    && actions[agents]
+                        .iter()
+                        .all(|&a| Some(Self::goal_of_action(a)) == target)
+                {
+                    r.fill(1.0);
+                }
+                // No early end: the goals are paid at step 2 only, whatever happens.
+                *done = t == self.info.nsteps;
+            }
+            terminal[b] = *done;
+        }
+        self.step += 1;
+    }
+
+    fn is_terminal(&self, trial: usize) -> bool {
+        self.terminal[trial]
+    }
+
+    fn lever(&self, trial: usize, agent: usize) -> u32 {
+        self.values[trial * N_AGENTS + agent]
+    }
+
+    fn earliest_joint_step(&self, _trial: usize) -> usize {
+        GOAL_STEP
+    }
+}

@@ -1,0 +1,269 @@
+//! Flat DIAL (Foerster et al. 2016, spec 4): play a batch, bootstrap with the target network,
+//! one backward through time and through the messages, normalise and clamp, optimiser step.
+//! With one agent (or no channel) this is recurrent DQN.
+
+use candle_core::{DType, Device, Tensor};
+
+use super::optim::Optimizer;
+use super::rollout::{rollout, target_max_q, Episode, Mode, Perturb, RolloutSettings};
+use crate::config::Config;
+use crate::error::Result;
+use crate::game::{make_game, Game};
+use crate::model::{ParamSet, QNet, QNetConfig};
+use crate::probe::{episode_grads, trial_records, EpisodeGrads, TrialRecord};
+use crate::rng::{rng_for, Rng};
+
+/// Independent random streams of one seed, so that e.g. adding checkpoints does not change
+/// the training trajectory.
+const STREAM_INIT: u64 = 0;
+const STREAM_TRAIN: u64 = 1;
+const STREAM_TEST: u64 = 2;
+const STREAM_PROBE: u64 = 3;
+
+/// What one training epoch measured.
+#[derive(Debug, Clone)]
+pub struct EpochStats {
+    pub epoch: usize,
+    pub train_success: f64,
+    /// Mean of 1/2 delta^2 over all (step, agent, trial) transitions of the batch.
+    pub td_loss: f64,
+    pub grads: EpisodeGrads,
+    /// Steps the batch's rollout took.
+    pub steps: usize,
+}
+
+pub struct Trainer {
+    pub cfg: Config,
+    pub qnet_cfg: QNetConfig,
+    game: Box<dyn Game>,
+    test_game: Box<dyn Game>,
+    pub params: ParamSet,
+    pub net: QNet,
+    target: QNet,
+    opt: Optimizer,
+    rng: Rng,
+    test_rng: Rng,
+    probe_rng: Rng,
+    device: Device,
+    pub settings: RolloutSettings,
+    /// Completed updates.
+    pub epoch: usize,
+}
+
+/// The network shape a config asks for on its game.
+pub fn qnet_config(cfg: &Config, game: &dyn Game) -> QNetConfig {
+    let info = game.info();
+    QNetConfig {
+        n_agents: info.n_agents,
+        n_actions: info.n_actions,
+        comm_bits: if info.communicates { cfg.model.comm_bits } else { 0 },
+        state_rows: info.state_rows.clone(),
+        action_aware: cfg.model.action_aware,
+        rnn: cfg.model.rnn,
+        hidden: cfg.model.hidden,
+        layers: cfg.model.layers,
+        dropout: cfg.model.dropout,
+        batch_norm: cfg.model.batch_norm,
+    }
+}
+
+impl Trainer {
+    pub fn new(cfg: &Config) -> Result<Self> {
+        Self::with_dtype(cfg, DType::F32)
+    }
+
+    /// A trainer computing in `dtype` (F64 for tight gradient checks in tests).
+    pub fn with_dtype(cfg: &Config, dtype: DType) -> Result<Self> {
+        cfg.validate()?;
+        let device = Device::Cpu;
+        let game = make_game(cfg.game, cfg.nsteps());
+        let test_game = make_game(cfg.game, cfg.nsteps());
+        let qnet_cfg = qnet_config(cfg, game.as_ref());
+        let mut params = ParamSet::new(rng_for(cfg.seed, STREAM_INIT), &device, dtype);
+        let net = QNet::new(&qnet_cfg, &mut params)?;
+        let target = QNet::new(&qnet_cfg, &mut params.snapshot()?)?;
+        let t = &cfg.train;
+        let opt = Optimizer::new(
+            t.optimizer,
+            params.vars.len(),
+            t.learning_rate,
+            t.rmsprop_alpha,
+            t.rmsprop_eps,
+            t.momentum,
+        );
+        let settings = RolloutSettings {
+            batch: cfg.batch,
+            epsilon: t.epsilon,
+            sigma: cfg.dru.sigma,
+            test_threshold: cfg.dru.test_threshold,
+            routing: t.routing,
+            perturb: None,
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            qnet_cfg,
+            game,
+            test_game,
+            params,
+            net,
+            target,
+            opt,
+            rng: rng_for(cfg.seed, STREAM_TRAIN),
+            test_rng: rng_for(cfg.seed, STREAM_TEST),
+            probe_rng: rng_for(cfg.seed, STREAM_PROBE),
+            device,
+            settings,
+            epoch: 0,
+        })
+    }
+
+    /// One DIAL epoch: rollout, TD targets, loss, backward, update.
+    pub fn train_epoch(&mut self) -> Result<EpochStats> {
+        let ep = rollout(
+            &self.net,
+            self.game.as_mut(),
+            &self.settings,
+            Mode::Train,
+            &mut self.rng,
+            &self.device,
+        )?;
+        let (loss, td_loss) = td_loss(&self.target, &ep, &self.cfg, &mut self.rng, &self.device)?;
+        let grads = loss.backward()?;
+        let stats = episode_grads(&ep, &grads, self.cfg.probe.nonzero_eps)?;
+        self.update(&grads)?;
+        self.epoch += 1;
+        if self.epoch % self.cfg.train.target_every == 0 {
+            self.target = QNet::new(&self.qnet_cfg, &mut self.params.snapshot()?)?;
+        }
+        Ok(EpochStats {
+            epoch: self.epoch,
+            train_success: ep.mean_return(),
+            td_loss,
+            grads: stats,
+            steps: ep.steps.len(),
+        })
+    }
+
+    /// The summed TD loss of one training-mode batch played from `rng` with frozen weights,
+    /// optionally with one received message element perturbed (for gradient checks).
+    pub fn episode_loss(&mut self, rng: &mut Rng, perturb: Option<Perturb>) -> Result<(Episode, Tensor)> {
+        let settings = RolloutSettings {
+            perturb,
+            ..self.settings
+        };
+        let ep = rollout(&self.net, self.game.as_mut(), &settings, Mode::Train, rng, &self.device)?;
+        let (loss, _) = td_loss(&self.target, &ep, &self.cfg, rng, &self.device)?;
+        Ok((ep, loss))
+    }
+
+    /// Divide by n_agents * batch, clamp every element, step (spec 4.5).
+    fn update(&mut self, grads: &candle_core::backprop::GradStore) -> Result<()> {
+        let scale = 1.0 / (self.qnet_cfg.n_agents * self.cfg.batch) as f64;
+        let clamp = self.cfg.train.grad_clamp;
+        let gs = self
+            .params
+            .vars
+            .iter()
+            .map(|v| {
+                grads
+                    .get(v.as_tensor())
+                    .map(|g| (g * scale)?.clamp(-clamp, clamp))
+                    .transpose()
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        self.opt.step(&self.params.vars, &gs)
+    }
+
+    /// A greedy test batch with discretised messages; returns the mean return (success rate).
+    pub fn test(&mut self) -> Result<f64> {
+        let net = QNet::new(&self.qnet_cfg, &mut self.params.detached())?;
+        let ep = rollout(
+            &net,
+            self.test_game.as_mut(),
+            &self.settings,
+            Mode::Test,
+            &mut self.test_rng,
+            &self.device,
+        )?;
+        Ok(ep.mean_return())
+    }
+
+    /// Per-trial gradient records over `probe_trials` trials with frozen weights: ordinary
+    /// training-mode batches (noise, exploration, dropout), backward, no update.
+    pub fn probe(&mut self) -> Result<(Vec<TrialRecord>, EpisodeGrads)> {
+        let limit = self.cfg.probe.probe_trials;
+        let mut records = Vec::new();
+        let mut all = EpisodeGrads::default();
+        let mut done = 0;
+        while done < limit {
+            let ep = rollout(
+                &self.net,
+                self.game.as_mut(),
+                &self.settings,
+                Mode::Train,
+                &mut self.probe_rng,
+                &self.device,
+            )?;
+            let (loss, _) = td_loss(&self.target, &ep, &self.cfg, &mut self.probe_rng, &self.device)?;
+            let grads = loss.backward()?;
+            let pull = self.game.info().pull_action;
+            records.extend(trial_records(&ep, &grads, self.epoch, done, limit, pull)?);
+            let g = episode_grads(&ep, &grads, self.cfg.probe.nonzero_eps)?;
+            merge(&mut all, &g);
+            done += self.cfg.batch;
+        }
+        Ok((records, all))
+    }
+}
+
+fn merge(into: &mut EpisodeGrads, from: &EpisodeGrads) {
+    into.all.merge(&from.all);
+    for (k, v) in &from.by_send_step {
+        into.by_send_step.entry(*k).or_default().merge(v);
+    }
+}
+
+/// The summed TD loss 1/2 sum delta^2 over alive transitions (spec 4.3), with bootstrap values
+/// from the target network; also returns its mean per transition.
+pub fn td_loss(
+    target: &QNet,
+    ep: &Episode,
+    cfg: &Config,
+    rng: &mut Rng,
+    device: &Device,
+) -> Result<(Tensor, f64)> {
+    let q_next = target_max_q(target, ep, cfg.dru.sigma, rng, device)?;
+    let b = ep.batch;
+    let rows = ep.n_agents * b;
+    let a_n = target.cfg.n_actions;
+    let gamma = cfg.train.gamma;
+    let (mut q_taken, mut y, mut w) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut sum_sq, mut count) = (0f64, 0usize);
+    for (s, step) in ep.steps.iter().enumerate() {
+        let idx: Vec<u32> = step.actions.iter().map(|&a| a as u32).collect();
+        q_taken.push(step.q.gather(&Tensor::from_vec(idx, (rows, 1), device)?, 1)?);
+        for row in 0..rows {
+            let trial = row % b;
+            let alive = step.alive[trial];
+            let bootstrap = if alive && !step.terminal[trial] {
+                gamma * q_next[s + 1][row]
+            } else {
+                0.0
+            };
+            let target_value = step.rewards[row] + bootstrap;
+            y.push(target_value);
+            w.push(f32::from(u8::from(alive)));
+            if alive {
+                let d = (step.q_host[row * a_n + step.actions[row]] - target_value) as f64;
+                sum_sq += 0.5 * d * d;
+                count += 1;
+            }
+        }
+    }
+    let n = y.len();
+    let q = Tensor::cat(&q_taken, 0)?.reshape(n)?;
+    let y = target.tensor(y, &[n], device)?;
+    let w = target.tensor(w, &[n], device)?;
+    let loss = ((q - y)?.sqr()? * w)?.sum_all()?.affine(0.5, 0.0)?;
+    Ok((loss, sum_sq / count.max(1) as f64))
+}

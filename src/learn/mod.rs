@@ -1,0 +1,9 @@
+//! Learning: episode rollout, flat DIAL, optimisers.
+
+pub mod dial;
+pub mod late_mask;
+pub mod optim;
+pub mod rollout;
+
+pub use dial::{td_loss, EpochStats, Trainer};
+pub use rollout::{rollout, Episode, Mode, Perturb, RolloutSettings};

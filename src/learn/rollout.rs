@@ -1,0 +1,342 @@
+//! One batched episode of the game played by the shared Q-network (spec 4.2). All agents and
+//! trials go through one forward per step; the episode keeps everything the TD loss, the
+//! gradient probes and the reports need, including the communication availability decided in
+//! the forward pass (the single place where message routing is decided).
+
+use candle_core::{DType, Device, Tensor, Var};
+
+use rand::Rng as _;
+
+use super::late_mask::{late_mask, MaskSlot};
+use crate::config::Routing;
+use crate::error::Result;
+use crate::game::{mask_actions, Game};
+use crate::model::{dru, QNet};
+use crate::rng::Rng;
+
+/// Training: exploration, DRU noise, dropout, probes. Test: greedy, discretised messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Train,
+    Test,
+}
+
+/// What the rollout needs besides the network and the game.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutSettings {
+    pub batch: usize,
+    pub epsilon: f32,
+    pub sigma: f32,
+    pub test_threshold: f32,
+    pub routing: Routing,
+    /// Gradient checks only: add `delta` to one received message element.
+    pub perturb: Option<Perturb>,
+}
+
+/// One received message element shifted by `delta` (for finite differences).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Perturb {
+    /// The step (1-based) at which the message is received.
+    pub step: usize,
+    pub row: usize,
+    pub bit: usize,
+    pub delta: f64,
+}
+
+/// One step of an episode. Rows are agent-major: `row = agent * batch + trial`.
+pub struct StepRecord {
+    /// Network input ids `[rows, n_inputs]`.
+    pub ids: Tensor,
+    /// Whether the row's agent receives a message at this step (decided in the forward pass).
+    pub delivered: Vec<bool>,
+    /// Whether each trial was still running at the start of this step `[batch]`.
+    pub alive: Vec<bool>,
+    /// Online Q-values `[rows, n_actions]` (part of the autograd graph in training).
+    pub q: Tensor,
+    /// The same values on the host, row-major.
+    pub q_host: Vec<f32>,
+    pub legal: Vec<u8>,
+    pub actions: Vec<usize>,
+    pub rewards: Vec<f32>,
+    /// Terminal flags after this step `[batch]`.
+    pub terminal: Vec<bool>,
+    /// Zero `Var` added to the received messages `[rows, C]`: its gradient is d loss / d message.
+    pub probe: Option<Var>,
+    /// Pre-noise logits `[rows, C]` sent at this step, and the value put into the channel.
+    pub logits: Option<Tensor>,
+    pub sent: Option<Tensor>,
+    /// The received message values `[rows, C]` (zeros where nothing is delivered).
+    pub received: Option<Tensor>,
+    /// Paper routing only: the mask applied to the message gradient in the backward pass.
+    pub late_mask: Option<MaskSlot>,
+}
+
+pub struct Episode {
+    pub batch: usize,
+    pub n_agents: usize,
+    pub steps: Vec<StepRecord>,
+    /// Lever of every (trial, agent): `[trial * n_agents + agent]`.
+    pub levers: Vec<u32>,
+    pub earliest: Vec<usize>,
+    /// Return of every row (sum of its rewards).
+    pub returns: Vec<f32>,
+}
+
+impl Episode {
+    /// The last step (1-based) at which `trial` was running.
+    pub fn end_step(&self, trial: usize) -> usize {
+        self.steps.iter().rposition(|s| s.alive[trial]).map_or(0, |i| i + 1)
+    }
+
+    /// Mean return over trials and agents: the success rate in the coordination games.
+    pub fn mean_return(&self) -> f64 {
+        self.returns.iter().map(|&r| r as f64).sum::<f64>() / self.returns.len() as f64
+    }
+}
+
+/// A tensor's values as host `f32`, row-major.
+pub fn to_host(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_dtype(DType::F32)?.to_vec1()?)
+}
+
+/// Swap the two agents' blocks of rows: receiver `i` gets sender `1 - i`'s message.
+pub fn from_other_agent(sent: &Tensor, batch: usize) -> Result<Tensor> {
+    Ok(Tensor::cat(&[sent.narrow(0, batch, batch)?, sent.narrow(0, 0, batch)?], 0)?)
+}
+
+/// Greedy action within the legal set; ties go to the lowest index (as Torch's max on CPU).
+pub fn greedy(q: &[f32], legal: u8) -> usize {
+    let mut best = usize::MAX;
+    for a in mask_actions(legal) {
+        if best == usize::MAX || q[a] > q[best] {
+            best = a;
+        }
+    }
+    best
+}
+
+/// Build the input ids of every row at the current state.
+fn observe(net: &QNet, game: &dyn Game, prev: &[Option<usize>], device: &Device) -> Result<Tensor> {
+    let info = game.info();
+    let (b, n) = (game.batch(), info.n_agents);
+    let k = net.cfg.n_inputs();
+    let comps = info.state_rows.len();
+    let mut raw = vec![0u32; n * b * k];
+    let mut obs = vec![0u32; comps];
+    for agent in 0..n {
+        for trial in 0..b {
+            let row = agent * b + trial;
+            game.observe(trial, agent, &mut obs);
+            let dst = &mut raw[row * k..(row + 1) * k];
+            dst[..comps].copy_from_slice(&obs);
+            dst[comps] = agent as u32;
+            if net.cfg.action_aware {
+                dst[comps + 1] = prev[row].map_or(0, |a| a as u32 + 1);
+            }
+        }
+    }
+    net.input_ids(&raw, device)
+}
+
+/// Play one batch of `game` with `net`. In training the graph from every probe to the Q-values
+/// is kept for the backward pass.
+pub fn rollout(
+    net: &QNet,
+    game: &mut dyn Game,
+    s: &RolloutSettings,
+    mode: Mode,
+    rng: &mut Rng,
+    device: &Device,
+) -> Result<Episode> {
+    let info = game.info().clone();
+    let (b, n, a_n) = (s.batch, info.n_agents, info.n_actions);
+    let rows = n * b;
+    let c = net.cfg.comm_bits;
+    game.reset(b, rng);
+    let levers = (0..b)
+        .flat_map(|t| (0..n).map(move |i| (t, i)))
+        .map(|(t, i)| game.lever(t, i))
+        .collect();
+    let earliest = (0..b).map(|t| game.earliest_joint_step(t)).collect();
+
+    let mut state = net.zero_state(rows, device)?;
+    let mut prev_actions: Vec<Option<usize>> = vec![None; rows];
+    let mut prev_sent: Option<Tensor> = None;
+    let mut returns = vec![0f32; rows];
+    let mut steps: Vec<StepRecord> = Vec::new();
+    let mut game_actions = vec![0usize; rows];
+    let mut game_rewards = vec![0f32; rows];
+    let mut terminal = vec![false; b];
+
+    for t in 1..=info.nsteps {
+        let alive: Vec<bool> = (0..b).map(|tr| !game.is_terminal(tr)).collect();
+        if !alive.iter().any(|&x| x) {
+            break;
+        }
+        let ids = observe(net, game, &prev_actions, device)?;
+        let delivered: Vec<bool> = (0..rows)
+            .map(|row| c > 0 && t > 1 && game.comm_available(row % b, row / b))
+            .collect();
+
+        // The received message: the other agent's previous message where delivered, else 0.
+        let (mut probe, mut slot, mut received) = (None, None, None);
+        if c > 0 {
+            let msg = match &prev_sent {
+                None => Tensor::zeros((rows, c), net.dtype(), device)?,
+                Some(sent) => {
+                    let mut m = from_other_agent(sent, b)?;
+                    if mode == Mode::Train {
+                        let p = Var::zeros((rows, c), net.dtype(), device)?;
+                        m = (m + p.as_tensor())?;
+                        probe = Some(p);
+                        if s.routing == Routing::Paper {
+                            let (masked, sl) = late_mask(&m)?;
+                            m = masked;
+                            slot = Some(sl);
+                        }
+                    }
+                    if let Some(p) = s.perturb.filter(|p| p.step == t) {
+                        let mut d = vec![0f32; rows * c];
+                        d[p.row * c + p.bit] = 1.0;
+                        m = (m + net.tensor(d, &[rows, c], device)?.affine(p.delta, 0.0)?)?;
+                    }
+                    let mask: Vec<f32> = delivered.iter().map(|&d| f32::from(u8::from(d))).collect();
+                    m.broadcast_mul(&net.tensor(mask, &[rows, 1], device)?)?
+                }
+            };
+            received = Some(msg);
+        }
+
+        let dropout_rng = if mode == Mode::Train { Some(&mut *rng) } else { None };
+        let (next_state, out) = net.forward(&ids, received.as_ref(), &state, dropout_rng)?;
+        state = next_state;
+        let q = out.narrow(1, 0, a_n)?;
+        let (logits, sent) = if c > 0 {
+            let logits = out.narrow(1, a_n, c)?;
+            let sent = match mode {
+                Mode::Train => dru::regularise(&logits, s.sigma, rng)?,
+                Mode::Test => dru::discretise(&logits, s.test_threshold)?,
+            };
+            (Some(logits), Some(sent))
+        } else {
+            (None, None)
+        };
+
+        // One host round trip per step: the action choice needs the Q-values.
+        let q_host = to_host(&q)?;
+        let legal: Vec<u8> = (0..rows).map(|row| game.legal_actions(row % b, row / b)).collect();
+        let actions: Vec<usize> = (0..rows)
+            .map(|row| {
+                let g = greedy(&q_host[row * a_n..(row + 1) * a_n], legal[row]);
+                if mode == Mode::Train && rng.random::<f32>() < s.epsilon {
+                    let choices: Vec<usize> = mask_actions(legal[row]).collect();
+                    choices[rng.random_range(0..choices.len())]
+                } else {
+                    g
+                }
+            })
+            .collect();
+
+        for row in 0..rows {
+            game_actions[(row % b) * n + row / b] = actions[row];
+        }
+        game.step(&game_actions, &mut game_rewards, &mut terminal);
+        let rewards: Vec<f32> = (0..rows)
+            .map(|row| {
+                let (trial, agent) = (row % b, row / b);
+                if alive[trial] {
+                    game_rewards[trial * n + agent]
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        for (r, x) in returns.iter_mut().zip(&rewards) {
+            *r += x;
+        }
+        for (row, p) in prev_actions.iter_mut().enumerate() {
+            *p = Some(actions[row]);
+        }
+        prev_sent = sent.clone();
+        steps.push(StepRecord {
+            ids,
+            delivered,
+            alive,
+            q,
+            q_host,
+            legal,
+            actions,
+            rewards,
+            terminal: terminal.clone(),
+            probe,
+            logits,
+            sent,
+            received,
+            late_mask: slot,
+        });
+    }
+
+    // Paper routing: the reference code decides the gradient's way back on the final state.
+    for (i, step) in steps.iter().enumerate() {
+        if let Some(slot) = &step.late_mask {
+            let mask: Vec<f32> = (0..rows)
+                .map(|row| f32::from(u8::from(game.comm_available_paper(row % b, row / b, i + 1))))
+                .collect();
+            *slot.lock().expect("mask lock") = Some(net.tensor(mask, &[rows, 1], device)?);
+        }
+    }
+
+    Ok(Episode {
+        batch: b,
+        n_agents: n,
+        steps,
+        levers,
+        earliest,
+        returns,
+    })
+}
+
+/// The target network's bootstrap values (spec 4.2 g), computed after the rollout on the same
+/// observations: for every step and row, the max target Q-value over that step's legal actions.
+/// The target has its own noisy channel with the episode's stored availability and no dropout.
+pub fn target_max_q(
+    target: &QNet,
+    ep: &Episode,
+    sigma: f32,
+    rng: &mut Rng,
+    device: &Device,
+) -> Result<Vec<Vec<f32>>> {
+    let (b, c) = (ep.batch, target.cfg.comm_bits);
+    let rows = ep.n_agents * b;
+    let a_n = target.cfg.n_actions;
+    let mut state = target.zero_state(rows, device)?;
+    let mut prev_sent: Option<Tensor> = None;
+    let mut out_max = Vec::with_capacity(ep.steps.len());
+    for step in &ep.steps {
+        let received = if c > 0 {
+            Some(match &prev_sent {
+                None => Tensor::zeros((rows, c), target.dtype(), device)?,
+                Some(sent) => {
+                    let mask: Vec<f32> = step.delivered.iter().map(|&d| f32::from(u8::from(d))).collect();
+                    from_other_agent(sent, b)?.broadcast_mul(&target.tensor(mask, &[rows, 1], device)?)?
+                }
+            })
+        } else {
+            None
+        };
+        let (next, out) = target.forward(&step.ids, received.as_ref(), &state, None)?;
+        state = next;
+        if c > 0 {
+            prev_sent = Some(dru::regularise(&out.narrow(1, a_n, c)?, sigma, rng)?);
+        }
+        let q = to_host(&out.narrow(1, 0, a_n)?)?;
+        let maxes = (0..rows)
+            .map(|row| {
+                let qs = &q[row * a_n..(row + 1) * a_n];
+                qs[greedy(qs, step.legal[row])]
+            })
+            .collect();
+        out_max.push(maxes);
+    }
+    Ok(out_max)
+}

@@ -1,0 +1,133 @@
+//! The small building blocks of the Q-network (spec 2.1): linear maps, summed embeddings,
+//! batch normalisation with statistics per agent, and seeded inverted dropout.
+
+use candle_core::Tensor;
+use rand::Rng as _;
+
+use super::params::{Init, ParamSource};
+use crate::error::Result;
+use crate::rng::Rng;
+
+/// Torch's default `Linear` initialisation: U(-1/sqrt(fan_in), 1/sqrt(fan_in)).
+pub fn torch_linear_init(fan_in: usize) -> Init {
+    let k = 1.0 / (fan_in as f32).sqrt();
+    Init::Uniform(-k, k)
+}
+
+/// `y = x W + b`, with `W` stored as `[in, out]` so the product needs no transpose.
+pub struct Linear {
+    pub w: Tensor,
+    pub b: Option<Tensor>,
+}
+
+impl Linear {
+    pub fn new(
+        src: &mut dyn ParamSource,
+        name: &str,
+        inp: usize,
+        out: usize,
+        bias: bool,
+        init: Init,
+    ) -> Result<Self> {
+        let w = src.get(&format!("{name}.weight"), &[inp, out], init)?;
+        let b = if bias {
+            Some(src.get(&format!("{name}.bias"), &[out], init)?)
+        } else {
+            None
+        };
+        Ok(Self { w, b })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = x.matmul(&self.w)?;
+        Ok(match &self.b {
+            Some(b) => y.broadcast_add(b)?,
+            None => y,
+        })
+    }
+}
+
+/// Batch normalisation in training mode: statistics over the trials of each agent separately
+/// (the reference code runs one network clone per agent and step, each normalising over the
+/// batch of trials). Rows are laid out agent-major: `[groups * trials, features]`.
+pub struct BatchNorm {
+    pub gamma: Tensor,
+    pub beta: Tensor,
+    eps: f64,
+}
+
+impl BatchNorm {
+    pub fn new(
+        src: &mut dyn ParamSource,
+        name: &str,
+        features: usize,
+        gamma: Init,
+        beta: Init,
+    ) -> Result<Self> {
+        Ok(Self {
+            gamma: src.get(&format!("{name}.gamma"), &[features], gamma)?,
+            beta: src.get(&format!("{name}.beta"), &[features], beta)?,
+            eps: 1e-5,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
+        let (rows, f) = x.dims2()?;
+        let x3 = x.reshape((groups, rows / groups, f))?;
+        let mean = x3.mean_keepdim(1)?;
+        let centred = x3.broadcast_sub(&mean)?;
+        let var = centred.sqr()?.mean_keepdim(1)?; // biased, as Torch normalises
+        let xhat = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        Ok(xhat
+            .reshape((rows, f))?
+            .broadcast_mul(&self.gamma)?
+            .broadcast_add(&self.beta)?)
+    }
+}
+
+/// One table holding every embedding of the input (state components, agent id, previous
+/// action) stacked; each input column indexes its own block of rows, and the looked-up rows
+/// are summed (the reference code's CAddTable). One gather per step instead of one per input.
+pub struct SummedEmbedding {
+    pub table: Tensor, // [total rows, hidden]
+    pub offsets: Vec<u32>,
+    pub hidden: usize,
+}
+
+impl SummedEmbedding {
+    pub fn new(src: &mut dyn ParamSource, name: &str, rows: &[usize], hidden: usize) -> Result<Self> {
+        let mut offsets = Vec::with_capacity(rows.len());
+        let mut total = 0u32;
+        for &r in rows {
+            offsets.push(total);
+            total += r as u32;
+        }
+        let table = src.get(name, &[total as usize, hidden], Init::Normal)?;
+        Ok(Self {
+            table,
+            offsets,
+            hidden,
+        })
+    }
+
+    /// `ids`: `[n, k]` raw values (already offset by [`Self::offsets`]), u32. Returns `[n, hidden]`.
+    pub fn forward(&self, ids: &Tensor) -> Result<Tensor> {
+        let (n, k) = ids.dims2()?;
+        let rows = self.table.index_select(&ids.flatten_all()?, 0)?;
+        Ok(rows.reshape((n, k, self.hidden))?.sum(1)?)
+    }
+}
+
+/// Inverted dropout with a mask from the run's RNG (candle's own dropout is unseedable).
+pub fn dropout(x: &Tensor, p: f32, rng: &mut Rng) -> Result<Tensor> {
+    if p <= 0.0 {
+        return Ok(x.clone());
+    }
+    let keep = 1.0 / (1.0 - p);
+    let n = x.elem_count();
+    let mask: Vec<f32> = (0..n)
+        .map(|_| if rng.random::<f32>() < p { 0.0 } else { keep })
+        .collect();
+    let mask = Tensor::from_vec(mask, x.shape(), x.device())?.to_dtype(x.dtype())?;
+    Ok((x * mask)?)
+}

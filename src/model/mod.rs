@@ -1,0 +1,12 @@
+//! The network of the paper's agents (spec 2 and 3): parameters with seeded initialisation,
+//! layers, recurrent cells, the DRU and the Q-network.
+
+pub mod dru;
+pub mod layers;
+pub mod params;
+pub mod qnet;
+pub mod rnn;
+
+pub use params::{Init, ParamSet, ParamSource, Snapshot};
+pub use qnet::{QNet, QNetConfig};
+pub use rnn::{RnnKind, RnnState};

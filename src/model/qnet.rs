@@ -1,0 +1,147 @@
+//! The recurrent Q-network shared by all agents (spec 2.1, 2.4): summed embeddings of the
+//! observation, agent id and previous action, plus the received message through
+//! sigmoid -> batch norm -> linear -> ReLU; an LSTM/GRU; a head giving Q-values and message logits.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::ops::sigmoid;
+
+use super::layers::{dropout, torch_linear_init, BatchNorm, Linear, SummedEmbedding};
+use super::params::{Init, ParamSource};
+use super::rnn::{Rnn, RnnKind, RnnState};
+use crate::error::Result;
+use crate::rng::Rng;
+
+/// Everything that fixes the network's shape.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QNetConfig {
+    pub n_agents: usize,
+    pub n_actions: usize,
+    /// Message width C; 0 = no channel.
+    pub comm_bits: usize,
+    /// Embedding rows of each observed state component.
+    pub state_rows: Vec<usize>,
+    pub action_aware: bool,
+    pub rnn: RnnKind,
+    pub hidden: usize,
+    pub layers: usize,
+    pub dropout: f32,
+    pub batch_norm: bool,
+}
+
+impl QNetConfig {
+    /// Number of input columns per row: state components, agent id, previous action.
+    pub fn n_inputs(&self) -> usize {
+        self.state_rows.len() + 1 + usize::from(self.action_aware)
+    }
+}
+
+struct MessagePath {
+    bn: Option<BatchNorm>,
+    linear: Linear,
+}
+
+pub struct QNet {
+    pub cfg: QNetConfig,
+    embed: SummedEmbedding,
+    message: Option<MessagePath>,
+    rnn: Rnn,
+    head1: Linear,
+    head2: Linear,
+}
+
+impl QNet {
+    /// Build the network, taking every parameter from `src` in a fixed order.
+    pub fn new(cfg: &QNetConfig, src: &mut dyn ParamSource) -> Result<Self> {
+        let h = cfg.hidden;
+        let mut rows = cfg.state_rows.clone();
+        rows.push(cfg.n_agents);
+        if cfg.action_aware {
+            rows.push(cfg.n_actions + 1); // 0 = no previous action (step 1)
+        }
+        let embed = SummedEmbedding::new(src, "embed", &rows, h)?;
+        let message = if cfg.comm_bits > 0 {
+            let c = cfg.comm_bits;
+            let bn = if cfg.batch_norm {
+                Some(BatchNorm::new(
+                    src,
+                    "msg.bn",
+                    c,
+                    Init::Uniform(0.0, 1.0),
+                    Init::Const(0.0),
+                )?)
+            } else {
+                None
+            };
+            let linear = Linear::new(src, "msg.linear", c, h, true, torch_linear_init(c))?;
+            Some(MessagePath { bn, linear })
+        } else {
+            None
+        };
+        let rnn = Rnn::new(src, cfg.rnn, h, cfg.layers, cfg.batch_norm, cfg.dropout)?;
+        let head1 = Linear::new(src, "head.1", h, h, true, torch_linear_init(h))?;
+        let out = cfg.n_actions + cfg.comm_bits;
+        let head2 = Linear::new(src, "head.2", h, out, true, torch_linear_init(h))?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            embed,
+            message,
+            rnn,
+            head1,
+            head2,
+        })
+    }
+
+    /// Input ids tensor `[rows, n_inputs]` from raw values laid out row by row in the order
+    /// state components, agent id, previous action (+1, 0 at step 1).
+    pub fn input_ids(&self, raw: &[u32], device: &Device) -> Result<Tensor> {
+        let k = self.embed.offsets.len();
+        let shifted: Vec<u32> = raw
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + self.embed.offsets[i % k])
+            .collect();
+        Ok(Tensor::from_vec(shifted, (raw.len() / k, k), device)?)
+    }
+
+    pub fn zero_state(&self, rows: usize, device: &Device) -> Result<RnnState> {
+        self.rnn.zero_state(rows, self.dtype(), device)
+    }
+
+    /// The floating-point type of the parameters.
+    pub fn dtype(&self) -> DType {
+        self.embed.table.dtype()
+    }
+
+    /// A host vector as a tensor of the network's dtype.
+    pub fn tensor(&self, data: Vec<f32>, shape: &[usize], device: &Device) -> Result<Tensor> {
+        Ok(Tensor::from_vec(data, shape, device)?.to_dtype(self.dtype())?)
+    }
+
+    /// One step for all agents and trials at once. `ids`: `[rows, n_inputs]`; `message`: the
+    /// received messages `[rows, C]` (zeros where none arrives); `rng`: Some in training mode
+    /// (dropout on). Returns the new state and `[rows, n_actions + C]` (Q-values, then logits).
+    pub fn forward(
+        &self,
+        ids: &Tensor,
+        message: Option<&Tensor>,
+        state: &RnnState,
+        mut rng: Option<&mut Rng>,
+    ) -> Result<(RnnState, Tensor)> {
+        let groups = self.cfg.n_agents;
+        let mut x = self.embed.forward(ids)?; // [rows, hidden]
+        if let (Some(path), Some(m)) = (&self.message, message) {
+            let mut s = sigmoid(m)?; // the DRU's sigmoid sits at the receiver
+            if let Some(bn) = &path.bn {
+                s = bn.forward(&s, groups)?;
+            }
+            x = (x + path.linear.forward(&s)?.relu()?)?;
+        }
+        let state = self.rnn.step(&x, state, groups, rng.as_deref_mut())?;
+        let mut y = state.top().clone();
+        if let Some(r) = rng {
+            y = dropout(&y, self.cfg.dropout, r)?;
+        }
+        let out = self.head2.forward(&self.head1.forward(&y)?.relu()?)?;
+        Ok((state, out))
+    }
+}

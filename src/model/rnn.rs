@@ -1,0 +1,179 @@
+//! Recurrent cells of the reference code (spec 2.2): LSTM with optional recurrent batch
+//! normalisation (Cooijmans et al.) and the GRU variant, stacked in layers.
+
+use candle_core::Tensor;
+use candle_nn::ops::sigmoid;
+use serde::{Deserialize, Serialize};
+
+use super::layers::{dropout, BatchNorm, Linear};
+use super::params::{Init, ParamSource};
+use crate::error::Result;
+use crate::rng::Rng;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RnnKind {
+    Lstm,
+    Gru,
+}
+
+/// Every parameter of the RNN block starts uniform in [-0.08, 0.08] (spec 2.1).
+const RNN_INIT: Init = Init::Uniform(-0.08, 0.08);
+
+/// The recurrent state of every layer: `h[l]` (and `c[l]` for the LSTM), each `[rows, hidden]`.
+#[derive(Clone)]
+pub struct RnnState {
+    pub h: Vec<Tensor>,
+    pub c: Vec<Tensor>,
+}
+
+impl RnnState {
+    /// The top layer's output.
+    pub fn top(&self) -> &Tensor {
+        self.h.last().expect("at least one layer")
+    }
+}
+
+struct LstmBn {
+    ih: BatchNorm,
+    hh: BatchNorm,
+    cell: BatchNorm,
+}
+
+enum Cell {
+    /// Gates in the order input, forget, output, candidate.
+    Lstm {
+        ih: Linear,
+        hh: Linear,
+        bn: Option<LstmBn>,
+    },
+    /// `zr` from input and state, candidate `n` with the reset gate applied to the state.
+    Gru {
+        x: Linear,
+        h_zr: Linear,
+        h_n: Linear,
+    },
+}
+
+pub struct Rnn {
+    kind: RnnKind,
+    hidden: usize,
+    cells: Vec<Cell>,
+    dropout: f32,
+}
+
+impl Rnn {
+    pub fn new(
+        src: &mut dyn ParamSource,
+        kind: RnnKind,
+        hidden: usize,
+        layers: usize,
+        batch_norm: bool,
+        dropout: f32,
+    ) -> Result<Self> {
+        let h = hidden;
+        let mut cells = Vec::with_capacity(layers);
+        for l in 0..layers {
+            let p = format!("rnn.l{l}");
+            let cell = match kind {
+                RnnKind::Lstm => Cell::Lstm {
+                    ih: Linear::new(src, &format!("{p}.ih"), h, 4 * h, true, RNN_INIT)?,
+                    hh: Linear::new(src, &format!("{p}.hh"), h, 4 * h, false, RNN_INIT)?,
+                    bn: if batch_norm {
+                        Some(LstmBn {
+                            ih: BatchNorm::new(src, &format!("{p}.bn_ih"), 4 * h, RNN_INIT, RNN_INIT)?,
+                            hh: BatchNorm::new(src, &format!("{p}.bn_hh"), 4 * h, RNN_INIT, RNN_INIT)?,
+                            cell: BatchNorm::new(src, &format!("{p}.bn_c"), h, RNN_INIT, RNN_INIT)?,
+                        })
+                    } else {
+                        None
+                    },
+                },
+                RnnKind::Gru => Cell::Gru {
+                    x: Linear::new(src, &format!("{p}.x"), h, 3 * h, true, RNN_INIT)?,
+                    h_zr: Linear::new(src, &format!("{p}.h_zr"), h, 2 * h, true, RNN_INIT)?,
+                    h_n: Linear::new(src, &format!("{p}.h_n"), h, h, true, RNN_INIT)?,
+                },
+            };
+            cells.push(cell);
+        }
+        Ok(Self {
+            kind,
+            hidden,
+            cells,
+            dropout,
+        })
+    }
+
+    pub fn zero_state(&self, rows: usize, dtype: candle_core::DType, device: &candle_core::Device) -> Result<RnnState> {
+        let z = Tensor::zeros((rows, self.hidden), dtype, device)?;
+        let n = self.cells.len();
+        Ok(RnnState {
+            h: vec![z.clone(); n],
+            c: match self.kind {
+                RnnKind::Lstm => vec![z; n],
+                RnnKind::Gru => Vec::new(),
+            },
+        })
+    }
+
+    /// One time step for all rows. `groups` = number of agents (batch-norm statistics are per
+    /// agent); `rng` = Some for training-mode dropout between layers.
+    pub fn step(
+        &self,
+        x: &Tensor,
+        state: &RnnState,
+        groups: usize,
+        mut rng: Option<&mut Rng>,
+    ) -> Result<RnnState> {
+        let h = self.hidden;
+        let mut input = x.clone();
+        let mut out = RnnState {
+            h: Vec::with_capacity(self.cells.len()),
+            c: Vec::with_capacity(state.c.len()),
+        };
+        for (l, cell) in self.cells.iter().enumerate() {
+            if l > 0 {
+                if let Some(r) = rng.as_deref_mut() {
+                    input = dropout(&input, self.dropout, r)?;
+                }
+            }
+            let h_prev = &state.h[l];
+            let h_new = match cell {
+                Cell::Lstm { ih, hh, bn } => {
+                    let (mut a, mut b) = (ih.forward(&input)?, hh.forward(h_prev)?);
+                    if let Some(bn) = bn {
+                        a = bn.ih.forward(&a, groups)?;
+                        b = bn.hh.forward(&b, groups)?;
+                    }
+                    let pre = (a + b)?;
+                    let gates = sigmoid(&pre.narrow(1, 0, 3 * h)?)?;
+                    let (i, f, o) = (
+                        gates.narrow(1, 0, h)?,
+                        gates.narrow(1, h, h)?,
+                        gates.narrow(1, 2 * h, h)?,
+                    );
+                    let g = pre.narrow(1, 3 * h, h)?.tanh()?;
+                    let c = ((f * &state.c[l])? + (i * g)?)?;
+                    let c_out = match bn {
+                        Some(bn) => bn.cell.forward(&c, groups)?,
+                        None => c.clone(),
+                    };
+                    out.c.push(c);
+                    (o * c_out.tanh()?)?
+                }
+                Cell::Gru { x, h_zr, h_n } => {
+                    let xw = x.forward(&input)?;
+                    let zr = sigmoid(&(xw.narrow(1, 0, 2 * h)? + h_zr.forward(h_prev)?)?)?;
+                    let (z, r) = (zr.narrow(1, 0, h)?, zr.narrow(1, h, h)?);
+                    let n = (xw.narrow(1, 2 * h, h)? + h_n.forward(&(r * h_prev)?)?)?.tanh()?;
+                    // h' = z * n + (1 - z) * h  (the reference GRU's convention)
+                    (h_prev + (z * (n - h_prev)?)?)?
+                }
+            };
+            input = h_new.clone();
+            out.h.push(h_new);
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,16 @@
+//! The reporting layer: figures (PNG), tables (CSV), the statistics behind them, and atomic
+//! output so that a report directory is either complete or untouched.
+
+pub mod atomic;
+pub mod figure;
+pub mod stats;
+pub mod table;
+
+pub use atomic::{write_file, StagedDir};
+pub use figure::{
+    line_figure, line_figure_size, palette, scatter_figure, scatter_figure_size, LinePanel,
+    ScatterGroup, ScatterPanel, Series, SeriesStyle, LINE_PANEL_SIZE, SCATTER_PANEL_SIZE,
+    TITLE_HEIGHT,
+};
+pub use stats::{mean, mean_std_by_index, std, welch_t_test, Ellipse, TTest};
+pub use table::{column_f64, read_csv, Table};

@@ -1,0 +1,150 @@
+//! Small descriptive statistics for reports: mean/std over seeds, Welch's t-test between two
+//! conditions, and the 1-std covariance ellipse drawn around a point cloud.
+
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+/// Arithmetic mean; NaN for an empty slice. NaN inputs propagate.
+pub fn mean(x: &[f64]) -> f64 {
+    if x.is_empty() {
+        return f64::NAN;
+    }
+    x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// Sample standard deviation (ddof 1); 0 for fewer than two values. NaN inputs propagate.
+pub fn std(x: &[f64]) -> f64 {
+    if x.len() < 2 {
+        return 0.0;
+    }
+    // Two passes: subtracting the mean first avoids the cancellation of the sum-of-squares form.
+    let m = mean(x);
+    let ss: f64 = x.iter().map(|v| (v - m) * (v - m)).sum();
+    (ss / (x.len() - 1) as f64).sqrt()
+}
+
+/// Per-position mean and sample std over runs (e.g. one curve per seed). Runs may differ in
+/// length; the result is as long as the longest. NaN values are ignored; a position without any
+/// value has mean NaN and std 0.
+pub fn mean_std_by_index(runs: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
+    let len = runs.iter().map(Vec::len).max().unwrap_or(0);
+    let mut means = Vec::with_capacity(len);
+    let mut stds = Vec::with_capacity(len);
+    let mut vals = Vec::with_capacity(runs.len());
+    for i in 0..len {
+        vals.clear();
+        vals.extend(runs.iter().filter_map(|r| r.get(i)).filter(|v| !v.is_nan()));
+        means.push(mean(&vals));
+        stds.push(std(&vals));
+    }
+    (means, stds)
+}
+
+/// Result of [`welch_t_test`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TTest {
+    /// (mean(a) - mean(b)) / standard error.
+    pub t: f64,
+    /// Welch–Satterthwaite degrees of freedom.
+    pub df: f64,
+    pub p_two_sided: f64,
+}
+
+/// Welch's unequal-variance t-test of mean(a) = mean(b). NaN values are dropped first.
+/// `None` when a side has fewer than two values or both variances are zero (t undefined).
+pub fn welch_t_test(a: &[f64], b: &[f64]) -> Option<TTest> {
+    let a: Vec<f64> = a.iter().copied().filter(|v| !v.is_nan()).collect();
+    let b: Vec<f64> = b.iter().copied().filter(|v| !v.is_nan()).collect();
+    if a.len() < 2 || b.len() < 2 {
+        return None;
+    }
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (qa, qb) = (std(&a).powi(2) / na, std(&b).powi(2) / nb);
+    let se2 = qa + qb;
+    if se2 <= 0.0 || !se2.is_finite() {
+        return None;
+    }
+    let t = (mean(&a) - mean(&b)) / se2.sqrt();
+    let df = se2 * se2 / (qa * qa / (na - 1.0) + qb * qb / (nb - 1.0));
+    let dist = StudentsT::new(0.0, 1.0, df).ok()?;
+    // sf rather than 1 - cdf keeps precision for tiny p-values.
+    let p = (2.0 * dist.sf(t.abs())).min(1.0);
+    Some(TTest {
+        t,
+        df,
+        p_two_sided: p,
+    })
+}
+
+/// The 1-std covariance ellipse of a 2-d point cloud.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ellipse {
+    pub mean: (f64, f64),
+    /// Sample covariance (ddof 1): `[[var_x, cov_xy], [cov_xy, var_y]]`.
+    pub cov: [[f64; 2]; 2],
+    /// Semi-axis lengths (square roots of the covariance eigenvalues), major first.
+    pub semi_axes: (f64, f64),
+    /// Angle of the major axis from the x axis, radians in (-pi/2, pi/2].
+    pub angle: f64,
+}
+
+impl Ellipse {
+    /// The ellipse of the finite points; `None` with fewer than two of them.
+    pub fn from_points(points: &[(f64, f64)]) -> Option<Ellipse> {
+        let pts: Vec<(f64, f64)> = points
+            .iter()
+            .copied()
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        if pts.len() < 2 {
+            return None;
+        }
+        let n = pts.len() as f64;
+        let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+        let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for &(x, y) in &pts {
+            let (dx, dy) = (x - mx, y - my);
+            sxx += dx * dx;
+            sxy += dx * dy;
+            syy += dy * dy;
+        }
+        let (a, b, c) = (sxx / (n - 1.0), sxy / (n - 1.0), syy / (n - 1.0));
+        // Closed-form eigen-decomposition of the symmetric 2x2 matrix [[a, b], [b, c]].
+        let mid = 0.5 * (a + c);
+        let rad = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+        let (l1, l2) = (mid + rad, (mid - rad).max(0.0));
+        let angle = 0.5 * (2.0 * b).atan2(a - c);
+        Some(Ellipse {
+            mean: (mx, my),
+            cov: [[a, b], [b, c]],
+            semi_axes: (l1.sqrt(), l2.sqrt()),
+            angle,
+        })
+    }
+
+    /// `n` points on the ellipse outline (closed: the first point is not repeated).
+    pub fn polygon(&self, n: usize) -> Vec<(f64, f64)> {
+        let (s, c) = self.angle.sin_cos();
+        let (ra, rb) = self.semi_axes;
+        (0..n)
+            .map(|i| {
+                let phi = std::f64::consts::TAU * i as f64 / n as f64;
+                let (u, v) = (ra * phi.cos(), rb * phi.sin());
+                (self.mean.0 + c * u - s * v, self.mean.1 + s * u + c * v)
+            })
+            .collect()
+    }
+
+    /// Axis-aligned bounding box `(x_min, x_max, y_min, y_max)` of the ellipse.
+    pub fn bounds(&self) -> (f64, f64, f64, f64) {
+        // Half-widths of the box of an ellipse are sqrt of the covariance diagonal.
+        let hx = self.cov[0][0].max(0.0).sqrt();
+        let hy = self.cov[1][1].max(0.0).sqrt();
+        (
+            self.mean.0 - hx,
+            self.mean.0 + hx,
+            self.mean.1 - hy,
+            self.mean.1 + hy,
+        )
+    }
+}

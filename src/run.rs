@@ -1,0 +1,244 @@
+//! One training run from config to run directory: train (with tests and checkpoint probes),
+//! then write `config.toml`, `epochs.csv`, `grad_steps.csv`, `probe_trials.csv` and `run.json`
+//! into a staged directory that replaces the old one only when complete.
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::error::Result;
+use crate::learn::{EpochStats, Trainer};
+use crate::probe::{EpisodeGrads, TrialRecord};
+use crate::report::atomic::{write_file, StagedDir};
+use crate::report::table::Table;
+
+/// One row of `epochs.csv`.
+#[derive(Debug, Clone)]
+pub struct EpochRow {
+    pub stats: EpochStats,
+    pub test_success: Option<f64>,
+}
+
+/// Everything a run produced, in memory.
+pub struct RunResult {
+    pub config: Config,
+    pub epochs: Vec<EpochRow>,
+    /// (checkpoint epoch, statistics over the probe's trials)
+    pub probe_summaries: Vec<(usize, EpisodeGrads)>,
+    pub probe_records: Vec<TrialRecord>,
+    pub wall_seconds: f64,
+    pub train_seconds: f64,
+    /// The epoch of the `probe.at_test_success` probe, if the level was reached.
+    pub success_probe_epoch: Option<usize>,
+}
+
+/// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
+pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunResult> {
+    let start = Instant::now();
+    let mut trainer = Trainer::new(cfg)?;
+    let mut epochs = Vec::with_capacity(cfg.epochs);
+    let mut probe_summaries = Vec::new();
+    let mut probe_records = Vec::new();
+    let mut probe_seconds = 0.0;
+    let mut success_probe_epoch = None;
+    let mut checkpoint = |t: &mut Trainer, reached: bool| -> Result<()> {
+        if cfg.probe.checkpoints.contains(&t.epoch) || reached {
+            let s = Instant::now();
+            let (records, summary) = t.probe()?;
+            probe_records.extend(records);
+            probe_summaries.push((t.epoch, summary));
+            probe_seconds += s.elapsed().as_secs_f64();
+        }
+        Ok(())
+    };
+    checkpoint(&mut trainer, false)?;
+    for _ in 0..cfg.epochs {
+        let stats = trainer.train_epoch()?;
+        let test_success = if trainer.epoch % cfg.train.test_every == 0 {
+            Some(trainer.test()?)
+        } else {
+            None
+        };
+        let row = EpochRow {
+            stats,
+            test_success,
+        };
+        let reached = match (cfg.probe.at_test_success, test_success) {
+            (Some(level), Some(t)) if success_probe_epoch.is_none() && t >= level => {
+                success_probe_epoch = Some(trainer.epoch);
+                true
+            }
+            _ => false,
+        };
+        on_epoch(&row);
+        epochs.push(row);
+        checkpoint(&mut trainer, reached)?;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    Ok(RunResult {
+        config: cfg.clone(),
+        epochs,
+        probe_summaries,
+        probe_records,
+        wall_seconds: wall,
+        train_seconds: wall - probe_seconds,
+        success_probe_epoch,
+    })
+}
+
+/// `epochs.csv`: one row per epoch.
+pub fn epochs_table(r: &RunResult) -> Table {
+    let e = &r.epochs;
+    Table::new()
+        .col_u64("epoch", e.iter().map(|x| x.stats.epoch as u64).collect())
+        .col_f64("train_success", e.iter().map(|x| x.stats.train_success).collect())
+        .col_opt_f64("test_success", e.iter().map(|x| x.test_success).collect())
+        .col_f64("td_loss", e.iter().map(|x| x.stats.td_loss).collect())
+        .col_u64("grad_count", e.iter().map(|x| x.stats.grads.all.count).collect())
+        .col_opt_f64("grad_nonzero_frac", e.iter().map(|x| x.stats.grads.all.nonzero_frac()).collect())
+        .col_opt_f64("grad_above_eps_frac", e.iter().map(|x| x.stats.grads.all.above_eps_frac()).collect())
+        .col_opt_f64("grad_mean_abs_nonzero", e.iter().map(|x| x.stats.grads.all.mean_abs_nonzero()).collect())
+        .col_opt_f64("grad_std_abs_nonzero", e.iter().map(|x| x.stats.grads.all.std_abs_nonzero()).collect())
+}
+
+/// `grad_steps.csv`: the epoch statistics split by the step at which the message was sent.
+pub fn grad_steps_table(r: &RunResult) -> Table {
+    let mut cols: (Vec<u64>, Vec<u64>, Vec<u64>, Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>) =
+        Default::default();
+    for row in &r.epochs {
+        for (step, g) in &row.stats.grads.by_send_step {
+            cols.0.push(row.stats.epoch as u64);
+            cols.1.push(*step as u64);
+            cols.2.push(g.count);
+            cols.3.push(g.nonzero_frac());
+            cols.4.push(g.above_eps_frac());
+            cols.5.push(g.mean_abs_nonzero());
+            cols.6.push(g.std_abs_nonzero());
+        }
+    }
+    Table::new()
+        .col_u64("epoch", cols.0)
+        .col_u64("send_step", cols.1)
+        .col_u64("count", cols.2)
+        .col_opt_f64("nonzero_frac", cols.3)
+        .col_opt_f64("above_eps_frac", cols.4)
+        .col_opt_f64("mean_abs_nonzero", cols.5)
+        .col_opt_f64("std_abs_nonzero", cols.6)
+}
+
+/// `probe_trials.csv`: one row per delivered message element at each checkpoint.
+pub fn probe_table(records: &[TrialRecord]) -> Table {
+    let r = records;
+    Table::new()
+        .col_u64("epoch", r.iter().map(|x| x.epoch as u64).collect())
+        .col_u64("trial", r.iter().map(|x| x.trial as u64).collect())
+        .col_u64("sender", r.iter().map(|x| x.sender as u64).collect())
+        .col_u64("receiver", r.iter().map(|x| x.receiver as u64).collect())
+        .col_u64("send_step", r.iter().map(|x| x.send_step as u64).collect())
+        .col_u64("bit", r.iter().map(|x| x.bit as u64).collect())
+        .col_f64("logit", r.iter().map(|x| x.logit as f64).collect())
+        .col_f64("message", r.iter().map(|x| x.message as f64).collect())
+        .col_f64("gradient", r.iter().map(|x| x.gradient as f64).collect())
+        .col_u64("sender_lever", r.iter().map(|x| x.sender_lever as u64).collect())
+        .col_u64("receiver_lever", r.iter().map(|x| x.receiver_lever as u64).collect())
+        .col_u64("case", r.iter().map(|x| x.case as u64).collect())
+}
+
+/// `checkpoints.csv`: gradient statistics over each checkpoint's probe trials.
+pub fn checkpoints_table(r: &RunResult) -> Table {
+    let p = &r.probe_summaries;
+    Table::new()
+        .col_u64("epoch", p.iter().map(|x| x.0 as u64).collect())
+        .col_u64("grad_count", p.iter().map(|x| x.1.all.count).collect())
+        .col_opt_f64("grad_nonzero_frac", p.iter().map(|x| x.1.all.nonzero_frac()).collect())
+        .col_opt_f64("grad_above_eps_frac", p.iter().map(|x| x.1.all.above_eps_frac()).collect())
+        .col_opt_f64("grad_mean_abs_nonzero", p.iter().map(|x| x.1.all.mean_abs_nonzero()).collect())
+        .col_opt_f64("grad_std_abs_nonzero", p.iter().map(|x| x.1.all.std_abs_nonzero()).collect())
+}
+
+/// Facts about a run that are not in the config: for `run.json`.
+#[derive(Debug, Serialize)]
+pub struct RunInfo {
+    pub analysis: String,
+    pub seed: u64,
+    pub game: String,
+    pub epochs: usize,
+    pub dlg_analyze_version: &'static str,
+    pub candle_version: &'static str,
+    pub git_commit: Option<String>,
+    pub wall_seconds: f64,
+    pub epochs_per_second: f64,
+    pub threads: usize,
+    pub peak_rss_bytes: Option<u64>,
+    pub first_epoch_test_success_095: Option<usize>,
+    pub final_test_success: Option<f64>,
+}
+
+pub const CANDLE_VERSION: &str = "0.11";
+
+/// The commit of the working directory's repository, if there is one.
+pub fn git_commit() -> Option<String> {
+    let out = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+/// Peak resident memory of this process (Linux `VmHWM`).
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// First epoch whose test success reached `level`.
+pub fn first_epoch_reaching(r: &RunResult, level: f64) -> Option<usize> {
+    r.epochs
+        .iter()
+        .find(|e| e.test_success.is_some_and(|s| s >= level))
+        .map(|e| e.stats.epoch)
+}
+
+pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
+    RunInfo {
+        analysis: analysis.to_string(),
+        seed: r.config.seed,
+        game: r.config.game.name().to_string(),
+        epochs: r.epochs.len(),
+        dlg_analyze_version: env!("CARGO_PKG_VERSION"),
+        candle_version: CANDLE_VERSION,
+        git_commit: git_commit(),
+        wall_seconds: r.wall_seconds,
+        epochs_per_second: r.epochs.len() as f64 / r.train_seconds.max(1e-9),
+        threads: candle_core::utils::get_num_threads(),
+        peak_rss_bytes: peak_rss_bytes(),
+        first_epoch_test_success_095: first_epoch_reaching(r, 0.95),
+        final_test_success: r.epochs.iter().rev().find_map(|e| e.test_success),
+    }
+}
+
+/// Write the run directory `dir` (staged, then moved into place).
+pub fn write_run(dir: &Path, analysis: &str, r: &RunResult, force: bool) -> Result<()> {
+    let staged = StagedDir::new(dir, force)?;
+    write_run_files(staged.path(), analysis, r)?;
+    staged.commit().map(|_| ())
+}
+
+/// The files of a run directory, into an existing directory.
+pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> {
+    write_file(&dir.join("config.toml"), r.config.to_toml().as_bytes())?;
+    epochs_table(r).write_csv(&dir.join("epochs.csv"))?;
+    grad_steps_table(r).write_csv(&dir.join("grad_steps.csv"))?;
+    if !r.probe_summaries.is_empty() {
+        probe_table(&r.probe_records).write_csv(&dir.join("probe_trials.csv"))?;
+        checkpoints_table(r).write_csv(&dir.join("checkpoints.csv"))?;
+    }
+    let info = serde_json::to_string_pretty(&run_info(analysis, r)).expect("run info serialises");
+    write_file(&dir.join("run.json"), info.as_bytes())
+}

@@ -1,0 +1,128 @@
+//! The gradient captured at a message (through the probe Var) against central finite
+//! differences of the episode loss, with the same noise, dropout masks and actions.
+
+mod common;
+
+use candle_core::DType;
+use dlg_analyze::config::Routing;
+use dlg_analyze::learn::rollout::to_host;
+use dlg_analyze::learn::{Perturb, Trainer};
+use dlg_analyze::rng::rng_for;
+
+/// Check every delivered element of the step-`step` messages with a sizeable gradient.
+fn check_fd(game: &str, rnn: &str, dropout: f32, layers: usize) {
+    let mut cfg = common::small(game, rnn, 16, 4, 0);
+    cfg.model.dropout = dropout;
+    cfg.model.layers = layers;
+    let mut trainer = Trainer::with_dtype(&cfg, DType::F64).unwrap();
+    let rng0 = rng_for(123, 9);
+    let (ep, loss) = trainer.episode_loss(&mut rng0.clone(), None).unwrap();
+    let grads = loss.backward().unwrap();
+    let mut checked = 0;
+    for s in 1..ep.steps.len() {
+        let step = &ep.steps[s];
+        let Some(p) = &step.probe else { continue };
+        let g = grads.get(p.as_tensor()).map(|g| to_host(g).unwrap());
+        let Some(g) = g else { continue };
+        let c = g.len() / step.delivered.len();
+        for row in 0..step.delivered.len() {
+            if !step.delivered[row] {
+                assert!(g[row * c..(row + 1) * c].iter().all(|&x| x == 0.0));
+                continue;
+            }
+            for bit in 0..c {
+                let analytic = g[row * c + bit] as f64;
+                let h = 1e-4;
+                let mut loss_at = |delta: f64| {
+                    let perturb = Perturb { step: s + 1, row, bit, delta };
+                    let (ep2, l) = trainer.episode_loss(&mut rng0.clone(), Some(perturb)).unwrap();
+                    let same_actions = ep2.steps.len() == ep.steps.len()
+                        && ep2.steps.iter().zip(&ep.steps).all(|(a, b)| a.actions == b.actions);
+                    (same_actions, l.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap())
+                };
+                let (ok_p, lp) = loss_at(h);
+                let (ok_m, lm) = loss_at(-h);
+                if !(ok_p && ok_m) {
+                    continue; // the perturbation changed a greedy choice: not differentiable here
+                }
+                let fd = (lp - lm) / (2.0 * h);
+                let scale = analytic.abs().max(fd.abs());
+                if scale < 1e-6 {
+                    continue;
+                }
+                let rel = (fd - analytic).abs() / scale;
+                assert!(
+                    rel < 1e-3,
+                    "{game}: step {} row {row} bit {bit}: probe {analytic:e} vs finite difference {fd:e} (rel {rel:e})",
+                    s + 1
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 4, "{game}: only {checked} message elements could be checked");
+}
+
+#[test]
+fn probe_gradient_matches_finite_differences_waiting_lstm() {
+    check_fd("waiting", "lstm", 0.0, 1);
+}
+
+#[test]
+fn probe_gradient_matches_finite_differences_dlg_gru_dropout_two_layers() {
+    check_fd("dlg", "gru", 0.3, 2);
+}
+
+#[test]
+fn probe_gradient_matches_finite_differences_no_limit_lstm_dropout() {
+    check_fd("no-limit", "lstm", 0.5, 1);
+}
+
+/// Paper routing keeps the forward pass and multiplies the message gradient by the final-state
+/// availability: exactly zero for every DLG trial in which an agent walked.
+#[test]
+fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
+    let mut cfg = common::small("dlg", "lstm", 16, 16, 0);
+    cfg.train.epsilon = 0.5; // walk in some trials, stay in others
+    let mut correct = Trainer::with_dtype(&cfg, DType::F64).unwrap();
+    cfg.train.routing = Routing::Paper;
+    let mut paper = Trainer::with_dtype(&cfg, DType::F64).unwrap();
+    let rng0 = rng_for(5, 1);
+    let (ep_c, loss_c) = correct.episode_loss(&mut rng0.clone(), None).unwrap();
+    let (ep_p, loss_p) = paper.episode_loss(&mut rng0.clone(), None).unwrap();
+    assert_eq!(
+        loss_c.to_scalar::<f64>().unwrap(),
+        loss_p.to_scalar::<f64>().unwrap(),
+        "the forward pass must not change"
+    );
+    let g_c = loss_c.backward().unwrap();
+    let g_p = loss_p.backward().unwrap();
+    let b = ep_c.batch;
+    // Step-2 messages: delivered to everyone; kept by the paper only where nobody ever walked.
+    let s = 1;
+    let gc = to_host(g_c.get(ep_c.steps[s].probe.as_ref().unwrap().as_tensor()).unwrap()).unwrap();
+    let gp = to_host(g_p.get(ep_p.steps[s].probe.as_ref().unwrap().as_tensor()).unwrap()).unwrap();
+    let c = 2;
+    let (mut kept, mut zeroed) = (0, 0);
+    for row in 0..2 * b {
+        let trial = row % b;
+        // Nobody walked in this trial during the whole rollout: every step's received
+        // observation shows x = 1 for both agents; read it from the delivery at the last step.
+        let stayed = ep_c
+            .steps
+            .iter()
+            .all(|st| (0..2).all(|agent| st.actions[agent * b + trial] != 1));
+        for bit in 0..c {
+            let (x, y) = (gc[row * c + bit], gp[row * c + bit]);
+            if stayed {
+                assert!((x - y).abs() <= 1e-12 * x.abs().max(1.0), "kept gradient changed");
+                kept += 1;
+            } else {
+                assert_eq!(y, 0.0, "paper routing must zero trial {trial}");
+                zeroed += 1;
+            }
+        }
+    }
+    assert!(zeroed > 0, "some trial should have walked");
+    let _ = kept;
+}
