@@ -2,6 +2,7 @@
 //! Ossenkopf, Jorgensen and Geihs (SAC'19), with an exact record of the gradient that reaches
 //! every message. The data's path: `config` -> `game` -> `model` -> `learn` -> `probe` -> `report`.
 
+pub mod alloc;
 pub mod analyses;
 pub mod bench;
 pub mod cli;

@@ -84,6 +84,8 @@ fn probe_gradient_matches_finite_differences_no_limit_lstm_dropout() {
 fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
     let mut cfg = common::small("dlg", "lstm", 16, 16, 0);
     cfg.train.epsilon = 0.5; // walk in some trials, stay in others
+    // Without batch norm trials are independent, so a kept gradient must be unchanged.
+    cfg.model.batch_norm = false;
     let mut correct = Trainer::with_dtype(&cfg, DType::F64).unwrap();
     cfg.train.routing = Routing::Paper;
     let mut paper = Trainer::with_dtype(&cfg, DType::F64).unwrap();

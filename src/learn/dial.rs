@@ -75,6 +75,7 @@ impl Trainer {
     /// A trainer computing in `dtype` (F64 for tight gradient checks in tests).
     pub fn with_dtype(cfg: &Config, dtype: DType) -> Result<Self> {
         cfg.validate()?;
+        crate::alloc::retain_freed_memory();
         let device = Device::Cpu;
         let game = make_game(cfg.game, cfg.nsteps());
         let test_game = make_game(cfg.game, cfg.nsteps());
@@ -165,9 +166,11 @@ impl Trainer {
             .vars
             .iter()
             .map(|v| {
+                // A Var's gradient is not detached by candle and keeps the episode's graph
+                // alive; the optimiser's state must not hold on to it (it leaked ~100 MB/epoch).
                 grads
                     .get(v.as_tensor())
-                    .map(|g| (g * scale)?.clamp(-clamp, clamp))
+                    .map(|g| (g.detach() * scale)?.clamp(-clamp, clamp))
                     .transpose()
             })
             .collect::<candle_core::Result<Vec<_>>>()?;

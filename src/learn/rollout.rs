@@ -210,7 +210,7 @@ pub fn rollout(
         let dropout_rng = if mode == Mode::Train { Some(&mut *rng) } else { None };
         let (next_state, out) = net.forward(&ids, received.as_ref(), &state, dropout_rng)?;
         state = next_state;
-        let q = out.narrow(1, 0, a_n)?;
+        let q = out.narrow(1, 0, a_n)?.contiguous()?;
         let (logits, sent) = if c > 0 {
             let logits = out.narrow(1, a_n, c)?;
             let sent = match mode {
