@@ -260,7 +260,7 @@ impl Config {
         if let Some(&c) = self.probe.checkpoints.iter().find(|&&c| c > self.epochs) {
             return Err(Error::config(
                 "probe.checkpoints",
-                format!("checkpoint {c} is beyond epochs = {}; allowed: 0..={}", self.epochs, self.epochs),
+                format!("must be epochs within 0..={} (epochs = {}), got {c}", self.epochs, self.epochs),
             ));
         }
         Ok(())

@@ -75,7 +75,7 @@ fn figure_csvs_have_their_columns_and_match_the_runs() {
         assert_eq!(names, ["series", "source", "epoch", "mean", "std", "n"]);
         let series = df.column("series").unwrap().str().unwrap().clone();
         for s in ["dlg-correct", "dlg-paper", "waiting", "paper-dlg"] {
-            assert!(series.into_iter().any(|x| x == Some(s)), "{f} lacks series {s}");
+            assert!((0..series.len()).any(|i| series.get(i) == Some(s)), "{f} lacks series {s}");
         }
     }
     // The checkpoint points of Figure 5 are the mean over seeds of the runs' checkpoints.csv.

@@ -426,13 +426,15 @@ pub fn figure_panels(rows: &[FigRow], magnitude: bool) -> Vec<LinePanel> {
         if train.is_empty() {
             continue;
         }
-        let mut series = vec![series_of(&train, format!("{} (batches, mean ± std)", dlg.label()), SeriesStyle::Line, dlg.color(), true)];
-        let ck = pick(dlg.key(), "checkpoint probe");
-        series.push(series_of(&ck, format!("{} (checkpoint probes)", dlg.label()), SeriesStyle::Markers, dlg.color(), false));
+        // The long-term test first, so that the DLG curves are drawn on top of it.
+        let mut series = Vec::new();
         let w = pick(SeriesId::Waiting.key(), "training batches");
         if !w.is_empty() {
             series.push(series_of(&w, format!("{} (batches)", SeriesId::Waiting.label()), SeriesStyle::Line, SeriesId::Waiting.color(), true));
         }
+        series.push(series_of(&train, format!("{} (batches, mean ± std)", dlg.label()), SeriesStyle::Line, dlg.color(), true));
+        let ck = pick(dlg.key(), "checkpoint probe");
+        series.push(series_of(&ck, format!("{} (checkpoint probes)", dlg.label()), SeriesStyle::Markers, dlg.color(), false));
         let paper_dlg = pick("paper-dlg", "paper");
         series.push(series_of(&paper_dlg, "paper, DLG (Fig. 5/6)".into(), SeriesStyle::LineAndMarkers, 7, false));
         if magnitude {
@@ -526,7 +528,7 @@ pub fn scatter_panels(points: &[MessagePoint]) -> Vec<ScatterPanel> {
                         )
                     });
                     ScatterGroup {
-                        label: format!("sender lever {lever} (n={})", pts.len()),
+                        label: format!("sender lever {lever}"),
                         points: pts.iter().map(|p| (p.logit[0], p.logit[1])).collect(),
                         arrow,
                         color: lever as usize - 2,
@@ -757,12 +759,16 @@ fn verdict(
     ));
     if h.runs.contains_key(&SeriesId::DlgPaper) {
         let (a, b) = (frac(SeriesId::DlgPaper, first), frac(SeriesId::DlgPaper, last_key));
-        let collapsed = b.is_some_and(|m| m.mean < 0.05);
+        let low = |m: Option<MeanStd>| m.is_some_and(|m| m.mean < 0.05);
+        let outcome = match (low(a), low(b)) {
+            (false, true) => "falls to almost zero: the collapse of Figure 5 is reproduced",
+            (true, true) => "is almost zero from the start (our untrained agents walk off tile 1 at once, so nearly no trial keeps both agents there), so the paper's start near 0.2 is not reproduced, but its end state is",
+            (_, false) => "stays above 0.05: the collapse of Figure 5 is NOT reproduced",
+        };
         v.push(format!(
-            "With the paper's routing of message gradients (availability re-evaluated on the final game state, spec 9.1) our DLG runs give a non-zero fraction of {} at epoch {first} and {} at epoch {last_key}: the collapse of Figure 5 {}.",
+            "With the paper's routing of message gradients (availability re-evaluated on the final game state, spec 9.1) our DLG runs give a non-zero fraction of {} at epoch {first} and {} at epoch {last_key}: it {outcome}.",
             fmt(a),
             fmt(b),
-            if collapsed { "is reproduced" } else { "is NOT reproduced (the fraction stays above 0.05)" }
         ));
     }
     if h.runs.contains_key(&SeriesId::DlgCorrect) {
