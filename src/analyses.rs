@@ -28,7 +28,10 @@ pub fn describe(text: &str) -> String {
 /// A named analysis, or a path to a TOML file.
 pub fn load(name_or_path: &str) -> Result<(String, Config)> {
     if let Some((name, text)) = TRAINING.iter().find(|(n, _)| *n == name_or_path) {
-        return Ok((name.to_string(), Config::from_toml(text, &format!("analyses/{name}.toml"))?));
+        return Ok((
+            name.to_string(),
+            Config::from_toml(text, &format!("analyses/{name}.toml"))?,
+        ));
     }
     let path = Path::new(name_or_path);
     if path.extension().is_some_and(|e| e == "toml") || path.exists() {

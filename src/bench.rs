@@ -104,7 +104,15 @@ pub fn markdown(rows: &[BenchRow]) -> String {
     for r in rows {
         s += &format!(
             "| {} | {} | {} | {} | {:.1} | {:.2} | {:.3} | {:.2} | {:.1} |\n",
-            r.game, r.rnn, r.hidden, r.batch, r.mean_steps, r.ms_per_epoch, r.gflop_per_epoch, r.floor_ms, r.ratio
+            r.game,
+            r.rnn,
+            r.hidden,
+            r.batch,
+            r.mean_steps,
+            r.ms_per_epoch,
+            r.gflop_per_epoch,
+            r.floor_ms,
+            r.ratio
         );
     }
     s

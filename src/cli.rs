@@ -105,9 +105,11 @@ pub fn progress_bar(len: u64, quiet: bool, label: &str) -> ProgressBar {
     }
     let pb = ProgressBar::new(len);
     pb.set_style(
-        ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} epochs {elapsed_precise} eta {eta} {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix:>14} [{bar:30}] {pos}/{len} epochs {elapsed_precise} eta {eta} {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     pb.set_prefix(label.to_string());
     pb
@@ -171,7 +173,10 @@ pub fn run(cli: Cli) -> Result<()> {
                 "lstm" => crate::model::RnnKind::Lstm,
                 "gru" => crate::model::RnnKind::Gru,
                 other => {
-                    return Err(Error::config("--rnn", format!("must be lstm or gru, not `{other}`")))
+                    return Err(Error::config(
+                        "--rnn",
+                        format!("must be lstm or gru, not `{other}`"),
+                    ))
                 }
             };
             if epochs == 0 {
@@ -211,7 +216,11 @@ pub fn run(cli: Cli) -> Result<()> {
                 quick,
                 routing: RoutingChoice::parse(&routing)?,
                 out: out.unwrap_or_else(|| {
-                    PathBuf::from(if quick { "reports/hypothesis4-quick" } else { "reports/hypothesis4" })
+                    PathBuf::from(if quick {
+                        "reports/hypothesis4-quick"
+                    } else {
+                        "reports/hypothesis4"
+                    })
                 }),
                 jobs,
                 force,

@@ -197,12 +197,27 @@ impl Config {
         check(
             (min_steps..=32).contains(&self.nsteps()),
             "nsteps",
-            &format!("an integer in {min_steps}..=32 for game {}", self.game.name()),
+            &format!(
+                "an integer in {min_steps}..=32 for game {}",
+                self.game.name()
+            ),
         )?;
-        check(self.batch >= 2 && self.batch <= 4096, "batch", "an integer in 2..=4096")?;
+        check(
+            self.batch >= 2 && self.batch <= 4096,
+            "batch",
+            "an integer in 2..=4096",
+        )?;
         check(self.epochs <= 10_000_000, "epochs", "at most 10000000")?;
-        check(m.hidden >= 1 && m.hidden <= 4096, "model.hidden", "an integer in 1..=4096")?;
-        check(m.layers >= 1 && m.layers <= 8, "model.layers", "an integer in 1..=8")?;
+        check(
+            m.hidden >= 1 && m.hidden <= 4096,
+            "model.hidden",
+            "an integer in 1..=4096",
+        )?;
+        check(
+            m.layers >= 1 && m.layers <= 8,
+            "model.layers",
+            "an integer in 1..=8",
+        )?;
         check(
             (0.0..1.0).contains(&m.dropout),
             "model.dropout",
@@ -224,7 +239,11 @@ impl Config {
             "a finite number (0 as in the DIAL paper, 0.5 as in the reference code)",
         )?;
         check((0.0..=1.0).contains(&t.gamma), "train.gamma", "in [0, 1]")?;
-        check((0.0..=1.0).contains(&t.epsilon), "train.epsilon", "in [0, 1]")?;
+        check(
+            (0.0..=1.0).contains(&t.epsilon),
+            "train.epsilon",
+            "in [0, 1]",
+        )?;
         check(
             t.learning_rate.is_finite() && t.learning_rate > 0.0,
             "train.learning_rate",
@@ -236,7 +255,11 @@ impl Config {
             "in [0, 1)",
         )?;
         check(t.rmsprop_eps > 0.0, "train.rmsprop_eps", "> 0")?;
-        check((0.0..1.0).contains(&t.momentum), "train.momentum", "in [0, 1)")?;
+        check(
+            (0.0..1.0).contains(&t.momentum),
+            "train.momentum",
+            "in [0, 1)",
+        )?;
         check(
             t.grad_clamp.is_finite() && t.grad_clamp > 0.0,
             "train.grad_clamp",
@@ -255,12 +278,19 @@ impl Config {
             "an integer in 1..=1000000",
         )?;
         if let Some(level) = self.probe.at_test_success {
-            check((0.0..=1.0).contains(&level), "probe.at_test_success", "a success rate in [0, 1]")?;
+            check(
+                (0.0..=1.0).contains(&level),
+                "probe.at_test_success",
+                "a success rate in [0, 1]",
+            )?;
         }
         if let Some(&c) = self.probe.checkpoints.iter().find(|&&c| c > self.epochs) {
             return Err(Error::config(
                 "probe.checkpoints",
-                format!("must be epochs within 0..={} (epochs = {}), got {c}", self.epochs, self.epochs),
+                format!(
+                    "must be epochs within 0..={} (epochs = {}), got {c}",
+                    self.epochs, self.epochs
+                ),
             ));
         }
         Ok(())

@@ -93,39 +93,74 @@ pub fn epochs_table(r: &RunResult) -> Table {
     let e = &r.epochs;
     Table::new()
         .col_u64("epoch", e.iter().map(|x| x.stats.epoch as u64).collect())
-        .col_f64("train_success", e.iter().map(|x| x.stats.train_success).collect())
+        .col_f64(
+            "train_success",
+            e.iter().map(|x| x.stats.train_success).collect(),
+        )
         .col_opt_f64("test_success", e.iter().map(|x| x.test_success).collect())
         .col_f64("td_loss", e.iter().map(|x| x.stats.td_loss).collect())
-        .col_u64("grad_count", e.iter().map(|x| x.stats.grads.all.count).collect())
-        .col_opt_f64("grad_nonzero_frac", e.iter().map(|x| x.stats.grads.all.nonzero_frac()).collect())
-        .col_opt_f64("grad_above_eps_frac", e.iter().map(|x| x.stats.grads.all.above_eps_frac()).collect())
-        .col_opt_f64("grad_mean_abs_nonzero", e.iter().map(|x| x.stats.grads.all.mean_abs_nonzero()).collect())
-        .col_opt_f64("grad_std_abs_nonzero", e.iter().map(|x| x.stats.grads.all.std_abs_nonzero()).collect())
+        .col_u64(
+            "grad_count",
+            e.iter().map(|x| x.stats.grads.all.count).collect(),
+        )
+        .col_opt_f64(
+            "grad_nonzero_frac",
+            e.iter().map(|x| x.stats.grads.all.nonzero_frac()).collect(),
+        )
+        .col_opt_f64(
+            "grad_above_eps_frac",
+            e.iter()
+                .map(|x| x.stats.grads.all.above_eps_frac())
+                .collect(),
+        )
+        .col_opt_f64(
+            "grad_mean_abs_nonzero",
+            e.iter()
+                .map(|x| x.stats.grads.all.mean_abs_nonzero())
+                .collect(),
+        )
+        .col_opt_f64(
+            "grad_std_abs_nonzero",
+            e.iter()
+                .map(|x| x.stats.grads.all.std_abs_nonzero())
+                .collect(),
+        )
 }
 
 /// `grad_steps.csv`: the epoch statistics split by the step at which the message was sent.
 pub fn grad_steps_table(r: &RunResult) -> Table {
-    let mut cols: (Vec<u64>, Vec<u64>, Vec<u64>, Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>) =
-        Default::default();
-    for row in &r.epochs {
-        for (step, g) in &row.stats.grads.by_send_step {
-            cols.0.push(row.stats.epoch as u64);
-            cols.1.push(*step as u64);
-            cols.2.push(g.count);
-            cols.3.push(g.nonzero_frac());
-            cols.4.push(g.above_eps_frac());
-            cols.5.push(g.mean_abs_nonzero());
-            cols.6.push(g.std_abs_nonzero());
-        }
-    }
+    // (epoch, send step, statistics) for every epoch and send step that delivered messages
+    let rows: Vec<(u64, u64, &crate::probe::GradAccum)> = r
+        .epochs
+        .iter()
+        .flat_map(|row| {
+            row.stats
+                .grads
+                .by_send_step
+                .iter()
+                .map(move |(step, g)| (row.stats.epoch as u64, *step as u64, g))
+        })
+        .collect();
     Table::new()
-        .col_u64("epoch", cols.0)
-        .col_u64("send_step", cols.1)
-        .col_u64("count", cols.2)
-        .col_opt_f64("nonzero_frac", cols.3)
-        .col_opt_f64("above_eps_frac", cols.4)
-        .col_opt_f64("mean_abs_nonzero", cols.5)
-        .col_opt_f64("std_abs_nonzero", cols.6)
+        .col_u64("epoch", rows.iter().map(|x| x.0).collect())
+        .col_u64("send_step", rows.iter().map(|x| x.1).collect())
+        .col_u64("count", rows.iter().map(|x| x.2.count).collect())
+        .col_opt_f64(
+            "nonzero_frac",
+            rows.iter().map(|x| x.2.nonzero_frac()).collect(),
+        )
+        .col_opt_f64(
+            "above_eps_frac",
+            rows.iter().map(|x| x.2.above_eps_frac()).collect(),
+        )
+        .col_opt_f64(
+            "mean_abs_nonzero",
+            rows.iter().map(|x| x.2.mean_abs_nonzero()).collect(),
+        )
+        .col_opt_f64(
+            "std_abs_nonzero",
+            rows.iter().map(|x| x.2.std_abs_nonzero()).collect(),
+        )
 }
 
 /// `probe_trials.csv`: one row per delivered message element at each checkpoint.
@@ -141,8 +176,14 @@ pub fn probe_table(records: &[TrialRecord]) -> Table {
         .col_f64("logit", r.iter().map(|x| x.logit as f64).collect())
         .col_f64("message", r.iter().map(|x| x.message as f64).collect())
         .col_f64("gradient", r.iter().map(|x| x.gradient as f64).collect())
-        .col_u64("sender_lever", r.iter().map(|x| x.sender_lever as u64).collect())
-        .col_u64("receiver_lever", r.iter().map(|x| x.receiver_lever as u64).collect())
+        .col_u64(
+            "sender_lever",
+            r.iter().map(|x| x.sender_lever as u64).collect(),
+        )
+        .col_u64(
+            "receiver_lever",
+            r.iter().map(|x| x.receiver_lever as u64).collect(),
+        )
         .col_u64("case", r.iter().map(|x| x.case as u64).collect())
 }
 
@@ -152,10 +193,22 @@ pub fn checkpoints_table(r: &RunResult) -> Table {
     Table::new()
         .col_u64("epoch", p.iter().map(|x| x.0 as u64).collect())
         .col_u64("grad_count", p.iter().map(|x| x.1.all.count).collect())
-        .col_opt_f64("grad_nonzero_frac", p.iter().map(|x| x.1.all.nonzero_frac()).collect())
-        .col_opt_f64("grad_above_eps_frac", p.iter().map(|x| x.1.all.above_eps_frac()).collect())
-        .col_opt_f64("grad_mean_abs_nonzero", p.iter().map(|x| x.1.all.mean_abs_nonzero()).collect())
-        .col_opt_f64("grad_std_abs_nonzero", p.iter().map(|x| x.1.all.std_abs_nonzero()).collect())
+        .col_opt_f64(
+            "grad_nonzero_frac",
+            p.iter().map(|x| x.1.all.nonzero_frac()).collect(),
+        )
+        .col_opt_f64(
+            "grad_above_eps_frac",
+            p.iter().map(|x| x.1.all.above_eps_frac()).collect(),
+        )
+        .col_opt_f64(
+            "grad_mean_abs_nonzero",
+            p.iter().map(|x| x.1.all.mean_abs_nonzero()).collect(),
+        )
+        .col_opt_f64(
+            "grad_std_abs_nonzero",
+            p.iter().map(|x| x.1.all.std_abs_nonzero()).collect(),
+        )
 }
 
 /// Facts about a run that are not in the config: for `run.json`.
@@ -232,13 +285,13 @@ pub fn write_run(dir: &Path, analysis: &str, r: &RunResult, force: bool) -> Resu
 
 /// The files of a run directory, into an existing directory.
 pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> {
-    write_file(&dir.join("config.toml"), r.config.to_toml().as_bytes())?;
-    epochs_table(r).write_csv(&dir.join("epochs.csv"))?;
-    grad_steps_table(r).write_csv(&dir.join("grad_steps.csv"))?;
+    write_file(dir.join("config.toml"), r.config.to_toml().as_bytes())?;
+    epochs_table(r).write_csv(dir.join("epochs.csv"))?;
+    grad_steps_table(r).write_csv(dir.join("grad_steps.csv"))?;
     if !r.probe_summaries.is_empty() {
-        probe_table(&r.probe_records).write_csv(&dir.join("probe_trials.csv"))?;
-        checkpoints_table(r).write_csv(&dir.join("checkpoints.csv"))?;
+        probe_table(&r.probe_records).write_csv(dir.join("probe_trials.csv"))?;
+        checkpoints_table(r).write_csv(dir.join("checkpoints.csv"))?;
     }
     let info = serde_json::to_string_pretty(&run_info(analysis, r)).expect("run info serialises");
-    write_file(&dir.join("run.json"), info.as_bytes())
+    write_file(dir.join("run.json"), info.as_bytes())
 }

@@ -46,7 +46,10 @@ fn fails(args: &[&str]) -> (i32, String) {
 fn unknown_analysis_names_the_allowed_ones() {
     let (_, err) = fails(&["train", "nonsense", "--quiet"]);
     assert!(err.contains("unknown analysis `nonsense`"), "{err}");
-    assert!(err.contains("dlg") && err.contains("waiting") && err.contains("no-limit"), "{err}");
+    assert!(
+        err.contains("dlg") && err.contains("waiting") && err.contains("no-limit"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -54,31 +57,73 @@ fn bad_values_name_their_field() {
     let dir = tempfile::tempdir().unwrap();
     let cases = [
         ("hidden = 8", "hidden = 0", "model.hidden"),
-        ("[train]", "[train]\nlearning_rate = -0.1", "train.learning_rate"),
+        (
+            "[train]",
+            "[train]\nlearning_rate = -0.1",
+            "train.learning_rate",
+        ),
         ("comm_bits = 2", "comm_bits = 9", "model.comm_bits"),
         ("dropout = 0.2", "dropout = 1.5", "model.dropout"),
         ("batch = 4", "batch = 1", "batch"),
-        ("checkpoints = [0, 10]", "checkpoints = [0, 99]", "probe.checkpoints"),
+        (
+            "checkpoints = [0, 10]",
+            "checkpoints = [0, 99]",
+            "probe.checkpoints",
+        ),
     ];
     for (i, (from, to, field)) in cases.iter().enumerate() {
-        let p = write_toml(dir.path(), &format!("bad{i}.toml"), &SMALL.replacen(from, to, 1));
-        let (code, err) = fails(&["train", &p, "--quiet", "--out", dir.path().join("x").to_str().unwrap()]);
+        let p = write_toml(
+            dir.path(),
+            &format!("bad{i}.toml"),
+            &SMALL.replacen(from, to, 1),
+        );
+        let (code, err) = fails(&[
+            "train",
+            &p,
+            "--quiet",
+            "--out",
+            dir.path().join("x").to_str().unwrap(),
+        ]);
         assert_eq!(code, 2, "{err}");
-        assert!(err.contains(&format!("`{field}`")), "error for {to} must name {field}: {err}");
-        assert!(err.contains("must be"), "error must say what is allowed: {err}");
+        assert!(
+            err.contains(&format!("`{field}`")),
+            "error for {to} must name {field}: {err}"
+        );
+        assert!(
+            err.contains("must be"),
+            "error must say what is allowed: {err}"
+        );
     }
 }
 
 #[test]
 fn unknown_keys_and_variants_are_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let p = write_toml(dir.path(), "k.toml", &SMALL.replacen("hidden = 8", "hiden = 8", 1));
+    let p = write_toml(
+        dir.path(),
+        "k.toml",
+        &SMALL.replacen("hidden = 8", "hiden = 8", 1),
+    );
     let (_, err) = fails(&["train", &p, "--quiet"]);
-    assert!(err.contains("hiden") && err.contains("unknown field"), "{err}");
-    let p = write_toml(dir.path(), "r.toml", &SMALL.replacen("[train]", "[train]\nrouting = \"wrong\"", 1));
+    assert!(
+        err.contains("hiden") && err.contains("unknown field"),
+        "{err}"
+    );
+    let p = write_toml(
+        dir.path(),
+        "r.toml",
+        &SMALL.replacen("[train]", "[train]\nrouting = \"wrong\"", 1),
+    );
     let (_, err) = fails(&["train", &p, "--quiet"]);
-    assert!(err.contains("wrong") && err.contains("correct") && err.contains("paper"), "{err}");
-    let p = write_toml(dir.path(), "g.toml", &SMALL.replacen("\"waiting\"", "\"chess\"", 1));
+    assert!(
+        err.contains("wrong") && err.contains("correct") && err.contains("paper"),
+        "{err}"
+    );
+    let p = write_toml(
+        dir.path(),
+        "g.toml",
+        &SMALL.replacen("\"waiting\"", "\"chess\"", 1),
+    );
     let (_, err) = fails(&["train", &p, "--quiet"]);
     assert!(err.contains("chess") && err.contains("dlg"), "{err}");
 }
@@ -91,16 +136,30 @@ fn unwritable_output_and_existing_run_are_errors() {
     std::fs::write(&blocker, "not a directory").unwrap();
     let target = blocker.join("run");
     let (_, err) = fails(&["train", &p, "--quiet", "--out", target.to_str().unwrap()]);
-    assert!(err.contains(blocker.to_str().unwrap()), "error must name the path: {err}");
+    assert!(
+        err.contains(blocker.to_str().unwrap()),
+        "error must name the path: {err}"
+    );
 
     let out = dir.path().join("run");
-    let ok = bin().args(["train", &p, "--quiet", "--out", out.to_str().unwrap()]).output().unwrap();
-    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let ok = bin()
+        .args(["train", &p, "--quiet", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
     let before = std::fs::read(out.join("epochs.csv")).unwrap();
     let (code, err) = fails(&["train", &p, "--quiet", "--out", out.to_str().unwrap()]);
     assert_eq!(code, 2);
     assert!(err.contains("--force"), "{err}");
-    assert_eq!(std::fs::read(out.join("epochs.csv")).unwrap(), before, "old run must be intact");
+    assert_eq!(
+        std::fs::read(out.join("epochs.csv")).unwrap(),
+        before,
+        "old run must be intact"
+    );
 }
 
 #[test]
@@ -116,16 +175,32 @@ fn run_directory_has_every_file_and_is_byte_identical_across_threads() {
             .output()
             .unwrap();
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        for f in ["config.toml", "epochs.csv", "grad_steps.csv", "probe_trials.csv", "checkpoints.csv", "run.json"] {
+        for f in [
+            "config.toml",
+            "epochs.csv",
+            "grad_steps.csv",
+            "probe_trials.csv",
+            "checkpoints.csv",
+            "run.json",
+        ] {
             assert!(out.join(f).is_file(), "missing {f}");
         }
         let epochs = std::fs::read_to_string(out.join("epochs.csv")).unwrap();
         let header = epochs.lines().next().unwrap();
         for col in [
-            "epoch", "train_success", "test_success", "td_loss", "grad_count",
-            "grad_nonzero_frac", "grad_above_eps_frac", "grad_mean_abs_nonzero",
+            "epoch",
+            "train_success",
+            "test_success",
+            "td_loss",
+            "grad_count",
+            "grad_nonzero_frac",
+            "grad_above_eps_frac",
+            "grad_mean_abs_nonzero",
         ] {
-            assert!(header.split(',').any(|c| c == col), "epochs.csv lacks {col}: {header}");
+            assert!(
+                header.split(',').any(|c| c == col),
+                "epochs.csv lacks {col}: {header}"
+            );
         }
         assert_eq!(epochs.lines().count(), 13, "header + 12 epochs");
         let json: serde_json::Value =
@@ -138,7 +213,10 @@ fn run_directory_has_every_file_and_is_byte_identical_across_threads() {
             std::fs::read(out.join("grad_steps.csv")).unwrap(),
         ));
     }
-    assert!(outputs[0] == outputs[1], "outputs differ between 1 and 2 threads");
+    assert!(
+        outputs[0] == outputs[1],
+        "outputs differ between 1 and 2 threads"
+    );
 }
 
 #[test]
@@ -147,7 +225,10 @@ fn analyses_lists_every_named_analysis() {
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     for name in ["dlg", "no-limit", "memory", "waiting", "upper", "lower"] {
-        assert!(text.lines().any(|l| l.starts_with(name)), "{name} missing: {text}");
+        assert!(
+            text.lines().any(|l| l.starts_with(name)),
+            "{name} missing: {text}"
+        );
     }
     let help = bin().args(["train", "--help"]).output().unwrap();
     let help = String::from_utf8_lossy(&help.stdout);

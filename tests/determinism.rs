@@ -27,9 +27,16 @@ fn same_seed_same_bytes_and_checkpoints_do_not_perturb_training() {
     let c = run::train(&probed, &mut |_| {}).unwrap();
     assert_eq!(csv_bytes(epochs_table(&a)), csv_bytes(epochs_table(&c)));
     let d = run::train(&probed, &mut |_| {}).unwrap();
-    assert_eq!(csv_bytes(probe_table(&c.probe_records)), csv_bytes(probe_table(&d.probe_records)));
+    assert_eq!(
+        csv_bytes(probe_table(&c.probe_records)),
+        csv_bytes(probe_table(&d.probe_records))
+    );
     // 3 checkpoints x 20 trials x 2 receivers x 2 bits, at least the step-2 messages.
-    assert!(c.probe_records.len() >= 3 * 20 * 2 * 2, "{}", c.probe_records.len());
+    assert!(
+        c.probe_records.len() >= 3 * 20 * 2 * 2,
+        "{}",
+        c.probe_records.len()
+    );
 
     let mut other = cfg.clone();
     other.seed += 1;

@@ -34,11 +34,25 @@ fn check_fd(game: &str, rnn: &str, dropout: f32, layers: usize) {
                 let analytic = g[row * c + bit] as f64;
                 let h = 1e-4;
                 let mut loss_at = |delta: f64| {
-                    let perturb = Perturb { step: s + 1, row, bit, delta };
-                    let (ep2, l) = trainer.episode_loss(&mut rng0.clone(), Some(perturb)).unwrap();
+                    let perturb = Perturb {
+                        step: s + 1,
+                        row,
+                        bit,
+                        delta,
+                    };
+                    let (ep2, l) = trainer
+                        .episode_loss(&mut rng0.clone(), Some(perturb))
+                        .unwrap();
                     let same_actions = ep2.steps.len() == ep.steps.len()
-                        && ep2.steps.iter().zip(&ep.steps).all(|(a, b)| a.actions == b.actions);
-                    (same_actions, l.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap())
+                        && ep2
+                            .steps
+                            .iter()
+                            .zip(&ep.steps)
+                            .all(|(a, b)| a.actions == b.actions);
+                    (
+                        same_actions,
+                        l.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap(),
+                    )
                 };
                 let (ok_p, lp) = loss_at(h);
                 let (ok_m, lm) = loss_at(-h);
@@ -60,7 +74,10 @@ fn check_fd(game: &str, rnn: &str, dropout: f32, layers: usize) {
             }
         }
     }
-    assert!(checked >= 4, "{game}: only {checked} message elements could be checked");
+    assert!(
+        checked >= 4,
+        "{game}: only {checked} message elements could be checked"
+    );
 }
 
 #[test]
@@ -84,7 +101,7 @@ fn probe_gradient_matches_finite_differences_no_limit_lstm_dropout() {
 fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
     let mut cfg = common::small("dlg", "lstm", 16, 16, 0);
     cfg.train.epsilon = 0.5; // walk in some trials, stay in others
-    // Without batch norm trials are independent, so a kept gradient must be unchanged.
+                             // Without batch norm trials are independent, so a kept gradient must be unchanged.
     cfg.model.batch_norm = false;
     let mut correct = Trainer::with_dtype(&cfg, DType::F64).unwrap();
     cfg.train.routing = Routing::Paper;
@@ -102,8 +119,16 @@ fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
     let b = ep_c.batch;
     // Step-2 messages: delivered to everyone; kept by the paper only where nobody ever walked.
     let s = 1;
-    let gc = to_host(g_c.get(ep_c.steps[s].probe.as_ref().unwrap().as_tensor()).unwrap()).unwrap();
-    let gp = to_host(g_p.get(ep_p.steps[s].probe.as_ref().unwrap().as_tensor()).unwrap()).unwrap();
+    let gc = to_host(
+        g_c.get(ep_c.steps[s].probe.as_ref().unwrap().as_tensor())
+            .unwrap(),
+    )
+    .unwrap();
+    let gp = to_host(
+        g_p.get(ep_p.steps[s].probe.as_ref().unwrap().as_tensor())
+            .unwrap(),
+    )
+    .unwrap();
     let c = 2;
     let (mut kept, mut zeroed) = (0, 0);
     for row in 0..2 * b {
@@ -117,7 +142,10 @@ fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
         for bit in 0..c {
             let (x, y) = (gc[row * c + bit], gp[row * c + bit]);
             if stayed {
-                assert!((x - y).abs() <= 1e-12 * x.abs().max(1.0), "kept gradient changed");
+                assert!(
+                    (x - y).abs() <= 1e-12 * x.abs().max(1.0),
+                    "kept gradient changed"
+                );
                 kept += 1;
             } else {
                 assert_eq!(y, 0.0, "paper routing must zero trial {trial}");

@@ -23,15 +23,22 @@ fn host(x: &Tensor) -> Vec<f32> {
 fn dru_test_mode_discretises_on_the_logit_threshold() {
     let logits = t(&[-1.0, 0.0, 0.3, 0.5, 0.6, 5.0], &[1, 6]);
     let at0 = host(&discretise(&logits, 0.0).unwrap());
-    assert_eq!(at0, vec![-SATURATED, -SATURATED, SATURATED, SATURATED, SATURATED, SATURATED]);
+    assert_eq!(
+        at0,
+        vec![-SATURATED, -SATURATED, SATURATED, SATURATED, SATURATED, SATURATED]
+    );
     let at05 = host(&discretise(&logits, 0.5).unwrap());
-    assert_eq!(at05, vec![-SATURATED, -SATURATED, -SATURATED, -SATURATED, SATURATED, SATURATED]);
+    assert_eq!(
+        at05,
+        vec![-SATURATED, -SATURATED, -SATURATED, -SATURATED, SATURATED, SATURATED]
+    );
 }
 
 #[test]
 fn dru_training_noise_has_the_configured_std_and_passes_gradients() {
     let n = 20000;
-    let logits = Var::from_tensor(&Tensor::zeros((n, 1), DType::F32, &Device::Cpu).unwrap()).unwrap();
+    let logits =
+        Var::from_tensor(&Tensor::zeros((n, 1), DType::F32, &Device::Cpu).unwrap()).unwrap();
     let mut rng = rng_for(1, 0);
     let m = regularise(logits.as_tensor(), 3.0, &mut rng).unwrap();
     let v = host(&m);
@@ -40,7 +47,9 @@ fn dru_training_noise_has_the_configured_std_and_passes_gradients() {
     assert!(mean.abs() < 0.1, "mean {mean}");
     assert!((var.sqrt() - 3.0).abs() < 0.1, "std {}", var.sqrt());
     let g = m.sum_all().unwrap().backward().unwrap();
-    assert!(host(g.get(logits.as_tensor()).unwrap()).iter().all(|&x| x == 1.0));
+    assert!(host(g.get(logits.as_tensor()).unwrap())
+        .iter()
+        .all(|&x| x == 1.0));
     // Same seed, same noise; sigma 0 is the identity.
     let again = regularise(logits.as_tensor(), 3.0, &mut rng_for(1, 0)).unwrap();
     assert_eq!(host(&again), v);
@@ -97,9 +106,9 @@ fn optimisers_follow_their_update_rules() {
     let run = |kind| {
         let v = Var::from_tensor(&t(&[1.0, 1.0, 1.0], &[3])).unwrap();
         let mut opt = Optimizer::new(kind, 1, 0.01, 0.99, 1e-8, 0.0);
-        opt.step(&[v.clone()], &[Some(t(&g1, &[3]))]).unwrap();
+        opt.step(std::slice::from_ref(&v), &[Some(t(&g1, &[3]))]).unwrap();
         let after1 = host(v.as_tensor());
-        opt.step(&[v.clone()], &[Some(t(&g2, &[3]))]).unwrap();
+        opt.step(std::slice::from_ref(&v), &[Some(t(&g2, &[3]))]).unwrap();
         (after1, host(v.as_tensor()))
     };
     // RMSprop (PyTorch): v = 0.99 v + 0.01 g^2; x -= lr g / (sqrt(v) + eps)
@@ -135,5 +144,8 @@ fn late_mask_is_identity_forward_and_masks_backward() {
     assert_eq!(host(&y), vec![1.0, 2.0, 3.0, 4.0]);
     *slot.lock().unwrap() = Some(t(&[1.0, 0.0], &[2, 1]));
     let g = (y.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
-    assert_eq!(host(g.get(x.as_tensor()).unwrap()), vec![2.0, 4.0, 0.0, 0.0]);
+    assert_eq!(
+        host(g.get(x.as_tensor()).unwrap()),
+        vec![2.0, 4.0, 0.0, 0.0]
+    );
 }

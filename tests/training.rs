@@ -31,9 +31,16 @@ learning_rate = 1e-3
     let tests: Vec<f64> = r.epochs.iter().filter_map(|e| e.test_success).collect();
     let first = run::first_epoch_reaching(&r, 0.9);
     let last10 = tests[tests.len() - 10..].iter().sum::<f64>() / 10.0;
-    assert!(first.is_some(), "never reached 0.9 test success; last tests {:?}", &tests[tests.len() - 10..]);
+    assert!(
+        first.is_some(),
+        "never reached 0.9 test success; last tests {:?}",
+        &tests[tests.len() - 10..]
+    );
     assert!(last10 >= 0.8, "mean of the last 10 tests {last10}");
     // Without a protocol the best policy is 'pull on arrival' (0.375): the messages carry the lever.
     let early = tests[..5].iter().sum::<f64>() / 5.0;
-    assert!(early < 0.6, "the untrained network should not already solve the game ({early})");
+    assert!(
+        early < 0.6,
+        "the untrained network should not already solve the game ({early})"
+    );
 }

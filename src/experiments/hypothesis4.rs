@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
 use crate::report::{
     line_figure, mean, scatter_figure, std, welch_t_test, write_file, LinePanel, ScatterGroup,
-    ScatterPanel, Series, SeriesStyle, StagedDir, Table, TTest,
+    ScatterPanel, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
 
@@ -99,7 +99,8 @@ impl H4Config {
     }
 
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: H4Config = toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        let cfg: H4Config =
+            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
         cfg.dlg.validate()?;
         cfg.waiting.validate()?;
         Ok(cfg)
@@ -133,7 +134,11 @@ impl H4Config {
                 if !c.probe.checkpoints.contains(&k) {
                     return Err(Error::config(
                         "key_epochs",
-                        format!("epoch {k} must be one of the checkpoints of {} ({:?})", c.game.name(), c.probe.checkpoints),
+                        format!(
+                            "epoch {k} must be one of the checkpoints of {} ({:?})",
+                            c.game.name(),
+                            c.probe.checkpoints
+                        ),
                     ));
                 }
             }
@@ -186,13 +191,21 @@ pub struct H4Runs {
     pub wall_seconds: f64,
 }
 
+/// Per seed, the Figure-4 epoch found by its `waiting` run (None: never reached), with a
+/// condition variable so that the DLG run of the same seed can wait for it.
+type Fig4Epochs = (Mutex<HashMap<u64, Option<usize>>>, Condvar);
+
+/// One row of the paper's Figure 5/6 data: epochs, DLG non-zero ratio, DLG mean magnitude,
+/// long-term test mean magnitude.
+pub type PaperPoint = (f64, Option<f64>, Option<f64>, Option<f64>);
+
 /// Train every run of the report, seeds in parallel.
 pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
     let start = Instant::now();
     let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
     // waiting publishes its Figure-4 epoch per seed; the correct-routing DLG run of the same
     // seed is probed at that epoch too ("also for dlg at the same epoch").
-    let fig4: Arc<(Mutex<HashMap<u64, Option<usize>>>, Condvar)> = Arc::default();
+    let fig4: Arc<Fig4Epochs> = Arc::default();
     let mut jobs: Vec<Job> = Vec::new();
     let mut order: Vec<SeriesId> = Vec::new();
     for &seed in &seeds {
@@ -205,7 +218,9 @@ pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
             config: Box::new(move || Ok(w)),
             on_done: Some(Box::new(move |r: Option<&RunResult>| {
                 let (m, cv) = &*f;
-                m.lock().expect("fig4").insert(seed, r.and_then(|r| r.success_probe_epoch));
+                m.lock()
+                    .expect("fig4")
+                    .insert(seed, r.and_then(|r| r.success_probe_epoch));
                 cv.notify_all();
             })),
         });
@@ -221,7 +236,8 @@ pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
                 Routing::Paper => (SeriesId::DlgPaper, format!("dlg-paper s{seed}")),
             };
             let f = fig4.clone();
-            let config: Box<dyn FnOnce() -> Result<Config> + Send> = if routing == Routing::Correct {
+            let config: Box<dyn FnOnce() -> Result<Config> + Send> = if routing == Routing::Correct
+            {
                 Box::new(move || {
                     let (m, cv) = &*f;
                     let mut map = m.lock().expect("fig4");
@@ -253,7 +269,11 @@ pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
     }
     let fig4_epochs = runs
         .get(&SeriesId::Waiting)
-        .map(|rs| rs.iter().map(|r| (r.config.seed, r.success_probe_epoch)).collect())
+        .map(|rs| {
+            rs.iter()
+                .map(|r| (r.config.seed, r.success_probe_epoch))
+                .collect()
+        })
         .unwrap_or_default();
     Ok(H4Runs {
         cfg: cfg.clone(),
@@ -273,7 +293,12 @@ pub struct MeanStd {
 }
 
 fn mean_std(values: &[Option<f64>]) -> Option<MeanStd> {
-    let v: Vec<f64> = values.iter().flatten().copied().filter(|x| x.is_finite()).collect();
+    let v: Vec<f64> = values
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|x| x.is_finite())
+        .collect();
     (!v.is_empty()).then(|| MeanStd {
         mean: mean(&v),
         std: std(&v),
@@ -282,7 +307,11 @@ fn mean_std(values: &[Option<f64>]) -> Option<MeanStd> {
 }
 
 /// Per-epoch statistic of one run, averaged over windows of `window` epochs: (x, value).
-fn windowed(r: &RunResult, window: usize, f: impl Fn(&run::EpochRow) -> Option<f64>) -> Vec<(f64, Option<f64>)> {
+fn windowed(
+    r: &RunResult,
+    window: usize,
+    f: impl Fn(&run::EpochRow) -> Option<f64>,
+) -> Vec<(f64, Option<f64>)> {
     r.epochs
         .chunks(window)
         .map(|chunk| {
@@ -294,9 +323,18 @@ fn windowed(r: &RunResult, window: usize, f: impl Fn(&run::EpochRow) -> Option<f
 }
 
 /// The checkpoint statistic `f` of every run of a series at `epoch`.
-fn at_checkpoint(runs: &[RunResult], epoch: usize, f: impl Fn(&crate::probe::GradAccum) -> Option<f64>) -> Vec<Option<f64>> {
+fn at_checkpoint(
+    runs: &[RunResult],
+    epoch: usize,
+    f: impl Fn(&crate::probe::GradAccum) -> Option<f64>,
+) -> Vec<Option<f64>> {
     runs.iter()
-        .map(|r| r.probe_summaries.iter().find(|(e, _)| *e == epoch).and_then(|(_, g)| f(&g.all)))
+        .map(|r| {
+            r.probe_summaries
+                .iter()
+                .find(|(e, _)| *e == epoch)
+                .and_then(|(_, g)| f(&g.all))
+        })
         .collect()
 }
 
@@ -322,7 +360,7 @@ fn fig_table(rows: &[FigRow]) -> Table {
 }
 
 /// The paper's Figure 5/6 points: (epochs, dlg nonzero ratio, dlg avg, long-term avg).
-pub fn paper_points() -> Vec<(f64, Option<f64>, Option<f64>, Option<f64>)> {
+pub fn paper_points() -> Vec<PaperPoint> {
     let num = |s: &str| s.trim().parse::<f64>().ok();
     PAPER_FIG56
         .lines()
@@ -330,7 +368,12 @@ pub fn paper_points() -> Vec<(f64, Option<f64>, Option<f64>, Option<f64>)> {
         .filter(|l| !l.trim().is_empty())
         .map(|l| {
             let c: Vec<&str> = l.split(',').collect();
-            (num(c[0]).unwrap_or(f64::NAN), num(c[1]), num(c[2]), num(c[3]))
+            (
+                num(c[0]).unwrap_or(f64::NAN),
+                num(c[1]),
+                num(c[2]),
+                num(c[3]),
+            )
         })
         .collect()
 }
@@ -353,10 +396,16 @@ pub fn figure_rows(h: &H4Runs, magnitude: bool) -> Vec<FigRow> {
         }
     };
     for (id, runs) in &h.runs {
-        let per_seed: Vec<Vec<(f64, Option<f64>)>> = runs.iter().map(|r| windowed(r, h.cfg.window, stat_epoch)).collect();
+        let per_seed: Vec<Vec<(f64, Option<f64>)>> = runs
+            .iter()
+            .map(|r| windowed(r, h.cfg.window, stat_epoch))
+            .collect();
         if let Some(first) = per_seed.first() {
             for (i, (x, _)) in first.iter().enumerate() {
-                let vals: Vec<Option<f64>> = per_seed.iter().map(|s| s.get(i).and_then(|p| p.1)).collect();
+                let vals: Vec<Option<f64>> = per_seed
+                    .iter()
+                    .map(|s| s.get(i).and_then(|p| p.1))
+                    .collect();
                 let ms = mean_std(&vals);
                 rows.push(FigRow {
                     series: id.key().into(),
@@ -410,16 +459,19 @@ pub fn figure_rows(h: &H4Runs, magnitude: bool) -> Vec<FigRow> {
 /// long-term test as reference, our checkpoint probes and the paper's points.
 pub fn figure_panels(rows: &[FigRow], magnitude: bool) -> Vec<LinePanel> {
     let pick = |series: &str, source: &str| -> Vec<&FigRow> {
-        rows.iter().filter(|r| r.series == series && r.source == source && r.mean.is_some()).collect()
+        rows.iter()
+            .filter(|r| r.series == series && r.source == source && r.mean.is_some())
+            .collect()
     };
-    let series_of = |rs: &[&FigRow], label: String, style: SeriesStyle, color: usize, band: bool| Series {
-        label,
-        x: rs.iter().map(|r| r.epoch).collect(),
-        y: rs.iter().map(|r| r.mean.unwrap_or(f64::NAN)).collect(),
-        band: band.then(|| rs.iter().map(|r| r.std.unwrap_or(0.0)).collect()),
-        style,
-        color,
-    };
+    let series_of =
+        |rs: &[&FigRow], label: String, style: SeriesStyle, color: usize, band: bool| Series {
+            label,
+            x: rs.iter().map(|r| r.epoch).collect(),
+            y: rs.iter().map(|r| r.mean.unwrap_or(f64::NAN)).collect(),
+            band: band.then(|| rs.iter().map(|r| r.std.unwrap_or(0.0)).collect()),
+            style,
+            color,
+        };
     let mut panels = Vec::new();
     for dlg in [SeriesId::DlgCorrect, SeriesId::DlgPaper] {
         let train = pick(dlg.key(), "training batches");
@@ -430,16 +482,46 @@ pub fn figure_panels(rows: &[FigRow], magnitude: bool) -> Vec<LinePanel> {
         let mut series = Vec::new();
         let w = pick(SeriesId::Waiting.key(), "training batches");
         if !w.is_empty() {
-            series.push(series_of(&w, format!("{} (batches)", SeriesId::Waiting.label()), SeriesStyle::Line, SeriesId::Waiting.color(), true));
+            series.push(series_of(
+                &w,
+                format!("{} (batches)", SeriesId::Waiting.label()),
+                SeriesStyle::Line,
+                SeriesId::Waiting.color(),
+                true,
+            ));
         }
-        series.push(series_of(&train, format!("{} (batches, mean ± std)", dlg.label()), SeriesStyle::Line, dlg.color(), true));
+        series.push(series_of(
+            &train,
+            format!("{} (batches, mean ± std)", dlg.label()),
+            SeriesStyle::Line,
+            dlg.color(),
+            true,
+        ));
         let ck = pick(dlg.key(), "checkpoint probe");
-        series.push(series_of(&ck, format!("{} (checkpoint probes)", dlg.label()), SeriesStyle::Markers, dlg.color(), false));
+        series.push(series_of(
+            &ck,
+            format!("{} (checkpoint probes)", dlg.label()),
+            SeriesStyle::Markers,
+            dlg.color(),
+            false,
+        ));
         let paper_dlg = pick("paper-dlg", "paper");
-        series.push(series_of(&paper_dlg, "paper, DLG (Fig. 5/6)".into(), SeriesStyle::LineAndMarkers, 7, false));
+        series.push(series_of(
+            &paper_dlg,
+            "paper, DLG (Fig. 5/6)".into(),
+            SeriesStyle::LineAndMarkers,
+            7,
+            false,
+        ));
         if magnitude {
             let paper_w = pick("paper-waiting", "paper");
-            series.push(series_of(&paper_w, "paper, long-term test (Fig. 6)".into(), SeriesStyle::LineAndMarkers, 4, false));
+            series.push(series_of(
+                &paper_w,
+                "paper, long-term test (Fig. 6)".into(),
+                SeriesStyle::LineAndMarkers,
+                4,
+                false,
+            ));
         }
         panels.push(LinePanel {
             title: dlg.label().to_string(),
@@ -472,7 +554,10 @@ pub struct MessagePoint {
 
 pub fn message_points(records: &[TrialRecord], epoch: usize) -> Vec<MessagePoint> {
     let mut map: BTreeMap<(usize, usize), MessagePoint> = BTreeMap::new();
-    for r in records.iter().filter(|r| r.epoch == epoch && r.send_step == 1 && r.bit < 2) {
+    for r in records
+        .iter()
+        .filter(|r| r.epoch == epoch && r.send_step == 1 && r.bit < 2)
+    {
         let p = map.entry((r.trial, r.receiver)).or_insert(MessagePoint {
             trial: r.trial,
             receiver: r.receiver,
@@ -484,7 +569,9 @@ pub fn message_points(records: &[TrialRecord], epoch: usize) -> Vec<MessagePoint
         p.logit[r.bit] = r.logit as f64;
         p.gradient[r.bit] = r.gradient as f64;
     }
-    map.into_values().filter(|p| p.logit.iter().all(|v| v.is_finite())).collect()
+    map.into_values()
+        .filter(|p| p.logit.iter().all(|v| v.is_finite()))
+        .collect()
 }
 
 fn scatter_table(points: &[MessagePoint], game: &str, seed: u64, epoch: usize) -> Table {
@@ -493,13 +580,25 @@ fn scatter_table(points: &[MessagePoint], game: &str, seed: u64, epoch: usize) -
         .col_u64("seed", vec![seed; points.len()])
         .col_u64("epoch", vec![epoch as u64; points.len()])
         .col_u64("trial", points.iter().map(|p| p.trial as u64).collect())
-        .col_u64("receiver", points.iter().map(|p| p.receiver as u64).collect())
-        .col_u64("sender_lever", points.iter().map(|p| p.sender_lever as u64).collect())
+        .col_u64(
+            "receiver",
+            points.iter().map(|p| p.receiver as u64).collect(),
+        )
+        .col_u64(
+            "sender_lever",
+            points.iter().map(|p| p.sender_lever as u64).collect(),
+        )
         .col_u64("case", points.iter().map(|p| p.case as u64).collect())
         .col_f64("logit_bit1", points.iter().map(|p| p.logit[0]).collect())
         .col_f64("logit_bit2", points.iter().map(|p| p.logit[1]).collect())
-        .col_f64("gradient_bit1", points.iter().map(|p| p.gradient[0]).collect())
-        .col_f64("gradient_bit2", points.iter().map(|p| p.gradient[1]).collect())
+        .col_f64(
+            "gradient_bit1",
+            points.iter().map(|p| p.gradient[0]).collect(),
+        )
+        .col_f64(
+            "gradient_bit2",
+            points.iter().map(|p| p.gradient[1]).collect(),
+        )
 }
 
 /// Figure 4's panels: success grouped by the sender's lever (intention), and the two failure
@@ -519,7 +618,10 @@ pub fn scatter_panels(points: &[MessagePoint]) -> Vec<ScatterPanel> {
             groups: [2u32, 3, 4]
                 .iter()
                 .map(|&lever| {
-                    let pts: Vec<&MessagePoint> = points.iter().filter(|p| p.case == *case && p.sender_lever == lever).collect();
+                    let pts: Vec<&MessagePoint> = points
+                        .iter()
+                        .filter(|p| p.case == *case && p.sender_lever == lever)
+                        .collect();
                     let arrow = (!pts.is_empty()).then(|| {
                         let n = pts.len() as f64;
                         (
@@ -571,7 +673,11 @@ pub fn code_rows(game: &str, runs: &[RunResult]) -> Vec<CodeRow> {
             let mut agreement = Vec::new();
             let mut n = 0;
             for bit in 0..bits {
-                let vals: Vec<bool> = recs.iter().filter(|x| x.bit == bit).map(|x| x.logit > thr).collect();
+                let vals: Vec<bool> = recs
+                    .iter()
+                    .filter(|x| x.bit == bit)
+                    .map(|x| x.logit > thr)
+                    .collect();
                 n = vals.len();
                 let plus = vals.iter().filter(|&&v| v).count() as f64 / vals.len().max(1) as f64;
                 code.push(if plus >= 0.5 { '+' } else { '-' });
@@ -587,7 +693,9 @@ pub fn code_rows(game: &str, runs: &[RunResult]) -> Vec<CodeRow> {
                 seed_distinct: false,
             });
         }
-        let distinct = rows[0].code != rows[1].code && rows[1].code != rows[2].code && rows[0].code != rows[2].code;
+        let distinct = rows[0].code != rows[1].code
+            && rows[1].code != rows[2].code
+            && rows[0].code != rows[2].code;
         for row in &mut rows {
             row.seed_distinct = distinct;
         }
@@ -603,12 +711,26 @@ fn code_table(rows: &[CodeRow]) -> Table {
         .col_u64("seed", rows.iter().map(|r| r.seed).collect())
         .col_u64("lever", rows.iter().map(|r| r.lever as u64).collect())
         .col_str("code", rows.iter().map(|r| r.code.clone()).collect())
-        .col_str("paper_code", rows.iter().map(|r| paper_code(r.lever).to_string()).collect())
-        .col_u64("n_messages", rows.iter().map(|r| r.n_messages as u64).collect());
+        .col_str(
+            "paper_code",
+            rows.iter()
+                .map(|r| paper_code(r.lever).to_string())
+                .collect(),
+        )
+        .col_u64(
+            "n_messages",
+            rows.iter().map(|r| r.n_messages as u64).collect(),
+        );
     for b in 0..bits {
-        t = t.col_opt_f64(&format!("agreement_bit{}", b + 1), rows.iter().map(|r| r.agreement.get(b).copied()).collect());
+        t = t.col_opt_f64(
+            &format!("agreement_bit{}", b + 1),
+            rows.iter().map(|r| r.agreement.get(b).copied()).collect(),
+        );
     }
-    t.col_str("seed_has_distinct_codes", rows.iter().map(|r| r.seed_distinct.to_string()).collect())
+    t.col_str(
+        "seed_has_distinct_codes",
+        rows.iter().map(|r| r.seed_distinct.to_string()).collect(),
+    )
 }
 
 /// The paper's Table 2 (long-term test, 2 bits).
@@ -677,7 +799,9 @@ fn sig(v: f64) -> String {
 }
 
 fn final_test(runs: &[RunResult]) -> Vec<Option<f64>> {
-    runs.iter().map(|r| r.epochs.iter().rev().find_map(|e| e.test_success)).collect()
+    runs.iter()
+        .map(|r| r.epochs.iter().rev().find_map(|e| e.test_success))
+        .collect()
 }
 
 /// Compute the summary and the verdict paragraph from the runs.
@@ -693,7 +817,13 @@ pub fn summarise(h: &H4Runs, quick: bool) -> Summary {
     };
     let get = |id: SeriesId, epoch: usize, magnitude: bool| -> Vec<Option<f64>> {
         h.runs.get(&id).map_or(Vec::new(), |rs| {
-            at_checkpoint(rs, epoch, |g| if magnitude { g.mean_abs_nonzero() } else { g.nonzero_frac() })
+            at_checkpoint(rs, epoch, |g| {
+                if magnitude {
+                    g.mean_abs_nonzero()
+                } else {
+                    g.nonzero_frac()
+                }
+            })
         })
     };
     let ids: Vec<SeriesId> = h.runs.keys().copied().collect();
@@ -706,23 +836,50 @@ pub fn summarise(h: &H4Runs, quick: bool) -> Summary {
     };
     for &id in &ids {
         for &e in &all_epochs {
-            put(format!("{}/nonzero_frac@{e}", id.key()), mean_std(&get(id, e, false)));
-            put(format!("{}/mean_abs_nonzero@{e}", id.key()), mean_std(&get(id, e, true)));
+            put(
+                format!("{}/nonzero_frac@{e}", id.key()),
+                mean_std(&get(id, e, false)),
+            );
+            put(
+                format!("{}/mean_abs_nonzero@{e}", id.key()),
+                mean_std(&get(id, e, true)),
+            );
         }
-        put(format!("{}/final_test_success", id.key()), mean_std(&final_test(&h.runs[&id])));
+        put(
+            format!("{}/final_test_success", id.key()),
+            mean_std(&final_test(&h.runs[&id])),
+        );
     }
     let vals = |v: Vec<Option<f64>>| -> Vec<f64> { v.into_iter().flatten().collect() };
-    let logs = |v: Vec<Option<f64>>| -> Vec<f64> { v.into_iter().flatten().filter(|x| *x > 0.0).map(f64::log10).collect() };
+    let logs = |v: Vec<Option<f64>>| -> Vec<f64> {
+        v.into_iter()
+            .flatten()
+            .filter(|x| *x > 0.0)
+            .map(f64::log10)
+            .collect()
+    };
     for &e in &h.cfg.key_epochs {
         for dlg in [SeriesId::DlgCorrect, SeriesId::DlgPaper] {
             if !h.runs.contains_key(&dlg) {
                 continue;
             }
-            if let Some(t) = welch_t_test(&vals(get(dlg, e, false)), &vals(get(SeriesId::Waiting, e, false))) {
-                tests.insert(format!("nonzero_frac@{e}: {} vs waiting", dlg.key()), t.into());
+            if let Some(t) = welch_t_test(
+                &vals(get(dlg, e, false)),
+                &vals(get(SeriesId::Waiting, e, false)),
+            ) {
+                tests.insert(
+                    format!("nonzero_frac@{e}: {} vs waiting", dlg.key()),
+                    t.into(),
+                );
             }
-            if let Some(t) = welch_t_test(&logs(get(dlg, e, true)), &logs(get(SeriesId::Waiting, e, true))) {
-                tests.insert(format!("log10 mean_abs_nonzero@{e}: {} vs waiting", dlg.key()), t.into());
+            if let Some(t) = welch_t_test(
+                &logs(get(dlg, e, true)),
+                &logs(get(SeriesId::Waiting, e, true)),
+            ) {
+                tests.insert(
+                    format!("log10 mean_abs_nonzero@{e}: {} vs waiting", dlg.key()),
+                    t.into(),
+                );
             }
         }
     }
@@ -735,7 +892,11 @@ pub fn summarise(h: &H4Runs, quick: bool) -> Summary {
         headline,
         headline_std,
         tests,
-        fig4_epochs: h.fig4_epochs.iter().map(|(s, e)| (s.to_string(), *e)).collect(),
+        fig4_epochs: h
+            .fig4_epochs
+            .iter()
+            .map(|(s, e)| (s.to_string(), *e))
+            .collect(),
         verdict,
     }
 }
@@ -758,7 +919,10 @@ fn verdict(
         paper_at(1000).and_then(|p| p.1).map_or("n/a".into(), sig),
     ));
     if h.runs.contains_key(&SeriesId::DlgPaper) {
-        let (a, b) = (frac(SeriesId::DlgPaper, first), frac(SeriesId::DlgPaper, last_key));
+        let (a, b) = (
+            frac(SeriesId::DlgPaper, first),
+            frac(SeriesId::DlgPaper, last_key),
+        );
         let low = |m: Option<MeanStd>| m.is_some_and(|m| m.mean < 0.05);
         let outcome = match (low(a), low(b)) {
             (false, true) => "falls to almost zero: the collapse of Figure 5 is reproduced",
@@ -785,7 +949,10 @@ fn verdict(
                 "Even with correct routing few gradients reach the DLG's messages."
             }
         ));
-        let (md, mw) = (mag(SeriesId::DlgCorrect, last_key), mag(SeriesId::Waiting, last_key));
+        let (md, mw) = (
+            mag(SeriesId::DlgCorrect, last_key),
+            mag(SeriesId::Waiting, last_key),
+        );
         let key = format!("log10 mean_abs_nonzero@{last_key}: dlg-correct vs waiting");
         let test = tests.get(&key);
         let ratio = match (md, mw) {
@@ -806,7 +973,7 @@ fn verdict(
             }
         ));
     }
-    let succ = |id: SeriesId| h.runs.get(&id).map(|r| mean_std(&final_test(r))).flatten();
+    let succ = |id: SeriesId| h.runs.get(&id).and_then(|r| mean_std(&final_test(r)));
     v.push(format!(
         "Final greedy test success: long-term test {}; DLG correct routing {}; DLG paper routing {} (the naive 'pull on arrival' policy scores 0.375 in both games).",
         fmt(succ(SeriesId::Waiting)),
@@ -817,9 +984,18 @@ fn verdict(
 }
 
 /// The report page.
-fn index_md(h: &H4Runs, s: &Summary, codes: &[CodeRow], fig4_note: &str, figures: &[(&str, &str)]) -> String {
+fn index_md(
+    h: &H4Runs,
+    s: &Summary,
+    codes: &[CodeRow],
+    fig4_note: &str,
+    figures: &[(&str, &str)],
+) -> String {
     let mut m = String::new();
-    let _ = writeln!(m, "# Hypothesis 4: do the gradients reaching the communication vanish?\n");
+    let _ = writeln!(
+        m,
+        "# Hypothesis 4: do the gradients reaching the communication vanish?\n"
+    );
     let _ = writeln!(
         m,
         "Reproduces section 5.4 of Ossenkopf, Jorgensen, Geihs (SAC'19): flat DIAL on the Dungeon Lever Game (`dlg`) and on the long-term communication test (`waiting`), seeds {:?}{}. Wall time {:.0} s. dlg-analyze {} (candle {}), git commit {}.\n",
@@ -834,11 +1010,26 @@ fn index_md(h: &H4Runs, s: &Summary, codes: &[CodeRow], fig4_note: &str, figures
     for p in &s.verdict {
         let _ = writeln!(m, "{p}\n");
     }
-    let _ = writeln!(m, "## Key numbers (checkpoint probes of {} trials, mean ± std over seeds)\n", h.cfg.dlg.probe.probe_trials);
-    let _ = writeln!(m, "| series | statistic | {} |", s.key_epochs.iter().map(|e| format!("epoch {e}")).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(
+        m,
+        "## Key numbers (checkpoint probes of {} trials, mean ± std over seeds)\n",
+        h.cfg.dlg.probe.probe_trials
+    );
+    let _ = writeln!(
+        m,
+        "| series | statistic | {} |",
+        s.key_epochs
+            .iter()
+            .map(|e| format!("epoch {e}"))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
     let _ = writeln!(m, "|---|---|{}", "---|".repeat(s.key_epochs.len()));
     for id in h.runs.keys() {
-        for (stat, name) in [("nonzero_frac", "non-zero fraction"), ("mean_abs_nonzero", "mean non-zero |g|")] {
+        for (stat, name) in [
+            ("nonzero_frac", "non-zero fraction"),
+            ("mean_abs_nonzero", "mean non-zero |g|"),
+        ] {
             let cells: Vec<String> = s
                 .key_epochs
                 .iter()
@@ -857,24 +1048,56 @@ fn index_md(h: &H4Runs, s: &Summary, codes: &[CodeRow], fig4_note: &str, figures
     let cells: Vec<String> = s
         .key_epochs
         .iter()
-        .map(|e| paper.iter().find(|p| p.0 == *e as f64).and_then(|p| p.1).map_or("n/a".into(), sig))
+        .map(|e| {
+            paper
+                .iter()
+                .find(|p| p.0 == *e as f64)
+                .and_then(|p| p.1)
+                .map_or("n/a".into(), sig)
+        })
         .collect();
-    let _ = writeln!(m, "| paper, DLG (Figure 5) | non-zero fraction | {} |", cells.join(" | "));
+    let _ = writeln!(
+        m,
+        "| paper, DLG (Figure 5) | non-zero fraction | {} |",
+        cells.join(" | ")
+    );
     let cells: Vec<String> = s
         .key_epochs
         .iter()
-        .map(|e| paper.iter().find(|p| p.0 == *e as f64).and_then(|p| p.2).map_or("n/a".into(), sig))
+        .map(|e| {
+            paper
+                .iter()
+                .find(|p| p.0 == *e as f64)
+                .and_then(|p| p.2)
+                .map_or("n/a".into(), sig)
+        })
         .collect();
-    let _ = writeln!(m, "| paper, DLG (Figure 6) | mean non-zero |g| | {} |\n", cells.join(" | "));
+    let _ = writeln!(
+        m,
+        "| paper, DLG (Figure 6) | mean non-zero |g| | {} |\n",
+        cells.join(" | ")
+    );
     if !s.tests.is_empty() {
-        let _ = writeln!(m, "Welch t-tests across seeds:\n\n| comparison | t | df | p |\n|---|---|---|---|");
+        let _ = writeln!(
+            m,
+            "Welch t-tests across seeds:\n\n| comparison | t | df | p |\n|---|---|---|---|"
+        );
         for (k, t) in &s.tests {
-            let _ = writeln!(m, "| {k} | {:.2} | {:.1} | {} |", t.t, t.df, sig(t.p_two_sided));
+            let _ = writeln!(
+                m,
+                "| {k} | {:.2} | {:.1} | {} |",
+                t.t,
+                t.df,
+                sig(t.p_two_sided)
+            );
         }
         let _ = writeln!(m);
     }
     for (file, caption) in figures {
-        let _ = writeln!(m, "## {caption}\n\n![{caption}]({file}.png)\n\nData: [`{file}.csv`]({file}.csv)\n");
+        let _ = writeln!(
+            m,
+            "## {caption}\n\n![{caption}]({file}.png)\n\nData: [`{file}.csv`]({file}.csv)\n"
+        );
     }
     let _ = writeln!(m, "{fig4_note}\n");
     let _ = writeln!(m, "## Table 2: the converged code of the long-term test\n");
@@ -888,11 +1111,18 @@ fn index_md(h: &H4Runs, s: &Summary, codes: &[CodeRow], fig4_note: &str, figures
             r.lever,
             r.code,
             paper_code(r.lever),
-            r.agreement.iter().map(|a| format!("{a:.2}")).collect::<Vec<_>>().join(", "),
+            r.agreement
+                .iter()
+                .map(|a| format!("{a:.2}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             if r.seed_distinct { "yes" } else { "no" }
         );
     }
-    let distinct = codes.iter().filter(|r| r.game == "waiting" && r.lever == 2 && r.seed_distinct).count();
+    let distinct = codes
+        .iter()
+        .filter(|r| r.game == "waiting" && r.lever == 2 && r.seed_distinct)
+        .count();
     let _ = writeln!(m, "\n{distinct} of {} seeds converged to a distinct code for each lever. Data: [`table2_converged_messages.csv`](table2_converged_messages.csv) (also for `dlg`).\n", h.seeds.len());
     let _ = writeln!(m, "## What was run\n");
     let _ = writeln!(m, "Both games' full configurations are in [`config.toml`](config.toml); each run's directory is under `runs/` (epochs.csv, grad_steps.csv, checkpoints.csv, run.json). Message gradients are the exact d(sum of 1/2 TD errors)/d(message) captured by a zero probe variable on every delivered message (before the 1/(agents x batch) normalisation); \"non-zero\" means exactly non-zero. Checkpoint probes run {} ordinary training-mode trials with frozen weights (not the paper's batch copies, which hide the inputs behind batch normalisation, spec 9.3). Per-epoch curves are the training batches' statistics averaged over windows of {} epochs.", h.cfg.dlg.probe.probe_trials, h.cfg.window);
@@ -904,16 +1134,33 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     let staged = StagedDir::new(&opts.out, opts.force)?;
     let dir = staged.path().to_path_buf();
     let summary = summarise(h, opts.quick);
-    write_file(dir.join("config.toml"), toml::to_string(&h.cfg).expect("config serialises").as_bytes())?;
+    write_file(
+        dir.join("config.toml"),
+        toml::to_string(&h.cfg)
+            .expect("config serialises")
+            .as_bytes(),
+    )?;
 
     let mut figures: Vec<(&str, &str)> = Vec::new();
     for (magnitude, file, title) in [
-        (false, "fig5_nonzero_fraction", "Figure 5: proportion of non-zero gradients reaching the communication"),
-        (true, "fig6_mean_nonzero_gradient", "Figure 6: average magnitude of the non-zero message gradients"),
+        (
+            false,
+            "fig5_nonzero_fraction",
+            "Figure 5: proportion of non-zero gradients reaching the communication",
+        ),
+        (
+            true,
+            "fig6_mean_nonzero_gradient",
+            "Figure 6: average magnitude of the non-zero message gradients",
+        ),
     ] {
         let rows = figure_rows(h, magnitude);
         fig_table(&rows).write_csv(dir.join(format!("{file}.csv")))?;
-        line_figure(dir.join(format!("{file}.png")), title, &figure_panels(&rows, magnitude))?;
+        line_figure(
+            dir.join(format!("{file}.png")),
+            title,
+            &figure_panels(&rows, magnitude),
+        )?;
         figures.push((file, title));
     }
 
@@ -922,25 +1169,44 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     let chosen = h.fig4_epochs.iter().find_map(|(s, e)| e.map(|e| (*s, e)));
     match chosen {
         Some((seed, epoch)) => {
-            for (id, file) in [(SeriesId::Waiting, "fig4_message_scatter"), (SeriesId::DlgCorrect, "fig4_message_scatter_dlg")] {
-                let Some(run) = h.runs.get(&id).and_then(|rs| rs.iter().find(|r| r.config.seed == seed)) else {
+            for (id, file) in [
+                (SeriesId::Waiting, "fig4_message_scatter"),
+                (SeriesId::DlgCorrect, "fig4_message_scatter_dlg"),
+            ] {
+                let Some(run) = h
+                    .runs
+                    .get(&id)
+                    .and_then(|rs| rs.iter().find(|r| r.config.seed == seed))
+                else {
                     continue;
                 };
                 let pts = message_points(&run.probe_records, epoch);
-                scatter_table(&pts, id.key(), seed, epoch).write_csv(dir.join(format!("{file}.csv")))?;
+                scatter_table(&pts, id.key(), seed, epoch)
+                    .write_csv(dir.join(format!("{file}.csv")))?;
                 let title = format!(
                     "Figure 4: step-1 messages of {} (seed {seed}, epoch {epoch}); arrows: -mean gradient",
                     id.label()
                 );
-                scatter_figure(dir.join(format!("{file}.png")), &title, &scatter_panels(&pts), 3)?;
+                scatter_figure(
+                    dir.join(format!("{file}.png")),
+                    &title,
+                    &scatter_panels(&pts),
+                    3,
+                )?;
             }
             fig4_note = format!(
                 "Figure 4 shows seed {seed} at epoch {epoch}, where its long-term test first reached {:.0} % greedy test success (the paper: 80 % after 1600 epochs), and the DLG run (correct routing) of the same seed at the same epoch. Points are the sender's pre-noise logits of bits 1 and 2; ellipses one standard deviation; arrows the negative mean gradient (the direction the receiver's loss pushes the message).",
                 h.cfg.fig4_success * 100.0
             );
-            figures.push(("fig4_message_scatter", "Figure 4: messages and their gradients, long-term test"));
+            figures.push((
+                "fig4_message_scatter",
+                "Figure 4: messages and their gradients, long-term test",
+            ));
             if h.runs.contains_key(&SeriesId::DlgCorrect) {
-                figures.push(("fig4_message_scatter_dlg", "Figure 4 (DLG): messages and their gradients at the same epoch"));
+                figures.push((
+                    "fig4_message_scatter_dlg",
+                    "Figure 4 (DLG): messages and their gradients at the same epoch",
+                ));
             }
         }
         None => {
@@ -952,7 +1218,10 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     }
 
     let mut codes = Vec::new();
-    for (id, game) in [(SeriesId::Waiting, "waiting"), (SeriesId::DlgCorrect, "dlg")] {
+    for (id, game) in [
+        (SeriesId::Waiting, "waiting"),
+        (SeriesId::DlgCorrect, "dlg"),
+    ] {
         if let Some(rs) = h.runs.get(&id) {
             codes.extend(code_rows(game, rs));
         }
@@ -962,14 +1231,27 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     // The runs themselves (large per-trial tables only for the epochs the report shows).
     for (id, rs) in &h.runs {
         for r in rs {
-            let rd = dir.join("runs").join(format!("{}-seed{}", id.key(), r.config.seed));
+            let rd = dir
+                .join("runs")
+                .join(format!("{}-seed{}", id.key(), r.config.seed));
             std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
-            let keep: Vec<usize> = [Some(r.config.epochs), h.fig4_epochs.get(&r.config.seed).copied().flatten()].into_iter().flatten().collect();
+            let keep: Vec<usize> = [
+                Some(r.config.epochs),
+                h.fig4_epochs.get(&r.config.seed).copied().flatten(),
+            ]
+            .into_iter()
+            .flatten()
+            .collect();
             let trimmed = RunResult {
                 config: r.config.clone(),
                 epochs: r.epochs.clone(),
                 probe_summaries: r.probe_summaries.clone(),
-                probe_records: r.probe_records.iter().filter(|x| keep.contains(&x.epoch)).cloned().collect(),
+                probe_records: r
+                    .probe_records
+                    .iter()
+                    .filter(|x| keep.contains(&x.epoch))
+                    .cloned()
+                    .collect(),
                 wall_seconds: r.wall_seconds,
                 train_seconds: r.train_seconds,
                 success_probe_epoch: r.success_probe_epoch,
@@ -978,8 +1260,16 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
         }
     }
 
-    write_file(dir.join("index.md"), index_md(h, &summary, &codes, &fig4_note, &figures).as_bytes())?;
-    write_file(dir.join("summary.json"), serde_json::to_string_pretty(&summary).expect("summary serialises").as_bytes())?;
+    write_file(
+        dir.join("index.md"),
+        index_md(h, &summary, &codes, &fig4_note, &figures).as_bytes(),
+    )?;
+    write_file(
+        dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)
+            .expect("summary serialises")
+            .as_bytes(),
+    )?;
     staged.commit()?;
     Ok(summary)
 }

@@ -10,13 +10,16 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::run::{self, RunResult};
 
+/// Called with the finished run (None if it failed).
+pub type OnDone<'a> = Box<dyn FnOnce(Option<&RunResult>) + Send + 'a>;
+
 /// A run to do. `config` is called when a worker takes the job, so it may wait for results of
 /// earlier jobs (e.g. an epoch another run found); `on_done` publishes what later jobs need
 /// (None when the run failed, so that nobody waits forever).
 pub struct Job<'a> {
     pub label: String,
     pub config: Box<dyn FnOnce() -> Result<Config> + Send + 'a>,
-    pub on_done: Option<Box<dyn FnOnce(Option<&RunResult>) + Send + 'a>>,
+    pub on_done: Option<OnDone<'a>>,
 }
 
 impl<'a> Job<'a> {
@@ -64,7 +67,11 @@ pub fn run_jobs(jobs: Vec<Job<'_>>, workers: usize, quiet: bool) -> Result<Vec<R
                 if i >= n || failed.load(Ordering::SeqCst) {
                     break;
                 }
-                let job = queue[i].lock().expect("queue").take().expect("job taken once");
+                let job = queue[i]
+                    .lock()
+                    .expect("queue")
+                    .take()
+                    .expect("job taken once");
                 let label = job.label.clone();
                 let outcome = (job.config)().and_then(|cfg| {
                     let pb = multi.add(crate::cli::progress_bar(cfg.epochs as u64, quiet, &label));
@@ -99,7 +106,11 @@ pub fn run_jobs(jobs: Vec<Job<'_>>, workers: usize, quiet: bool) -> Result<Vec<R
         match r.into_inner().expect("results") {
             Some(Ok(x)) => out.push(x),
             Some(Err(e)) => return Err(e),
-            None => return Err(Error::Other("a run was not started because another failed".into())),
+            None => {
+                return Err(Error::Other(
+                    "a run was not started because another failed".into(),
+                ))
+            }
         }
     }
     Ok(out)

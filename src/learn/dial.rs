@@ -56,7 +56,11 @@ pub fn qnet_config(cfg: &Config, game: &dyn Game) -> QNetConfig {
     QNetConfig {
         n_agents: info.n_agents,
         n_actions: info.n_actions,
-        comm_bits: if info.communicates { cfg.model.comm_bits } else { 0 },
+        comm_bits: if info.communicates {
+            cfg.model.comm_bits
+        } else {
+            0
+        },
         state_rows: info.state_rows.clone(),
         action_aware: cfg.model.action_aware,
         rnn: cfg.model.rnn,
@@ -147,12 +151,23 @@ impl Trainer {
 
     /// The summed TD loss of one training-mode batch played from `rng` with frozen weights,
     /// optionally with one received message element perturbed (for gradient checks).
-    pub fn episode_loss(&mut self, rng: &mut Rng, perturb: Option<Perturb>) -> Result<(Episode, Tensor)> {
+    pub fn episode_loss(
+        &mut self,
+        rng: &mut Rng,
+        perturb: Option<Perturb>,
+    ) -> Result<(Episode, Tensor)> {
         let settings = RolloutSettings {
             perturb,
             ..self.settings
         };
-        let ep = rollout(&self.net, self.game.as_mut(), &settings, Mode::Train, rng, &self.device)?;
+        let ep = rollout(
+            &self.net,
+            self.game.as_mut(),
+            &settings,
+            Mode::Train,
+            rng,
+            &self.device,
+        )?;
         let (loss, _) = td_loss(&self.target, &ep, &self.cfg, rng, &self.device)?;
         Ok((ep, loss))
     }
@@ -207,7 +222,13 @@ impl Trainer {
                 &mut self.probe_rng,
                 &self.device,
             )?;
-            let (loss, _) = td_loss(&self.target, &ep, &self.cfg, &mut self.probe_rng, &self.device)?;
+            let (loss, _) = td_loss(
+                &self.target,
+                &ep,
+                &self.cfg,
+                &mut self.probe_rng,
+                &self.device,
+            )?;
             let grads = loss.backward()?;
             let pull = self.game.info().pull_action;
             records.extend(trial_records(&ep, &grads, self.epoch, done, limit, pull)?);
@@ -244,7 +265,11 @@ pub fn td_loss(
     let (mut sum_sq, mut count) = (0f64, 0usize);
     for (s, step) in ep.steps.iter().enumerate() {
         let idx: Vec<u32> = step.actions.iter().map(|&a| a as u32).collect();
-        q_taken.push(step.q.gather(&Tensor::from_vec(idx, (rows, 1), device)?, 1)?);
+        q_taken.push(
+            step.q
+                .gather(&Tensor::from_vec(idx, (rows, 1), device)?, 1)?,
+        );
+        #[allow(clippy::needless_range_loop)] // `row` indexes five per-row arrays at once
         for row in 0..rows {
             let trial = row % b;
             let alive = step.alive[trial];

@@ -16,7 +16,11 @@ impl CustomOp1 for LateMask {
         "late-mask"
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
         let Some((start, end)) = layout.contiguous_offsets() else {
             candle_core::bail!("late-mask needs a contiguous input")
         };
@@ -28,7 +32,12 @@ impl CustomOp1 for LateMask {
         Ok((out, layout.shape().clone()))
     }
 
-    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
+    fn bwd(
+        &self,
+        _arg: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
         let mask = self.0.lock().expect("mask lock").clone();
         match mask {
             Some(m) => Ok(Some(grad_res.broadcast_mul(&m)?)),

@@ -85,7 +85,10 @@ pub struct Episode {
 impl Episode {
     /// The last step (1-based) at which `trial` was running.
     pub fn end_step(&self, trial: usize) -> usize {
-        self.steps.iter().rposition(|s| s.alive[trial]).map_or(0, |i| i + 1)
+        self.steps
+            .iter()
+            .rposition(|s| s.alive[trial])
+            .map_or(0, |i| i + 1)
     }
 
     /// Mean return over trials and agents: the success rate in the coordination games.
@@ -101,7 +104,10 @@ pub fn to_host(t: &Tensor) -> Result<Vec<f32>> {
 
 /// Swap the two agents' blocks of rows: receiver `i` gets sender `1 - i`'s message.
 pub fn from_other_agent(sent: &Tensor, batch: usize) -> Result<Tensor> {
-    Ok(Tensor::cat(&[sent.narrow(0, batch, batch)?, sent.narrow(0, 0, batch)?], 0)?)
+    Ok(Tensor::cat(
+        &[sent.narrow(0, batch, batch)?, sent.narrow(0, 0, batch)?],
+        0,
+    )?)
 }
 
 /// Greedy action within the legal set; ties go to the lowest index (as Torch's max on CPU).
@@ -200,14 +206,19 @@ pub fn rollout(
                         d[p.row * c + p.bit] = 1.0;
                         m = (m + net.tensor(d, &[rows, c], device)?.affine(p.delta, 0.0)?)?;
                     }
-                    let mask: Vec<f32> = delivered.iter().map(|&d| f32::from(u8::from(d))).collect();
+                    let mask: Vec<f32> =
+                        delivered.iter().map(|&d| f32::from(u8::from(d))).collect();
                     m.broadcast_mul(&net.tensor(mask, &[rows, 1], device)?)?
                 }
             };
             received = Some(msg);
         }
 
-        let dropout_rng = if mode == Mode::Train { Some(&mut *rng) } else { None };
+        let dropout_rng = if mode == Mode::Train {
+            Some(&mut *rng)
+        } else {
+            None
+        };
         let (next_state, out) = net.forward(&ids, received.as_ref(), &state, dropout_rng)?;
         state = next_state;
         let q = out.narrow(1, 0, a_n)?.contiguous()?;
@@ -224,7 +235,9 @@ pub fn rollout(
 
         // One host round trip per step: the action choice needs the Q-values.
         let q_host = to_host(&q)?;
-        let legal: Vec<u8> = (0..rows).map(|row| game.legal_actions(row % b, row / b)).collect();
+        let legal: Vec<u8> = (0..rows)
+            .map(|row| game.legal_actions(row % b, row / b))
+            .collect();
         let actions: Vec<usize> = (0..rows)
             .map(|row| {
                 let g = greedy(&q_host[row * a_n..(row + 1) * a_n], legal[row]);
@@ -317,8 +330,16 @@ pub fn target_max_q(
             Some(match &prev_sent {
                 None => Tensor::zeros((rows, c), target.dtype(), device)?,
                 Some(sent) => {
-                    let mask: Vec<f32> = step.delivered.iter().map(|&d| f32::from(u8::from(d))).collect();
-                    from_other_agent(sent, b)?.broadcast_mul(&target.tensor(mask, &[rows, 1], device)?)?
+                    let mask: Vec<f32> = step
+                        .delivered
+                        .iter()
+                        .map(|&d| f32::from(u8::from(d)))
+                        .collect();
+                    from_other_agent(sent, b)?.broadcast_mul(&target.tensor(
+                        mask,
+                        &[rows, 1],
+                        device,
+                    )?)?
                 }
             })
         } else {

@@ -20,7 +20,8 @@ pub fn regularise(logits: &Tensor, sigma: f32, rng: &mut Rng) -> Result<Tensor> 
     let noise: Vec<f32> = (0..logits.elem_count())
         .map(|_| sigma * rng.sample::<f32, _>(StandardNormal))
         .collect();
-    Ok((logits + Tensor::from_vec(noise, logits.shape(), logits.device())?.to_dtype(logits.dtype())?)?)
+    Ok((logits
+        + Tensor::from_vec(noise, logits.shape(), logits.device())?.to_dtype(logits.dtype())?)?)
 }
 
 /// Test: `+20` where the logit exceeds `threshold`, else `-20` (no gradient).

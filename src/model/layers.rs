@@ -95,7 +95,12 @@ pub struct SummedEmbedding {
 }
 
 impl SummedEmbedding {
-    pub fn new(src: &mut dyn ParamSource, name: &str, rows: &[usize], hidden: usize) -> Result<Self> {
+    pub fn new(
+        src: &mut dyn ParamSource,
+        name: &str,
+        rows: &[usize],
+        hidden: usize,
+    ) -> Result<Self> {
         let mut offsets = Vec::with_capacity(rows.len());
         let mut total = 0u32;
         for &r in rows {

@@ -82,7 +82,8 @@ impl ParamSource for ParamSet {
                 .collect(),
             Init::Const(c) => vec![c; n],
         };
-        let var = Var::from_tensor(&Tensor::from_vec(data, shape, &self.device)?.to_dtype(self.dtype)?)?;
+        let var =
+            Var::from_tensor(&Tensor::from_vec(data, shape, &self.device)?.to_dtype(self.dtype)?)?;
         self.names.push(name.to_string());
         self.vars.push(var.clone());
         Ok(var.as_tensor().clone())

@@ -81,8 +81,20 @@ impl Rnn {
                     hh: Linear::new(src, &format!("{p}.hh"), h, 4 * h, false, RNN_INIT)?,
                     bn: if batch_norm {
                         Some(LstmBn {
-                            ih: BatchNorm::new(src, &format!("{p}.bn_ih"), 4 * h, RNN_INIT, RNN_INIT)?,
-                            hh: BatchNorm::new(src, &format!("{p}.bn_hh"), 4 * h, RNN_INIT, RNN_INIT)?,
+                            ih: BatchNorm::new(
+                                src,
+                                &format!("{p}.bn_ih"),
+                                4 * h,
+                                RNN_INIT,
+                                RNN_INIT,
+                            )?,
+                            hh: BatchNorm::new(
+                                src,
+                                &format!("{p}.bn_hh"),
+                                4 * h,
+                                RNN_INIT,
+                                RNN_INIT,
+                            )?,
                             cell: BatchNorm::new(src, &format!("{p}.bn_c"), h, RNN_INIT, RNN_INIT)?,
                         })
                     } else {
@@ -105,7 +117,12 @@ impl Rnn {
         })
     }
 
-    pub fn zero_state(&self, rows: usize, dtype: candle_core::DType, device: &candle_core::Device) -> Result<RnnState> {
+    pub fn zero_state(
+        &self,
+        rows: usize,
+        dtype: candle_core::DType,
+        device: &candle_core::Device,
+    ) -> Result<RnnState> {
         let z = Tensor::zeros((rows, self.hidden), dtype, device)?;
         let n = self.cells.len();
         Ok(RnnState {

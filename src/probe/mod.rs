@@ -130,7 +130,12 @@ pub struct TrialRecord {
 /// 1 receiver pulled too early, 2 receiver waited too long, 3 joint success at the earliest
 /// step, 4 receiver pulled at the earliest step but the sender did not, 5 receiver waited and
 /// the sender pulled too early, 0 otherwise.
-pub fn outcome_case(end_step: usize, earliest: usize, receiver_pulled: bool, sender_pulled: bool) -> u8 {
+pub fn outcome_case(
+    end_step: usize,
+    earliest: usize,
+    receiver_pulled: bool,
+    sender_pulled: bool,
+) -> u8 {
     use std::cmp::Ordering::*;
     match end_step.cmp(&earliest) {
         Less if receiver_pulled => 1,
