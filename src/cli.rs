@@ -34,6 +34,10 @@ pub enum Command {
         /// Number of training epochs (overrides the analysis).
         #[arg(long)]
         epochs: Option<usize>,
+        /// Routing of message gradients: correct, or paper (the reference code's final-state
+        /// routing, spec 9.1) (overrides the analysis).
+        #[arg(long)]
+        routing: Option<String>,
         /// Run directory [default: reports/train/<analysis>-seed<N>].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -121,11 +125,24 @@ pub fn run(cli: Cli) -> Result<()> {
             analysis,
             seed,
             epochs,
+            routing,
             out,
             force,
             quiet,
         } => {
             let (name, mut cfg) = analyses::load(&analysis)?;
+            if let Some(r) = routing {
+                cfg.train.routing = match r.as_str() {
+                    "correct" => crate::config::Routing::Correct,
+                    "paper" => crate::config::Routing::Paper,
+                    other => {
+                        return Err(Error::config(
+                            "--routing",
+                            format!("must be correct or paper, not `{other}`"),
+                        ))
+                    }
+                };
+            }
             if let Some(s) = seed {
                 cfg.seed = s;
             }

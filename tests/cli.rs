@@ -126,6 +126,13 @@ fn unknown_keys_and_variants_are_errors() {
     );
     let (_, err) = fails(&["train", &p, "--quiet"]);
     assert!(err.contains("chess") && err.contains("dlg"), "{err}");
+    let ok = write_toml(dir.path(), "ok.toml", SMALL);
+    let (code, err) = fails(&["train", &ok, "--quiet", "--routing", "sideways"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("`--routing`") && err.contains("correct or paper"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -106,9 +106,11 @@ fn optimisers_follow_their_update_rules() {
     let run = |kind| {
         let v = Var::from_tensor(&t(&[1.0, 1.0, 1.0], &[3])).unwrap();
         let mut opt = Optimizer::new(kind, 1, 0.01, 0.99, 1e-8, 0.0);
-        opt.step(std::slice::from_ref(&v), &[Some(t(&g1, &[3]))]).unwrap();
+        opt.step(std::slice::from_ref(&v), &[Some(t(&g1, &[3]))])
+            .unwrap();
         let after1 = host(v.as_tensor());
-        opt.step(std::slice::from_ref(&v), &[Some(t(&g2, &[3]))]).unwrap();
+        opt.step(std::slice::from_ref(&v), &[Some(t(&g2, &[3]))])
+            .unwrap();
         (after1, host(v.as_tensor()))
     };
     // RMSprop (PyTorch): v = 0.99 v + 0.01 g^2; x -= lr g / (sqrt(v) + eps)

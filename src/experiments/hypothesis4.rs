@@ -798,9 +798,20 @@ fn sig(v: f64) -> String {
     }
 }
 
+/// Per run: the mean of its last 10 greedy test batches (as the reference code's `te_r`; one
+/// batch of 32 trials alone is too noisy to call a run converged or not).
 fn final_test(runs: &[RunResult]) -> Vec<Option<f64>> {
     runs.iter()
-        .map(|r| r.epochs.iter().rev().find_map(|e| e.test_success))
+        .map(|r| {
+            let last: Vec<f64> = r
+                .epochs
+                .iter()
+                .rev()
+                .filter_map(|e| e.test_success)
+                .take(10)
+                .collect();
+            (!last.is_empty()).then(|| mean(&last))
+        })
         .collect()
 }
 
@@ -923,14 +934,25 @@ fn verdict(
             frac(SeriesId::DlgPaper, first),
             frac(SeriesId::DlgPaper, last_key),
         );
-        let low = |m: Option<MeanStd>| m.is_some_and(|m| m.mean < 0.05);
-        let outcome = match (low(a), low(b)) {
-            (false, true) => "falls to almost zero: the collapse of Figure 5 is reproduced",
-            (true, true) => "is almost zero from the start (our untrained agents walk off tile 1 at once, so nearly no trial keeps both agents there), so the paper's start near 0.2 is not reproduced, but its end state is",
-            (_, false) => "stays above 0.05: the collapse of Figure 5 is NOT reproduced",
+        let per_seed: Vec<f64> = get(SeriesId::DlgPaper, last_key, false)
+            .into_iter()
+            .flatten()
+            .collect();
+        let vanished = per_seed.iter().filter(|&&x| x < 0.05).count();
+        let start_low = a.is_some_and(|m| m.mean < 0.05);
+        let outcome = if vanished == per_seed.len() && !start_low {
+            "the fraction falls to almost zero (below 0.05 in every seed): the collapse of Figure 5 is reproduced".to_string()
+        } else if vanished == per_seed.len() {
+            "the fraction is almost zero from the start (our untrained agents leave tile 1 at once), so the paper's start near 0.2 is not reproduced, but its end state is".to_string()
+        } else {
+            format!(
+                "the fraction is below 0.05 in {vanished} of {} seeds; in the others it stays at {} (seeds whose policy keeps both agents on tile 1 in many trials), so the collapse of Figure 5 is reproduced only in part",
+                per_seed.len(),
+                per_seed.iter().filter(|&&x| x >= 0.05).map(|&x| sig(x)).collect::<Vec<_>>().join(", ")
+            )
         };
         v.push(format!(
-            "With the paper's routing of message gradients (availability re-evaluated on the final game state, spec 9.1) our DLG runs give a non-zero fraction of {} at epoch {first} and {} at epoch {last_key}: it {outcome}.",
+            "With the paper's routing of message gradients (availability re-evaluated on the final game state, spec 9.1) our DLG runs give a non-zero fraction of {} at epoch {first} and {} at epoch {last_key}: {outcome}.",
             fmt(a),
             fmt(b),
         ));
@@ -949,36 +971,58 @@ fn verdict(
                 "Even with correct routing few gradients reach the DLG's messages."
             }
         ));
-        let (md, mw) = (
-            mag(SeriesId::DlgCorrect, last_key),
-            mag(SeriesId::Waiting, last_key),
-        );
-        let key = format!("log10 mean_abs_nonzero@{last_key}: dlg-correct vs waiting");
-        let test = tests.get(&key);
-        let ratio = match (md, mw) {
-            (Some(a), Some(b)) if b.mean > 0.0 => Some(a.mean / b.mean),
-            _ => None,
-        };
-        v.push(format!(
-            "Their magnitude at epoch {last_key}: DLG {} against long-term test {} (ratio {}; Welch t-test on log10 magnitudes across seeds: {}). {}",
-            fmt(md),
-            fmt(mw),
-            ratio.map_or("n/a".into(), sig),
-            test.map_or("not computable (fewer than two seeds per group)".into(), |t| format!("t = {:.2}, df = {:.1}, p = {}", t.t, t.df, sig(t.p_two_sided))),
-            match (ratio, test) {
-                (Some(r), Some(t)) if t.p_two_sided < 0.05 && r < 0.1 => "The DLG's message gradients are significantly and much smaller: they do shrink, in support of the paper's mechanism.",
-                (Some(r), Some(t)) if t.p_two_sided < 0.05 && r < 1.0 => "The DLG's message gradients are significantly smaller, but by less than a factor of 10.",
-                (Some(_), Some(t)) if t.p_two_sided < 0.05 => "The DLG's message gradients are significantly larger than the long-term test's: they do not vanish.",
-                _ => "The difference is not significant at the 5 % level.",
-            }
-        ));
+        for &e in &h.cfg.key_epochs {
+            let (md, mw) = (mag(SeriesId::DlgCorrect, e), mag(SeriesId::Waiting, e));
+            let test = tests.get(&format!(
+                "log10 mean_abs_nonzero@{e}: dlg-correct vs waiting"
+            ));
+            let ratio = match (md, mw) {
+                (Some(a), Some(b)) if b.mean > 0.0 => Some(a.mean / b.mean),
+                _ => None,
+            };
+            let judgement = match (ratio, test) {
+                (Some(r), Some(t)) if t.p_two_sided < 0.05 && r < 0.1 => "the DLG's message gradients are significantly and much (over 10x) smaller",
+                (Some(r), Some(t)) if t.p_two_sided < 0.05 && r < 1.0 => "the DLG's message gradients are significantly smaller, by less than a factor of 10",
+                (Some(_), Some(t)) if t.p_two_sided < 0.05 => "the DLG's message gradients are significantly larger",
+                _ => "the difference is not significant at the 5 % level",
+            };
+            v.push(format!(
+                "Magnitude at epoch {e} (correct routing): DLG {} against long-term test {} (ratio {}; Welch t-test on log10 magnitudes across seeds: {}): {judgement}.",
+                fmt(md),
+                fmt(mw),
+                ratio.map_or("n/a".into(), sig),
+                test.map_or("not computable (fewer than two seeds per group)".into(), |t| format!(
+                    "t = {:.2}, df = {:.1}, p = {}",
+                    t.t,
+                    t.df,
+                    sig(t.p_two_sided)
+                )),
+            ));
+        }
     }
     let succ = |id: SeriesId| h.runs.get(&id).and_then(|r| mean_std(&final_test(r)));
+    let reached = |id: SeriesId| {
+        h.runs.get(&id).map_or(0, |rs| {
+            rs.iter()
+                .filter(|r| run::first_epoch_reaching(r, 0.95).is_some())
+                .count()
+        })
+    };
+    let n = h.seeds.len();
+    let dlg_learns = succ(SeriesId::DlgCorrect).is_some_and(|m| m.mean > 0.5);
     v.push(format!(
-        "Final greedy test success: long-term test {}; DLG correct routing {}; DLG paper routing {} (the naive 'pull on arrival' policy scores 0.375 in both games).",
+        "Final greedy test success (mean of the last 10 test batches): long-term test {} ({} of {n} seeds reached 0.95 at some test); DLG correct routing {} ({} of {n}); DLG paper routing {} ({} of {n}). The naive 'pull on arrival' policy scores 0.375 in both games. {}",
         fmt(succ(SeriesId::Waiting)),
+        reached(SeriesId::Waiting),
         fmt(succ(SeriesId::DlgCorrect)),
+        reached(SeriesId::DlgCorrect),
         fmt(succ(SeriesId::DlgPaper)),
+        reached(SeriesId::DlgPaper),
+        if dlg_learns {
+            "With correct routing flat DIAL learns a DLG protocol beyond the naive policy, against the paper's claim that it cannot."
+        } else {
+            "Within these epochs flat DIAL with correct routing does not clearly beat the naive policy on average, so this report does not refute the paper's claim that it cannot learn the DLG."
+        }
     ));
     v
 }
@@ -1028,7 +1072,7 @@ fn index_md(
     for id in h.runs.keys() {
         for (stat, name) in [
             ("nonzero_frac", "non-zero fraction"),
-            ("mean_abs_nonzero", "mean non-zero |g|"),
+            ("mean_abs_nonzero", "mean non-zero \\|g\\|"),
         ] {
             let cells: Vec<String> = s
                 .key_epochs
@@ -1045,37 +1089,28 @@ fn index_md(
         }
     }
     let paper = paper_points();
-    let cells: Vec<String> = s
-        .key_epochs
-        .iter()
-        .map(|e| {
-            paper
-                .iter()
-                .find(|p| p.0 == *e as f64)
-                .and_then(|p| p.1)
-                .map_or("n/a".into(), sig)
-        })
-        .collect();
+    let paper_row = |pick: fn(&PaperPoint) -> Option<f64>| -> String {
+        s.key_epochs
+            .iter()
+            .map(|e| {
+                paper
+                    .iter()
+                    .find(|p| p.0 == *e as f64)
+                    .and_then(pick)
+                    .map_or("n/a".into(), sig)
+            })
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
     let _ = writeln!(
         m,
         "| paper, DLG (Figure 5) | non-zero fraction | {} |",
-        cells.join(" | ")
+        paper_row(|p| p.1)
     );
-    let cells: Vec<String> = s
-        .key_epochs
-        .iter()
-        .map(|e| {
-            paper
-                .iter()
-                .find(|p| p.0 == *e as f64)
-                .and_then(|p| p.2)
-                .map_or("n/a".into(), sig)
-        })
-        .collect();
     let _ = writeln!(
         m,
-        "| paper, DLG (Figure 6) | mean non-zero |g| | {} |\n",
-        cells.join(" | ")
+        "| paper, DLG (Figure 6) | mean non-zero \\|g\\| | {} |\n",
+        paper_row(|p| p.2)
     );
     if !s.tests.is_empty() {
         let _ = writeln!(

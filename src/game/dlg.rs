@@ -2,6 +2,7 @@
 //! (reference-code spec section 1.2, SimplePlan). Two agents must pull their hidden levers together
 //! at the earliest possible step; in the DLG they can only talk while both still stand on tile 1.
 
+use super::batch::TrialState;
 use super::{check_step, draw_dlg_lever, mask_of, ActionMask, Game, GameInfo};
 use crate::rng::Rng;
 
@@ -17,13 +18,8 @@ const MAX_LEVER: u32 = 4;
 pub struct Dlg {
     info: GameInfo,
     comm_limited: bool,
-    step: usize,
-    /// `[trial * 2 + agent]`
-    levers: Vec<u32>,
-    /// `[trial * 2 + agent]`, tile numbers from 1.
-    positions: Vec<u32>,
-    /// `[trial]`
-    terminal: Vec<bool>,
+    /// Levers and positions (tile numbers from 1) of both agents, terminal flags, step.
+    trials: TrialState,
 }
 
 impl Dlg {
@@ -44,10 +40,7 @@ impl Dlg {
                 pull_action: Some(PULL),
             },
             comm_limited,
-            step: 1,
-            levers: Vec::new(),
-            positions: Vec::new(),
-            terminal: Vec::new(),
+            trials: TrialState::new(N_AGENTS),
         }
     }
 
@@ -64,25 +57,17 @@ impl Dlg {
             levers.iter().flatten().all(|l| (2..=MAX_LEVER).contains(l)),
             "DLG levers lie in 2..=4"
         );
-        self.levers = levers.iter().flatten().copied().collect();
-        self.start();
+        self.trials.start(levers.iter().flatten().copied());
     }
 
     /// Whether messages are limited to tile 1 (the DLG) or not (game a).
-    /// Both agents of `trial` stand on tile 1 now.
-    fn comm_available_now(&self, trial: usize, _receiver: usize) -> bool {
-        self.positions[trial * N_AGENTS..(trial + 1) * N_AGENTS]
-            .iter()
-            .all(|&x| x == 1)
-    }
-
     pub fn comm_limited(&self) -> bool {
         self.comm_limited
     }
 
     /// The tile `agent` stands on in `trial`.
     pub fn position(&self, trial: usize, agent: usize) -> u32 {
-        self.positions[trial * N_AGENTS + agent]
+        self.trials.position(trial, agent)
     }
 
     /// The expert's message symbol (RIAL comm action of spec 1.2 made 0-based): L - 2, i.e.
@@ -91,19 +76,17 @@ impl Dlg {
         (self.lever(trial, agent) - 2) as usize
     }
 
-    fn on_lever(&self, trial: usize, agent: usize) -> bool {
-        let k = trial * N_AGENTS + agent;
-        self.positions[k] == self.levers[k]
+    /// Both agents of `trial` stand on tile 1 now.
+    fn comm_available_now(&self, trial: usize, _receiver: usize) -> bool {
+        self.trials.positions[self.trials.agents(trial)]
+            .iter()
+            .all(|&x| x == 1)
     }
+}
 
-    fn start(&mut self) {
-        let n = self.levers.len();
-        self.positions.clear();
-        self.positions.resize(n, 1);
-        self.terminal.clear();
-        self.terminal.resize(n / N_AGENTS, false);
-        self.step = 1;
-    }
+/// The forced stay at step 1 delays arrival at lever L to step L + 1.
+fn earliest_joint_step(trials: &TrialState, trial: usize) -> usize {
+    trials.max_lever(trial) as usize + 1
 }
 
 impl Game for Dlg {
@@ -112,29 +95,26 @@ impl Game for Dlg {
     }
 
     fn reset(&mut self, batch: usize, rng: &mut Rng) {
-        self.levers.clear();
-        self.levers
-            .extend((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
-        self.start();
+        self.trials
+            .start((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
     }
 
     fn batch(&self) -> usize {
-        self.terminal.len()
+        self.trials.batch()
     }
 
     fn step_count(&self) -> usize {
-        self.step
+        self.trials.step()
     }
 
     fn observe(&self, trial: usize, agent: usize, out: &mut [u32]) {
-        let k = trial * N_AGENTS + agent;
-        out.copy_from_slice(&[self.levers[k], self.positions[k]]);
+        self.trials.observe_lever_position(trial, agent, out);
     }
 
     fn legal_actions(&self, trial: usize, agent: usize) -> ActionMask {
-        if self.on_lever(trial, agent) {
+        if self.trials.on_lever(trial, agent) {
             mask_of(&[STAY, FORWARD, PULL])
-        } else if self.step == 1 {
+        } else if self.trials.step() == 1 {
             // Forced stay so that the step-1 messages reach both agents on tile 1.
             mask_of(&[STAY])
         } else {
@@ -143,7 +123,7 @@ impl Game for Dlg {
     }
 
     fn comm_available(&self, trial: usize, receiver: usize) -> bool {
-        self.step > 1 && (!self.comm_limited || self.comm_available_now(trial, receiver))
+        self.trials.step() > 1 && (!self.comm_limited || self.comm_available_now(trial, receiver))
     }
 
     /// The reference code re-evaluates `getCommLimited` on the final positions in the backward
@@ -154,27 +134,18 @@ impl Game for Dlg {
 
     fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
         check_step(self, actions, rewards, terminal);
-        let t = self.step;
-        for b in 0..self.batch() {
-            let r = &mut rewards[b * N_AGENTS..(b + 1) * N_AGENTS];
-            r.fill(0.0);
-            if !self.terminal[b] {
-                let pulls = (0..N_AGENTS)
-                    .filter(|&i| actions[b * N_AGENTS + i] == PULL)
-                    .count();
+        self.trials
+            .score_step(self.info.nsteps, rewards, terminal, |trials, b, r| {
+                let pulls = trials.count_action(actions, b, PULL);
                 if pulls == N_AGENTS {
                     r.fill(1.0);
                 }
                 // Any pull ends the trial; so does the earliest joint step (checked after the
                 // pulls, so a joint pull at that step still pays) and the episode limit.
-                self.terminal[b] =
-                    pulls > 0 || t == self.earliest_joint_step(b) || t == self.info.nsteps;
-            }
-            terminal[b] = self.terminal[b];
-        }
-        self.step += 1;
+                pulls > 0 || trials.step() == earliest_joint_step(trials, b)
+            });
         // Every trial moves, terminal or not (spec 1.2).
-        for (x, &a) in self.positions.iter_mut().zip(actions) {
+        for (x, &a) in self.trials.positions.iter_mut().zip(actions) {
             if a == FORWARD {
                 *x += 1;
             }
@@ -182,31 +153,27 @@ impl Game for Dlg {
     }
 
     fn is_terminal(&self, trial: usize) -> bool {
-        self.terminal[trial]
+        self.trials.is_terminal(trial)
     }
 
     fn lever(&self, trial: usize, agent: usize) -> u32 {
-        self.levers[trial * N_AGENTS + agent]
+        self.trials.lever(trial, agent)
     }
 
     fn earliest_joint_step(&self, trial: usize) -> usize {
-        // The forced stay at step 1 delays arrival at lever L to step L + 1.
-        let max = self.levers[trial * N_AGENTS..(trial + 1) * N_AGENTS]
-            .iter()
-            .max()
-            .copied()
-            .unwrap_or(0);
-        max as usize + 1
+        earliest_joint_step(&self.trials, trial)
     }
 
     fn expert_action(&self, trial: usize, agent: usize) -> Option<usize> {
-        let k = trial * N_AGENTS + agent;
-        let (x, l) = (self.positions[k], self.levers[k]);
-        Some(if self.step == 1 || x > l {
+        let (x, l) = (
+            self.trials.position(trial, agent),
+            self.trials.lever(trial, agent),
+        );
+        Some(if self.trials.step() == 1 || x > l {
             STAY
         } else if x < l {
             FORWARD
-        } else if self.on_lever(trial, 1 - agent) {
+        } else if self.trials.on_lever(trial, 1 - agent) {
             PULL
         } else {
             // Wait at the lever for the other agent.

@@ -2,6 +2,7 @@
 //! TimeTargetPlan): one agent is given its lever position L and a goal g and must pull exactly at
 //! step g + 1, the time arithmetic the hierarchical DLG's meta-controller relies on.
 
+use super::batch::TrialState;
 use super::{check_step, mask_of, ActionMask, Game, GameInfo};
 use crate::rng::Rng;
 use rand::Rng as _;
@@ -17,15 +18,10 @@ const MAX_GOAL: u32 = 3;
 #[derive(Debug, Clone)]
 pub struct Lower {
     info: GameInfo,
-    step: usize,
-    /// `[trial]`
-    levers: Vec<u32>,
+    /// Lever and position (tile numbers from 1) of the agent, terminal flags, step.
+    trials: TrialState,
     /// `[trial]`, the goal g: pull at step g + 1.
     goals: Vec<u32>,
-    /// `[trial]`, tile numbers from 1.
-    positions: Vec<u32>,
-    /// `[trial]`
-    terminal: Vec<bool>,
 }
 
 impl Lower {
@@ -45,11 +41,8 @@ impl Lower {
                 state_rows: vec![MAX_LEVER as usize + 1, MAX_GOAL as usize + 1, nsteps + 2],
                 pull_action: Some(PULL),
             },
-            step: 1,
-            levers: Vec::new(),
+            trials: TrialState::new(1),
             goals: Vec::new(),
-            positions: Vec::new(),
-            terminal: Vec::new(),
         }
     }
 
@@ -71,9 +64,8 @@ impl Lower {
                     && (l - 1..=MAX_GOAL).contains(&g)),
             "lower-game levers lie in 2..=4 and goals in L-1..=3"
         );
-        self.levers = levers.to_vec();
         self.goals = goals.to_vec();
-        self.start();
+        self.trials.start(levers.iter().copied());
     }
 
     /// The goal g of `trial` (the reward needs a pull at step g + 1).
@@ -83,16 +75,12 @@ impl Lower {
 
     /// The tile the agent stands on in `trial`.
     pub fn position(&self, trial: usize) -> u32 {
-        self.positions[trial]
+        self.trials.position(trial, 0)
     }
 
-    fn start(&mut self) {
-        let n = self.levers.len();
-        self.positions.clear();
-        self.positions.resize(n, 1);
-        self.terminal.clear();
-        self.terminal.resize(n, false);
-        self.step = 1;
+    /// The step g + 1 at which `trial` must pull.
+    fn pull_step(&self, trial: usize) -> usize {
+        self.goals[trial] as usize + 1
     }
 }
 
@@ -102,33 +90,37 @@ impl Game for Lower {
     }
 
     fn reset(&mut self, batch: usize, rng: &mut Rng) {
-        self.levers.clear();
         self.goals.clear();
+        let mut levers = Vec::with_capacity(batch);
         for _ in 0..batch {
             let l = rng.random_range(MIN_LEVER..=MAX_LEVER);
             // Only goals the agent can meet: it reaches lever L at step L = (L - 1) + 1.
             let g = rng.random_range(l - 1..=MAX_GOAL);
-            self.levers.push(l);
+            levers.push(l);
             self.goals.push(g);
         }
-        self.start();
+        self.trials.start(levers);
     }
 
     fn batch(&self) -> usize {
-        self.terminal.len()
+        self.trials.batch()
     }
 
     fn step_count(&self) -> usize {
-        self.step
+        self.trials.step()
     }
 
     fn observe(&self, trial: usize, _agent: usize, out: &mut [u32]) {
         // The reference feeds L, g, x (its step-counter column is never fed).
-        out.copy_from_slice(&[self.levers[trial], self.goals[trial], self.positions[trial]]);
+        out.copy_from_slice(&[
+            self.trials.lever(trial, 0),
+            self.goals[trial],
+            self.trials.position(trial, 0),
+        ]);
     }
 
     fn legal_actions(&self, trial: usize, _agent: usize) -> ActionMask {
-        if self.positions[trial] == self.levers[trial] {
+        if self.trials.on_lever(trial, 0) {
             mask_of(&[STAY, FORWARD, PULL])
         } else {
             mask_of(&[STAY, FORWARD])
@@ -141,21 +133,17 @@ impl Game for Lower {
 
     fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
         check_step(self, actions, rewards, terminal);
-        let t = self.step;
-        for b in 0..self.batch() {
-            rewards[b] = 0.0;
-            if !self.terminal[b] {
+        let goals = &self.goals;
+        self.trials
+            .score_step(self.info.nsteps, rewards, terminal, |trials, b, r| {
                 let pull = actions[b] == PULL;
-                if pull && t == self.goals[b] as usize + 1 {
-                    rewards[b] = 1.0;
+                if pull && trials.step() == goals[b] as usize + 1 {
+                    r[0] = 1.0;
                 }
-                self.terminal[b] = pull || t == self.info.nsteps;
-            }
-            terminal[b] = self.terminal[b];
-        }
-        self.step += 1;
+                pull
+            });
         // Every trial moves, terminal or not.
-        for (x, &a) in self.positions.iter_mut().zip(actions) {
+        for (x, &a) in self.trials.positions.iter_mut().zip(actions) {
             if a == FORWARD {
                 *x += 1;
             }
@@ -163,23 +151,23 @@ impl Game for Lower {
     }
 
     fn is_terminal(&self, trial: usize) -> bool {
-        self.terminal[trial]
+        self.trials.is_terminal(trial)
     }
 
     fn lever(&self, trial: usize, _agent: usize) -> u32 {
-        self.levers[trial]
+        self.trials.lever(trial, 0)
     }
 
     fn earliest_joint_step(&self, trial: usize) -> usize {
         // The only rewarded pull step.
-        self.goals[trial] as usize + 1
+        self.pull_step(trial)
     }
 
     fn expert_action(&self, trial: usize, _agent: usize) -> Option<usize> {
-        let (x, l) = (self.positions[trial], self.levers[trial]);
+        let (x, l) = (self.trials.position(trial, 0), self.trials.lever(trial, 0));
         Some(if x < l {
             FORWARD
-        } else if x == l && self.step == self.goals[trial] as usize + 1 {
+        } else if x == l && self.trials.step() == self.pull_step(trial) {
             PULL
         } else {
             STAY

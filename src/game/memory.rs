@@ -2,6 +2,7 @@
 //! SingleLeverPlan): one agent sees its lever position only while on tile 1 and must remember it
 //! to pull there; the reward 1/(t - L + 1) falls with every step of delay.
 
+use super::batch::TrialState;
 use super::{check_step, mask_of, ActionMask, Game, GameInfo};
 use crate::rng::Rng;
 use rand::Rng as _;
@@ -19,13 +20,8 @@ const HIDDEN: u32 = 1;
 #[derive(Debug, Clone)]
 pub struct Memory {
     info: GameInfo,
-    step: usize,
-    /// `[trial]`
-    levers: Vec<u32>,
-    /// `[trial]`, tile numbers from 1.
-    positions: Vec<u32>,
-    /// `[trial]`
-    terminal: Vec<bool>,
+    /// Lever and position (tile numbers from 1) of the agent, terminal flags, step.
+    trials: TrialState,
 }
 
 impl Memory {
@@ -44,10 +40,7 @@ impl Memory {
                 state_rows: vec![MAX_LEVER as usize + 1, nsteps + 2],
                 pull_action: Some(PULL),
             },
-            step: 1,
-            levers: Vec::new(),
-            positions: Vec::new(),
-            terminal: Vec::new(),
+            trials: TrialState::new(1),
         }
     }
 
@@ -64,22 +57,12 @@ impl Memory {
             levers.iter().all(|l| (MIN_LEVER..=MAX_LEVER).contains(l)),
             "memory-game levers lie in 2..=6"
         );
-        self.levers = levers.to_vec();
-        self.start();
+        self.trials.start(levers.iter().copied());
     }
 
     /// The tile the agent stands on in `trial`.
     pub fn position(&self, trial: usize) -> u32 {
-        self.positions[trial]
-    }
-
-    fn start(&mut self) {
-        let n = self.levers.len();
-        self.positions.clear();
-        self.positions.resize(n, 1);
-        self.terminal.clear();
-        self.terminal.resize(n, false);
-        self.step = 1;
+        self.trials.position(trial, 0)
     }
 }
 
@@ -89,28 +72,30 @@ impl Game for Memory {
     }
 
     fn reset(&mut self, batch: usize, rng: &mut Rng) {
-        self.levers.clear();
-        self.levers
-            .extend((0..batch).map(|_| rng.random_range(MIN_LEVER..=MAX_LEVER)));
-        self.start();
+        self.trials
+            .start((0..batch).map(|_| rng.random_range(MIN_LEVER..=MAX_LEVER)));
     }
 
     fn batch(&self) -> usize {
-        self.terminal.len()
+        self.trials.batch()
     }
 
     fn step_count(&self) -> usize {
-        self.step
+        self.trials.step()
     }
 
     fn observe(&self, trial: usize, _agent: usize, out: &mut [u32]) {
-        let x = self.positions[trial];
-        let lever = if x == 1 { self.levers[trial] } else { HIDDEN };
+        let x = self.trials.position(trial, 0);
+        let lever = if x == 1 {
+            self.trials.lever(trial, 0)
+        } else {
+            HIDDEN
+        };
         out.copy_from_slice(&[lever, x]);
     }
 
     fn legal_actions(&self, trial: usize, _agent: usize) -> ActionMask {
-        if self.positions[trial] == self.levers[trial] {
+        if self.trials.on_lever(trial, 0) {
             mask_of(&[STAY, FORWARD, BACKWARD, PULL])
         } else {
             mask_of(&[STAY, FORWARD, BACKWARD])
@@ -123,22 +108,19 @@ impl Game for Memory {
 
     fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
         check_step(self, actions, rewards, terminal);
-        let t = self.step;
-        for b in 0..self.batch() {
-            rewards[b] = 0.0;
-            if !self.terminal[b] {
-                if actions[b] == PULL {
+        self.trials
+            .score_step(self.info.nsteps, rewards, terminal, |trials, b, r| {
+                let pull = actions[b] == PULL;
+                if pull {
                     // Pull is legal only on the lever, which is reached at step L at the
                     // earliest, so the denominator is at least 1.
-                    rewards[b] = 1.0 / (t as f32 - self.levers[b] as f32 + 1.0);
+                    let (t, l) = (trials.step() as f32, trials.lever(b, 0) as f32);
+                    r[0] = 1.0 / (t - l + 1.0);
                 }
-                self.terminal[b] = actions[b] == PULL || t == self.info.nsteps;
-            }
-            terminal[b] = self.terminal[b];
-        }
-        self.step += 1;
+                pull
+            });
         // Every trial moves, terminal or not.
-        for (x, &a) in self.positions.iter_mut().zip(actions) {
+        for (x, &a) in self.trials.positions.iter_mut().zip(actions) {
             match a {
                 FORWARD => *x += 1,
                 BACKWARD if *x > 1 => *x -= 1,
@@ -148,15 +130,15 @@ impl Game for Memory {
     }
 
     fn is_terminal(&self, trial: usize) -> bool {
-        self.terminal[trial]
+        self.trials.is_terminal(trial)
     }
 
     fn lever(&self, trial: usize, _agent: usize) -> u32 {
-        self.levers[trial]
+        self.trials.lever(trial, 0)
     }
 
     fn earliest_joint_step(&self, trial: usize) -> usize {
         // Walking straight reaches lever L at step L.
-        self.levers[trial] as usize
+        self.trials.lever(trial, 0) as usize
     }
 }

@@ -7,6 +7,7 @@
 
 use crate::rng::Rng;
 
+mod batch;
 mod dlg;
 mod lower;
 mod memory;

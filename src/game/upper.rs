@@ -2,6 +2,7 @@
 //! UpperPlan): two agents see one lever value each, exchange the step-1 messages, and are paid
 //! iff both choose the goal max(value_1, value_2) at step 2.
 
+use super::batch::TrialState;
 use super::{check_step, mask_of, ActionMask, Game, GameInfo};
 use crate::rng::Rng;
 use rand::Rng as _;
@@ -14,15 +15,13 @@ const MAX_VALUE: u32 = 3;
 /// A batch of meta-controller-game trials.
 ///
 /// The reference also walks positions towards the levers; they are never observed nor used,
-/// so they are not kept.
+/// so they are not walked (they stay on tile 1).
 #[derive(Debug, Clone)]
 pub struct Upper {
     info: GameInfo,
-    step: usize,
-    /// `[trial * 2 + agent]`, lever values in 1..=3 (already "lever - 1", i.e. goals).
-    values: Vec<u32>,
-    /// `[trial]`
-    terminal: Vec<bool>,
+    /// Lever values in 1..=3 of both agents (already "lever - 1", i.e. goals), terminal
+    /// flags, step.
+    trials: TrialState,
 }
 
 impl Upper {
@@ -40,9 +39,7 @@ impl Upper {
                 state_rows: vec![MAX_VALUE as usize + 1],
                 pull_action: None,
             },
-            step: 1,
-            values: Vec::new(),
-            terminal: Vec::new(),
+            trials: TrialState::new(N_AGENTS),
         }
     }
 
@@ -59,19 +56,12 @@ impl Upper {
             values.iter().flatten().all(|v| (1..=MAX_VALUE).contains(v)),
             "upper-game lever values lie in 1..=3"
         );
-        self.values = values.iter().flatten().copied().collect();
-        self.start();
+        self.trials.start(values.iter().flatten().copied());
     }
 
     /// The goal (1..=3) that action `a` chooses.
     pub fn goal_of_action(a: usize) -> u32 {
         a as u32 + 1
-    }
-
-    fn start(&mut self) {
-        self.terminal.clear();
-        self.terminal.resize(self.values.len() / N_AGENTS, false);
-        self.step = 1;
     }
 }
 
@@ -83,26 +73,24 @@ impl Game for Upper {
     fn reset(&mut self, batch: usize, rng: &mut Rng) {
         // Values (1, 1, 2, 3) by a uniform index: P(1) = 0.5, P(2) = P(3) = 0.25.
         const VALUES: [u32; 4] = [1, 1, 2, 3];
-        self.values.clear();
-        self.values
-            .extend((0..batch * N_AGENTS).map(|_| VALUES[rng.random_range(0..4)]));
-        self.start();
+        self.trials
+            .start((0..batch * N_AGENTS).map(|_| VALUES[rng.random_range(0..4)]));
     }
 
     fn batch(&self) -> usize {
-        self.terminal.len()
+        self.trials.batch()
     }
 
     fn step_count(&self) -> usize {
-        self.step
+        self.trials.step()
     }
 
     fn observe(&self, trial: usize, agent: usize, out: &mut [u32]) {
-        out.copy_from_slice(&[self.values[trial * N_AGENTS + agent]]);
+        out.copy_from_slice(&[self.trials.lever(trial, agent)]);
     }
 
     fn legal_actions(&self, _trial: usize, _agent: usize) -> ActionMask {
-        if self.step > 1 {
+        if self.trials.step() > 1 {
             mask_of(&[0, 1, 2])
         } else {
             // Step 1 only sends messages.
@@ -111,39 +99,32 @@ impl Game for Upper {
     }
 
     fn comm_available(&self, _trial: usize, _receiver: usize) -> bool {
-        self.step == GOAL_STEP
+        self.trials.step() == GOAL_STEP
     }
 
     fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
         check_step(self, actions, rewards, terminal);
-        let t = self.step;
-        for (b, done) in self.terminal.iter_mut().enumerate() {
-            let agents = b * N_AGENTS..(b + 1) * N_AGENTS;
-            let r = &mut rewards[agents.clone()];
-            r.fill(0.0);
-            if !*done {
-                let target = self.values[agents.clone()].iter().max().copied();
-                if t == GOAL_STEP
-                    && actions[agents]
+        self.trials
+            .score_step(self.info.nsteps, rewards, terminal, |trials, b, r| {
+                let target = trials.max_lever(b);
+                if trials.step() == GOAL_STEP
+                    && actions[trials.agents(b)]
                         .iter()
-                        .all(|&a| Some(Self::goal_of_action(a)) == target)
+                        .all(|&a| Self::goal_of_action(a) == target)
                 {
                     r.fill(1.0);
                 }
                 // No early end: the goals are paid at step 2 only, whatever happens.
-                *done = t == self.info.nsteps;
-            }
-            terminal[b] = *done;
-        }
-        self.step += 1;
+                false
+            });
     }
 
     fn is_terminal(&self, trial: usize) -> bool {
-        self.terminal[trial]
+        self.trials.is_terminal(trial)
     }
 
     fn lever(&self, trial: usize, agent: usize) -> u32 {
-        self.values[trial * N_AGENTS + agent]
+        self.trials.lever(trial, agent)
     }
 
     fn earliest_joint_step(&self, _trial: usize) -> usize {

@@ -2,6 +2,7 @@
 //! 1.5, WaitingPlan): the game walks both agents to their levers, only the step-1 messages are
 //! delivered (at step 2), and the agents must remember them to pull together at step max(L).
 
+use super::batch::TrialState;
 use super::{check_step, draw_dlg_lever, mask_of, ActionMask, Game, GameInfo};
 use crate::rng::Rng;
 
@@ -15,13 +16,8 @@ const MAX_LEVER: u32 = 4;
 #[derive(Debug, Clone)]
 pub struct Waiting {
     info: GameInfo,
-    step: usize,
-    /// `[trial * 2 + agent]`
-    levers: Vec<u32>,
-    /// `[trial * 2 + agent]`, always min(step, lever).
-    positions: Vec<u32>,
-    /// `[trial]`
-    terminal: Vec<bool>,
+    /// Levers and positions (always min(step, lever)) of both agents, terminal flags, step.
+    trials: TrialState,
 }
 
 impl Waiting {
@@ -41,10 +37,7 @@ impl Waiting {
                 state_rows: vec![MAX_LEVER as usize + 1, max_x + 1],
                 pull_action: Some(PULL),
             },
-            step: 1,
-            levers: Vec::new(),
-            positions: Vec::new(),
-            terminal: Vec::new(),
+            trials: TrialState::new(N_AGENTS),
         }
     }
 
@@ -61,22 +54,12 @@ impl Waiting {
             levers.iter().flatten().all(|l| (2..=MAX_LEVER).contains(l)),
             "waiting-game levers lie in 2..=4"
         );
-        self.levers = levers.iter().flatten().copied().collect();
-        self.start();
+        self.trials.start(levers.iter().flatten().copied());
     }
 
     /// The tile `agent` stands on in `trial`.
     pub fn position(&self, trial: usize, agent: usize) -> u32 {
-        self.positions[trial * N_AGENTS + agent]
-    }
-
-    fn start(&mut self) {
-        let n = self.levers.len();
-        self.positions.clear();
-        self.positions.resize(n, 1);
-        self.terminal.clear();
-        self.terminal.resize(n / N_AGENTS, false);
-        self.step = 1;
+        self.trials.position(trial, agent)
     }
 }
 
@@ -86,28 +69,24 @@ impl Game for Waiting {
     }
 
     fn reset(&mut self, batch: usize, rng: &mut Rng) {
-        self.levers.clear();
-        self.levers
-            .extend((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
-        self.start();
+        self.trials
+            .start((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
     }
 
     fn batch(&self) -> usize {
-        self.terminal.len()
+        self.trials.batch()
     }
 
     fn step_count(&self) -> usize {
-        self.step
+        self.trials.step()
     }
 
     fn observe(&self, trial: usize, agent: usize, out: &mut [u32]) {
-        let k = trial * N_AGENTS + agent;
-        out.copy_from_slice(&[self.levers[k], self.positions[k]]);
+        self.trials.observe_lever_position(trial, agent, out);
     }
 
     fn legal_actions(&self, trial: usize, agent: usize) -> ActionMask {
-        let k = trial * N_AGENTS + agent;
-        if self.positions[k] >= self.levers[k] {
+        if self.trials.position(trial, agent) >= self.trials.lever(trial, agent) {
             mask_of(&[WAIT, PULL])
         } else {
             mask_of(&[WAIT])
@@ -116,34 +95,25 @@ impl Game for Waiting {
 
     fn comm_available(&self, _trial: usize, _receiver: usize) -> bool {
         // Only the step-1 messages are ever delivered, whatever the state.
-        self.step == 2
+        self.trials.step() == 2
     }
 
     fn step(&mut self, actions: &[usize], rewards: &mut [f32], terminal: &mut [bool]) {
         check_step(self, actions, rewards, terminal);
-        let t = self.step;
-        for b in 0..self.batch() {
-            let r = &mut rewards[b * N_AGENTS..(b + 1) * N_AGENTS];
-            r.fill(0.0);
-            if !self.terminal[b] {
-                let agents = b * N_AGENTS..(b + 1) * N_AGENTS;
-                let pulls = actions[agents.clone()]
-                    .iter()
-                    .filter(|&&a| a == PULL)
-                    .count();
+        self.trials
+            .score_step(self.info.nsteps, rewards, terminal, |trials, b, r| {
+                let pulls = trials.count_action(actions, b, PULL);
                 if pulls == N_AGENTS {
                     r.fill(1.0);
                 }
                 // Both standing on their levers means t == max(L): the trial is cut there
                 // (after the pull checks, so a joint pull at that step still pays).
-                let both_on_levers = agents.clone().all(|k| self.positions[k] == self.levers[k]);
-                self.terminal[b] = pulls > 0 || both_on_levers || t == self.info.nsteps;
-            }
-            terminal[b] = self.terminal[b];
-        }
-        self.step += 1;
+                let both_on_levers = (0..N_AGENTS).all(|i| trials.on_lever(b, i));
+                pulls > 0 || both_on_levers
+            });
         // The game walks every agent of every trial towards its lever, whatever the actions.
-        for (x, &l) in self.positions.iter_mut().zip(&self.levers) {
+        let trials = &mut self.trials;
+        for (x, &l) in trials.positions.iter_mut().zip(&trials.levers) {
             if *x < l {
                 *x += 1;
             }
@@ -151,20 +121,15 @@ impl Game for Waiting {
     }
 
     fn is_terminal(&self, trial: usize) -> bool {
-        self.terminal[trial]
+        self.trials.is_terminal(trial)
     }
 
     fn lever(&self, trial: usize, agent: usize) -> u32 {
-        self.levers[trial * N_AGENTS + agent]
+        self.trials.lever(trial, agent)
     }
 
     fn earliest_joint_step(&self, trial: usize) -> usize {
         // No forced stay: agent i stands on its lever from step L_i on.
-        let max = self.levers[trial * N_AGENTS..(trial + 1) * N_AGENTS]
-            .iter()
-            .max()
-            .copied()
-            .unwrap_or(0);
-        max as usize
+        self.trials.max_lever(trial) as usize
     }
 }
