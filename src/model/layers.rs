@@ -41,7 +41,7 @@ impl Linear {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let y = x.matmul(&self.w)?;
         Ok(match &self.b {
-            Some(b) => y.broadcast_add(b)?,
+            Some(b) => (y + repeat_rows(b, x.dim(0)?)?)?,
             None => y,
         })
     }
@@ -72,17 +72,38 @@ impl BatchNorm {
     }
 
     pub fn forward(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
-        let (rows, f) = x.dims2()?;
-        let x3 = x.reshape((groups, rows / groups, f))?;
-        let mean = x3.mean_keepdim(1)?;
-        let centred = x3.broadcast_sub(&mean)?;
-        let var = centred.sqr()?.mean_keepdim(1)?; // biased, as Torch normalises
-        let xhat = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
-        Ok(xhat
-            .reshape((rows, f))?
-            .broadcast_mul(&self.gamma)?
-            .broadcast_add(&self.beta)?)
+        let rows = x.dim(0)?;
+        let avg = group_average(rows, groups, x)?;
+        let mean = avg.matmul(x)?; // every row: the mean of its agent's rows
+        let centred = (x - mean)?;
+        let var = avg.matmul(&centred.sqr()?)?; // biased, as Torch normalises
+        let xhat = (centred / (var + self.eps)?.sqrt()?)?;
+        Ok(((xhat * repeat_rows(&self.gamma, rows)?)? + repeat_rows(&self.beta, rows)?)?)
     }
+}
+
+/// `v` (`[features]`) on `rows` rows. Written as a matrix product rather than a broadcast:
+/// the broadcast's gradient is a sum over rows, which candle reduces slowly over a non-last
+/// dimension (43 % of an epoch at hidden 64, benches/NOTES.md); a product's gradient is a product.
+pub fn repeat_rows(v: &Tensor, rows: usize) -> Result<Tensor> {
+    let ones = Tensor::ones((rows, 1), v.dtype(), v.device())?;
+    Ok(ones.matmul(&v.reshape((1, v.elem_count()))?)?)
+}
+
+/// `[rows, rows]` block matrix averaging the rows of each of `groups` equal blocks.
+fn group_average(rows: usize, groups: usize, like: &Tensor) -> Result<Tensor> {
+    let n = rows / groups;
+    let w = 1.0 / n as f32;
+    let data: Vec<f32> = (0..rows * rows)
+        .map(|i| {
+            if (i / rows) / n == (i % rows) / n {
+                w
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Ok(Tensor::from_vec(data, (rows, rows), like.device())?.to_dtype(like.dtype())?)
 }
 
 /// One table holding every embedding of the input (state components, agent id, previous
