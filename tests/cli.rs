@@ -243,3 +243,31 @@ fn analyses_lists_every_named_analysis() {
         assert!(help.contains(flag), "train --help lacks {flag}");
     }
 }
+
+#[test]
+fn hypothesis4_rejects_bad_input_before_training() {
+    let (code, err) = fails(&["hypothesis4", "--routing", "sideways", "--quiet"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("`--routing`") && err.contains("correct, paper, both"),
+        "{err}"
+    );
+    let (code, err) = fails(&["hypothesis4", "--seeds", "0", "--quiet"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("`--seeds`"), "{err}");
+    let dir = tempfile::tempdir().unwrap();
+    let blocker = dir.path().join("file");
+    std::fs::write(&blocker, "x").unwrap();
+    let out = blocker.join("report");
+    let (_, err) = fails(&[
+        "hypothesis4",
+        "--quick",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains(blocker.to_str().unwrap()),
+        "error must name the path: {err}"
+    );
+}

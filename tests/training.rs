@@ -1,4 +1,4 @@
-//! A seeded training run learns: flat DIAL with a small network solves the long-term
+//! A seeded training run learns: flat DIAL with a small network (LSTM-96) solves the long-term
 //! communication test (paper Table 1 c), which needs a protocol for the lever positions.
 
 use dlg_analyze::{run, Config};
@@ -13,7 +13,7 @@ epochs = 1000
 batch = 32
 [model]
 rnn = "lstm"
-hidden = 64
+hidden = 96
 layers = 1
 dropout = 0.0
 comm_bits = 3
@@ -36,7 +36,7 @@ learning_rate = 1e-3
         "never reached 0.9 test success; last tests {:?}",
         &tests[tests.len() - 10..]
     );
-    assert!(last10 >= 0.8, "mean of the last 10 tests {last10}");
+    assert!(last10 >= 0.85, "mean of the last 10 tests {last10}");
     // Without a protocol the best policy is 'pull on arrival' (0.375): the messages carry the lever.
     let early = tests[..5].iter().sum::<f64>() / 5.0;
     assert!(

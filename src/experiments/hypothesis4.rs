@@ -1009,19 +1009,39 @@ fn verdict(
         })
     };
     let n = h.seeds.len();
-    let dlg_learns = succ(SeriesId::DlgCorrect).is_some_and(|m| m.mean > 0.5);
+    // A seed "clearly beats" the naive policy when its last-10-test mean exceeds 0.5.
+    let per_seed = |id: SeriesId| -> Vec<f64> {
+        h.runs.get(&id).map_or(Vec::new(), |rs| {
+            final_test(rs).into_iter().flatten().collect()
+        })
+    };
+    let beats = |id: SeriesId| per_seed(id).iter().filter(|&&x| x > 0.5).count();
+    let list = |id: SeriesId| {
+        per_seed(id)
+            .iter()
+            .map(|&x| sig(x))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let k = beats(SeriesId::DlgCorrect);
     v.push(format!(
-        "Final greedy test success (mean of the last 10 test batches): long-term test {} ({} of {n} seeds reached 0.95 at some test); DLG correct routing {} ({} of {n}); DLG paper routing {} ({} of {n}). The naive 'pull on arrival' policy scores 0.375 in both games. {}",
+        "Final greedy test success (mean of the last 10 test batches): long-term test {} ({} of {n} seeds reached 0.95 at some test); DLG correct routing {} (per seed {}; {} of {n} reached 0.95); DLG paper routing {} (per seed {}). The naive 'pull on arrival' policy scores 0.375 in both games. {}",
         fmt(succ(SeriesId::Waiting)),
         reached(SeriesId::Waiting),
         fmt(succ(SeriesId::DlgCorrect)),
+        list(SeriesId::DlgCorrect),
         reached(SeriesId::DlgCorrect),
         fmt(succ(SeriesId::DlgPaper)),
-        reached(SeriesId::DlgPaper),
-        if dlg_learns {
-            "With correct routing flat DIAL learns a DLG protocol beyond the naive policy, against the paper's claim that it cannot."
+        list(SeriesId::DlgPaper),
+        if !h.runs.contains_key(&SeriesId::DlgCorrect) {
+            String::new()
+        } else if k == 0 {
+            "No correct-routing seed clearly beats the naive policy (above 0.5) within these epochs, so this report does not refute the paper's claim that flat DIAL cannot learn the DLG.".to_string()
         } else {
-            "Within these epochs flat DIAL with correct routing does not clearly beat the naive policy on average, so this report does not refute the paper's claim that it cannot learn the DLG."
+            format!(
+                "{k} of {n} correct-routing seeds clearly beat the naive policy (above 0.5), against {} of {n} with the paper's routing: flat DIAL can learn a DLG protocol when its message gradients are routed correctly, against the paper's claim, though not reliably within these epochs.",
+                beats(SeriesId::DlgPaper)
+            )
         }
     ));
     v
