@@ -669,6 +669,19 @@ pub fn code_rows(game: &str, runs: &[RunResult]) -> Vec<CodeRow> {
                 .iter()
                 .filter(|x| x.epoch == epoch && x.send_step == 1 && x.sender_lever == lever)
                 .collect();
+            if recs.is_empty() {
+                // No probe at the last epoch (or no such lever drawn): no code to read.
+                rows.push(CodeRow {
+                    game: game.to_string(),
+                    seed: r.config.seed,
+                    lever,
+                    code: "n/a".into(),
+                    n_messages: 0,
+                    agreement: Vec::new(),
+                    seed_distinct: false,
+                });
+                continue;
+            }
             let mut code = String::new();
             let mut agreement = Vec::new();
             let mut n = 0;
@@ -693,7 +706,8 @@ pub fn code_rows(game: &str, runs: &[RunResult]) -> Vec<CodeRow> {
                 seed_distinct: false,
             });
         }
-        let distinct = rows[0].code != rows[1].code
+        let distinct = rows.iter().all(|r| r.n_messages > 0)
+            && rows[0].code != rows[1].code
             && rows[1].code != rows[2].code
             && rows[0].code != rows[2].code;
         for row in &mut rows {
