@@ -69,8 +69,8 @@ pub enum Command {
         /// Parallel runs (each single-threaded); 0 = one per core.
         #[arg(long, default_value_t = 0)]
         jobs: usize,
-        /// Keep an existing report only if this is not given (default: replace it once the
-        /// new one is complete).
+        /// Replace an existing report, once the new one is complete; `--force false` stops
+        /// instead of touching it.
         #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
         force: bool,
         /// No progress bars.
