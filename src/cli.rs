@@ -132,16 +132,9 @@ pub fn run(cli: Cli) -> Result<()> {
         } => {
             let (name, mut cfg) = analyses::load(&analysis)?;
             if let Some(r) = routing {
-                cfg.train.routing = match r.as_str() {
-                    "correct" => crate::config::Routing::Correct,
-                    "paper" => crate::config::Routing::Paper,
-                    other => {
-                        return Err(Error::config(
-                            "--routing",
-                            format!("must be correct or paper, not `{other}`"),
-                        ))
-                    }
-                };
+                cfg.train.routing = crate::config::Routing::from_name(&r).ok_or_else(|| {
+                    Error::config("--routing", format!("must be correct or paper, not `{r}`"))
+                })?;
             }
             if let Some(s) = seed {
                 cfg.seed = s;

@@ -97,6 +97,17 @@ pub enum Routing {
     Paper,
 }
 
+impl Routing {
+    /// The routing of a config/flag name (`correct`, `paper`), as serde spells them.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "correct" => Some(Self::Correct),
+            "paper" => Some(Self::Paper),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {

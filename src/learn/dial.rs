@@ -10,7 +10,7 @@ use crate::config::Config;
 use crate::error::Result;
 use crate::game::{make_game, Game};
 use crate::model::{ParamSet, QNet, QNetConfig};
-use crate::probe::{episode_grads, trial_records, EpisodeGrads, TrialRecord};
+use crate::probe::{episode_grads, probe_gradients, trial_records, EpisodeGrads, TrialRecord};
 use crate::rng::{rng_for, Rng};
 
 /// Independent random streams of one seed, so that e.g. adding checkpoints does not change
@@ -134,7 +134,11 @@ impl Trainer {
         )?;
         let (loss, td_loss) = td_loss(&self.target, &ep, &self.cfg, &mut self.rng, &self.device)?;
         let grads = loss.backward()?;
-        let stats = episode_grads(&ep, &grads, self.cfg.probe.nonzero_eps)?;
+        let stats = episode_grads(
+            &ep,
+            &probe_gradients(&ep, &grads)?,
+            self.cfg.probe.nonzero_eps,
+        );
         self.update(&grads)?;
         self.epoch += 1;
         if self.epoch % self.cfg.train.target_every == 0 {
@@ -231,19 +235,14 @@ impl Trainer {
             )?;
             let grads = loss.backward()?;
             let pull = self.game.info().pull_action;
-            records.extend(trial_records(&ep, &grads, self.epoch, done, limit, pull)?);
-            let g = episode_grads(&ep, &grads, self.cfg.probe.nonzero_eps)?;
-            merge(&mut all, &g);
+            let gradients = probe_gradients(&ep, &grads)?;
+            records.extend(trial_records(
+                &ep, &gradients, self.epoch, done, limit, pull,
+            )?);
+            all.merge(&episode_grads(&ep, &gradients, self.cfg.probe.nonzero_eps));
             done += self.cfg.batch;
         }
         Ok((records, all))
-    }
-}
-
-fn merge(into: &mut EpisodeGrads, from: &EpisodeGrads) {
-    into.all.merge(&from.all);
-    for (k, v) in &from.by_send_step {
-        into.by_send_step.entry(*k).or_default().merge(v);
     }
 }
 

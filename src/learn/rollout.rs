@@ -102,6 +102,13 @@ pub fn to_host(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.flatten_all()?.to_dtype(DType::F32)?.to_vec1()?)
 }
 
+/// A `[rows, 1]` 0/1 column from per-row flags, in the network's dtype.
+fn row_mask(net: &QNet, flags: impl Iterator<Item = bool>, device: &Device) -> Result<Tensor> {
+    let v: Vec<f32> = flags.map(|f| f32::from(u8::from(f))).collect();
+    let rows = v.len();
+    net.tensor(v, &[rows, 1], device)
+}
+
 /// Swap the two agents' blocks of rows: receiver `i` gets sender `1 - i`'s message.
 pub fn from_other_agent(sent: &Tensor, batch: usize) -> Result<Tensor> {
     Ok(Tensor::cat(
@@ -206,9 +213,7 @@ pub fn rollout(
                         d[p.row * c + p.bit] = 1.0;
                         m = (m + net.tensor(d, &[rows, c], device)?.affine(p.delta, 0.0)?)?;
                     }
-                    let mask: Vec<f32> =
-                        delivered.iter().map(|&d| f32::from(u8::from(d))).collect();
-                    m.broadcast_mul(&net.tensor(mask, &[rows, 1], device)?)?
+                    m.broadcast_mul(&row_mask(net, delivered.iter().copied(), device)?)?
                 }
             };
             received = Some(msg);
@@ -292,10 +297,9 @@ pub fn rollout(
     // Paper routing: the reference code decides the gradient's way back on the final state.
     for (i, step) in steps.iter().enumerate() {
         if let Some(slot) = &step.late_mask {
-            let mask: Vec<f32> = (0..rows)
-                .map(|row| f32::from(u8::from(game.comm_available_paper(row % b, row / b, i + 1))))
-                .collect();
-            *slot.lock().expect("mask lock") = Some(net.tensor(mask, &[rows, 1], device)?);
+            let final_state =
+                (0..rows).map(|row| game.comm_available_paper(row % b, row / b, i + 1));
+            *slot.lock().expect("mask lock") = Some(row_mask(net, final_state, device)?);
         }
     }
 
@@ -329,18 +333,11 @@ pub fn target_max_q(
         let received = if c > 0 {
             Some(match &prev_sent {
                 None => Tensor::zeros((rows, c), target.dtype(), device)?,
-                Some(sent) => {
-                    let mask: Vec<f32> = step
-                        .delivered
-                        .iter()
-                        .map(|&d| f32::from(u8::from(d)))
-                        .collect();
-                    from_other_agent(sent, b)?.broadcast_mul(&target.tensor(
-                        mask,
-                        &[rows, 1],
-                        device,
-                    )?)?
-                }
+                Some(sent) => from_other_agent(sent, b)?.broadcast_mul(&row_mask(
+                    target,
+                    step.delivered.iter().copied(),
+                    device,
+                )?)?,
             })
         } else {
             None

@@ -72,23 +72,41 @@ pub struct EpisodeGrads {
     pub by_send_step: BTreeMap<usize, GradAccum>,
 }
 
-/// The gradient at the probe of step index `s` (receive step `s + 1`), `[rows * C]`.
-pub fn probe_gradient(ep: &Episode, s: usize, grads: &GradStore) -> Result<Option<Vec<f32>>> {
-    let Some(p) = &ep.steps[s].probe else {
-        return Ok(None);
-    };
-    Ok(Some(match grads.get(p.as_tensor()) {
-        Some(g) => to_host(g)?,
-        None => vec![0.0; p.elem_count()],
-    }))
+impl EpisodeGrads {
+    /// Add another episode's statistics (a probe spans several episodes).
+    pub fn merge(&mut self, o: &EpisodeGrads) {
+        self.all.merge(&o.all);
+        for (k, v) in &o.by_send_step {
+            self.by_send_step.entry(*k).or_default().merge(v);
+        }
+    }
+}
+
+/// The gradient at every step's probe on the host, `[rows * C]` per step (None where the step
+/// has no probe: step 1, or no channel). Read once per episode, shared by the statistics and
+/// the per-trial records.
+pub fn probe_gradients(ep: &Episode, grads: &GradStore) -> Result<Vec<Option<Vec<f32>>>> {
+    ep.steps
+        .iter()
+        .map(|step| {
+            let Some(p) = &step.probe else {
+                return Ok(None);
+            };
+            Ok(Some(match grads.get(p.as_tensor()) {
+                Some(g) => to_host(g)?,
+                None => vec![0.0; p.elem_count()],
+            }))
+        })
+        .collect()
 }
 
 /// Statistics over every delivered message element of a trial still running when it arrives.
-pub fn episode_grads(ep: &Episode, grads: &GradStore, eps: f64) -> Result<EpisodeGrads> {
+/// `gradients` from [`probe_gradients`].
+pub fn episode_grads(ep: &Episode, gradients: &[Option<Vec<f32>>], eps: f64) -> EpisodeGrads {
     let mut out = EpisodeGrads::default();
     let b = ep.batch;
-    for (s, step) in ep.steps.iter().enumerate() {
-        let Some(g) = probe_gradient(ep, s, grads)? else {
+    for (s, (step, g)) in ep.steps.iter().zip(gradients).enumerate() {
+        let Some(g) = g else {
             continue;
         };
         let c = g.len() / step.delivered.len();
@@ -103,7 +121,7 @@ pub fn episode_grads(ep: &Episode, grads: &GradStore, eps: f64) -> Result<Episod
             }
         }
     }
-    Ok(out)
+    out
 }
 
 /// One delivered message element at a checkpoint probe.
@@ -152,7 +170,7 @@ pub fn outcome_case(
 /// only trials with global index below `limit` are kept.
 pub fn trial_records(
     ep: &Episode,
-    grads: &GradStore,
+    gradients: &[Option<Vec<f32>>],
     epoch: usize,
     first_trial: usize,
     limit: usize,
@@ -167,8 +185,8 @@ pub fn trial_records(
     let pulled = |trial: usize, agent: usize, step: usize| -> bool {
         step >= 1 && Some(ep.steps[step - 1].actions[agent * b + trial]) == pull_action
     };
-    for (s, step) in ep.steps.iter().enumerate() {
-        let Some(g) = probe_gradient(ep, s, grads)? else {
+    for (s, (step, g)) in ep.steps.iter().zip(gradients).enumerate() {
+        let Some(g) = g else {
             continue;
         };
         let c = g.len() / step.delivered.len();

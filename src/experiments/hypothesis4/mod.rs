@@ -74,11 +74,11 @@ pub enum RoutingChoice {
 
 impl RoutingChoice {
     pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "correct" => Ok(Self::Correct),
-            "paper" => Ok(Self::Paper),
-            "both" => Ok(Self::Both),
-            other => Err(Error::config(
+        match (s, Routing::from_name(s)) {
+            (_, Some(Routing::Correct)) => Ok(Self::Correct),
+            (_, Some(Routing::Paper)) => Ok(Self::Paper),
+            ("both", None) => Ok(Self::Both),
+            (other, None) => Err(Error::config(
                 "--routing",
                 format!("must be one of correct, paper, both (got `{other}`)"),
             )),
