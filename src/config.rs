@@ -124,6 +124,10 @@ pub struct TrainConfig {
     pub target_every: usize,
     pub test_every: usize,
     pub routing: Routing,
+    /// End the run early: `stop_patience` epochs after the first test whose success reaches
+    /// this level (the epochs after it measure whether the success holds). None: run all epochs.
+    pub stop_at_success: Option<f64>,
+    pub stop_patience: usize,
 }
 
 impl Default for TrainConfig {
@@ -140,6 +144,8 @@ impl Default for TrainConfig {
             target_every: 100,
             test_every: 10,
             routing: Routing::Correct,
+            stop_at_success: None,
+            stop_patience: 100,
         }
     }
 }
@@ -278,6 +284,13 @@ impl Config {
         )?;
         check(t.target_every >= 1, "train.target_every", "an integer >= 1")?;
         check(t.test_every >= 1, "train.test_every", "an integer >= 1")?;
+        if let Some(level) = t.stop_at_success {
+            check(
+                level > 0.0 && level <= 1.0,
+                "train.stop_at_success",
+                "a success rate in (0, 1]",
+            )?;
+        }
         check(
             self.probe.nonzero_eps >= 0.0,
             "probe.nonzero_eps",

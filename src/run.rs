@@ -54,7 +54,9 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         Ok(())
     };
     checkpoint(&mut trainer, false)?;
-    for _ in 0..cfg.epochs {
+    // Set at the first test reaching `train.stop_at_success`; checkpoints after it are skipped.
+    let mut stop_after: Option<usize> = None;
+    while trainer.epoch < stop_after.unwrap_or(cfg.epochs) {
         let stats = trainer.train_epoch()?;
         let test_success = if trainer.epoch % cfg.train.test_every == 0 {
             Some(trainer.test()?)
@@ -72,6 +74,11 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             }
             _ => false,
         };
+        if let (Some(level), Some(t)) = (cfg.train.stop_at_success, test_success) {
+            if t >= level && stop_after.is_none() {
+                stop_after = Some(cfg.epochs.min(trainer.epoch + cfg.train.stop_patience));
+            }
+        }
         on_epoch(&row);
         epochs.push(row);
         checkpoint(&mut trainer, reached)?;

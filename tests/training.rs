@@ -3,10 +3,7 @@
 
 use dlg_analyze::{run, Config};
 
-#[test]
-fn dial_learns_the_long_term_communication_test() {
-    let cfg = Config::from_toml(
-        r#"
+const WAITING_96: &str = r#"
 game = "waiting"
 seed = 1
 epochs = 1000
@@ -23,10 +20,11 @@ sigma = 2.0
 gamma = 0.6
 epsilon = 0.05
 learning_rate = 1e-3
-"#,
-        "training test",
-    )
-    .unwrap();
+"#;
+
+#[test]
+fn dial_learns_the_long_term_communication_test() {
+    let cfg = Config::from_toml(WAITING_96, "training test").unwrap();
     let r = run::train(&cfg, &mut |_| {}).unwrap();
     let tests: Vec<f64> = r.epochs.iter().filter_map(|e| e.test_success).collect();
     let first = run::first_epoch_reaching(&r, 0.9);
@@ -43,4 +41,28 @@ learning_rate = 1e-3
         early < 0.6,
         "the untrained network should not already solve the game ({early})"
     );
+}
+
+/// `train.stop_at_success` ends the run `stop_patience` epochs after the first test reaching the
+/// level, and the epochs it ran are those of the full run (stopping changes nothing before it).
+#[test]
+fn early_stop_ends_the_run_after_patience_and_keeps_the_trajectory() {
+    let mut cfg = Config::from_toml(WAITING_96, "training test").unwrap();
+    cfg.epochs = 400;
+    let full = run::train(&cfg, &mut |_| {}).unwrap();
+    let first = run::first_epoch_reaching(&full, 0.9).expect("reaches 0.9 within 400 epochs");
+    assert!(first + 30 < 400, "first reached 0.9 at {first}");
+    cfg.train.stop_at_success = Some(0.9);
+    cfg.train.stop_patience = 30;
+    let stopped = run::train(&cfg, &mut |_| {}).unwrap();
+    assert_eq!(stopped.epochs.len(), first + 30);
+    for (a, b) in stopped.epochs.iter().zip(&full.epochs) {
+        assert_eq!(
+            a.stats.td_loss.to_bits(),
+            b.stats.td_loss.to_bits(),
+            "epoch {}",
+            a.stats.epoch
+        );
+        assert_eq!(a.test_success, b.test_success);
+    }
 }
