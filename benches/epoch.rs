@@ -1,23 +1,79 @@
-//! `cargo bench --bench epoch`: one full training epoch of `dlg` and `waiting` at hidden 64,
-//! 128 and 512 (batch 32, one thread, 1-layer LSTM), each against the time of plain matrix
-//! multiplies of the same FLOPs measured in the same run.
+//! `cargo bench --bench epoch`: one full training epoch (rollout with online and target
+//! network, backward through time and messages, gradient-capture statistics, optimiser step)
+//! of `dlg` and `waiting` at hidden 64, 128 and 512, batch 32, one thread, 1-layer LSTM.
+//!
+//! First a table: ms per epoch of the fused kernels and of the plain tensor-op version, each
+//! against the time plain matrix multiplies of the epoch's FLOPs take in the same run (shared
+//! machines are noisy: compare the ratios), and the throughput of 2 runs at once against 1.
+//! Then divan's own statistics of the same epochs. `DLG_BENCH_QUICK=1` shortens everything.
 
-use dlg_analyze::{analyses, bench};
+use dlg_analyze::bench::{self, BenchOptions};
+use dlg_analyze::learn::Trainer;
+use dlg_analyze::model::RnnKind;
+
+const HIDDEN: [usize; 3] = [64, 128, 512];
+
+fn quick() -> bool {
+    std::env::var_os("DLG_BENCH_QUICK").is_some()
+}
+
+fn options(games: &[&str], kernels: Vec<bool>) -> BenchOptions {
+    BenchOptions {
+        games: games.iter().map(|g| g.to_string()).collect(),
+        hidden: HIDDEN.to_vec(),
+        rnn: RnnKind::Lstm,
+        batch: 32,
+        epochs: if quick() { 5 } else { 30 },
+        kernels,
+    }
+}
 
 fn main() {
+    // One thread per run: the setting sweeps use.
     std::env::set_var("RAYON_NUM_THREADS", "1");
-    let quick = std::env::args().any(|a| a == "--quick");
-    let epochs = if quick { 5 } else { 30 };
-    let mut rows = Vec::new();
-    for game in ["dlg", "waiting"] {
-        for hidden in [64, 128, 512] {
-            let (_, mut cfg) = analyses::load(game).expect("named analysis");
-            cfg.model.hidden = hidden;
-            cfg.model.rnn = dlg_analyze::model::RnnKind::Lstm;
-            cfg.model.layers = 1;
-            cfg.batch = 32;
-            rows.push(bench::bench_epoch(&cfg, 3, epochs).expect("bench runs"));
-        }
+    let opts = options(&["dlg", "waiting"], vec![true, false]);
+    let rows = bench::bench_table(&opts, &mut |r| {
+        eprintln!("{} {} hidden {}: {:.2} ms/epoch", r.game, r.kernels, r.hidden, r.ms_per_epoch)
+    })
+    .expect("bench runs");
+    println!("{}", bench::markdown(&rows));
+    for h in [64, 512] {
+        let cfg = bench::bench_config("dlg", h, &opts, true).expect("bench config");
+        let epochs = if quick() { 5 } else if h == 512 { 20 } else { 200 };
+        let (one, two) = bench::scaling(&cfg, 2, epochs).expect("scaling runs");
+        println!(
+            "scaling (dlg, fused, hidden {h}): 1 run {one:.1} epochs/s, 2 runs at once {two:.1} epochs/s in all = {:.2}x",
+            two / one
+        );
     }
-    print!("{}", bench::markdown(&rows));
+    println!();
+    divan::main();
+}
+
+fn trainer(game: &str, hidden: usize, fused: bool) -> Trainer {
+    let opts = options(&[game], vec![fused]);
+    let cfg = bench::bench_config(game, hidden, &opts, fused).expect("bench config");
+    let mut t = Trainer::new(&cfg).expect("trainer");
+    for _ in 0..3 {
+        t.train_epoch().expect("warm-up epoch");
+    }
+    t
+}
+
+#[divan::bench(args = HIDDEN, sample_count = 10, sample_size = 3)]
+fn dlg_epoch_fused(bencher: divan::Bencher, hidden: usize) {
+    let mut t = trainer("dlg", hidden, true);
+    bencher.bench_local(|| t.train_epoch().expect("epoch"));
+}
+
+#[divan::bench(args = HIDDEN, sample_count = 10, sample_size = 3)]
+fn dlg_epoch_tensor_ops(bencher: divan::Bencher, hidden: usize) {
+    let mut t = trainer("dlg", hidden, false);
+    bencher.bench_local(|| t.train_epoch().expect("epoch"));
+}
+
+#[divan::bench(args = HIDDEN, sample_count = 10, sample_size = 3)]
+fn waiting_epoch_fused(bencher: divan::Bencher, hidden: usize) {
+    let mut t = trainer("waiting", hidden, true);
+    bencher.bench_local(|| t.train_epoch().expect("epoch"));
 }

@@ -15,6 +15,8 @@ use crate::model::RnnKind;
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchRow {
     pub game: String,
+    /// `fused` (the kernels of `model::fused`) or `tensor-ops` (the plain candle version).
+    pub kernels: String,
     pub rnn: String,
     pub hidden: usize,
     pub batch: usize,
@@ -85,6 +87,7 @@ pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRo
     let floor_ms = flops / (rate * 1e9) * 1e3;
     Ok(BenchRow {
         game: cfg.game.name().to_string(),
+        kernels: kernels_name(cfg.model.fused).to_string(),
         rnn: format!("{:?}", cfg.model.rnn).to_lowercase(),
         hidden: cfg.model.hidden,
         batch: cfg.batch,
@@ -96,15 +99,94 @@ pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRo
     })
 }
 
+fn kernels_name(fused: bool) -> &'static str {
+    if fused {
+        "fused"
+    } else {
+        "tensor-ops"
+    }
+}
+
+/// What to time: every game x hidden size x kernel choice, 1-layer networks.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    pub games: Vec<String>,
+    pub hidden: Vec<usize>,
+    pub rnn: RnnKind,
+    pub batch: usize,
+    pub epochs: usize,
+    /// `true` = fused kernels, `false` = tensor ops; both for a before/after table.
+    pub kernels: Vec<bool>,
+}
+
+/// The config of one bench cell: the named analysis with the bench's shape.
+pub fn bench_config(game: &str, hidden: usize, opts: &BenchOptions, fused: bool) -> Result<Config> {
+    let (_, mut cfg) = crate::analyses::load(game)?;
+    cfg.model.hidden = hidden;
+    cfg.model.rnn = opts.rnn;
+    cfg.model.layers = 1;
+    cfg.model.fused = fused;
+    cfg.batch = opts.batch;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Time every cell of `opts`; `on_row` sees each row as it is measured.
+pub fn bench_table(opts: &BenchOptions, on_row: &mut dyn FnMut(&BenchRow)) -> Result<Vec<BenchRow>> {
+    let mut rows = Vec::new();
+    for g in &opts.games {
+        for &h in &opts.hidden {
+            for &fused in &opts.kernels {
+                let row = bench_epoch(&bench_config(g, h, opts, fused)?, 3, opts.epochs)?;
+                on_row(&row);
+                rows.push(row);
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// Throughput of independent runs on `workers` threads at once (each run single-threaded, as
+/// seeds run in a sweep) relative to one run alone: epochs/s with `workers` runs divided by
+/// epochs/s of one. Perfect scaling gives `workers`.
+pub fn scaling(cfg: &Config, workers: usize, epochs: usize) -> Result<(f64, f64)> {
+    let run = |n: usize| -> Result<f64> {
+        let start = Instant::now();
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..n)
+                .map(|i| {
+                    let mut c = cfg.clone();
+                    c.seed += i as u64;
+                    scope.spawn(move || -> Result<()> {
+                        let mut t = Trainer::new(&c)?;
+                        for _ in 0..epochs {
+                            t.train_epoch()?;
+                        }
+                        Ok(())
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .try_for_each(|h| h.join().expect("bench thread"))
+        })?;
+        Ok((n * epochs) as f64 / start.elapsed().as_secs_f64())
+    };
+    let one = run(1)?;
+    let many = run(workers)?;
+    Ok((one, many))
+}
+
 /// The bench table as Markdown.
 pub fn markdown(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| game | rnn | hidden | batch | steps/epoch | ms/epoch | GFLOP/epoch | FLOP-floor ms | ratio |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| game | kernels | rnn | hidden | batch | steps/epoch | ms/epoch | GFLOP/epoch | FLOP-floor ms | ratio |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {} | {:.1} | {:.2} | {:.3} | {:.2} | {:.1} |\n",
+            "| {} | {} | {} | {} | {} | {:.1} | {:.2} | {:.3} | {:.2} | {:.2} |\n",
             r.game,
+            r.kernels,
             r.rnn,
             r.hidden,
             r.batch,

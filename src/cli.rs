@@ -99,6 +99,13 @@ pub enum Command {
         /// Timed epochs per configuration (after 3 warm-up epochs).
         #[arg(long, default_value_t = 30)]
         epochs: usize,
+        /// Kernels: fused (model::fused), tensor-ops (plain candle ops), or both.
+        #[arg(long, value_delimiter = ',', default_value = "fused,tensor-ops")]
+        kernels: Vec<String>,
+        /// Also measure the throughput of 2 independent single-threaded runs at once against
+        /// one (dlg, the first hidden size).
+        #[arg(long)]
+        scaling: bool,
     },
 }
 
@@ -178,6 +185,8 @@ pub fn run(cli: Cli) -> Result<()> {
             rnn,
             batch,
             epochs,
+            kernels,
+            scaling,
         } => {
             let rnn = match rnn.as_str() {
                 "lstm" => crate::model::RnnKind::Lstm,
@@ -192,22 +201,42 @@ pub fn run(cli: Cli) -> Result<()> {
             if epochs == 0 {
                 return Err(Error::config("--epochs", "must be at least 1"));
             }
-            let mut rows = Vec::new();
-            for g in &games {
-                for &h in &hidden {
-                    let (_, mut cfg) = analyses::load(g)?;
-                    cfg.model.hidden = h;
-                    cfg.model.rnn = rnn;
-                    cfg.model.layers = 1;
-                    cfg.batch = batch;
-                    cfg.validate()?;
-                    let row = crate::bench::bench_epoch(&cfg, 3, epochs)?;
-                    eprintln!("{g} hidden {h}: {:.2} ms/epoch", row.ms_per_epoch);
-                    rows.push(row);
-                }
-            }
+            let kernels = kernels
+                .iter()
+                .map(|k| match k.as_str() {
+                    "fused" => Ok(true),
+                    "tensor-ops" => Ok(false),
+                    other => Err(Error::config(
+                        "--kernels",
+                        format!("must be fused and/or tensor-ops, not `{other}`"),
+                    )),
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let opts = crate::bench::BenchOptions {
+                games,
+                hidden,
+                rnn,
+                batch,
+                epochs,
+                kernels,
+            };
+            let rows = crate::bench::bench_table(&opts, &mut |row| {
+                eprintln!(
+                    "{} {} hidden {}: {:.2} ms/epoch",
+                    row.game, row.kernels, row.hidden, row.ms_per_epoch
+                )
+            })?;
             println!("threads per run: {}", candle_core::utils::get_num_threads());
             print!("{}", crate::bench::markdown(&rows));
+            if scaling {
+                let h = opts.hidden[0];
+                let cfg = crate::bench::bench_config("dlg", h, &opts, opts.kernels[0])?;
+                let (one, two) = crate::bench::scaling(&cfg, 2, epochs.max(20))?;
+                println!(
+                    "scaling (dlg, hidden {h}): 1 run {one:.1} epochs/s, 2 runs at once {two:.1} epochs/s in all: {:.2}x",
+                    two / one
+                );
+            }
             Ok(())
         }
         Command::Hypothesis4 {

@@ -41,6 +41,9 @@ pub struct ModelConfig {
     pub batch_norm: bool,
     pub comm_bits: usize,
     pub action_aware: bool,
+    /// Fused CPU kernels for batch norm, bias adds and the LSTM cell (same computation as the
+    /// tensor-op version, different rounding; false gives the tensor-op version).
+    pub fused: bool,
 }
 
 impl Default for ModelConfig {
@@ -53,6 +56,7 @@ impl Default for ModelConfig {
             batch_norm: true,
             comm_bits: 2,
             action_aware: true,
+            fused: true,
         }
     }
 }

@@ -68,6 +68,7 @@ pub fn qnet_config(cfg: &Config, game: &dyn Game) -> QNetConfig {
         layers: cfg.model.layers,
         dropout: cfg.model.dropout,
         batch_norm: cfg.model.batch_norm,
+        fused: cfg.model.fused,
     }
 }
 

@@ -4,6 +4,7 @@
 use candle_core::Tensor;
 use rand::Rng as _;
 
+use super::fused;
 use super::params::{Init, ParamSource};
 use crate::error::Result;
 use crate::rng::Rng;
@@ -18,6 +19,8 @@ pub fn torch_linear_init(fan_in: usize) -> Init {
 pub struct Linear {
     pub w: Tensor,
     pub b: Option<Tensor>,
+    /// Bias add through the fused kernel (`model::fused`); false: the tensor-op version.
+    pub fused: bool,
 }
 
 impl Linear {
@@ -35,12 +38,13 @@ impl Linear {
         } else {
             None
         };
-        Ok(Self { w, b })
+        Ok(Self { w, b, fused: true })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let y = x.matmul(&self.w)?;
         Ok(match &self.b {
+            Some(b) if self.fused => fused::bias_add(&y, b)?,
             Some(b) => (y + repeat_rows(b, x.dim(0)?)?)?,
             None => y,
         })
@@ -53,7 +57,9 @@ impl Linear {
 pub struct BatchNorm {
     pub gamma: Tensor,
     pub beta: Tensor,
-    eps: f64,
+    pub eps: f64,
+    /// One fused kernel (`model::fused`); false: the tensor-op version below.
+    pub fused: bool,
 }
 
 impl BatchNorm {
@@ -68,10 +74,20 @@ impl BatchNorm {
             gamma: src.get(&format!("{name}.gamma"), &[features], gamma)?,
             beta: src.get(&format!("{name}.beta"), &[features], beta)?,
             eps: 1e-5,
+            fused: true,
         })
     }
 
     pub fn forward(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
+        if self.fused {
+            return Ok(fused::batch_norm(
+                x,
+                &self.gamma,
+                &self.beta,
+                groups,
+                self.eps,
+            )?);
+        }
         let rows = x.dim(0)?;
         let avg = group_average(rows, groups, x)?;
         let mean = avg.matmul(x)?; // every row: the mean of its agent's rows
@@ -113,6 +129,8 @@ pub struct SummedEmbedding {
     pub table: Tensor, // [total rows, hidden]
     pub offsets: Vec<u32>,
     pub hidden: usize,
+    /// Gather and sum in one fused kernel; false: index_select, reshape, sum.
+    pub fused: bool,
 }
 
 impl SummedEmbedding {
@@ -133,11 +151,15 @@ impl SummedEmbedding {
             table,
             offsets,
             hidden,
+            fused: true,
         })
     }
 
     /// `ids`: `[n, k]` raw values (already offset by [`Self::offsets`]), u32. Returns `[n, hidden]`.
     pub fn forward(&self, ids: &Tensor) -> Result<Tensor> {
+        if self.fused {
+            return Ok(fused::embedding_sum(&self.table, ids)?);
+        }
         let (n, k) = ids.dims2()?;
         let rows = self.table.index_select(&ids.flatten_all()?, 0)?;
         Ok(rows.reshape((n, k, self.hidden))?.sum(1)?)

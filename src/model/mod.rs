@@ -2,6 +2,7 @@
 //! layers, recurrent cells, the DRU and the Q-network.
 
 pub mod dru;
+pub mod fused;
 pub mod layers;
 pub mod params;
 pub mod qnet;

@@ -5,6 +5,7 @@ use candle_core::Tensor;
 use candle_nn::ops::sigmoid;
 use serde::{Deserialize, Serialize};
 
+use super::fused;
 use super::layers::{dropout, BatchNorm, Linear};
 use super::params::{Init, ParamSource};
 use crate::error::Result;
@@ -60,6 +61,8 @@ pub struct Rnn {
     hidden: usize,
     cells: Vec<Cell>,
     dropout: f32,
+    /// LSTM cells through the fused kernel (`model::fused`); false: the tensor-op version.
+    fused: bool,
 }
 
 impl Rnn {
@@ -114,7 +117,31 @@ impl Rnn {
             hidden,
             cells,
             dropout,
+            fused: true,
         })
+    }
+
+    /// Switch every layer between the fused kernels and the tensor-op version.
+    pub fn set_fused(&mut self, on: bool) {
+        self.fused = on;
+        for cell in &mut self.cells {
+            match cell {
+                Cell::Lstm { ih, hh, bn } => {
+                    ih.fused = on;
+                    hh.fused = on;
+                    if let Some(bn) = bn {
+                        bn.ih.fused = on;
+                        bn.hh.fused = on;
+                        bn.cell.fused = on;
+                    }
+                }
+                Cell::Gru { x, h_zr, h_n } => {
+                    x.fused = on;
+                    h_zr.fused = on;
+                    h_n.fused = on;
+                }
+            }
+        }
     }
 
     pub fn zero_state(
@@ -164,6 +191,15 @@ impl Rnn {
                         b = bn.hh.forward(&b, groups)?;
                     }
                     let pre = (a + b)?;
+                    if self.fused {
+                        let bn_c = bn.as_ref().map(|bn| (&bn.cell.gamma, &bn.cell.beta));
+                        let eps = bn.as_ref().map_or(1e-5, |bn| bn.cell.eps);
+                        let (h_new, c) = fused::lstm_cell(&pre, &state.c[l], bn_c, groups, eps)?;
+                        out.c.push(c);
+                        input = h_new.clone();
+                        out.h.push(h_new);
+                        continue;
+                    }
                     let gates = sigmoid(&pre.narrow(1, 0, 3 * h)?)?;
                     let (i, f, o) = (
                         gates.narrow(1, 0, h)?,

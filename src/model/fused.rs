@@ -1,0 +1,662 @@
+//! Fused CPU kernels for the hot parts of the Q-network step (issue: performance): per-agent
+//! batch normalisation, the bias add, and the LSTM cell's pointwise part with its cell batch
+//! norm. Each is one candle `CustomOp` with a hand-written backward, replacing a dozen small
+//! tensor ops (and the block-averaging matrix products that made batch norm cost more FLOPs
+//! than the cell). `tests/fused.rs` checks every kernel against the tensor-op version of the
+//! same computation, forward and gradient.
+//!
+//! Layout: rows are agent-major, `[groups * trials, features]`, contiguous; statistics of
+//! batch norm are per group (agent), as in `layers::BatchNorm`.
+
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType,
+};
+use num_traits::Float;
+
+type CResult<T> = candle_core::Result<T>;
+
+/// The element types the kernels run on (f32 in training, f64 in the gradient checks).
+trait Elem: Float + WithDType {
+    fn sigmoid(x: Self) -> Self {
+        Self::one() / (Self::one() + Self::exp_fast(-x))
+    }
+    /// `tanh` through `exp` (glibc's `tanhf` is several times slower than `expf`).
+    fn tanh_fast(x: Self) -> Self {
+        let e = Self::exp_fast(-(x + x).abs());
+        let t = (Self::one() - e) / (Self::one() + e);
+        if x < Self::zero() {
+            -t
+        } else {
+            t
+        }
+    }
+    fn exp_fast(x: Self) -> Self;
+}
+
+impl Elem for f32 {
+    /// Cephes' `expf` (range reduction by ln 2, degree-5 polynomial): within about 2 ulp of
+    /// the correctly rounded value, and branch-free so that the loops vectorise.
+    #[inline]
+    fn exp_fast(x: f32) -> f32 {
+        const LOG2E: f32 = std::f32::consts::LOG2_E;
+        const LN2_HI: f32 = 0.693_359_4;
+        const LN2_LO: f32 = -2.121_944_4e-4;
+        let x = x.clamp(-87.0, 88.0);
+        let n = (x * LOG2E + 0.5).floor();
+        let r = x - n * LN2_HI - n * LN2_LO;
+        let mut p = 1.987_569_1e-4f32;
+        p = p * r + 1.398_199_9e-3;
+        p = p * r + 8.333_452e-3;
+        p = p * r + 4.166_579_6e-2;
+        p = p * r + 1.666_666_5e-1;
+        p = p * r + 5.000_000_1e-1;
+        let y = p * r * r + r + 1.0;
+        y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    }
+}
+
+impl Elem for f64 {
+    fn exp_fast(x: f64) -> f64 {
+        x.exp()
+    }
+}
+
+/// The contiguous slice a layout describes.
+fn view<'a, T>(data: &'a [T], layout: &Layout, op: &str) -> CResult<&'a [T]> {
+    match layout.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => candle_core::bail!("{op}: input must be contiguous"),
+    }
+}
+
+/// Per-group, per-feature mean and 1/sqrt(var + eps) of `x` `[rows, f]` (biased variance, as
+/// Torch normalises in training mode). Returns `(mean, inv_std)`, each `[groups * f]`.
+fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -> (Vec<T>, Vec<T>) {
+    let rows = x.len() / f;
+    let n = rows / groups;
+    let nt = T::from(n).expect("row count");
+    let eps = T::from(eps).expect("eps");
+    let mut mean = vec![T::zero(); groups * f];
+    let mut inv = vec![T::zero(); groups * f];
+    for g in 0..groups {
+        let m = &mut mean[g * f..(g + 1) * f];
+        let block = &x[g * n * f..(g + 1) * n * f];
+        for row in block.chunks_exact(f) {
+            for (mj, &xj) in m.iter_mut().zip(row) {
+                *mj = *mj + xj;
+            }
+        }
+        m.iter_mut().for_each(|v| *v = *v / nt);
+        let v = &mut inv[g * f..(g + 1) * f];
+        for row in block.chunks_exact(f) {
+            for ((vj, &xj), &mj) in v.iter_mut().zip(row).zip(m.iter()) {
+                let d = xj - mj;
+                *vj = *vj + d * d;
+            }
+        }
+        v.iter_mut()
+            .for_each(|s| *s = T::one() / (*s / nt + eps).sqrt());
+    }
+    (mean, inv)
+}
+
+/// `y = gamma * xhat + beta` into `out`, `gb = [gamma; beta]` (`2 f`).
+fn bn_forward<T: Elem>(x: &[T], gb: &[T], f: usize, groups: usize, eps: f64, out: &mut [T]) {
+    let (mean, inv) = group_stats(x, f, groups, eps);
+    let n = x.len() / f / groups;
+    let (gamma, beta) = gb.split_at(f);
+    for (r, (row, o)) in x.chunks_exact(f).zip(out.chunks_exact_mut(f)).enumerate() {
+        let g = r / n;
+        let (m, s) = (&mean[g * f..(g + 1) * f], &inv[g * f..(g + 1) * f]);
+        for j in 0..f {
+            o[j] = gamma[j] * (row[j] - m[j]) * s[j] + beta[j];
+        }
+    }
+}
+
+/// Backward of [`bn_forward`]: from `dy` (`[rows, f]`) the input gradient into `dx` and
+/// `[dgamma; dbeta]` added into `dgb` (`2 f`).
+fn bn_backward<T: Elem>(
+    dy: &[T],
+    x: &[T],
+    gb: &[T],
+    f: usize,
+    groups: usize,
+    eps: f64,
+    dx: &mut [T],
+    dgb: &mut [T],
+) {
+    let (mean, inv) = group_stats(x, f, groups, eps);
+    let n = x.len() / f / groups;
+    let nt = T::from(n).expect("row count");
+    let gamma = &gb[..f];
+    let (dgamma, dbeta) = dgb.split_at_mut(f);
+    for g in 0..groups {
+        let (m, s) = (&mean[g * f..(g + 1) * f], &inv[g * f..(g + 1) * f]);
+        let span = g * n * f..(g + 1) * n * f;
+        // Per feature: sum of dxhat and of dxhat * xhat over the group's rows.
+        let mut sum_d = vec![T::zero(); f];
+        let mut sum_dx = vec![T::zero(); f];
+        for (dyr, xr) in dy[span.clone()].chunks_exact(f).zip(x[span.clone()].chunks_exact(f)) {
+            for j in 0..f {
+                let xhat = (xr[j] - m[j]) * s[j];
+                dbeta[j] = dbeta[j] + dyr[j];
+                dgamma[j] = dgamma[j] + dyr[j] * xhat;
+                let d = dyr[j] * gamma[j];
+                sum_d[j] = sum_d[j] + d;
+                sum_dx[j] = sum_dx[j] + d * xhat;
+            }
+        }
+        let rows = dy[span.clone()]
+            .chunks_exact(f)
+            .zip(x[span.clone()].chunks_exact(f))
+            .zip(dx[span].chunks_exact_mut(f));
+        for ((dyr, xr), dxr) in rows {
+            for j in 0..f {
+                let xhat = (xr[j] - m[j]) * s[j];
+                let d = dyr[j] * gamma[j];
+                dxr[j] = s[j] / nt * (nt * d - sum_d[j] - xhat * sum_dx[j]);
+            }
+        }
+    }
+}
+
+/// Dispatch a kernel on the dtype of its inputs; inputs must be contiguous.
+macro_rules! dispatch {
+    ($op:expr, $shape:expr, [$($s:ident : $l:ident),+], |$($v:ident),+| $body:expr) => {{
+        let name = $op;
+        match ($($s),+) {
+            ($(CpuStorage::F32($v)),+) => {
+                $(let $v = view($v, $l, name)?;)+
+                let out: Vec<f32> = $body;
+                Ok((CpuStorage::F32(out), $shape))
+            }
+            ($(CpuStorage::F64($v)),+) => {
+                $(let $v = view($v, $l, name)?;)+
+                let out: Vec<f64> = $body;
+                Ok((CpuStorage::F64(out), $shape))
+            }
+            _ => candle_core::bail!("{name}: f32 or f64 inputs of one dtype only"),
+        }
+    }};
+}
+
+// ---------------------------------------------------------------------------------------------
+// Batch normalisation
+
+/// Per-group batch norm of `x` `[rows, f]` with `gb = [gamma; beta]` (`[2 f]`).
+pub struct BatchNormOp {
+    pub groups: usize,
+    pub eps: f64,
+}
+
+impl CustomOp2 for BatchNormOp {
+    fn name(&self) -> &'static str {
+        "fused-batch-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let f = l1.dims()[1];
+        let (groups, eps) = (self.groups, self.eps);
+        dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |x, gb| {
+            let mut out = vec![num_traits::zero(); x.len()];
+            bn_forward(x, gb, f, groups, eps, &mut out);
+            out
+        })
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gb: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let packed = grad.apply_op3_no_bwd(x, gb, &BatchNormBackward(self.groups, self.eps))?;
+        let (rows, f) = x.dims2()?;
+        let dx = packed.narrow(0, 0, rows * f)?.reshape((rows, f))?;
+        let dgb = packed.narrow(0, rows * f, 2 * f)?;
+        Ok((Some(dx), Some(dgb)))
+    }
+}
+
+/// `(dy, x, gb) -> [dx (rows*f); dgamma (f); dbeta (f)]`, one flat vector.
+struct BatchNormBackward(usize, f64);
+
+impl CustomOp3 for BatchNormBackward {
+    fn name(&self) -> &'static str {
+        "fused-batch-norm-backward"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let f = l2.dims()[1];
+        let len = l2.shape().elem_count() + 2 * f;
+        let (groups, eps) = (self.0, self.1);
+        dispatch!(self.name(), Shape::from(len), [s1: l1, s2: l2, s3: l3], |dy, x, gb| {
+            let mut out = vec![num_traits::zero(); len];
+            let (dx, dgb) = out.split_at_mut(x.len());
+            bn_backward(dy, x, gb, f, groups, eps, dx, dgb);
+            out
+        })
+    }
+}
+
+/// Batch norm of `x` through the fused kernel; `gamma`, `beta` are `[f]` parameters.
+pub fn batch_norm(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    groups: usize,
+    eps: f64,
+) -> CResult<Tensor> {
+    let gb = Tensor::cat(&[gamma, beta], 0)?;
+    x.contiguous()?
+        .apply_op2(&gb, BatchNormOp { groups, eps })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bias add
+
+/// `y + b` with `b` `[f]` added to every row of `y` `[rows, f]`. Its backward sums the rows
+/// of the gradient in one pass (candle's broadcast backward reduces over rows slowly).
+pub struct BiasAdd;
+
+impl CustomOp2 for BiasAdd {
+    fn name(&self) -> &'static str {
+        "fused-bias-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let f = l2.shape().elem_count();
+        dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |y, b| {
+            let mut out = y.to_vec();
+            for row in out.chunks_exact_mut(f) {
+                for (o, &bj) in row.iter_mut().zip(b) {
+                    *o = *o + bj;
+                }
+            }
+            out
+        })
+    }
+
+    fn bwd(
+        &self,
+        _y: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let db = grad.apply_op1_no_bwd(&ColumnSum)?;
+        Ok((Some(grad), Some(db)))
+    }
+}
+
+/// Sum over the rows of `[rows, f]`, giving `[f]`.
+struct ColumnSum;
+
+impl CustomOp1 for ColumnSum {
+    fn name(&self) -> &'static str {
+        "column-sum"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
+        let f = l.dims()[1];
+        fn sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
+            let mut out = vec![T::zero(); f];
+            for row in x.chunks_exact(f) {
+                for (o, &v) in out.iter_mut().zip(row) {
+                    *o = *o + v;
+                }
+            }
+            out
+        }
+        match s {
+            CpuStorage::F32(x) => Ok((CpuStorage::F32(sum(view(x, l, "column-sum")?, f)), f.into())),
+            CpuStorage::F64(x) => Ok((CpuStorage::F64(sum(view(x, l, "column-sum")?, f)), f.into())),
+            _ => candle_core::bail!("column-sum: f32 or f64 only"),
+        }
+    }
+}
+
+/// `y + b` through the fused kernel.
+pub fn bias_add(y: &Tensor, b: &Tensor) -> CResult<Tensor> {
+    y.contiguous()?.apply_op2(b, BiasAdd)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Summed embeddings
+
+/// `out[r] = sum_j table[ids[r, j]]`: the rows of `table` `[rows, h]` named by the `[n, k]`
+/// u32 `ids`, summed per input row (the reference code's CAddTable of lookups). Backward adds
+/// each output row's gradient into the table rows it was looked up from.
+pub struct EmbeddingSum;
+
+fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
+    let n = ids.len() / k;
+    let mut out = vec![T::zero(); n * h];
+    for (o, row_ids) in out.chunks_exact_mut(h).zip(ids.chunks_exact(k)) {
+        for &id in row_ids {
+            let src = &table[id as usize * h..(id as usize + 1) * h];
+            for (ov, &t) in o.iter_mut().zip(src) {
+                *ov = *ov + t;
+            }
+        }
+    }
+    out
+}
+
+fn scatter_add<T: Elem>(grad: &[T], ids: &[u32], h: usize, k: usize, table_rows: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); table_rows * h];
+    for (g, row_ids) in grad.chunks_exact(h).zip(ids.chunks_exact(k)) {
+        for &id in row_ids {
+            let dst = &mut out[id as usize * h..(id as usize + 1) * h];
+            for (d, &gv) in dst.iter_mut().zip(g) {
+                *d = *d + gv;
+            }
+        }
+    }
+    out
+}
+
+impl CustomOp2 for EmbeddingSum {
+    fn name(&self) -> &'static str {
+        "fused-embedding-sum"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (rows, h) = (l1.dims()[0], l1.dims()[1]);
+        let (n, k) = (l2.dims()[0], l2.dims()[1]);
+        let CpuStorage::U32(ids) = s2 else {
+            candle_core::bail!("{}: ids must be u32", self.name())
+        };
+        let ids = view(ids, l2, self.name())?;
+        if let Some(&bad) = ids.iter().find(|&&i| i as usize >= rows) {
+            candle_core::bail!("{}: id {bad} out of range for {rows} rows", self.name())
+        }
+        let shape = Shape::from((n, h));
+        match s1 {
+            CpuStorage::F32(t) => Ok((CpuStorage::F32(gather_sum(view(t, l1, self.name())?, ids, h, k)), shape)),
+            CpuStorage::F64(t) => Ok((CpuStorage::F64(gather_sum(view(t, l1, self.name())?, ids, h, k)), shape)),
+            _ => candle_core::bail!("{}: f32 or f64 table only", self.name()),
+        }
+    }
+
+    fn bwd(
+        &self,
+        table: &Tensor,
+        ids: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let rows = table.dim(0)?;
+        let dtable = grad.apply_op2_no_bwd(ids, &EmbeddingScatter(rows))?;
+        Ok((Some(dtable), None))
+    }
+}
+
+/// `(grad [n, h], ids [n, k]) -> [table_rows, h]`.
+struct EmbeddingScatter(usize);
+
+impl CustomOp2 for EmbeddingScatter {
+    fn name(&self) -> &'static str {
+        "fused-embedding-scatter"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let h = l1.dims()[1];
+        let k = l2.dims()[1];
+        let CpuStorage::U32(ids) = s2 else {
+            candle_core::bail!("{}: ids must be u32", self.name())
+        };
+        let ids = view(ids, l2, self.name())?;
+        let shape = Shape::from((self.0, h));
+        match s1 {
+            CpuStorage::F32(g) => Ok((CpuStorage::F32(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)), shape)),
+            CpuStorage::F64(g) => Ok((CpuStorage::F64(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)), shape)),
+            _ => candle_core::bail!("{}: f32 or f64 only", self.name()),
+        }
+    }
+}
+
+/// Summed embedding lookup through the fused kernel.
+pub fn embedding_sum(table: &Tensor, ids: &Tensor) -> CResult<Tensor> {
+    table.contiguous()?.apply_op2(&ids.contiguous()?, EmbeddingSum)
+}
+
+// ---------------------------------------------------------------------------------------------
+// LSTM cell
+
+/// The pointwise part of an LSTM step (gates in the order input, forget, output, candidate):
+/// from the gate pre-activations `pre` `[rows, 4h]` and the previous cell `c_prev` `[rows, h]`,
+/// `c = f c_prev + i g`, `h = o tanh(BN(c))` (BN with `gb_c = [gamma; beta]` when `bn`, else
+/// the identity and `gb_c` is ignored).
+///
+/// Output `[rows, 7h]`: `h`, then `c` (before BN, the state the next step carries), then the
+/// activated gates (4h) and `tanh(BN(c))` (h), which the backward reads instead of
+/// recomputing the transcendental functions.
+pub struct LstmCell {
+    pub groups: usize,
+    pub eps: f64,
+    pub bn: bool,
+}
+
+/// Width of the packed output, in units of `h`.
+const LSTM_OUT: usize = 7;
+
+fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &LstmCell) -> Vec<T> {
+    let rows = c_prev.len() / h;
+    let w = LSTM_OUT * h;
+    let mut out = vec![T::zero(); rows * w];
+    let mut c = vec![T::zero(); rows * h];
+    for ((p, o), (cp, cr)) in pre
+        .chunks_exact(4 * h)
+        .zip(out.chunks_exact_mut(w))
+        .zip(c_prev.chunks_exact(h).zip(c.chunks_exact_mut(h)))
+    {
+        let a = &mut o[2 * h..6 * h];
+        for (ak, &pk) in a[..3 * h].iter_mut().zip(&p[..3 * h]) {
+            *ak = T::sigmoid(pk);
+        }
+        for (ak, &pk) in a[3 * h..].iter_mut().zip(&p[3 * h..]) {
+            *ak = T::tanh_fast(pk);
+        }
+        for k in 0..h {
+            cr[k] = a[h + k] * cp[k] + a[k] * a[3 * h + k];
+        }
+    }
+    let cn = if cell.bn {
+        let mut y = vec![T::zero(); c.len()];
+        bn_forward(&c, gb, h, cell.groups, cell.eps, &mut y);
+        y
+    } else {
+        c.clone()
+    };
+    for ((o, cr), cnr) in out
+        .chunks_exact_mut(w)
+        .zip(c.chunks_exact(h))
+        .zip(cn.chunks_exact(h))
+    {
+        for k in 0..h {
+            let th = T::tanh_fast(cnr[k]);
+            o[6 * h + k] = th;
+            o[k] = o[4 * h + k] * th; // o-gate * tanh(BN(c))
+            o[h + k] = cr[k];
+        }
+    }
+    out
+}
+
+/// Backward of [`lstm_forward`]: `dout` is the gradient of the packed output (only its `h`
+/// and `c` parts are used: the rest are internal values). Returns `[dpre; dc_prev; dgb]`.
+fn lstm_backward<T: Elem>(
+    dout: &[T],
+    res: &[T],
+    c_prev: &[T],
+    gb: &[T],
+    h: usize,
+    cell: &LstmCell,
+) -> Vec<T> {
+    let rows = c_prev.len() / h;
+    let w = LSTM_OUT * h;
+    let mut out = vec![T::zero(); rows * 5 * h + 2 * h];
+    let (dpre, rest) = out.split_at_mut(rows * 4 * h);
+    let (dcp, dgb) = rest.split_at_mut(rows * h);
+    // d tanh(BN(c)) -> d BN(c)
+    let mut dc = vec![T::zero(); rows * h];
+    for ((g, o), d) in dout
+        .chunks_exact(w)
+        .zip(res.chunks_exact(w))
+        .zip(dc.chunks_exact_mut(h))
+    {
+        for k in 0..h {
+            let th = o[6 * h + k];
+            d[k] = g[k] * o[4 * h + k] * (T::one() - th * th);
+        }
+    }
+    if cell.bn {
+        let c: Vec<T> = res.chunks_exact(w).flat_map(|o| o[h..2 * h].to_vec()).collect();
+        let mut dx = vec![T::zero(); rows * h];
+        bn_backward(&dc, &c, gb, h, cell.groups, cell.eps, &mut dx, dgb);
+        dc = dx;
+    }
+    for r in 0..rows {
+        let (g, o) = (&dout[r * w..(r + 1) * w], &res[r * w..(r + 1) * w]);
+        let a = &o[2 * h..6 * h];
+        let dp = &mut dpre[r * 4 * h..(r + 1) * 4 * h];
+        for k in 0..h {
+            let dct = dc[r * h + k] + g[h + k];
+            let (i, f, og, gg) = (a[k], a[h + k], a[2 * h + k], a[3 * h + k]);
+            dp[k] = dct * gg * i * (T::one() - i);
+            dp[h + k] = dct * c_prev[r * h + k] * f * (T::one() - f);
+            dp[2 * h + k] = g[k] * o[6 * h + k] * og * (T::one() - og);
+            dp[3 * h + k] = dct * i * (T::one() - gg * gg);
+            dcp[r * h + k] = dct * f;
+        }
+    }
+    out
+}
+
+impl CustomOp3 for LstmCell {
+    fn name(&self) -> &'static str {
+        "fused-lstm-cell"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (rows, h) = (l2.dims()[0], l2.dims()[1]);
+        let shape = Shape::from((rows, LSTM_OUT * h));
+        dispatch!(self.name(), shape, [s1: l1, s2: l2, s3: l3], |pre, c_prev, gb| {
+            lstm_forward(pre, c_prev, gb, h, self)
+        })
+    }
+
+    fn bwd(
+        &self,
+        _pre: &Tensor,
+        c_prev: &Tensor,
+        gb: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (rows, h) = c_prev.dims2()?;
+        let grad = grad.contiguous()?;
+        let inputs = Tensor::cat(&[c_prev.flatten_all()?, gb.clone()], 0)?;
+        let packed = grad.apply_op3_no_bwd(res, &inputs, &LstmCellBackward(self, h))?;
+        let dpre = packed.narrow(0, 0, rows * 4 * h)?.reshape((rows, 4 * h))?;
+        let dcp = packed.narrow(0, rows * 4 * h, rows * h)?.reshape((rows, h))?;
+        // Without BN `gb_c` is a zero placeholder and its gradient stays zero.
+        let dgb = packed.narrow(0, rows * 5 * h, 2 * h)?;
+        Ok((Some(dpre), Some(dcp), Some(dgb)))
+    }
+}
+
+/// `(dout, res, [c_prev; gb]) -> [dpre; dc_prev; dgb]`, one flat vector.
+struct LstmCellBackward<'a>(&'a LstmCell, usize);
+
+impl CustomOp3 for LstmCellBackward<'_> {
+    fn name(&self) -> &'static str {
+        "fused-lstm-cell-backward"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (cell, h) = (self.0, self.1);
+        let rows = l2.dims()[0];
+        let shape = Shape::from(rows * 5 * h + 2 * h);
+        dispatch!(self.name(), shape, [s1: l1, s2: l2, s3: l3], |dout, res, inputs| {
+            let (c_prev, gb) = inputs.split_at(rows * h);
+            lstm_backward(dout, res, c_prev, gb, h, cell)
+        })
+    }
+}
+
+/// One LSTM cell step through the fused kernel: returns `(h, c)`, each `[rows, h]`.
+/// `bn_c`: the cell batch norm's `(gamma, beta)`, if any.
+pub fn lstm_cell(
+    pre: &Tensor,
+    c_prev: &Tensor,
+    bn_c: Option<(&Tensor, &Tensor)>,
+    groups: usize,
+    eps: f64,
+) -> CResult<(Tensor, Tensor)> {
+    let h = c_prev.dim(1)?;
+    let (gb, bn) = match bn_c {
+        Some((g, b)) => (Tensor::cat(&[g, b], 0)?, true),
+        None => (Tensor::zeros(2 * h, pre.dtype(), pre.device())?, false),
+    };
+    let out = pre.contiguous()?.apply_op3(
+        &c_prev.contiguous()?,
+        &gb,
+        LstmCell { groups, eps, bn },
+    )?;
+    Ok((out.narrow(1, 0, h)?, out.narrow(1, h, h)?))
+}
