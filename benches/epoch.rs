@@ -33,13 +33,22 @@ fn main() {
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let opts = options(&["dlg", "waiting"], vec![true, false]);
     let rows = bench::bench_table(&opts, &mut |r| {
-        eprintln!("{} {} hidden {}: {:.2} ms/epoch", r.game, r.kernels, r.hidden, r.ms_per_epoch)
+        eprintln!(
+            "{} {} hidden {}: {:.2} ms/epoch",
+            r.game, r.kernels, r.hidden, r.ms_per_epoch
+        )
     })
     .expect("bench runs");
     println!("{}", bench::markdown(&rows));
     for h in [64, 512] {
         let cfg = bench::bench_config("dlg", h, &opts, true).expect("bench config");
-        let epochs = if quick() { 5 } else if h == 512 { 20 } else { 200 };
+        let epochs = if quick() {
+            5
+        } else if h == 512 {
+            20
+        } else {
+            200
+        };
         let (one, two) = bench::scaling(&cfg, 2, epochs).expect("scaling runs");
         println!(
             "scaling (dlg, fused, hidden {h}): 1 run {one:.1} epochs/s, 2 runs at once {two:.1} epochs/s in all = {:.2}x",

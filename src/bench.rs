@@ -132,7 +132,10 @@ pub fn bench_config(game: &str, hidden: usize, opts: &BenchOptions, fused: bool)
 }
 
 /// Time every cell of `opts`; `on_row` sees each row as it is measured.
-pub fn bench_table(opts: &BenchOptions, on_row: &mut dyn FnMut(&BenchRow)) -> Result<Vec<BenchRow>> {
+pub fn bench_table(
+    opts: &BenchOptions,
+    on_row: &mut dyn FnMut(&BenchRow),
+) -> Result<Vec<BenchRow>> {
     let mut rows = Vec::new();
     for g in &opts.games {
         for &h in &opts.hidden {

@@ -25,10 +25,7 @@ fn host(x: &Tensor) -> Vec<f64> {
 fn rel_err(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len());
     let scale = b.iter().fold(0f64, |m, v| m.max(v.abs())).max(1e-12);
-    a.iter()
-        .zip(b)
-        .fold(0f64, |m, (x, y)| m.max((x - y).abs()))
-        / scale
+    a.iter().zip(b).fold(0f64, |m, (x, y)| m.max((x - y).abs())) / scale
 }
 
 fn random(seed: u64, shape: &[usize], dtype: DType) -> Tensor {
@@ -195,7 +192,10 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
                     .zip(&b)
                     .fold(0f64, |m, (x, y)| m.max((x - y).abs()))
                     / scale;
-                assert!(e <= TOL, "{case} gradient of parameter {i}: relative error {e:e}");
+                assert!(
+                    e <= TOL,
+                    "{case} gradient of parameter {i}: relative error {e:e}"
+                );
             }
         }
     }

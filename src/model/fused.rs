@@ -8,9 +8,7 @@
 //! Layout: rows are agent-major, `[groups * trials, features]`, contiguous; statistics of
 //! batch norm are per group (agent), as in `layers::BatchNorm`.
 
-use candle_core::{
-    CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType,
-};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 use num_traits::Float;
 
 type CResult<T> = candle_core::Result<T>;
@@ -41,8 +39,10 @@ impl Elem for f32 {
         const LOG2E: f32 = std::f32::consts::LOG2_E;
         const LN2_HI: f32 = 0.693_359_4;
         const LN2_LO: f32 = -2.121_944_4e-4;
+        // Round to nearest by adding and subtracting 1.5 * 2^23 (vectorises, unlike floorf).
+        const ROUND: f32 = 12_582_912.0;
         let x = x.clamp(-87.0, 88.0);
-        let n = (x * LOG2E + 0.5).floor();
+        let n = (x * LOG2E + ROUND) - ROUND;
         let r = x - n * LN2_HI - n * LN2_LO;
         let mut p = 1.987_569_1e-4f32;
         p = p * r + 1.398_199_9e-3;
@@ -137,7 +137,10 @@ fn bn_backward<T: Elem>(
         // Per feature: sum of dxhat and of dxhat * xhat over the group's rows.
         let mut sum_d = vec![T::zero(); f];
         let mut sum_dx = vec![T::zero(); f];
-        for (dyr, xr) in dy[span.clone()].chunks_exact(f).zip(x[span.clone()].chunks_exact(f)) {
+        for (dyr, xr) in dy[span.clone()]
+            .chunks_exact(f)
+            .zip(x[span.clone()].chunks_exact(f))
+        {
             for j in 0..f {
                 let xhat = (xr[j] - m[j]) * s[j];
                 dbeta[j] = dbeta[j] + dyr[j];
@@ -265,8 +268,7 @@ pub fn batch_norm(
     eps: f64,
 ) -> CResult<Tensor> {
     let gb = Tensor::cat(&[gamma, beta], 0)?;
-    x.contiguous()?
-        .apply_op2(&gb, BatchNormOp { groups, eps })
+    x.contiguous()?.apply_op2(&gb, BatchNormOp { groups, eps })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -333,8 +335,12 @@ impl CustomOp1 for ColumnSum {
             out
         }
         match s {
-            CpuStorage::F32(x) => Ok((CpuStorage::F32(sum(view(x, l, "column-sum")?, f)), f.into())),
-            CpuStorage::F64(x) => Ok((CpuStorage::F64(sum(view(x, l, "column-sum")?, f)), f.into())),
+            CpuStorage::F32(x) => {
+                Ok((CpuStorage::F32(sum(view(x, l, "column-sum")?, f)), f.into()))
+            }
+            CpuStorage::F64(x) => {
+                Ok((CpuStorage::F64(sum(view(x, l, "column-sum")?, f)), f.into()))
+            }
             _ => candle_core::bail!("column-sum: f32 or f64 only"),
         }
     }
@@ -403,8 +409,14 @@ impl CustomOp2 for EmbeddingSum {
         }
         let shape = Shape::from((n, h));
         match s1 {
-            CpuStorage::F32(t) => Ok((CpuStorage::F32(gather_sum(view(t, l1, self.name())?, ids, h, k)), shape)),
-            CpuStorage::F64(t) => Ok((CpuStorage::F64(gather_sum(view(t, l1, self.name())?, ids, h, k)), shape)),
+            CpuStorage::F32(t) => Ok((
+                CpuStorage::F32(gather_sum(view(t, l1, self.name())?, ids, h, k)),
+                shape,
+            )),
+            CpuStorage::F64(t) => Ok((
+                CpuStorage::F64(gather_sum(view(t, l1, self.name())?, ids, h, k)),
+                shape,
+            )),
             _ => candle_core::bail!("{}: f32 or f64 table only", self.name()),
         }
     }
@@ -446,8 +458,14 @@ impl CustomOp2 for EmbeddingScatter {
         let ids = view(ids, l2, self.name())?;
         let shape = Shape::from((self.0, h));
         match s1 {
-            CpuStorage::F32(g) => Ok((CpuStorage::F32(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)), shape)),
-            CpuStorage::F64(g) => Ok((CpuStorage::F64(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)), shape)),
+            CpuStorage::F32(g) => Ok((
+                CpuStorage::F32(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)),
+                shape,
+            )),
+            CpuStorage::F64(g) => Ok((
+                CpuStorage::F64(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)),
+                shape,
+            )),
             _ => candle_core::bail!("{}: f32 or f64 only", self.name()),
         }
     }
@@ -455,7 +473,9 @@ impl CustomOp2 for EmbeddingScatter {
 
 /// Summed embedding lookup through the fused kernel.
 pub fn embedding_sum(table: &Tensor, ids: &Tensor) -> CResult<Tensor> {
-    table.contiguous()?.apply_op2(&ids.contiguous()?, EmbeddingSum)
+    table
+        .contiguous()?
+        .apply_op2(&ids.contiguous()?, EmbeddingSum)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -549,7 +569,10 @@ fn lstm_backward<T: Elem>(
         }
     }
     if cell.bn {
-        let c: Vec<T> = res.chunks_exact(w).flat_map(|o| o[h..2 * h].to_vec()).collect();
+        let c: Vec<T> = res
+            .chunks_exact(w)
+            .flat_map(|o| o[h..2 * h].to_vec())
+            .collect();
         let mut dx = vec![T::zero(); rows * h];
         bn_backward(&dc, &c, gb, h, cell.groups, cell.eps, &mut dx, dgb);
         dc = dx;
@@ -605,7 +628,9 @@ impl CustomOp3 for LstmCell {
         let inputs = Tensor::cat(&[c_prev.flatten_all()?, gb.clone()], 0)?;
         let packed = grad.apply_op3_no_bwd(res, &inputs, &LstmCellBackward(self, h))?;
         let dpre = packed.narrow(0, 0, rows * 4 * h)?.reshape((rows, 4 * h))?;
-        let dcp = packed.narrow(0, rows * 4 * h, rows * h)?.reshape((rows, h))?;
+        let dcp = packed
+            .narrow(0, rows * 4 * h, rows * h)?
+            .reshape((rows, h))?;
         // Without BN `gb_c` is a zero placeholder and its gradient stays zero.
         let dgb = packed.narrow(0, rows * 5 * h, 2 * h)?;
         Ok((Some(dpre), Some(dcp), Some(dgb)))
@@ -653,10 +678,244 @@ pub fn lstm_cell(
         Some((g, b)) => (Tensor::cat(&[g, b], 0)?, true),
         None => (Tensor::zeros(2 * h, pre.dtype(), pre.device())?, false),
     };
-    let out = pre.contiguous()?.apply_op3(
-        &c_prev.contiguous()?,
-        &gb,
-        LstmCell { groups, eps, bn },
-    )?;
+    let out =
+        pre.contiguous()?
+            .apply_op3(&c_prev.contiguous()?, &gb, LstmCell { groups, eps, bn })?;
     Ok((out.narrow(1, 0, h)?, out.narrow(1, h, h)?))
+}
+
+// ---------------------------------------------------------------------------------------------
+// GRU cell (the reference GRU: h' = h + z (n - h), n = tanh(x_n + W_n (r h) + b_n))
+
+/// First half of a GRU step: from the input projection `xw` `[rows, 3h]` (z, r, n parts), the
+/// state projection `hzr` `[rows, 2h]` and the state `h` `[rows, h]`, the packed
+/// `[z | r | r h | h]` `[rows, 4h]`. `r h` goes through the candidate's linear map; the
+/// whole tensor is the third input of [`GruOut`].
+pub struct GruGates;
+
+/// Second half: from `xw`, the candidate's state term `hn = W_n (r h) + b_n` `[rows, h]` and
+/// the packed gates, `[h' | n]` `[rows, 2h]`.
+pub struct GruOut;
+
+impl CustomOp3 for GruGates {
+    fn name(&self) -> &'static str {
+        "fused-gru-gates"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (rows, h) = (l3.dims()[0], l3.dims()[1]);
+        dispatch!(self.name(), Shape::from((rows, 4 * h)), [s1: l1, s2: l2, s3: l3], |xw, hzr, hp| {
+            let mut out = vec![num_traits::zero(); rows * 4 * h];
+            for r in 0..rows {
+                let (x, a, hr) = (&xw[r * 3 * h..], &hzr[r * 2 * h..], &hp[r * h..]);
+                let o = &mut out[r * 4 * h..(r + 1) * 4 * h];
+                for k in 0..2 * h {
+                    o[k] = Elem::sigmoid(x[k] + a[k]);
+                }
+                for k in 0..h {
+                    o[2 * h + k] = o[h + k] * hr[k];
+                    o[3 * h + k] = hr[k];
+                }
+            }
+            out
+        })
+    }
+
+    fn bwd(
+        &self,
+        xw: &Tensor,
+        _hzr: &Tensor,
+        _hp: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (rows, h) = (xw.dim(0)?, xw.dim(1)? / 3);
+        let grad = grad.contiguous()?;
+        let packed = grad.apply_op2_no_bwd(res, &GruGatesBackward)?;
+        // packed: [d pre_zr (2h) | d h (h)] per row
+        let dpre = packed.narrow(1, 0, 2 * h)?;
+        let dxw = Tensor::cat(
+            &[&dpre, &Tensor::zeros((rows, h), xw.dtype(), xw.device())?],
+            1,
+        )?;
+        let dh = packed.narrow(1, 2 * h, h)?;
+        Ok((Some(dxw), Some(dpre), Some(dh)))
+    }
+}
+
+/// `(grad [rows, 4h], res [rows, 4h]) -> [d pre_zr | d h] [rows, 3h]`.
+struct GruGatesBackward;
+
+impl CustomOp2 for GruGatesBackward {
+    fn name(&self) -> &'static str {
+        "fused-gru-gates-backward"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (rows, h) = (l1.dims()[0], l1.dims()[1] / 4);
+        dispatch!(self.name(), Shape::from((rows, 3 * h)), [s1: l1, s2: l2], |g, o| {
+            gru_gates_backward(g, o, rows, h)
+        })
+    }
+}
+
+impl CustomOp3 for GruOut {
+    fn name(&self) -> &'static str {
+        "fused-gru-out"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (rows, h) = (l2.dims()[0], l2.dims()[1]);
+        dispatch!(self.name(), Shape::from((rows, 2 * h)), [s1: l1, s2: l2, s3: l3], |xw, hn, gates| {
+            let mut out = vec![num_traits::zero(); rows * 2 * h];
+            for r in 0..rows {
+                let (x, a, gt) = (&xw[r * 3 * h..], &hn[r * h..], &gates[r * 4 * h..]);
+                let o = &mut out[r * 2 * h..(r + 1) * 2 * h];
+                for k in 0..h {
+                    let n = Elem::tanh_fast(x[2 * h + k] + a[k]);
+                    let (z, hp) = (gt[k], gt[3 * h + k]);
+                    o[k] = hp + z * (n - hp);
+                    o[h + k] = n;
+                }
+            }
+            out
+        })
+    }
+
+    fn bwd(
+        &self,
+        _xw: &Tensor,
+        _hn: &Tensor,
+        gates: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let h = res.dim(1)? / 2;
+        // packed: [dxw (3h) | dgates (4h)] per row; d hn = the n part of dxw.
+        let packed = grad.apply_op3_no_bwd(res, gates, &GruOutBackward)?;
+        let dxw = packed.narrow(1, 0, 3 * h)?;
+        let dhn = packed.narrow(1, 2 * h, h)?;
+        let dgates = packed.narrow(1, 3 * h, 4 * h)?;
+        Ok((Some(dxw), Some(dhn), Some(dgates)))
+    }
+}
+
+/// `(grad [rows, 2h], res [rows, 2h], gates [rows, 4h]) -> [dxw (3h) | dgates (4h)]`.
+struct GruOutBackward;
+
+impl CustomOp3 for GruOutBackward {
+    fn name(&self) -> &'static str {
+        "fused-gru-out-backward"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (rows, h) = (l1.dims()[0], l1.dims()[1] / 2);
+        dispatch!(self.name(), Shape::from((rows, 7 * h)), [s1: l1, s2: l2, s3: l3], |g, o, gt| {
+            gru_out_backward(g, o, gt, rows, h)
+        })
+    }
+}
+
+/// One GRU layer step through the fused kernels. `xw` = input projection with bias
+/// `[rows, 3h]`, `hzr` = state projection of z and r with bias `[rows, 2h]`; `h_n` maps `r h`
+/// to the candidate's state term (a closure so the caller's linear layer stays in charge).
+pub fn gru_cell(
+    xw: &Tensor,
+    hzr: &Tensor,
+    h_prev: &Tensor,
+    h_n: impl FnOnce(&Tensor) -> CResult<Tensor>,
+) -> CResult<Tensor> {
+    let h = h_prev.dim(1)?;
+    let (xw, hzr, hp) = (xw.contiguous()?, hzr.contiguous()?, h_prev.contiguous()?);
+    let gates = xw.apply_op3(&hzr, &hp, GruGates)?;
+    let hn = h_n(&gates.narrow(1, 2 * h, h)?.contiguous()?)?.contiguous()?;
+    let out = xw.apply_op3(&hn, &gates, GruOut)?;
+    out.narrow(1, 0, h)
+}
+
+fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); rows * 3 * h];
+    for r in 0..rows {
+        let (g, o) = (
+            &g[r * 4 * h..(r + 1) * 4 * h],
+            &o[r * 4 * h..(r + 1) * 4 * h],
+        );
+        let d = &mut out[r * 3 * h..(r + 1) * 3 * h];
+        for k in 0..h {
+            let (z, rg, hp) = (o[k], o[h + k], o[3 * h + k]);
+            d[k] = g[k] * z * (T::one() - z);
+            let dr = g[h + k] + g[2 * h + k] * hp;
+            d[h + k] = dr * rg * (T::one() - rg);
+            d[2 * h + k] = g[2 * h + k] * rg + g[3 * h + k];
+        }
+    }
+    out
+}
+
+fn gru_out_backward<T: Elem>(g: &[T], o: &[T], gt: &[T], rows: usize, h: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); rows * 7 * h];
+    for r in 0..rows {
+        let (g, o, gt) = (&g[r * 2 * h..], &o[r * 2 * h..], &gt[r * 4 * h..]);
+        let d = &mut out[r * 7 * h..(r + 1) * 7 * h];
+        for k in 0..h {
+            let (n, z, hp) = (o[h + k], gt[k], gt[3 * h + k]);
+            let dh = g[k];
+            d[2 * h + k] = dh * z * (T::one() - n * n); // d pre_n
+            d[3 * h + k] = dh * (n - hp); // dz
+            d[6 * h + k] = dh * (T::one() - z); // d h_prev
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Elem;
+
+    /// The f32 `exp` within 4e-7 relative and `tanh`/sigmoid within 3e-7 absolute of f64's.
+    #[test]
+    fn fast_transcendentals_are_accurate() {
+        let mut worst = (0f64, 0f64, 0f64);
+        for i in -200_000..=200_000 {
+            let x = i as f32 * 4.3e-4; // [-86, 86]
+            let e = (f32::exp_fast(x) as f64 - (x as f64).exp()).abs() / (x as f64).exp();
+            let t = (f32::tanh_fast(x) as f64 - (x as f64).tanh()).abs();
+            let s = (<f32 as Elem>::sigmoid(x) as f64 - 1.0 / (1.0 + (-(x as f64)).exp())).abs();
+            worst = (worst.0.max(e), worst.1.max(t), worst.2.max(s));
+        }
+        assert!(worst.0 < 4e-7, "exp relative error {:e}", worst.0);
+        assert!(worst.1 < 3e-7, "tanh absolute error {:e}", worst.1);
+        assert!(worst.2 < 3e-7, "sigmoid absolute error {:e}", worst.2);
+    }
 }

@@ -215,6 +215,12 @@ impl Rnn {
                     out.c.push(c);
                     (o * c_out.tanh()?)?
                 }
+                Cell::Gru { x, h_zr, h_n } if self.fused => {
+                    fused::gru_cell(&x.forward(&input)?, &h_zr.forward(h_prev)?, h_prev, |rh| {
+                        h_n.forward(rh)
+                            .map_err(|e| candle_core::Error::Msg(e.to_string()))
+                    })?
+                }
                 Cell::Gru { x, h_zr, h_n } => {
                     let xw = x.forward(&input)?;
                     let zr = sigmoid(&(xw.narrow(1, 0, 2 * h)? + h_zr.forward(h_prev)?)?)?;
