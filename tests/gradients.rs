@@ -156,3 +156,19 @@ fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
     assert!(zeroed > 0, "some trial should have walked");
     let _ = kept;
 }
+
+/// A probe of `probe_trials` trials counts exactly those trials in its statistics, also when
+/// the last batch reaches beyond them (50 trials at batch 4: 13 batches, the last one cut to 2 trials).
+#[test]
+fn probe_statistics_cover_exactly_the_probe_trials() {
+    let mut cfg = common::small("waiting", "lstm", 16, 4, 0);
+    cfg.probe.probe_trials = 50;
+    let mut trainer = Trainer::new(&cfg).unwrap();
+    let (records, stats) = trainer.probe().unwrap();
+    assert!(records.iter().all(|r| r.trial < 50));
+    assert!(
+        records.iter().any(|r| r.trial >= 48),
+        "the last batch is used"
+    );
+    assert_eq!(stats.all.count, records.len() as u64);
+}

@@ -10,7 +10,10 @@ use crate::config::Config;
 use crate::error::Result;
 use crate::game::{make_game, Game};
 use crate::model::{ParamSet, QNet, QNetConfig};
-use crate::probe::{episode_grads, probe_gradients, trial_records, EpisodeGrads, TrialRecord};
+use crate::probe::{
+    episode_grads, episode_grads_of_trials, probe_gradients, trial_records, EpisodeGrads,
+    TrialRecord,
+};
 use crate::rng::{rng_for, Rng};
 
 /// Independent random streams of one seed, so that e.g. adding checkpoints does not change
@@ -240,7 +243,12 @@ impl Trainer {
             records.extend(trial_records(
                 &ep, &gradients, self.epoch, done, limit, pull,
             )?);
-            all.merge(&episode_grads(&ep, &gradients, self.cfg.probe.nonzero_eps));
+            all.merge(&episode_grads_of_trials(
+                &ep,
+                &gradients,
+                self.cfg.probe.nonzero_eps,
+                limit - done,
+            ));
             done += self.cfg.batch;
         }
         Ok((records, all))

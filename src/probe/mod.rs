@@ -103,6 +103,17 @@ pub fn probe_gradients(ep: &Episode, grads: &GradStore) -> Result<Vec<Option<Vec
 /// Statistics over every delivered message element of a trial still running when it arrives.
 /// `gradients` from [`probe_gradients`].
 pub fn episode_grads(ep: &Episode, gradients: &[Option<Vec<f32>>], eps: f64) -> EpisodeGrads {
+    episode_grads_of_trials(ep, gradients, eps, ep.batch)
+}
+
+/// [`episode_grads`] over the first `trials` trials of the batch only (a probe's last batch
+/// may reach beyond its trial count).
+pub fn episode_grads_of_trials(
+    ep: &Episode,
+    gradients: &[Option<Vec<f32>>],
+    eps: f64,
+    trials: usize,
+) -> EpisodeGrads {
     let mut out = EpisodeGrads::default();
     let b = ep.batch;
     for (s, (step, g)) in ep.steps.iter().zip(gradients).enumerate() {
@@ -112,7 +123,7 @@ pub fn episode_grads(ep: &Episode, gradients: &[Option<Vec<f32>>], eps: f64) -> 
         let c = g.len() / step.delivered.len();
         let send_step = s; // received at step s + 1, sent at step s (1-based)
         for (row, &d) in step.delivered.iter().enumerate() {
-            if !d || !step.alive[row % b] {
+            if !d || !step.alive[row % b] || row % b >= trials {
                 continue;
             }
             for &x in &g[row * c..(row + 1) * c] {
