@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analyses;
@@ -81,6 +81,15 @@ pub enum Command {
         #[arg(long)]
         write_baseline: Option<PathBuf>,
     },
+    /// The Hypothesis-2 report (paper sections 4.2.2, 5.2): RIAL with imitation of the expert's
+    /// actions and messages on `dlg` over seeds; learning curve against the naive baseline and
+    /// the oracle, what the messages say about the lever. Settings: analyses/hypothesis2.toml.
+    Hypothesis2(ImitationArgs),
+    /// The Hypothesis-3 report (paper sections 4.2.3, 5.3): DIAL with imitation of the expert's
+    /// actions only on `dlg` over seeds; success, the lever-message mutual information per
+    /// evaluation, and a naive "pull on arrival" solution named from the data.
+    /// Settings: analyses/hypothesis3.toml.
+    Hypothesis3(ImitationArgs),
     /// Time full training epochs (rollout, target, backward, probes, update) at several network
     /// sizes, each against the time of plain matrix multiplies of the same FLOPs.
     Bench {
@@ -100,6 +109,69 @@ pub enum Command {
         #[arg(long, default_value_t = 30)]
         epochs: usize,
     },
+}
+
+/// The flags of `hypothesis2` and `hypothesis3`.
+#[derive(Debug, Args)]
+pub struct ImitationArgs {
+    /// Number of seeds [default: from the analysis].
+    #[arg(long)]
+    seeds: Option<usize>,
+    /// Small network, few epochs, 2 seeds (well under a minute; for CI and a first look).
+    #[arg(long)]
+    quick: bool,
+    /// Report directory [default: reports/<name>, or reports/<name>-quick].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Parallel runs (each single-threaded); 0 = one per core.
+    #[arg(long, default_value_t = 0)]
+    jobs: usize,
+    /// Replace an existing report, once the new one is complete; `--force false` stops
+    /// instead of touching it.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    force: bool,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+    /// Also write the report's headline statistics with tolerances as a regression baseline
+    /// to this file (used for fixtures/regression/<name>-quick.json).
+    #[arg(long)]
+    write_baseline: Option<PathBuf>,
+}
+
+fn run_imitation_report(
+    h: crate::experiments::imitation::Hypothesis,
+    a: ImitationArgs,
+) -> Result<()> {
+    use crate::experiments::imitation::{baseline_json, run_imitation, ImitationOptions};
+    let opts = ImitationOptions {
+        seeds: a.seeds,
+        quick: a.quick,
+        out: a.out.unwrap_or_else(|| {
+            PathBuf::from(format!(
+                "reports/{}{}",
+                h.name(),
+                if a.quick { "-quick" } else { "" }
+            ))
+        }),
+        jobs: a.jobs,
+        force: a.force,
+        quiet: a.quiet,
+    };
+    let summary = run_imitation(h, &opts)?;
+    if let Some(path) = a.write_baseline {
+        crate::report::write_file(&path, baseline_json(&summary).as_bytes())?;
+        println!("wrote regression baseline {}", path.display());
+    }
+    for p in &summary.verdict {
+        println!("{p}\n");
+    }
+    println!(
+        "wrote {} in {:.0} s (index.md, figures, tables, summary.json)",
+        opts.out.display(),
+        summary.wall_seconds
+    );
+    Ok(())
 }
 
 /// A progress bar over `len` epochs, hidden when quiet.
@@ -251,6 +323,12 @@ pub fn run(cli: Cli) -> Result<()> {
                 summary.wall_seconds
             );
             Ok(())
+        }
+        Command::Hypothesis2(a) => {
+            run_imitation_report(crate::experiments::imitation::Hypothesis::Two, a)
+        }
+        Command::Hypothesis3(a) => {
+            run_imitation_report(crate::experiments::imitation::Hypothesis::Three, a)
         }
         Command::Analyses => {
             for (name, text) in analyses::TRAINING {

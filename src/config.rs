@@ -108,6 +108,64 @@ impl Routing {
     }
 }
 
+/// The learning algorithm (spec 3.1, 3.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// DIAL: real-valued messages through the DRU, gradients flow from receiver to sender.
+    #[default]
+    Dial,
+    /// RIAL: discrete message actions with their own Q-values and TD errors (epsilon-greedy
+    /// like the environment actions), no gradient between agents.
+    Rial,
+}
+
+impl Algorithm {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dial => "dial",
+            Self::Rial => "rial",
+        }
+    }
+}
+
+/// Imitation learning (spec 4.2 step c): on imitation episodes the expert's choices replace
+/// the agents' own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Imitation {
+    #[default]
+    #[serde(rename = "none")]
+    None,
+    /// The expert's environment actions (Hypothesis 3: no protocol is shown).
+    #[serde(rename = "actions")]
+    Actions,
+    /// The expert's actions and its message, the own lever (Hypothesis 2; RIAL only).
+    #[serde(rename = "actions+messages")]
+    ActionsMessages,
+}
+
+impl Imitation {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Actions => "actions",
+            Self::ActionsMessages => "actions+messages",
+        }
+    }
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
+fn is_two(v: &usize) -> bool {
+    *v == 2
+}
+
+fn is_1024(v: &usize) -> bool {
+    *v == 1024
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
@@ -128,6 +186,16 @@ pub struct TrainConfig {
     /// this level (the epochs after it measure whether the success holds). None: run all epochs.
     pub stop_at_success: Option<f64>,
     pub stop_patience: usize,
+    /// dial (default) or rial.
+    #[serde(skip_serializing_if = "is_default")]
+    pub algorithm: Algorithm,
+    /// none (default), actions, or actions+messages (RIAL only).
+    #[serde(skip_serializing_if = "is_default")]
+    pub imitation: Imitation,
+    /// Training episode e (counted from 1) imitates the expert iff e % imitation_every == 0
+    /// (the reference code: every even episode).
+    #[serde(skip_serializing_if = "is_two")]
+    pub imitation_every: usize,
 }
 
 impl Default for TrainConfig {
@@ -146,6 +214,9 @@ impl Default for TrainConfig {
             routing: Routing::Correct,
             stop_at_success: None,
             stop_patience: 100,
+            algorithm: Algorithm::Dial,
+            imitation: Imitation::None,
+            imitation_every: 2,
         }
     }
 }
@@ -162,6 +233,13 @@ pub struct ProbeConfig {
     /// Also probe at the first test whose success reaches this level (the paper's Figure 4
     /// was taken at 80 % test success).
     pub at_test_success: Option<f64>,
+    /// Every this many epochs (and at epochs 0 and the last), play `message_trials` greedy
+    /// test trials and record what the step-1 messages say about the sender's lever
+    /// (`messages.csv`, `message_info.csv`). 0 = never.
+    #[serde(skip_serializing_if = "is_default")]
+    pub message_every: usize,
+    #[serde(skip_serializing_if = "is_1024")]
+    pub message_trials: usize,
 }
 
 impl Default for ProbeConfig {
@@ -171,6 +249,8 @@ impl Default for ProbeConfig {
             checkpoints: Vec::new(),
             probe_trials: 3000,
             at_test_success: None,
+            message_every: 0,
+            message_trials: 1024,
         }
     }
 }
@@ -308,6 +388,7 @@ impl Config {
                 "a success rate in [0, 1]",
             )?;
         }
+        self.validate_rial_imitation()?;
         if let Some(&c) = self.probe.checkpoints.iter().find(|&&c| c > self.epochs) {
             return Err(Error::config(
                 "probe.checkpoints",
@@ -318,5 +399,69 @@ impl Config {
             ));
         }
         Ok(())
+    }
+}
+
+impl Config {
+    /// The checks of `train.algorithm`, `train.imitation` and the message evaluation.
+    fn validate_rial_imitation(&self) -> Result<()> {
+        let t = &self.train;
+        if t.algorithm == Algorithm::Rial && t.routing == Routing::Paper {
+            return Err(Error::config(
+                "train.routing",
+                "must be \"correct\" with train.algorithm = \"rial\" (RIAL sends no gradient between agents, so there is nothing to route)",
+            ));
+        }
+        if t.imitation == Imitation::ActionsMessages && t.algorithm != Algorithm::Rial {
+            return Err(Error::config(
+                "train.imitation",
+                "must be \"none\" or \"actions\" with train.algorithm = \"dial\" (\"actions+messages\" needs the discrete messages of \"rial\")",
+            ));
+        }
+        check(
+            (1..=1000).contains(&t.imitation_every),
+            "train.imitation_every",
+            "an integer in 1..=1000",
+        )?;
+        if t.imitation != Imitation::None {
+            let mut game = crate::game::make_game(self.game, self.nsteps());
+            game.reset(1, &mut crate::rng::rng_for(0, 0));
+            let has_expert = game.expert_action(0, 0).is_some()
+                && (t.imitation != Imitation::ActionsMessages
+                    || game.expert_message(0, 0).is_some());
+            if has_expert && t.imitation == Imitation::ActionsMessages {
+                // The expert's symbols (e.g. lever - 2 in the DLG) must be message actions.
+                game.reset(256, &mut crate::rng::rng_for(0, 0));
+                let most = (0..256)
+                    .flat_map(|b| (0..game.info().n_agents).map(move |a| (b, a)))
+                    .filter_map(|(b, a)| game.expert_message(b, a))
+                    .max()
+                    .unwrap_or(0);
+                check(
+                    self.model.comm_bits > most,
+                    "model.comm_bits",
+                    &format!(
+                        "at least {} with train.imitation = \"actions+messages\" on {} (one message action per expert symbol)",
+                        most + 1,
+                        self.game.name()
+                    ),
+                )?;
+            }
+            if !has_expert {
+                return Err(Error::config(
+                    "train.imitation",
+                    format!(
+                        "must be \"none\" for game {}: it has no expert for \"{}\" (the DLG and no-limit have one)",
+                        self.game.name(),
+                        t.imitation.name()
+                    ),
+                ));
+            }
+        }
+        check(
+            (1..=1_000_000).contains(&self.probe.message_trials),
+            "probe.message_trials",
+            "an integer in 1..=1000000",
+        )
     }
 }

@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::error::Result;
 use crate::learn::{EpochStats, Trainer};
+use crate::probe::messages::{evaluate_messages, MessageEval, STREAM_MESSAGES};
 use crate::probe::{EpisodeGrads, TrialRecord};
 use crate::report::atomic::{write_file, StagedDir};
 use crate::report::table::Table;
@@ -32,6 +33,8 @@ pub struct RunResult {
     pub train_seconds: f64,
     /// The epoch of the `probe.at_test_success` probe, if the level was reached.
     pub success_probe_epoch: Option<usize>,
+    /// The message evaluations of `probe.message_every` (empty when off).
+    pub message_evals: Vec<MessageEval>,
 }
 
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
@@ -54,6 +57,8 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         Ok(())
     };
     checkpoint(&mut trainer, false)?;
+    let mut messages = MessageEvals::new(cfg);
+    messages.at(&trainer, false)?;
     // Set at the first test reaching `train.stop_at_success`; checkpoints after it are skipped.
     let mut stop_after: Option<usize> = None;
     while trainer.epoch < stop_after.unwrap_or(cfg.epochs) {
@@ -82,7 +87,9 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         on_epoch(&row);
         epochs.push(row);
         checkpoint(&mut trainer, reached)?;
+        messages.at(&trainer, false)?;
     }
+    messages.at(&trainer, true)?;
     let wall = start.elapsed().as_secs_f64();
     Ok(RunResult {
         config: cfg.clone(),
@@ -92,7 +99,100 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         wall_seconds: wall,
         train_seconds: wall - probe_seconds,
         success_probe_epoch,
+        message_evals: messages.evals,
     })
+}
+
+/// The `probe.message_every` evaluations of a run: own game and random stream.
+struct MessageEvals {
+    every: usize,
+    trials: usize,
+    game: Box<dyn crate::game::Game>,
+    rng: crate::rng::Rng,
+    evals: Vec<MessageEval>,
+}
+
+impl MessageEvals {
+    fn new(cfg: &Config) -> Self {
+        Self {
+            every: cfg.probe.message_every,
+            trials: cfg.probe.message_trials,
+            game: crate::game::make_game(cfg.game, cfg.nsteps()),
+            rng: crate::rng::rng_for(cfg.seed, STREAM_MESSAGES),
+            evals: Vec::new(),
+        }
+    }
+
+    /// Evaluate at epoch 0, every `every` epochs and (`last`) at the final epoch.
+    fn at(&mut self, t: &Trainer, last: bool) -> Result<()> {
+        let due = t.epoch % self.every.max(1) == 0 || last;
+        let done = self.evals.last().is_some_and(|e| e.epoch == t.epoch);
+        if self.every == 0 || !due || done {
+            return Ok(());
+        }
+        if let Some(e) = evaluate_messages(t, self.game.as_mut(), self.trials, &mut self.rng)? {
+            self.evals.push(e);
+        }
+        Ok(())
+    }
+}
+
+/// `message_info.csv`: one row per message evaluation.
+pub fn message_info_table(evals: &[MessageEval]) -> Table {
+    message_info_columns(Table::new(), evals)
+}
+
+/// The columns of [`message_info_table`] added to `t` (e.g. after a seed column).
+pub fn message_info_columns(t: Table, evals: &[MessageEval]) -> Table {
+    let e = evals;
+    let per = |k: usize| e.iter().map(|x| x.mi_bits.get(k).copied()).collect();
+    t.col_u64("epoch", e.iter().map(|x| x.epoch as u64).collect())
+        .col_u64("trials", e.iter().map(|x| x.trials as u64).collect())
+        .col_f64("success", e.iter().map(|x| x.success).collect())
+        .col_opt_f64("success_equal_levers", e.iter().map(|x| x.success_equal).collect())
+        .col_opt_f64(
+            "success_unequal_levers",
+            e.iter().map(|x| x.success_unequal).collect(),
+        )
+        .col_opt_f64("early_pull_rate", e.iter().map(|x| x.early_pull_rate).collect())
+        .col_opt_f64("mi_bits_sender0", per(0))
+        .col_opt_f64("mi_bits_sender1", per(1))
+        .col_f64("mi_bits_mean", e.iter().map(|x| x.mi_mean()).collect())
+        .col_f64(
+            "mi_bias_bits",
+            e.iter()
+                .map(|x| x.mi_bias_bits.iter().sum::<f64>() / x.mi_bias_bits.len().max(1) as f64)
+                .collect(),
+        )
+}
+
+/// `messages.csv`: the (lever, message) counts of every evaluation, one row per non-empty cell.
+pub fn messages_table(evals: &[MessageEval]) -> Table {
+    messages_columns(Table::new(), evals)
+}
+
+/// The rows of [`messages_table`] as (epoch, sender, lever, message, trials).
+pub fn message_count_rows(evals: &[MessageEval]) -> Vec<(u64, u64, u64, u64, u64)> {
+    evals
+        .iter()
+        .flat_map(|e| {
+            e.counts.iter().enumerate().flat_map(move |(sender, t)| {
+                t.iter().map(move |(&(l, m), &k)| {
+                    (e.epoch as u64, sender as u64, l as u64, m as u64, k)
+                })
+            })
+        })
+        .collect()
+}
+
+/// The columns of [`messages_table`] added to `t`.
+pub fn messages_columns(t: Table, evals: &[MessageEval]) -> Table {
+    let rows = message_count_rows(evals);
+    t.col_u64("epoch", rows.iter().map(|x| x.0).collect())
+        .col_u64("sender", rows.iter().map(|x| x.1).collect())
+        .col_u64("sender_lever", rows.iter().map(|x| x.2).collect())
+        .col_u64("message", rows.iter().map(|x| x.3).collect())
+        .col_u64("trials", rows.iter().map(|x| x.4).collect())
 }
 
 /// `epochs.csv`: one row per epoch.
@@ -298,6 +398,10 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
     if !r.probe_summaries.is_empty() {
         probe_table(&r.probe_records).write_csv(dir.join("probe_trials.csv"))?;
         checkpoints_table(r).write_csv(dir.join("checkpoints.csv"))?;
+    }
+    if !r.message_evals.is_empty() {
+        message_info_table(&r.message_evals).write_csv(dir.join("message_info.csv"))?;
+        messages_table(&r.message_evals).write_csv(dir.join("messages.csv"))?;
     }
     let info = serde_json::to_string_pretty(&run_info(analysis, r)).expect("run info serialises");
     write_file(dir.join("run.json"), info.as_bytes())

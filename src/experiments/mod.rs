@@ -2,4 +2,5 @@
 //! computed verdict.
 
 pub mod hypothesis4;
+pub mod imitation;
 pub mod sweep;

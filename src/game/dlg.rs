@@ -180,4 +180,12 @@ impl Game for Dlg {
             STAY
         })
     }
+
+    fn expert_message(&self, trial: usize, agent: usize) -> Option<usize> {
+        Some(Dlg::expert_message(self, trial, agent))
+    }
+
+    fn lever_distribution(&self) -> Option<Vec<(u32, f64)>> {
+        Some(super::dlg_lever_distribution())
+    }
 }

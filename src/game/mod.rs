@@ -97,6 +97,17 @@ pub trait Game: Send {
     fn expert_action(&self, _trial: usize, _agent: usize) -> Option<usize> {
         None
     }
+
+    /// The expert's discrete message symbol (spec 1.2: RIAL imitation), where the game has one.
+    fn expert_message(&self, _trial: usize, _agent: usize) -> Option<usize> {
+        None
+    }
+
+    /// The distribution of one agent's lever position, `(value, probability)`, where levers
+    /// are drawn independently per agent (for baselines such as "pull on arrival").
+    fn lever_distribution(&self) -> Option<Vec<(u32, f64)>> {
+        None
+    }
 }
 
 /// The games by what they test (paper Table 1 and Table 3 names).
@@ -177,8 +188,23 @@ pub fn make_game(kind: GameKind, nsteps: usize) -> Box<dyn Game> {
 /// picks from (2, 2, 3, 4), so P(2) = 0.5 and P(3) = P(4) = 0.25.
 pub(crate) fn draw_dlg_lever(rng: &mut Rng) -> u32 {
     use rand::Rng as _;
-    const LEVERS: [u32; 4] = [2, 2, 3, 4];
-    LEVERS[rng.random_range(0..4)]
+    DLG_LEVERS[rng.random_range(0..DLG_LEVERS.len())]
+}
+
+/// The list a DLG lever is drawn from uniformly (spec 1.2).
+pub const DLG_LEVERS: [u32; 4] = [2, 2, 3, 4];
+
+/// `(lever, probability)` of [`draw_dlg_lever`], ascending by lever.
+pub fn dlg_lever_distribution() -> Vec<(u32, f64)> {
+    let mut out: Vec<(u32, f64)> = Vec::new();
+    for &l in &DLG_LEVERS {
+        match out.iter_mut().find(|(v, _)| *v == l) {
+            Some((_, p)) => *p += 1.0 / DLG_LEVERS.len() as f64,
+            None => out.push((l, 1.0 / DLG_LEVERS.len() as f64)),
+        }
+    }
+    out.sort_by_key(|&(v, _)| v);
+    out
 }
 
 /// The argument checks shared by every [`Game::step`]: buffer sizes, the episode limit and

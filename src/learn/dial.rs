@@ -6,7 +6,7 @@ use candle_core::{DType, Device, Tensor};
 
 use super::optim::Optimizer;
 use super::rollout::{rollout, target_max_q, Episode, Mode, Perturb, RolloutSettings};
-use crate::config::Config;
+use crate::config::{Algorithm, Config, Imitation};
 use crate::error::Result;
 use crate::game::{make_game, Game};
 use crate::model::{ParamSet, QNet, QNetConfig};
@@ -103,6 +103,8 @@ impl Trainer {
             test_threshold: cfg.dru.test_threshold,
             routing: t.routing,
             perturb: None,
+            algorithm: t.algorithm,
+            imitate: Imitation::None,
         };
         Ok(Self {
             cfg: cfg.clone(),
@@ -122,17 +124,31 @@ impl Trainer {
         })
     }
 
-    /// One DIAL epoch: rollout, TD targets, loss, backward, update.
+    /// Whether the next training episode imitates the expert, and how (spec 4.2 step 1).
+    pub fn imitation_now(&self) -> Imitation {
+        let t = &self.cfg.train;
+        if (self.epoch + 1) % t.imitation_every == 0 {
+            t.imitation
+        } else {
+            Imitation::None
+        }
+    }
+
+    /// One DIAL (or RIAL) epoch: rollout, TD targets, loss, backward, update.
     pub fn train_epoch(&mut self) -> Result<EpochStats> {
+        let settings = RolloutSettings {
+            imitate: self.imitation_now(),
+            ..self.settings
+        };
         let ep = rollout(
             &self.net,
             self.game.as_mut(),
-            &self.settings,
+            &settings,
             Mode::Train,
             &mut self.rng,
             &self.device,
         )?;
-        let (loss, td_loss) = td_loss(&self.target, &ep, &self.cfg, &mut self.rng, &self.device)?;
+        let (loss, td_loss) = loss_of(&self.target, &ep, &self.cfg, &mut self.rng, &self.device)?;
         let grads = loss.backward()?;
         let stats = episode_grads(
             &ep,
@@ -172,7 +188,7 @@ impl Trainer {
             rng,
             &self.device,
         )?;
-        let (loss, _) = td_loss(&self.target, &ep, &self.cfg, rng, &self.device)?;
+        let (loss, _) = loss_of(&self.target, &ep, &self.cfg, rng, &self.device)?;
         Ok((ep, loss))
     }
 
@@ -226,7 +242,7 @@ impl Trainer {
                 &mut self.probe_rng,
                 &self.device,
             )?;
-            let (loss, _) = td_loss(
+            let (loss, _) = loss_of(
                 &self.target,
                 &ep,
                 &self.cfg,
@@ -243,6 +259,20 @@ impl Trainer {
             done += self.cfg.batch;
         }
         Ok((records, all))
+    }
+}
+
+/// The TD loss of the configured algorithm: [`td_loss`] (DIAL) or [`super::rial::td_loss`].
+pub fn loss_of(
+    target: &QNet,
+    ep: &Episode,
+    cfg: &Config,
+    rng: &mut Rng,
+    device: &Device,
+) -> Result<(Tensor, f64)> {
+    match cfg.train.algorithm {
+        Algorithm::Dial => td_loss(target, ep, cfg, rng, device),
+        Algorithm::Rial => super::rial::td_loss(target, ep, cfg, device),
     }
 }
 

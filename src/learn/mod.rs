@@ -3,7 +3,8 @@
 pub mod dial;
 pub mod late_mask;
 pub mod optim;
+pub mod rial;
 pub mod rollout;
 
-pub use dial::{td_loss, EpochStats, Trainer};
+pub use dial::{loss_of, td_loss, EpochStats, Trainer};
 pub use rollout::{rollout, Episode, Mode, Perturb, RolloutSettings};

@@ -8,7 +8,8 @@ use candle_core::{DType, Device, Tensor, Var};
 use rand::Rng as _;
 
 use super::late_mask::{late_mask, MaskSlot};
-use crate::config::Routing;
+use super::rial::{self, RialStep};
+use crate::config::{Algorithm, Imitation, Routing};
 use crate::error::Result;
 use crate::game::{mask_actions, Game};
 use crate::model::{dru, QNet};
@@ -31,6 +32,10 @@ pub struct RolloutSettings {
     pub routing: Routing,
     /// Gradient checks only: add `delta` to one received message element.
     pub perturb: Option<Perturb>,
+    /// DIAL or RIAL (spec 3).
+    pub algorithm: Algorithm,
+    /// What this (training) episode takes from the expert; ignored in test mode.
+    pub imitate: Imitation,
 }
 
 /// One received message element shifted by `delta` (for finite differences).
@@ -69,6 +74,8 @@ pub struct StepRecord {
     pub received: Option<Tensor>,
     /// Paper routing only: the mask applied to the message gradient in the backward pass.
     pub late_mask: Option<MaskSlot>,
+    /// RIAL only: the message actions and their Q-values.
+    pub rial: Option<RialStep>,
 }
 
 pub struct Episode {
@@ -207,6 +214,10 @@ pub fn rollout(
                             m = masked;
                             slot = Some(sl);
                         }
+                        if s.algorithm == Algorithm::Rial {
+                            // RIAL: the channel carries no gradient back to the sender.
+                            m = m.detach();
+                        }
                     }
                     if let Some(p) = s.perturb.filter(|p| p.step == t) {
                         let mut d = vec![0f32; rows * c];
@@ -227,11 +238,24 @@ pub fn rollout(
         let (next_state, out) = net.forward(&ids, received.as_ref(), &state, dropout_rng)?;
         state = next_state;
         let q = out.narrow(1, 0, a_n)?.contiguous()?;
+        let imitate = if mode == Mode::Train {
+            s.imitate
+        } else {
+            Imitation::None
+        };
+        let mut rial_step = None;
         let (logits, sent) = if c > 0 {
             let logits = out.narrow(1, a_n, c)?;
-            let sent = match mode {
-                Mode::Train => dru::regularise(&logits, s.sigma, rng)?,
-                Mode::Test => dru::discretise(&logits, s.test_threshold)?,
+            let sent = match (s.algorithm, mode) {
+                (Algorithm::Rial, _) => {
+                    let r =
+                        rial::choose_messages(net, game, &logits, s, mode, imitate, t, rng, device)?;
+                    let sent = r.sent.clone();
+                    rial_step = Some(r);
+                    sent
+                }
+                (Algorithm::Dial, Mode::Train) => dru::regularise(&logits, s.sigma, rng)?,
+                (Algorithm::Dial, Mode::Test) => dru::discretise(&logits, s.test_threshold)?,
             };
             (Some(logits), Some(sent))
         } else {
@@ -245,6 +269,11 @@ pub fn rollout(
             .collect();
         let actions: Vec<usize> = (0..rows)
             .map(|row| {
+                if imitate != Imitation::None {
+                    return game
+                        .expert_action(row % b, row / b)
+                        .expect("imitation needs an expert (checked by Config::validate)");
+                }
                 let g = greedy(&q_host[row * a_n..(row + 1) * a_n], legal[row]);
                 if mode == Mode::Train && rng.random::<f32>() < s.epsilon {
                     let choices: Vec<usize> = mask_actions(legal[row]).collect();
@@ -291,6 +320,7 @@ pub fn rollout(
             sent,
             received,
             late_mask: slot,
+            rial: rial_step,
         });
     }
 

@@ -10,6 +10,8 @@ use serde::Serialize;
 use crate::error::Result;
 use crate::learn::rollout::{to_host, Episode};
 
+pub mod messages;
+
 /// Running statistics of gradient elements.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct GradAccum {

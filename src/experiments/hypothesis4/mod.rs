@@ -445,6 +445,7 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
                 wall_seconds: r.wall_seconds,
                 train_seconds: r.train_seconds,
                 success_probe_epoch: r.success_probe_epoch,
+                message_evals: r.message_evals.clone(),
             };
             run::write_run_files(&rd, id.key(), &trimmed)?;
         }

@@ -1,0 +1,168 @@
+//! What the messages say about the sender's lever (paper sections 5.2 and 5.3): greedy test
+//! trials with frozen weights; per sender, the counts of (lever, discretised step-1 message)
+//! and their plug-in mutual information; and how the agents pull, to recognise the naive
+//! "pull on arrival" solution from data.
+
+use std::collections::BTreeMap;
+
+use candle_core::Device;
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::game::Game;
+use crate::learn::rollout::{rollout, to_host, Mode};
+use crate::learn::Trainer;
+use crate::model::QNet;
+use crate::rng::Rng;
+
+/// The random stream of a seed used for message evaluations (training uses 0-3, see
+/// `learn::dial`), so evaluating does not change the training trajectory.
+pub const STREAM_MESSAGES: u64 = 4;
+
+/// One evaluation of the step-1 messages.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MessageEval {
+    pub epoch: usize,
+    pub trials: usize,
+    /// Greedy test success over the evaluation's trials.
+    pub success: f64,
+    /// Per sender agent: trials by (sender's lever, discretised message sent at step 1). The
+    /// message symbol is the bit pattern of the discretised message (bit k set = bit k on;
+    /// RIAL's one-hot symbol s is the pattern 1 << s).
+    pub counts: Vec<BTreeMap<(u32, u32), u64>>,
+    /// Plug-in mutual information (bits) between lever and message, per sender.
+    pub mi_bits: Vec<f64>,
+    /// Approximate upward bias of the plug-in estimate for independent variables (Miller-Madow:
+    /// (K_lever - 1)(K_message - 1) / (2 N ln 2), observed support sizes), per sender.
+    pub mi_bias_bits: Vec<f64>,
+    /// Success over trials whose two levers are equal / differ.
+    pub success_equal: Option<f64>,
+    pub success_unequal: Option<f64>,
+    /// Over trials whose levers differ: the fraction in which the agent with the nearer lever
+    /// pulled at step L + 1, the first step at which it can stand on its lever ("pull on
+    /// arrival"). 1 for the naive solution, 0 for the expert.
+    pub early_pull_rate: Option<f64>,
+}
+
+impl MessageEval {
+    /// The mean of the per-sender mutual informations.
+    pub fn mi_mean(&self) -> f64 {
+        self.mi_bits.iter().sum::<f64>() / self.mi_bits.len().max(1) as f64
+    }
+}
+
+/// Plug-in estimate of I(X; Y) in bits from joint counts.
+pub fn mutual_information_bits(counts: &BTreeMap<(u32, u32), u64>) -> f64 {
+    let n: u64 = counts.values().sum();
+    if n == 0 {
+        return 0.0;
+    }
+    let n = n as f64;
+    let mut px: BTreeMap<u32, f64> = BTreeMap::new();
+    let mut py: BTreeMap<u32, f64> = BTreeMap::new();
+    for (&(x, y), &k) in counts {
+        *px.entry(x).or_default() += k as f64 / n;
+        *py.entry(y).or_default() += k as f64 / n;
+    }
+    let mut mi = 0.0;
+    for (&(x, y), &k) in counts {
+        if k == 0 {
+            continue;
+        }
+        let pxy = k as f64 / n;
+        mi += pxy * (pxy / (px[&x] * py[&y])).log2();
+    }
+    mi.max(0.0)
+}
+
+/// Miller-Madow bias of the plug-in MI under independence, in bits.
+pub fn mi_bias_bits(counts: &BTreeMap<(u32, u32), u64>) -> f64 {
+    let n: u64 = counts.values().sum();
+    if n == 0 {
+        return 0.0;
+    }
+    let kx = counts
+        .iter()
+        .filter(|(_, &k)| k > 0)
+        .map(|(&(x, _), _)| x)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    let ky = counts
+        .iter()
+        .filter(|(_, &k)| k > 0)
+        .map(|(&(_, y), _)| y)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    (kx.saturating_sub(1) * ky.saturating_sub(1)) as f64 / (2.0 * n as f64 * std::f64::consts::LN_2)
+}
+
+/// Play at least `trials` greedy test trials (whole batches of the config's size) of `game`
+/// with the trainer's current weights and summarise the step-1 messages. None if the game
+/// has no channel or not two agents.
+pub fn evaluate_messages(
+    trainer: &Trainer,
+    game: &mut dyn Game,
+    trials: usize,
+    rng: &mut Rng,
+) -> Result<Option<MessageEval>> {
+    let c = trainer.qnet_cfg.comm_bits;
+    let n = game.info().n_agents;
+    if c == 0 || n != 2 {
+        return Ok(None);
+    }
+    let pull = game.info().pull_action;
+    let device = Device::Cpu;
+    let net = QNet::new(&trainer.qnet_cfg, &mut trainer.params.detached())?;
+    let mut counts = vec![BTreeMap::new(); n];
+    let (mut played, mut wins) = (0usize, 0usize);
+    let (mut eq_n, mut eq_win, mut ne_n, mut ne_win, mut early) = (0, 0, 0, 0, 0);
+    while played < trials {
+        let ep = rollout(&net, game, &trainer.settings, Mode::Test, rng, &device)?;
+        let b = ep.batch;
+        let sent = to_host(ep.steps[0].sent.as_ref().expect("a channel has messages"))?;
+        for trial in 0..b {
+            let levers = [ep.levers[trial * n], ep.levers[trial * n + 1]];
+            for (agent, table) in counts.iter_mut().enumerate() {
+                let bits = &sent[(agent * b + trial) * c..(agent * b + trial + 1) * c];
+                let symbol = bits
+                    .iter()
+                    .enumerate()
+                    .fold(0u32, |acc, (k, &v)| acc | (u32::from(v > 0.0) << k));
+                *table.entry((levers[agent], symbol)).or_insert(0u64) += 1;
+            }
+            let win = ep.returns[trial] > 0.0;
+            wins += usize::from(win);
+            if levers[0] == levers[1] {
+                eq_n += 1;
+                eq_win += usize::from(win);
+            } else {
+                ne_n += 1;
+                ne_win += usize::from(win);
+                let near = if levers[0] < levers[1] { 0 } else { 1 };
+                // Step L + 1 is ep.steps[L] (steps are 1-based, the vector 0-based).
+                let at = levers[near] as usize;
+                let pulled = ep.steps.get(at).is_some_and(|s| {
+                    s.alive[trial] && Some(s.actions[near * b + trial]) == pull
+                });
+                early += usize::from(pulled);
+            }
+        }
+        played += b;
+    }
+    let frac = |k: usize, m: usize| (m > 0).then(|| k as f64 / m as f64);
+    Ok(Some(MessageEval {
+        epoch: trainer.epoch,
+        trials: played,
+        success: wins as f64 / played as f64,
+        mi_bits: counts.iter().map(mutual_information_bits).collect(),
+        mi_bias_bits: counts.iter().map(mi_bias_bits).collect(),
+        counts,
+        success_equal: frac(eq_win, eq_n),
+        success_unequal: frac(ne_win, ne_n),
+        early_pull_rate: if pull.is_some() {
+            frac(early, ne_n)
+        } else {
+            None
+        },
+    }))
+}

@@ -1,0 +1,132 @@
+//! The `--quick` Hypothesis-2 and Hypothesis-3 reports, each produced once: the PNGs decode and
+//! are not blank, the CSVs have their columns and agree with the summary, the verdict names
+//! every seed's solution, and the headline statistics stay within the tolerances of
+//! `fixtures/regression/hypothesis{2,3}-quick.json`.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use dlg_analyze::experiments::imitation::{run_imitation, Hypothesis, ImitationOptions};
+use dlg_analyze::report::{column_f64, read_csv};
+
+struct Quick {
+    _dir: tempfile::TempDir,
+    out: PathBuf,
+    summary: serde_json::Value,
+}
+
+fn produce(h: Hypothesis) -> Quick {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join(h.name());
+    let opts = ImitationOptions {
+        seeds: None,
+        quick: true,
+        out: out.clone(),
+        jobs: 2,
+        force: false,
+        quiet: true,
+    };
+    run_imitation(h, &opts).expect("quick report runs");
+    let summary =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    Quick {
+        _dir: dir,
+        out,
+        summary,
+    }
+}
+
+fn quick(h: Hypothesis) -> &'static Quick {
+    static H2: OnceLock<Quick> = OnceLock::new();
+    static H3: OnceLock<Quick> = OnceLock::new();
+    match h {
+        Hypothesis::Two => H2.get_or_init(|| produce(h)),
+        Hypothesis::Three => H3.get_or_init(|| produce(h)),
+    }
+}
+
+fn check_png(path: &Path) {
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    let frac = non_white as f64 / (img.width() * img.height()) as f64;
+    assert!(frac > 0.02, "{} looks blank ({frac:.4})", path.display());
+}
+
+fn check_report(h: Hypothesis) {
+    let q = quick(h);
+    for f in ["learning_curve.png", "messages.png"] {
+        check_png(&q.out.join(f));
+    }
+    let index = std::fs::read_to_string(q.out.join("index.md")).unwrap();
+    assert!(index.contains("![learning curve](learning_curve.png)"));
+    assert!(index.contains("## Differences from the paper"));
+    let seeds = read_csv(q.out.join("seeds.csv")).unwrap();
+    let success = column_f64(&seeds, "final_success").unwrap();
+    let per_seed = q.summary["per_seed"].as_array().unwrap();
+    assert_eq!(success.len(), per_seed.len());
+    for (s, p) in success.iter().zip(per_seed) {
+        assert_eq!(s.unwrap(), p["final_success"].as_f64().unwrap());
+        let name = p["solution"].as_str().unwrap();
+        assert!(index.contains(name), "{name} not in index.md");
+    }
+    let curves = read_csv(q.out.join("curves.csv")).unwrap();
+    for c in ["series", "epoch", "mean", "std", "n"] {
+        assert!(curves.column(c).is_ok(), "curves.csv lacks {c}");
+    }
+    let info = read_csv(q.out.join("message_info.csv")).unwrap();
+    let mi = column_f64(&info, "mi_bits_mean").unwrap();
+    let h_lever = q.summary["lever_entropy_bits"].as_f64().unwrap();
+    assert!(mi
+        .iter()
+        .all(|m| (0.0..=h_lever + 1e-9).contains(&m.unwrap())));
+    assert!(q.out.join("runs/seed1/epochs.csv").exists());
+    assert!(q.out.join("runs/seed1/message_info.csv").exists());
+    assert!(!q.summary["verdict"].as_array().unwrap().is_empty());
+    // The baselines are computed, not written in: the DLG's levers give 0.375, the expert 1.
+    assert_eq!(q.summary["naive_baseline"].as_f64().unwrap(), 0.375);
+    assert_eq!(q.summary["oracle"].as_f64().unwrap(), 1.0);
+    assert!((h_lever - 1.5).abs() < 1e-12);
+}
+
+fn check_regression(h: Hypothesis) {
+    let q = quick(h);
+    let path = format!(
+        "{}/fixtures/regression/{}-quick.json",
+        env!("CARGO_MANIFEST_DIR"),
+        h.name()
+    );
+    let base: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for (k, v) in base["statistics"].as_object().unwrap() {
+        let want = v["value"].as_f64().unwrap();
+        let tol = v["abs_tol"].as_f64().unwrap();
+        let got = q.summary[k].as_f64().unwrap();
+        assert!(
+            (got - want).abs() <= tol,
+            "{}: {k} = {got}, baseline {want} ± {tol}",
+            h.name()
+        );
+    }
+}
+
+#[test]
+fn hypothesis2_quick_report_is_complete() {
+    check_report(Hypothesis::Two);
+}
+
+#[test]
+fn hypothesis2_quick_report_matches_its_regression_baseline() {
+    check_regression(Hypothesis::Two);
+}
+
+#[test]
+fn hypothesis3_quick_report_is_complete() {
+    check_report(Hypothesis::Three);
+}
+
+#[test]
+fn hypothesis3_quick_report_matches_its_regression_baseline() {
+    check_regression(Hypothesis::Three);
+}
