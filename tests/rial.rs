@@ -97,7 +97,8 @@ fn rial_message_q_values_get_exactly_their_own_td_errors() {
     let (g, sums) = bias_grad_and_td_sums(&dlg("rial", "none"));
     for (k, (x, y)) in g.iter().zip(&sums).enumerate() {
         assert!(
-            (x - y).abs() <= 1e-9 * (1.0 + y.abs()),
+            // The episode's Q-values and targets are kept on the host as f32.
+            (x - y).abs() <= 1e-6 * (1.0 + y.abs()),
             "output {k}: gradient {x} vs TD sum {y}"
         );
     }
@@ -109,8 +110,9 @@ fn rial_message_q_values_get_exactly_their_own_td_errors() {
 fn dial_message_logits_get_gradient_from_the_receiver_instead() {
     // The same check fails for DIAL: its message outputs have no TD error of their own, all
     // their gradient comes from the other agent through the channel.
-    let (g, _) = bias_grad_and_td_sums(&dlg("dial", "none"));
-    assert!(g[3..].iter().any(|x| x.abs() > 1e-9), "{g:?}");
+    let (g, sums) = bias_grad_and_td_sums(&dlg("dial", "none"));
+    assert!(sums[3..].iter().all(|&s| s == 0.0));
+    assert!(g[3..].iter().any(|x| x.abs() > 1e-5), "{g:?}");
 }
 
 #[test]
