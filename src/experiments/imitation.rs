@@ -214,7 +214,8 @@ pub struct SeedResult {
     pub final_early_pull_rate: Option<f64>,
     pub final_success_equal_levers: Option<f64>,
     pub final_success_unequal_levers: Option<f64>,
-    /// protocol, naive (pull on arrival), stuck (no joint pulls) or partial.
+    /// protocol, naive (pull on arrival), naive policy with informative messages, stuck (no
+    /// joint pulls) or partial.
     pub solution: String,
     pub wall_seconds: f64,
 }
@@ -279,6 +280,10 @@ pub fn classify(success: f64, mi: f64, early_pull: Option<f64>, naive: f64, h_le
         && early_pull.is_some_and(|e| e >= NAIVE_EARLY_PULL_MIN)
     {
         "naive (pull on arrival)"
+    } else if (success - naive).abs() <= NAIVE_SUCCESS_TOL
+        && early_pull.is_some_and(|e| e >= NAIVE_EARLY_PULL_MIN)
+    {
+        "naive policy, informative messages"
     } else if success <= STUCK_SUCCESS_MAX {
         "stuck (no joint pulls)"
     } else {
@@ -385,6 +390,7 @@ fn verdict(s: &ImitationSummary) -> Vec<String> {
     let n = s.per_seed.len();
     let protocol = seeds_with(s, "protocol");
     let naive = seeds_with(s, "naive (pull on arrival)");
+    let naive_informative = seeds_with(s, "naive policy, informative messages");
     let early: Vec<f64> = s
         .per_seed
         .iter()
@@ -419,7 +425,7 @@ fn verdict(s: &ImitationSummary) -> Vec<String> {
                 ));
             } else {
                 out.push(format!(
-                    "Not reproduced with these settings: only {} of {n} seeds reach success >= {PROTOCOL_SUCCESS} with messages carrying >= {PROTOCOL_MI_FRACTION} of H(L). The paper's network was far larger and trained 15x longer (see the differences above).",
+                    "Not reproduced with these settings: only {} of {n} seeds reach success >= {PROTOCOL_SUCCESS} with messages carrying >= {PROTOCOL_MI_FRACTION} of H(L). The paper's network was far larger and trained much longer (see the differences below).",
                     protocol.len()
                 ));
             }
@@ -431,6 +437,20 @@ fn verdict(s: &ImitationSummary) -> Vec<String> {
                     naive.len(),
                     naive,
                     sig(s.naive_baseline)
+                ));
+            } else if 2 * (naive.len() + naive_informative.len()) > n {
+                out.push(format!(
+                    "Partly reproduced: {} of {n} seeds (seeds {:?}) end in the naive policy (success within {NAIVE_SUCCESS_TOL} of {}, the nearer agent pulling on arrival in >= {NAIVE_EARLY_PULL_MIN} of the trials with different levers), but in {} of them (seeds {:?}) the messages do carry the lever (> {NAIVE_MI_MAX} bits): the receivers do not use them. The paper found messages that \"did not mirror their lever positions in any way\".",
+                    naive.len() + naive_informative.len(),
+                    {
+                        let mut v = naive.clone();
+                        v.extend(&naive_informative);
+                        v.sort();
+                        v
+                    },
+                    sig(s.naive_baseline),
+                    naive_informative.len(),
+                    naive_informative
                 ));
             } else if 2 * protocol.len() > n {
                 out.push(format!(
@@ -843,7 +863,7 @@ fn index_md(r: &ImitationRuns, s: &ImitationSummary, counts: &str) -> String {
     }
     let _ = writeln!(
         md,
-        "\nSolutions are named from the final evaluation: **protocol** if success >= {PROTOCOL_SUCCESS} and MI >= {PROTOCOL_MI_FRACTION} H(L); **naive (pull on arrival)** if |success - {}| <= {NAIVE_SUCCESS_TOL}, MI <= {NAIVE_MI_MAX} bits and pull on arrival >= {NAIVE_EARLY_PULL_MIN}; **stuck** if success <= {STUCK_SUCCESS_MAX}; else **partial**.\n",
+        "\nSolutions are named from the final evaluation: **protocol** if success >= {PROTOCOL_SUCCESS} and MI >= {PROTOCOL_MI_FRACTION} H(L); **naive (pull on arrival)** if |success - {}| <= {NAIVE_SUCCESS_TOL}, MI <= {NAIVE_MI_MAX} bits and pull on arrival >= {NAIVE_EARLY_PULL_MIN}; **naive policy, informative messages** if the success and pull conditions of the naive solution hold but MI > {NAIVE_MI_MAX} bits; **stuck** if success <= {STUCK_SUCCESS_MAX}; else **partial**.\n",
         sig(s.naive_baseline)
     );
     let _ = writeln!(md, "{counts}");
