@@ -149,12 +149,18 @@ pub fn message_info_columns(t: Table, evals: &[MessageEval]) -> Table {
     t.col_u64("epoch", e.iter().map(|x| x.epoch as u64).collect())
         .col_u64("trials", e.iter().map(|x| x.trials as u64).collect())
         .col_f64("success", e.iter().map(|x| x.success).collect())
-        .col_opt_f64("success_equal_levers", e.iter().map(|x| x.success_equal).collect())
+        .col_opt_f64(
+            "success_equal_levers",
+            e.iter().map(|x| x.success_equal).collect(),
+        )
         .col_opt_f64(
             "success_unequal_levers",
             e.iter().map(|x| x.success_unequal).collect(),
         )
-        .col_opt_f64("early_pull_rate", e.iter().map(|x| x.early_pull_rate).collect())
+        .col_opt_f64(
+            "early_pull_rate",
+            e.iter().map(|x| x.early_pull_rate).collect(),
+        )
         .col_opt_f64("mi_bits_sender0", per(0))
         .col_opt_f64("mi_bits_sender1", per(1))
         .col_f64("mi_bits_mean", e.iter().map(|x| x.mi_mean()).collect())

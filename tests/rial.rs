@@ -123,7 +123,11 @@ fn no_gradient_crosses_agents_in_rial() {
     for e in &r.epochs {
         let g = &e.stats.grads.all;
         assert!(g.count > 0, "messages are delivered");
-        assert_eq!(g.nonzero, 0, "epoch {}: a gradient reached a sender", e.stats.epoch);
+        assert_eq!(
+            g.nonzero, 0,
+            "epoch {}: a gradient reached a sender",
+            e.stats.epoch
+        );
     }
     let d = run::train(&dlg("dial", "none"), &mut |_| {}).unwrap();
     assert!(d.epochs.iter().any(|e| e.stats.grads.all.nonzero > 0));
@@ -197,7 +201,10 @@ fn imitation_episodes_take_exactly_the_expert_actions_and_messages() {
     )
     .unwrap();
     let (same, total) = check_expert(&ep, false);
-    assert!(same < total, "random messages should differ from the expert's");
+    assert!(
+        same < total,
+        "random messages should differ from the expert's"
+    );
 }
 
 #[test]
@@ -287,16 +294,24 @@ fn rial_and_imitation_settings_are_checked_with_their_names() {
         "{base}[train]\nalgorithm = \"rial\"\nrouting = \"paper\"\n"
     ));
     assert!(e.contains("train.routing"), "{e}");
-    let e = err(&format!("{base}[train]\nimitation = \"actions+messages\"\n"));
+    let e = err(&format!(
+        "{base}[train]\nimitation = \"actions+messages\"\n"
+    ));
     assert!(e.contains("train.imitation"), "{e}");
     let e = err(&format!(
         "{base}[model]\ncomm_bits = 2\n[train]\nalgorithm = \"rial\"\nimitation = \"actions+messages\"\n"
     ));
-    assert!(e.contains("model.comm_bits") && e.contains("at least 3"), "{e}");
+    assert!(
+        e.contains("model.comm_bits") && e.contains("at least 3"),
+        "{e}"
+    );
     let e = err(
         "game = \"waiting\"\nseed = 1\nepochs = 5\nbatch = 4\n[train]\nimitation = \"actions\"\n",
     );
-    assert!(e.contains("train.imitation") && e.contains("waiting"), "{e}");
+    assert!(
+        e.contains("train.imitation") && e.contains("waiting"),
+        "{e}"
+    );
     let e = err(&format!("{base}[train]\nalgorithm = \"rail\"\n"));
     assert!(e.contains("dial") && e.contains("rial"), "{e}");
     let e = err(&format!("{base}[train]\nimitation = \"all\"\n"));
@@ -328,6 +343,9 @@ fn message_evaluations_do_not_change_the_training_trajectory() {
         assert_eq!(e.trials, 48); // three whole batches of 16
         let per_sender: u64 = e.counts[0].values().sum();
         assert_eq!(per_sender, 48);
-        assert!(e.mi_bits.iter().all(|&m| (0.0..=3f64.log2() + 1e-9).contains(&m)));
+        assert!(e
+            .mi_bits
+            .iter()
+            .all(|&m| (0.0..=3f64.log2() + 1e-9).contains(&m)));
     }
 }

@@ -272,7 +272,13 @@ pub fn expert_success(cfg: &Config, trials: usize) -> f64 {
 }
 
 /// Name a seed's solution from its final success, MI and pulls.
-pub fn classify(success: f64, mi: f64, early_pull: Option<f64>, naive: f64, h_lever: f64) -> &'static str {
+pub fn classify(
+    success: f64,
+    mi: f64,
+    early_pull: Option<f64>,
+    naive: f64,
+    h_lever: f64,
+) -> &'static str {
     if success >= PROTOCOL_SUCCESS && mi >= PROTOCOL_MI_FRACTION * h_lever {
         "protocol"
     } else if (success - naive).abs() <= NAIVE_SUCCESS_TOL
@@ -497,7 +503,11 @@ fn over_seeds(series: &str, curves: &[Vec<(f64, f64)>]) -> Vec<CurveRow> {
         .map(|c| c.iter().map(|p| p.1).collect())
         .collect();
     let (m, s) = mean_std_by_index(&ys);
-    let longest = curves.iter().max_by_key(|c| c.len()).cloned().unwrap_or_default();
+    let longest = curves
+        .iter()
+        .max_by_key(|c| c.len())
+        .cloned()
+        .unwrap_or_default();
     longest
         .iter()
         .enumerate()
@@ -577,7 +587,9 @@ pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<Imitat
     let summary = summarise(r, opts.quick);
     write_file(
         dir.join("config.toml"),
-        toml::to_string(&r.cfg).expect("config serialises").as_bytes(),
+        toml::to_string(&r.cfg)
+            .expect("config serialises")
+            .as_bytes(),
     )?;
     let x_max = r.cfg.run.epochs as f64;
 
@@ -623,7 +635,12 @@ pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<Imitat
                     x_max,
                     3,
                 ),
-                level(&format!("oracle ({})", sig(summary.oracle)), summary.oracle, x_max, 7),
+                level(
+                    &format!("oracle ({})", sig(summary.oracle)),
+                    summary.oracle,
+                    x_max,
+                    7,
+                ),
             ],
         }],
     )?;
@@ -687,7 +704,10 @@ pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<Imitat
         std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
         run::write_run_files(&rd, r.hypothesis.name(), run)?;
     }
-    write_file(dir.join("index.md"), index_md(r, &summary, &counts_md(r)).as_bytes())?;
+    write_file(
+        dir.join("index.md"),
+        index_md(r, &summary, &counts_md(r)).as_bytes(),
+    )?;
     write_file(
         dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)
@@ -702,9 +722,15 @@ fn seeds_table(s: &ImitationSummary) -> Table {
     let p = &s.per_seed;
     Table::new()
         .col_u64("seed", p.iter().map(|x| x.seed).collect())
-        .col_u64("final_epoch", p.iter().map(|x| x.final_epoch as u64).collect())
+        .col_u64(
+            "final_epoch",
+            p.iter().map(|x| x.final_epoch as u64).collect(),
+        )
         .col_f64("final_success", p.iter().map(|x| x.final_success).collect())
-        .col_u64("final_trials", p.iter().map(|x| x.final_trials as u64).collect())
+        .col_u64(
+            "final_trials",
+            p.iter().map(|x| x.final_trials as u64).collect(),
+        )
         .col_opt_f64(
             "last10_test_success",
             p.iter().map(|x| x.last10_test_success).collect(),
@@ -752,7 +778,10 @@ fn counts_md(r: &ImitationRuns) -> String {
             "\nSeed {}, epoch {}, sender = agent 1 (trials by lever and message; message = bit pattern):\n",
             run.config.seed, last.epoch
         );
-        let head: Vec<String> = symbols.iter().map(|m| format!("m={m:0w$b}", w = r.cfg.run.model.comm_bits)).collect();
+        let head: Vec<String> = symbols
+            .iter()
+            .map(|m| format!("m={m:0w$b}", w = r.cfg.run.model.comm_bits))
+            .collect();
         let _ = writeln!(md, "| lever | {} |", head.join(" | "));
         let _ = writeln!(md, "|---|{}", "---|".repeat(symbols.len()));
         for l in levers {
@@ -818,7 +847,10 @@ fn index_md(r: &ImitationRuns, s: &ImitationSummary, counts: &str) -> String {
     for p in &s.verdict {
         let _ = writeln!(md, "{p}\n");
     }
-    let _ = writeln!(md, "## Learning curve\n\n![learning curve](learning_curve.png)\n");
+    let _ = writeln!(
+        md,
+        "## Learning curve\n\n![learning curve](learning_curve.png)\n"
+    );
     let _ = writeln!(
         md,
         "Greedy test success (no exploration, no imitation, discretised messages): the test batch of every {}th epoch averaged over windows of {} tests, and every {} epochs an evaluation on {} trials. The naive baseline is P(L1 = L2) = {} computed from the game's lever distribution (pulling on arrival wins exactly when the levers are equal); the oracle is the expert policy played on {} trials ({}).\n",

@@ -124,7 +124,12 @@ pub fn target_values(target: &QNet, ep: &Episode, device: &Device) -> Result<Vec
 /// RIAL's summed TD loss: 1/2 delta^2 of every alive environment action plus 1/2 delta_comm^2
 /// of every message action taken (spec 3.2, 4.3), both with the same target; also the mean
 /// per TD term.
-pub fn td_loss(target: &QNet, ep: &Episode, cfg: &Config, device: &Device) -> Result<(Tensor, f64)> {
+pub fn td_loss(
+    target: &QNet,
+    ep: &Episode,
+    cfg: &Config,
+    device: &Device,
+) -> Result<(Tensor, f64)> {
     let v_next = target_values(target, ep, device)?;
     let b = ep.batch;
     let rows = ep.n_agents * b;

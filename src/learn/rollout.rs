@@ -248,8 +248,9 @@ pub fn rollout(
             let logits = out.narrow(1, a_n, c)?;
             let sent = match (s.algorithm, mode) {
                 (Algorithm::Rial, _) => {
-                    let r =
-                        rial::choose_messages(net, game, &logits, s, mode, imitate, t, rng, device)?;
+                    let r = rial::choose_messages(
+                        net, game, &logits, s, mode, imitate, t, rng, device,
+                    )?;
                     let sent = r.sent.clone();
                     rial_step = Some(r);
                     sent

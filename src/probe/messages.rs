@@ -141,9 +141,10 @@ pub fn evaluate_messages(
                 let near = if levers[0] < levers[1] { 0 } else { 1 };
                 // Step L + 1 is ep.steps[L] (steps are 1-based, the vector 0-based).
                 let at = levers[near] as usize;
-                let pulled = ep.steps.get(at).is_some_and(|s| {
-                    s.alive[trial] && Some(s.actions[near * b + trial]) == pull
-                });
+                let pulled = ep
+                    .steps
+                    .get(at)
+                    .is_some_and(|s| s.alive[trial] && Some(s.actions[near * b + trial]) == pull);
                 early += usize::from(pulled);
             }
         }
