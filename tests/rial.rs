@@ -68,6 +68,7 @@ fn bias_grad_and_td_sums(cfg: &Config) -> (Vec<f64>, Vec<f64>) {
     let b = ep.batch;
     let mut sums = vec![0f64; a_n + c];
     for (s, step) in ep.steps.iter().enumerate() {
+        #[allow(clippy::needless_range_loop)] // `row` indexes several per-row arrays
         for row in 0..ep.n_agents * b {
             let trial = row % b;
             if !step.alive[trial] {

@@ -156,6 +156,7 @@ pub fn td_loss(
                 .gather(&Tensor::from_vec(idx, (rows, 1), device)?, 1)?
                 .reshape(rows)?,
         );
+        #[allow(clippy::needless_range_loop)] // `row` indexes several per-row arrays at once
         for row in 0..rows {
             let alive = step.alive[row % b];
             y.push(targets[row]);
@@ -172,6 +173,7 @@ pub fn td_loss(
                 r.q.gather(&Tensor::from_vec(idx, (rows, 1), device)?, 1)?
                     .reshape(rows)?,
             );
+            #[allow(clippy::needless_range_loop)] // as above
             for row in 0..rows {
                 let on = step.alive[row % b] && r.sends[row];
                 y.push(targets[row]);
