@@ -47,6 +47,10 @@ pub enum Command {
         /// No progress bar, only the final summary line.
         #[arg(long)]
         quiet: bool,
+        /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
+        /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// List the named analyses.
     Analyses,
@@ -100,6 +104,55 @@ pub enum Command {
         #[arg(long, default_value_t = 30)]
         epochs: usize,
     },
+    /// The Hypothesis-1 report (paper section 5.1, Table 1): RNN size x layers x seeds on the
+    /// derived games no-limit, memory and waiting; the fastest and the smallest configuration
+    /// reaching 95 % test success in every seed. Settings: analyses/hypothesis1.toml. Runs
+    /// already finished in the runs directory are skipped (resume).
+    Hypothesis1 {
+        /// Number of seeds [default: from the analysis, 3].
+        #[arg(long)]
+        seeds: Option<usize>,
+        /// Tiny grid, few epochs, 2 seeds (well under a minute; for CI and a first look).
+        #[arg(long)]
+        quick: bool,
+        /// Runs directory, one run directory per cell plus sweep.toml
+        /// [default: reports/hypothesis1-runs, or reports/hypothesis1-quick-runs].
+        #[arg(long)]
+        runs: Option<PathBuf>,
+        /// Report directory [default: reports/hypothesis1, or reports/hypothesis1-quick].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Parallel runs (each single-threaded); 0 = one per core.
+        #[arg(long, default_value_t = 0)]
+        jobs: usize,
+        /// Do not train: write one `dlg-analyze train ...` command per unfinished run to FILE
+        /// (for a Slurm job array or GNU parallel), then merge with `dlg-analyze collect`.
+        #[arg(long, value_name = "FILE")]
+        emit_jobs: Option<PathBuf>,
+        /// Replace an existing report, once the new one is complete; `--force false` stops
+        /// instead of touching it. Run directories are never replaced.
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        force: bool,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+        /// Also write the report's headline statistics with tolerances as a regression
+        /// baseline to this file (used for fixtures/regression/hypothesis1-quick.json).
+        #[arg(long)]
+        write_baseline: Option<PathBuf>,
+    },
+    /// Build a sweep's report from the finished run directories in DIR (made by
+    /// `hypothesis1 --emit-jobs` and the emitted commands); missing runs are listed as such.
+    Collect {
+        /// The runs directory (holds sweep.toml).
+        dir: PathBuf,
+        /// Report directory [default: reports/hypothesis1, or reports/hypothesis1-quick].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace an existing report, once the new one is complete.
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        force: bool,
+    },
 }
 
 /// A progress bar over `len` epochs, hidden when quiet.
@@ -129,6 +182,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             force,
             quiet,
+            set,
         } => {
             let (name, mut cfg) = analyses::load(&analysis)?;
             if let Some(r) = routing {
@@ -143,6 +197,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 cfg.epochs = e;
                 cfg.probe.checkpoints.retain(|&c| c <= e);
             }
+            let cfg = cfg.with_overrides(&set)?;
             cfg.validate()?;
             let dir = out.unwrap_or_else(|| {
                 PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed))
@@ -163,7 +218,7 @@ pub fn run(cli: Cli) -> Result<()> {
             println!(
                 "{name} seed {}: {} epochs in {:.1} s ({:.1} epochs/s); final test success {}; first epoch with test success >= 0.95: {}; wrote {}",
                 cfg.seed,
-                cfg.epochs,
+                result.epochs.len(),
                 result.wall_seconds,
                 info.epochs_per_second,
                 info.final_test_success.map_or("-".into(), |v| format!("{v:.3}")),
@@ -258,5 +313,73 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Hypothesis1 {
+            seeds,
+            quick,
+            runs,
+            out,
+            jobs,
+            emit_jobs,
+            force,
+            quiet,
+            write_baseline,
+        } => {
+            use crate::experiments::hypothesis1::{self as h1, H1Options, H1Outcome};
+            let opts = H1Options {
+                seeds,
+                quick,
+                runs: runs.unwrap_or_else(|| h1::default_runs(quick)),
+                out: out.unwrap_or_else(|| h1::default_out(quick)),
+                jobs,
+                emit_jobs,
+                force,
+                quiet,
+            };
+            let start = std::time::Instant::now();
+            match h1::run_hypothesis1(&opts)? {
+                H1Outcome::Emitted {
+                    file,
+                    written,
+                    finished,
+                } => {
+                    println!(
+                        "wrote {written} commands to {} ({finished} runs already finished in {}); run them, then: dlg-analyze collect {}",
+                        file.display(),
+                        opts.runs.display(),
+                        opts.runs.display()
+                    );
+                }
+                H1Outcome::Report(summary) => {
+                    if let Some(path) = write_baseline {
+                        let text = h1::baseline_json(&summary);
+                        crate::report::write_file(&path, text.as_bytes())?;
+                        println!("wrote regression baseline {}", path.display());
+                    }
+                    print_h1(&summary, &opts.out, start.elapsed().as_secs_f64());
+                }
+            }
+            Ok(())
+        }
+        Command::Collect { dir, out, force } => {
+            use crate::experiments::hypothesis1 as h1;
+            let start = std::time::Instant::now();
+            let quick = h1::read_manifest(&dir)?.quick;
+            let out = out.unwrap_or_else(|| h1::default_out(quick));
+            let summary = h1::collect(&dir, &out, force)?;
+            print_h1(&summary, &out, start.elapsed().as_secs_f64());
+            Ok(())
+        }
     }
+}
+
+fn print_h1(s: &crate::experiments::hypothesis1::Summary, out: &std::path::Path, secs: f64) {
+    for p in &s.verdict {
+        println!("{p}\n");
+    }
+    println!(
+        "wrote {} in {secs:.0} s from {} of {} runs (index.md, table1.csv, curves, summary.json)",
+        out.display(),
+        s.runs_done,
+        s.runs_expected
+    );
 }

@@ -320,3 +320,53 @@ impl Config {
         Ok(())
     }
 }
+
+// ---- `--set KEY=VALUE` overrides (sweeps: one `train` command per sweep cell) ----
+
+impl Config {
+    /// This config with `key.path=value` overrides applied (e.g. `model.hidden=64`,
+    /// `train.stop_at_success=0.95`, `probe.checkpoints=[]`), then validated. A value is read as
+    /// a TOML value, and as a string if it is not one (`game=waiting`). An unknown key fails
+    /// with the allowed keys of its table.
+    pub fn with_overrides(&self, sets: &[String]) -> Result<Config> {
+        if sets.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut root: toml::Table = toml::from_str(&self.to_toml()).expect("config round-trips");
+        for s in sets {
+            let (key, text) = s.split_once('=').ok_or_else(|| {
+                Error::config(
+                    "--set",
+                    format!("`{s}` is not KEY=VALUE (e.g. model.hidden=64)"),
+                )
+            })?;
+            let key = key.trim();
+            let value = toml::from_str::<toml::Table>(&format!("v = {}", text.trim()))
+                .ok()
+                .and_then(|mut t| t.remove("v"))
+                .unwrap_or_else(|| toml::Value::String(text.trim().to_string()));
+            let parts: Vec<&str> = key.split('.').collect();
+            if parts.iter().any(|p| p.is_empty()) {
+                return Err(Error::config(
+                    "--set",
+                    format!("`{key}` is not a key path (e.g. model.hidden)"),
+                ));
+            }
+            let mut table = &mut root;
+            for p in &parts[..parts.len() - 1] {
+                let entry = table
+                    .entry(p.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                table = entry.as_table_mut().ok_or_else(|| {
+                    Error::config("--set", format!("`{p}` in `{key}` is a value, not a table"))
+                })?;
+            }
+            table.insert(parts[parts.len() - 1].to_string(), value);
+        }
+        let cfg: Config = toml::Value::Table(root)
+            .try_into()
+            .map_err(|e| Error::config("--set", e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}

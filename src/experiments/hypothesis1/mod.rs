@@ -1,0 +1,583 @@
+//! `dlg-analyze hypothesis1`: the paper's Hypothesis 1 (section 4.2.1, 5.1, Table 1), "the
+//! sub-tasks are learnable". A sweep of RNN size x layers x seeds over the derived games a)
+//! no-limit, b) memory and c) waiting; each cell is one independent `train` run with its own run
+//! directory, run here (`--jobs`), or written out as shell commands (`--emit-jobs`) for a cluster
+//! and merged afterwards (`dlg-analyze collect DIR`). Finished run directories are never redone.
+
+use std::collections::BTreeSet;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
+
+mod report;
+
+pub use report::{
+    baseline_json, ours, paper_table1, summarise, write_report, CellStats, Summary, Table1Row,
+};
+
+use super::sweep::{self, Job};
+use crate::analyses;
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::report::{column_f64, read_csv, write_file, StagedDir};
+use crate::run::{self, RunResult};
+
+pub const ANALYSIS: &str = include_str!("../../../analyses/hypothesis1.toml");
+/// The file in a runs directory that says which sweep its runs belong to.
+pub const MANIFEST: &str = "sweep.toml";
+/// The name of this sweep in a manifest.
+pub const SWEEP_NAME: &str = "hypothesis1";
+
+/// `analyses/hypothesis1.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct H1Config {
+    pub seeds: usize,
+    pub first_seed: u64,
+    pub success_level: f64,
+    pub stop_patience: usize,
+    pub hidden: Vec<usize>,
+    pub layers: Vec<usize>,
+    pub window: usize,
+    pub games: Vec<GameSweep>,
+    pub quick: H1Quick,
+}
+
+/// One game of the sweep: a named analysis, its epoch budget and extra overrides.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GameSweep {
+    pub analysis: String,
+    pub epochs: usize,
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+/// What `--quick` changes (every game).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct H1Quick {
+    pub seeds: usize,
+    pub hidden: Vec<usize>,
+    pub layers: Vec<usize>,
+    pub stop_patience: usize,
+    pub epochs: usize,
+    #[serde(default)]
+    pub set: Vec<String>,
+}
+
+/// `sweep.toml` in a runs directory: the resolved settings the runs were made with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub sweep: String,
+    pub quick: bool,
+    pub settings: H1Config,
+}
+
+/// Settings of one invocation, after flags are applied.
+#[derive(Debug, Clone)]
+pub struct H1Options {
+    pub seeds: Option<usize>,
+    pub quick: bool,
+    /// The runs directory (one run directory per cell, plus `sweep.toml`).
+    pub runs: PathBuf,
+    /// The report directory.
+    pub out: PathBuf,
+    pub jobs: usize,
+    /// Write the unfinished runs as commands to this file instead of running them.
+    pub emit_jobs: Option<PathBuf>,
+    pub force: bool,
+    pub quiet: bool,
+}
+
+/// One run of the sweep.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub struct Cell {
+    pub game: String,
+    pub hidden: usize,
+    pub layers: usize,
+    pub seed: u64,
+}
+
+impl Cell {
+    /// The run directory's name inside the runs directory.
+    pub fn dir_name(&self) -> String {
+        format!(
+            "{}-h{}-l{}-seed{}",
+            self.game, self.hidden, self.layers, self.seed
+        )
+    }
+
+    /// The configuration (game, size, layers) this run is a seed of.
+    pub fn net(&self) -> (String, usize, usize) {
+        (self.game.clone(), self.hidden, self.layers)
+    }
+}
+
+impl H1Config {
+    pub fn load_default() -> Result<Self> {
+        Self::from_toml(ANALYSIS, "analyses/hypothesis1.toml")
+    }
+
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let cfg: H1Config =
+            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Apply `--quick` and `--seeds`, then check.
+    pub fn resolve(mut self, quick: bool, seeds: Option<usize>) -> Result<Self> {
+        if quick {
+            let q = self.quick.clone();
+            self.seeds = q.seeds;
+            self.hidden = q.hidden.clone();
+            self.layers = q.layers.clone();
+            self.stop_patience = q.stop_patience;
+            for g in &mut self.games {
+                g.epochs = q.epochs;
+                g.set.extend(q.set.iter().cloned());
+            }
+        }
+        if let Some(s) = seeds {
+            self.seeds = s;
+        }
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// Check every value, and that every cell's training config can be built.
+    pub fn validate(&self) -> Result<()> {
+        if self.seeds == 0 || self.seeds > 1000 {
+            return Err(Error::config("seeds", "must be an integer in 1..=1000"));
+        }
+        if !(self.success_level > 0.0 && self.success_level <= 1.0) {
+            return Err(Error::config("success_level", "must be in (0, 1]"));
+        }
+        if self.window == 0 {
+            return Err(Error::config("window", "must be at least 1"));
+        }
+        for (field, v) in [("hidden", &self.hidden), ("layers", &self.layers)] {
+            let distinct: BTreeSet<_> = v.iter().collect();
+            if v.is_empty() || distinct.len() != v.len() {
+                return Err(Error::config(
+                    field,
+                    "must be a non-empty list without repeats",
+                ));
+            }
+        }
+        let names: BTreeSet<&str> = self.games.iter().map(|g| g.analysis.as_str()).collect();
+        if self.games.is_empty() || names.len() != self.games.len() {
+            return Err(Error::config(
+                "games",
+                "must list at least one analysis, each once",
+            ));
+        }
+        for g in &self.games {
+            if g.epochs == 0 {
+                return Err(Error::config(
+                    format!("games.{}.epochs", g.analysis),
+                    "must be at least 1",
+                ));
+            }
+        }
+        // The corner cells catch a bad analysis name, override or size before any work.
+        for g in &self.games {
+            for &h in [self.hidden.iter().min(), self.hidden.iter().max()]
+                .iter()
+                .flatten()
+            {
+                for &l in &self.layers {
+                    self.cell_config(&Cell {
+                        game: g.analysis.clone(),
+                        hidden: *h,
+                        layers: l,
+                        seed: self.first_seed,
+                    })?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub fn seeds(&self) -> Vec<u64> {
+        (0..self.seeds as u64).map(|i| self.first_seed + i).collect()
+    }
+
+    /// Every run: games in order, then layers, RNN size and seed.
+    pub fn cells(&self) -> Vec<Cell> {
+        let mut out = Vec::new();
+        for g in &self.games {
+            for &l in &self.layers {
+                for &h in &self.hidden {
+                    for s in self.seeds() {
+                        out.push(Cell {
+                            game: g.analysis.clone(),
+                            hidden: h,
+                            layers: l,
+                            seed: s,
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    pub fn game(&self, analysis: &str) -> Option<&GameSweep> {
+        self.games.iter().find(|g| g.analysis == analysis)
+    }
+
+    /// The `--set` overrides of a cell, in the order `train` applies them.
+    pub fn cell_sets(&self, cell: &Cell) -> Vec<String> {
+        let mut sets = vec![
+            format!("model.hidden={}", cell.hidden),
+            format!("model.layers={}", cell.layers),
+            format!("train.stop_at_success={}", self.success_level),
+            format!("train.stop_patience={}", self.stop_patience),
+            // No gradient probes: the sweep only needs the test curve.
+            "probe.checkpoints=[]".to_string(),
+        ];
+        if let Some(g) = self.game(&cell.game) {
+            sets.extend(g.set.iter().cloned());
+        }
+        sets
+    }
+
+    fn epochs_of(&self, cell: &Cell) -> usize {
+        self.game(&cell.game).map_or(0, |g| g.epochs)
+    }
+
+    /// The training config of a cell, built exactly as `dlg-analyze train` builds it from the
+    /// cell's command line (analysis, then --seed, --epochs, --set).
+    pub fn cell_config(&self, cell: &Cell) -> Result<Config> {
+        let (_, mut cfg) = analyses::load(&cell.game)?;
+        cfg.seed = cell.seed;
+        let e = self.epochs_of(cell);
+        cfg.epochs = e;
+        cfg.probe.checkpoints.retain(|&c| c <= e);
+        let cfg = cfg.with_overrides(&self.cell_sets(cell))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The arguments of the cell's `dlg-analyze` command (without the program name).
+    pub fn train_args(&self, cell: &Cell, runs: &Path) -> Vec<String> {
+        let mut args = vec![
+            "train".to_string(),
+            cell.game.clone(),
+            "--seed".into(),
+            cell.seed.to_string(),
+            "--epochs".into(),
+            self.epochs_of(cell).to_string(),
+        ];
+        for s in self.cell_sets(cell) {
+            args.push("--set".into());
+            args.push(s);
+        }
+        args.push("--quiet".into());
+        args.push("--out".into());
+        args.push(runs.join(cell.dir_name()).display().to_string());
+        args
+    }
+
+    /// The cell's command as one shell line.
+    pub fn command_line(&self, cell: &Cell, runs: &Path) -> String {
+        let mut line = String::from("dlg-analyze");
+        for a in self.train_args(cell, runs) {
+            line.push(' ');
+            line.push_str(&shell_quote(&a));
+        }
+        line
+    }
+}
+
+/// `s` quoted for a POSIX shell when it holds anything but safe characters.
+pub fn shell_quote(s: &str) -> String {
+    let safe = |c: char| c.is_ascii_alphanumeric() || "._-/=:,+@%".contains(c);
+    if !s.is_empty() && s.chars().all(safe) {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', r"'\''"))
+    }
+}
+
+/// What is in a runs directory for one cell.
+#[derive(Debug)]
+pub enum RunState {
+    Missing,
+    Done(RunRecord),
+}
+
+/// A finished run as read back from its run directory (what the report needs).
+#[derive(Debug, Clone)]
+pub struct RunRecord {
+    pub cell: Cell,
+    pub config: Config,
+    /// (epoch, greedy test success) of every test.
+    pub tests: Vec<(usize, f64)>,
+    pub epochs_run: usize,
+    pub wall_seconds: f64,
+    pub epochs_per_second: f64,
+}
+
+/// Read the run directory of `cell` and check that it was made with `expected`. A directory
+/// exists only once complete (runs are staged and moved into place), and `run.json` is its last
+/// file; a directory without it, or with a different config, is an error naming it.
+pub fn read_run(dir: &Path, cell: &Cell, expected: &Config) -> Result<RunState> {
+    if !dir.exists() {
+        return Ok(RunState::Missing);
+    }
+    let info_path = dir.join("run.json");
+    if !info_path.exists() {
+        return Err(Error::Other(format!(
+            "`{}` is not a finished run directory (no run.json); delete it to rerun that cell",
+            dir.display()
+        )));
+    }
+    let cfg_path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| Error::io(&cfg_path, e))?;
+    let config = Config::from_toml(&text, &cfg_path.display().to_string())?;
+    if &config != expected {
+        let want = expected.to_toml();
+        let diff: Vec<String> = text
+            .lines()
+            .zip(want.lines())
+            .filter(|(a, b)| a != b)
+            .map(|(a, b)| format!("has `{a}`, the sweep wants `{b}`"))
+            .take(5)
+            .collect();
+        return Err(Error::Other(format!(
+            "`{}` was made with a different config than this sweep's cell {}: {}; delete it, or use another runs directory",
+            dir.display(),
+            cell.dir_name(),
+            if diff.is_empty() { "tables differ".to_string() } else { diff.join("; ") }
+        )));
+    }
+    let info_text = std::fs::read_to_string(&info_path).map_err(|e| Error::io(&info_path, e))?;
+    let info: serde_json::Value = serde_json::from_str(&info_text)
+        .map_err(|e| Error::Other(format!("{}: {e}", info_path.display())))?;
+    let df = read_csv(dir.join("epochs.csv"))?;
+    let epochs = column_f64(&df, "epoch")?;
+    let tests_col = column_f64(&df, "test_success")?;
+    let tests = epochs
+        .iter()
+        .zip(&tests_col)
+        .filter_map(|(e, t)| match (e, t) {
+            (Some(e), Some(t)) => Some((*e as usize, *t)),
+            _ => None,
+        })
+        .collect();
+    Ok(RunState::Done(RunRecord {
+        cell: cell.clone(),
+        config,
+        tests,
+        epochs_run: df.height(),
+        wall_seconds: info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+        epochs_per_second: info["epochs_per_second"].as_f64().unwrap_or(f64::NAN),
+    }))
+}
+
+/// The runs directory's manifest.
+pub fn read_manifest(runs: &Path) -> Result<Manifest> {
+    let path = runs.join(MANIFEST);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            Error::Other(format!(
+                "`{}` has no {MANIFEST}: it is not a sweep's runs directory (make one with `dlg-analyze hypothesis1 --emit-jobs FILE --runs {}`)",
+                runs.display(),
+                runs.display()
+            ))
+        } else {
+            Error::io(&path, e)
+        }
+    })?;
+    let m: Manifest = toml::from_str(&text)
+        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+    if m.sweep != SWEEP_NAME {
+        return Err(Error::config(
+            format!("{}: sweep", path.display()),
+            format!("must be `{SWEEP_NAME}`, not `{}`", m.sweep),
+        ));
+    }
+    m.settings.validate()?;
+    Ok(m)
+}
+
+/// Every cell of the sweep with what its run directory holds; fails on a foreign or
+/// unfinished run directory.
+pub fn scan(cfg: &H1Config, runs: &Path) -> Result<Vec<(Cell, RunState)>> {
+    cfg.cells()
+        .into_iter()
+        .map(|c| {
+            let expected = cfg.cell_config(&c)?;
+            let state = read_run(&runs.join(c.dir_name()), &c, &expected)?;
+            Ok((c, state))
+        })
+        .collect()
+}
+
+/// Directories in `runs` that are no cell of the sweep (staging directories aside).
+pub fn strays(cfg: &H1Config, runs: &Path) -> Vec<String> {
+    let names: BTreeSet<String> = cfg.cells().iter().map(Cell::dir_name).collect();
+    let mut out: Vec<String> = std::fs::read_dir(runs)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.') && !names.contains(n))
+        .collect();
+    out.sort();
+    out
+}
+
+/// Write `sweep.toml` into the runs directory (creating it).
+pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
+    std::fs::create_dir_all(runs).map_err(|e| Error::io(runs, e))?;
+    write_file(
+        runs.join(MANIFEST),
+        toml::to_string(m).expect("manifest serialises").as_bytes(),
+    )
+}
+
+/// What `hypothesis1` did.
+pub enum H1Outcome {
+    /// `--emit-jobs`: commands written for the unfinished runs.
+    Emitted {
+        file: PathBuf,
+        written: usize,
+        finished: usize,
+    },
+    /// Runs done here, report written.
+    Report(Box<Summary>),
+}
+
+/// The whole command: resolve, write the manifest, then emit the unfinished runs as commands or
+/// train them here (each written to its run directory as soon as it ends) and collect.
+pub fn run_hypothesis1(opts: &H1Options) -> Result<H1Outcome> {
+    let cfg = H1Config::load_default()?.resolve(opts.quick, opts.seeds)?;
+    let cells = scan(&cfg, &opts.runs)?;
+    let manifest = Manifest {
+        sweep: SWEEP_NAME.into(),
+        quick: opts.quick,
+        settings: cfg.clone(),
+    };
+    let todo: Vec<Cell> = cells
+        .iter()
+        .filter(|(_, s)| matches!(s, RunState::Missing))
+        .map(|(c, _)| c.clone())
+        .collect();
+    let finished = cells.len() - todo.len();
+    if let Some(file) = &opts.emit_jobs {
+        write_manifest(&opts.runs, &manifest)?;
+        let mut text = String::new();
+        for c in &todo {
+            writeln!(text, "{}", cfg.command_line(c, &opts.runs)).expect("string");
+        }
+        if let Some(p) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
+        }
+        write_file(file, text.as_bytes())?;
+        return Ok(H1Outcome::Emitted {
+            file: file.clone(),
+            written: todo.len(),
+            finished,
+        });
+    }
+    check_writable(&opts.out, opts.force)?;
+    write_manifest(&opts.runs, &manifest)?;
+    train_cells(&cfg, &todo, &opts.runs, opts.jobs, opts.quiet)?;
+    collect(&opts.runs, &opts.out, opts.force).map(|s| H1Outcome::Report(Box::new(s)))
+}
+
+/// Train `cells` in parallel, each written to its run directory when it ends (so an interrupted
+/// sweep keeps every finished run). Biggest networks first, so that the small ones fill the gaps.
+pub fn train_cells(
+    cfg: &H1Config,
+    cells: &[Cell],
+    runs: &Path,
+    jobs: usize,
+    quiet: bool,
+) -> Result<()> {
+    let mut cells = cells.to_vec();
+    cells.sort_by_key(|c| {
+        (
+            std::cmp::Reverse(c.hidden * c.hidden * c.layers * cfg.epochs_of(c)),
+            c.clone(),
+        )
+    });
+    let write_errors: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let mut queue = Vec::new();
+    for c in &cells {
+        let conf = cfg.cell_config(c)?;
+        let dir = runs.join(c.dir_name());
+        let game = c.game.clone();
+        let errs = &write_errors;
+        queue.push(Job {
+            label: format!("{} h{} l{} s{}", c.game, c.hidden, c.layers, c.seed),
+            config: Box::new(move || Ok(conf)),
+            on_done: Some(Box::new(move |r: Option<&RunResult>| {
+                if let Some(r) = r {
+                    if let Err(e) = run::write_run(&dir, &game, r, false) {
+                        errs.lock().expect("errors").push(e.to_string());
+                    }
+                }
+            })),
+        });
+    }
+    sweep::run_jobs(queue, sweep::workers(jobs), quiet)?;
+    let errs = write_errors.into_inner().expect("errors");
+    if !errs.is_empty() {
+        return Err(Error::Other(format!(
+            "could not write run directories: {}",
+            errs.join("; ")
+        )));
+    }
+    Ok(())
+}
+
+/// `dlg-analyze collect DIR`: build the report from the finished run directories in `runs`
+/// (cells without one are reported as missing).
+pub fn collect(runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let m = read_manifest(runs)?;
+    check_writable(out, force)?;
+    let cells = scan(&m.settings, runs)?;
+    let strays = strays(&m.settings, runs);
+    let mut done = Vec::new();
+    let mut missing = Vec::new();
+    for (c, s) in cells {
+        match s {
+            RunState::Done(r) => done.push(r),
+            RunState::Missing => missing.push(c),
+        }
+    }
+    write_report(&m, runs, &done, &missing, &strays, out, force)
+}
+
+/// The default report directory of a manifest.
+pub fn default_out(quick: bool) -> PathBuf {
+    PathBuf::from(if quick {
+        "reports/hypothesis1-quick"
+    } else {
+        "reports/hypothesis1"
+    })
+}
+
+/// The default runs directory.
+pub fn default_runs(quick: bool) -> PathBuf {
+    PathBuf::from(if quick {
+        "reports/hypothesis1-quick-runs"
+    } else {
+        "reports/hypothesis1-runs"
+    })
+}
+
+/// Fail before hours of training if the report could not be written.
+pub fn check_writable(out: &Path, force: bool) -> Result<()> {
+    drop(StagedDir::new(out, force)?);
+    Ok(())
+}
