@@ -128,6 +128,9 @@ pub struct TrainConfig {
     /// this level (the epochs after it measure whether the success holds). None: run all epochs.
     pub stop_at_success: Option<f64>,
     pub stop_patience: usize,
+    /// The stop level applies to the mean of the last `stop_window` tests (1: a single test;
+    /// 10: the reference code's `te_r`, spec 4.6).
+    pub stop_window: usize,
 }
 
 impl Default for TrainConfig {
@@ -146,6 +149,7 @@ impl Default for TrainConfig {
             routing: Routing::Correct,
             stop_at_success: None,
             stop_patience: 100,
+            stop_window: 1,
         }
     }
 }
@@ -284,6 +288,11 @@ impl Config {
         )?;
         check(t.target_every >= 1, "train.target_every", "an integer >= 1")?;
         check(t.test_every >= 1, "train.test_every", "an integer >= 1")?;
+        check(
+            (1..=1000).contains(&t.stop_window),
+            "train.stop_window",
+            "an integer in 1..=1000",
+        )?;
         if let Some(level) = t.stop_at_success {
             check(
                 level > 0.0 && level <= 1.0,

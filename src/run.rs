@@ -56,6 +56,8 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     checkpoint(&mut trainer, false)?;
     // Set at the first test reaching `train.stop_at_success`; checkpoints after it are skipped.
     let mut stop_after: Option<usize> = None;
+    // The last `train.stop_window` test results, for the stop rule.
+    let mut recent_tests = std::collections::VecDeque::new();
     while trainer.epoch < stop_after.unwrap_or(cfg.epochs) {
         let stats = trainer.train_epoch()?;
         let test_success = if trainer.epoch % cfg.train.test_every == 0 {
@@ -75,7 +77,15 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             _ => false,
         };
         if let (Some(level), Some(t)) = (cfg.train.stop_at_success, test_success) {
-            if t >= level && stop_after.is_none() {
+            recent_tests.push_back(t);
+            if recent_tests.len() > cfg.train.stop_window {
+                recent_tests.pop_front();
+            }
+            let window_mean = recent_tests.iter().sum::<f64>() / recent_tests.len() as f64;
+            if recent_tests.len() == cfg.train.stop_window
+                && window_mean >= level
+                && stop_after.is_none()
+            {
                 stop_after = Some(cfg.epochs.min(trainer.epoch + cfg.train.stop_patience));
             }
         }

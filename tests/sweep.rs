@@ -85,7 +85,11 @@ fn emitted() -> &'static Emitted {
 fn emitted_jobs_run_through_the_binary_and_collect_into_a_partial_report() {
     let e = emitted();
     assert!(e.lines.iter().all(|l| l.starts_with("dlg-analyze train ")));
-    assert!(e.lines[0].contains("--set 'probe.checkpoints=[]'"), "{}", e.lines[0]);
+    assert!(
+        e.lines[0].contains("--set 'probe.checkpoints=[]'"),
+        "{}",
+        e.lines[0]
+    );
     let runs = e.dir.path().join("runs");
     assert!(runs.join("sweep.toml").exists());
     assert!(runs.join("waiting-h16-l1-seed1/run.json").exists());
@@ -108,7 +112,11 @@ fn emitted_jobs_run_through_the_binary_and_collect_into_a_partial_report() {
     // The per-run table is read back from the run directories the binary wrote.
     let runs_csv = read_csv(out.join("runs.csv")).unwrap();
     assert_eq!(runs_csv.height(), 2);
-    let epochs = column_f64(&read_csv(runs.join("waiting-h16-l1-seed1/epochs.csv")).unwrap(), "epoch").unwrap();
+    let epochs = column_f64(
+        &read_csv(runs.join("waiting-h16-l1-seed1/epochs.csv")).unwrap(),
+        "epoch",
+    )
+    .unwrap();
     let run_len = column_f64(&runs_csv, "epochs_run").unwrap()[0].unwrap();
     assert_eq!(run_len as usize, epochs.len());
 }
@@ -141,7 +149,11 @@ fn a_run_directory_made_with_another_config_is_refused_by_name() {
     let d = tempfile::tempdir().unwrap();
     let runs = d.path().join("runs");
     std::fs::create_dir_all(runs.join("waiting-h16-l1-seed1")).unwrap();
-    std::fs::copy(e.dir.path().join("runs/sweep.toml"), runs.join("sweep.toml")).unwrap();
+    std::fs::copy(
+        e.dir.path().join("runs/sweep.toml"),
+        runs.join("sweep.toml"),
+    )
+    .unwrap();
     for f in ["config.toml", "epochs.csv", "run.json"] {
         let src = e.dir.path().join("runs/waiting-h16-l1-seed1").join(f);
         let mut text = std::fs::read_to_string(src).unwrap();
@@ -154,7 +166,10 @@ fn a_run_directory_made_with_another_config_is_refused_by_name() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("waiting-h16-l1-seed1"), "{err}");
-    assert!(err.contains("hidden = 17"), "{err}");
+    assert!(
+        err.contains("model.hidden is 17 (the sweep's cell has 16)"),
+        "{err}"
+    );
     // A directory without run.json is not a finished run.
     std::fs::remove_file(runs.join("waiting-h16-l1-seed1/run.json")).unwrap();
     let err = h1::collect(&runs, &d.path().join("r"), false)
@@ -205,7 +220,10 @@ fn cell_commands_build_the_cell_config_and_bad_settings_fail_by_name() {
     assert_eq!(built.train.stop_at_success, Some(cfg.success_level));
     assert!(built.probe.checkpoints.is_empty());
     let line = cfg.command_line(c, Path::new("/tmp/r u"));
-    assert!(line.contains(&format!("'/tmp/r u/{}'", c.dir_name())), "{line}");
+    assert!(
+        line.contains(&format!("'/tmp/r u/{}'", c.dir_name())),
+        "{line}"
+    );
     let bad = |edit: &dyn Fn(&mut H1Config)| {
         let mut b = cfg.clone();
         edit(&mut b);
@@ -281,10 +299,9 @@ fn quick() -> &'static Quick {
             h1::run_hypothesis1(&o).unwrap(),
             H1Outcome::Report(_)
         ));
-        let summary = serde_json::from_str(
-            &std::fs::read_to_string(o.out.join("summary.json")).unwrap(),
-        )
-        .unwrap();
+        let summary =
+            serde_json::from_str(&std::fs::read_to_string(o.out.join("summary.json")).unwrap())
+                .unwrap();
         Quick { dir, summary }
     })
 }
@@ -293,7 +310,11 @@ fn check_png(path: &Path) {
     let img = image::open(path)
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
         .to_rgb8();
-    assert!(img.width() >= 800 && img.height() >= 500, "{}", path.display());
+    assert!(
+        img.width() >= 800 && img.height() >= 500,
+        "{}",
+        path.display()
+    );
     let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
     assert!(
         non_white as f64 / (img.width() * img.height()) as f64 > 0.02,
@@ -309,7 +330,14 @@ fn quick_report_has_its_figures_tables_and_verdict() {
     for g in ["no-limit", "memory", "waiting"] {
         check_png(&out.join(format!("curves_{g}.png")));
         let df = read_csv(out.join(format!("curves_{g}.csv"))).unwrap();
-        for c in ["hidden", "layers", "epoch", "mean_test_success", "std_test_success", "seeds"] {
+        for c in [
+            "hidden",
+            "layers",
+            "epoch",
+            "mean_test_success",
+            "std_test_success",
+            "seeds",
+        ] {
             assert!(df.column(c).is_ok(), "curves_{g}.csv lacks {c}");
         }
         assert!(df.height() > 0);
@@ -329,7 +357,11 @@ fn quick_report_has_its_figures_tables_and_verdict() {
                 .as_array()
                 .unwrap()
                 .iter()
-                .find(|c| c["game"] == row["game"] && c["hidden"] == row["rnn_size"] && c["layers"] == row["rnn_layers"])
+                .find(|c| {
+                    c["game"] == row["game"]
+                        && c["hidden"] == row["rnn_size"]
+                        && c["layers"] == row["rnn_layers"]
+                })
                 .unwrap();
             assert_eq!(cell["all_reached"], true);
             assert_eq!(cell["mean_epoch"], row["average_epoch"]);
@@ -361,9 +393,10 @@ fn running_the_sweep_again_trains_nothing() {
 #[test]
 fn quick_statistics_stay_within_their_regression_tolerances() {
     let s = &quick().summary;
-    let fixture: serde_json::Value =
-        serde_json::from_str(include_str!("../fixtures/regression/hypothesis1-quick.json"))
-            .unwrap();
+    let fixture: serde_json::Value = serde_json::from_str(include_str!(
+        "../fixtures/regression/hypothesis1-quick.json"
+    ))
+    .unwrap();
     let stats = fixture["statistics"].as_object().unwrap();
     assert!(stats.len() >= 12, "baseline has too few statistics");
     let mut failures = Vec::new();
@@ -375,5 +408,69 @@ fn quick_statistics_stay_within_their_regression_tolerances() {
             got => failures.push(format!("{k}: got {got:?}, baseline {want} ± {tol}")),
         }
     }
-    assert!(failures.is_empty(), "statistics left their tolerance:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "statistics left their tolerance:\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn reaching_the_level_means_the_mean_of_the_last_tests_reaches_it() {
+    let t = [
+        (10, 1.0),
+        (20, 0.0),
+        (30, 1.0),
+        (40, 1.0),
+        (50, 0.9),
+        (60, 1.0),
+    ];
+    assert_eq!(h1::first_reaching(&t, 0.95, 1), Some(10));
+    // 3-test means: 0.667, 0.667, 0.967 (epoch 50), 0.967 (epoch 60).
+    assert_eq!(h1::first_reaching(&t, 0.95, 3), Some(50));
+    assert_eq!(h1::first_reaching(&t, 0.97, 3), None);
+    assert_eq!(h1::first_reaching(&t[..2], 0.5, 3), None);
+}
+
+/// `train.stop_window = k`: the run stops `stop_patience` epochs after the first test at which
+/// the mean of the last k tests reaches the level, and runs the full run's trajectory until then.
+#[test]
+fn the_stop_rule_can_average_several_tests() {
+    let (_, mut cfg) = dlg_analyze::analyses::load("waiting").unwrap();
+    cfg = cfg
+        .with_overrides(
+            &[
+                "model.hidden=32",
+                "model.dropout=0.0",
+                "train.learning_rate=0.002",
+                "probe.checkpoints=[]",
+            ]
+            .map(String::from),
+        )
+        .unwrap();
+    cfg.epochs = 300;
+    let full = dlg_analyze::run::train(&cfg, &mut |_| {}).unwrap();
+    let tests: Vec<(usize, f64)> = full
+        .epochs
+        .iter()
+        .filter_map(|e| e.test_success.map(|t| (e.stats.epoch, t)))
+        .collect();
+    // The best 3-test mean of the full run is reached by definition; stop there.
+    let level = tests
+        .windows(3)
+        .map(|w| w.iter().map(|x| x.1).sum::<f64>() / 3.0)
+        .fold(0.0, f64::max);
+    let reach = h1::first_reaching(&tests, level, 3).unwrap();
+    cfg.train.stop_at_success = Some(level);
+    cfg.train.stop_window = 3;
+    cfg.train.stop_patience = 20;
+    let stopped = dlg_analyze::run::train(&cfg, &mut |_| {}).unwrap();
+    assert_eq!(stopped.epochs.len(), (reach + 20).min(300));
+    for (a, b) in stopped.epochs.iter().zip(&full.epochs) {
+        assert_eq!(a.stats.td_loss.to_bits(), b.stats.td_loss.to_bits());
+        assert_eq!(a.test_success, b.test_success);
+    }
+    // A single test at that level may come earlier; it must not stop a 3-test rule.
+    let single = h1::first_reaching(&tests, level, 1).unwrap();
+    assert!(single <= reach);
 }

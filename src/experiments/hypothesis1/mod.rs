@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 mod report;
 
 pub use report::{
-    baseline_json, ours, paper_table1, summarise, write_report, CellStats, Summary, Table1Row,
+    baseline_json, first_reaching, ours, paper_table1, summarise, write_report, CellStats, Summary,
+    Table1Row,
 };
 
 use super::sweep::{self, Job};
@@ -37,6 +38,8 @@ pub struct H1Config {
     pub seeds: usize,
     pub first_seed: u64,
     pub success_level: f64,
+    /// Tests averaged for the success criterion (and the stop rule).
+    pub success_window: usize,
     pub stop_patience: usize,
     pub hidden: Vec<usize>,
     pub layers: Vec<usize>,
@@ -157,6 +160,12 @@ impl H1Config {
         if !(self.success_level > 0.0 && self.success_level <= 1.0) {
             return Err(Error::config("success_level", "must be in (0, 1]"));
         }
+        if self.success_window == 0 || self.success_window > 1000 {
+            return Err(Error::config(
+                "success_window",
+                "must be an integer in 1..=1000",
+            ));
+        }
         if self.window == 0 {
             return Err(Error::config("window", "must be at least 1"));
         }
@@ -204,7 +213,9 @@ impl H1Config {
     }
 
     pub fn seeds(&self) -> Vec<u64> {
-        (0..self.seeds as u64).map(|i| self.first_seed + i).collect()
+        (0..self.seeds as u64)
+            .map(|i| self.first_seed + i)
+            .collect()
     }
 
     /// Every run: games in order, then layers, RNN size and seed.
@@ -237,6 +248,7 @@ impl H1Config {
             format!("model.hidden={}", cell.hidden),
             format!("model.layers={}", cell.layers),
             format!("train.stop_at_success={}", self.success_level),
+            format!("train.stop_window={}", self.success_window),
             format!("train.stop_patience={}", self.stop_patience),
             // No gradient probes: the sweep only needs the test curve.
             "probe.checkpoints=[]".to_string(),
@@ -309,7 +321,7 @@ pub fn shell_quote(s: &str) -> String {
 #[derive(Debug)]
 pub enum RunState {
     Missing,
-    Done(RunRecord),
+    Done(Box<RunRecord>),
 }
 
 /// A finished run as read back from its run directory (what the report needs).
@@ -342,19 +354,25 @@ pub fn read_run(dir: &Path, cell: &Cell, expected: &Config) -> Result<RunState> 
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| Error::io(&cfg_path, e))?;
     let config = Config::from_toml(&text, &cfg_path.display().to_string())?;
     if &config != expected {
-        let want = expected.to_toml();
-        let diff: Vec<String> = text
-            .lines()
-            .zip(want.lines())
-            .filter(|(a, b)| a != b)
-            .map(|(a, b)| format!("has `{a}`, the sweep wants `{b}`"))
-            .take(5)
+        let (have, want) = (flatten(&config), flatten(expected));
+        let keys: BTreeSet<&String> = have.keys().chain(want.keys()).collect();
+        let none = "(none)".to_string();
+        let diff: Vec<String> = keys
+            .into_iter()
+            .filter(|k| have.get(*k) != want.get(*k))
+            .map(|k| {
+                format!(
+                    "{k} is {} (the sweep's cell has {})",
+                    have.get(k).unwrap_or(&none),
+                    want.get(k).unwrap_or(&none)
+                )
+            })
             .collect();
         return Err(Error::Other(format!(
-            "`{}` was made with a different config than this sweep's cell {}: {}; delete it, or use another runs directory",
+            "`{}` was made with another config than this sweep's cell {}: {}; delete it, or use another runs directory",
             dir.display(),
             cell.dir_name(),
-            if diff.is_empty() { "tables differ".to_string() } else { diff.join("; ") }
+            diff.join("; ")
         )));
     }
     let info_text = std::fs::read_to_string(&info_path).map_err(|e| Error::io(&info_path, e))?;
@@ -371,14 +389,37 @@ pub fn read_run(dir: &Path, cell: &Cell, expected: &Config) -> Result<RunState> 
             _ => None,
         })
         .collect();
-    Ok(RunState::Done(RunRecord {
+    Ok(RunState::Done(Box::new(RunRecord {
         cell: cell.clone(),
         config,
         tests,
         epochs_run: df.height(),
         wall_seconds: info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
         epochs_per_second: info["epochs_per_second"].as_f64().unwrap_or(f64::NAN),
-    }))
+    })))
+}
+
+/// A config as `table.key` -> TOML value text, to name the fields where two configs differ.
+fn flatten(c: &Config) -> std::collections::BTreeMap<String, String> {
+    fn walk(prefix: &str, t: &toml::Table, out: &mut std::collections::BTreeMap<String, String>) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(sub) => walk(&key, sub, out),
+                other => {
+                    out.insert(key, other.to_string());
+                }
+            }
+        }
+    }
+    let table: toml::Table = toml::from_str(&c.to_toml()).expect("config round-trips");
+    let mut out = std::collections::BTreeMap::new();
+    walk("", &table, &mut out);
+    out
 }
 
 /// The runs directory's manifest.
@@ -395,8 +436,8 @@ pub fn read_manifest(runs: &Path) -> Result<Manifest> {
             Error::io(&path, e)
         }
     })?;
-    let m: Manifest = toml::from_str(&text)
-        .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+    let m: Manifest =
+        toml::from_str(&text).map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
     if m.sweep != SWEEP_NAME {
         return Err(Error::config(
             format!("{}: sweep", path.display()),
@@ -551,7 +592,7 @@ pub fn collect(runs: &Path, out: &Path, force: bool) -> Result<Summary> {
     let mut missing = Vec::new();
     for (c, s) in cells {
         match s {
-            RunState::Done(r) => done.push(r),
+            RunState::Done(r) => done.push(*r),
             RunState::Missing => missing.push(c),
         }
     }

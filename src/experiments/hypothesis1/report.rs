@@ -43,10 +43,10 @@ pub struct CellStats {
     /// Mean and std over the seeds that reached the level.
     pub mean_epoch: Option<f64>,
     pub std_epoch: Option<f64>,
-    /// Mean over the seeds that reached the level of their mean test success from the first
-    /// test reaching it to the end of the run (the `stop_patience` window).
+    /// Mean over the seeds that reached the level of the mean of their last `success_window`
+    /// tests (te_r at the end of the run: the tests after reaching, with early stopping).
     pub performance: Option<f64>,
-    /// Mean over finished seeds of their last 10 tests.
+    /// The same over every finished seed.
     pub final_test_success: Option<f64>,
     /// Every expected seed finished and reached the level.
     pub all_reached: bool,
@@ -111,18 +111,23 @@ pub fn paper_table1() -> Vec<Table1Row> {
         .collect()
 }
 
-/// The mean of the tests from the first one reaching `level` to the end; None if none reached.
-fn after_reaching(tests: &[(usize, f64)], level: f64) -> Option<f64> {
-    let i = tests.iter().position(|&(_, t)| t >= level)?;
-    Some(mean(&tests[i..].iter().map(|x| x.1).collect::<Vec<_>>()))
+/// The epoch of the first test at which the mean of the last `window` tests reaches `level`
+/// (the reference code's te_r for window 10); None if it never does.
+pub fn first_reaching(tests: &[(usize, f64)], level: f64, window: usize) -> Option<usize> {
+    let w = window.max(1);
+    (w - 1..tests.len())
+        .find(|&i| mean(&tests[i + 1 - w..=i].iter().map(|x| x.1).collect::<Vec<_>>()) >= level)
+        .map(|i| tests[i].0)
 }
 
-fn first_reaching(tests: &[(usize, f64)], level: f64) -> Option<usize> {
-    tests.iter().find(|&&(_, t)| t >= level).map(|x| x.0)
-}
-
-fn last10(tests: &[(usize, f64)]) -> Option<f64> {
-    let v: Vec<f64> = tests.iter().rev().take(10).map(|x| x.1).collect();
+/// The mean of the last `window` tests of a run (te_r at its end).
+fn final_window(tests: &[(usize, f64)], window: usize) -> Option<f64> {
+    let v: Vec<f64> = tests
+        .iter()
+        .rev()
+        .take(window.max(1))
+        .map(|x| x.1)
+        .collect();
     (!v.is_empty()).then(|| mean(&v))
 }
 
@@ -133,7 +138,7 @@ fn opt_mean(v: &[f64]) -> Option<f64> {
 /// Statistics per configuration, in the manifest's order.
 pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
     let s = &m.settings;
-    let level = s.success_level;
+    let (level, window) = (s.success_level, s.success_window);
     let mut nets: Vec<(String, usize, usize)> = Vec::new();
     for c in s.cells() {
         if !nets.contains(&c.net()) {
@@ -147,14 +152,21 @@ pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
                 .filter(|r| r.cell.net() == (game.clone(), hidden, layers))
                 .collect();
             runs.sort_by_key(|r| r.cell.seed);
-            let first: Vec<Option<usize>> =
-                runs.iter().map(|r| first_reaching(&r.tests, level)).collect();
+            let first: Vec<Option<usize>> = runs
+                .iter()
+                .map(|r| first_reaching(&r.tests, level, window))
+                .collect();
             let reached: Vec<f64> = first.iter().flatten().map(|&e| e as f64).collect();
             let perf: Vec<f64> = runs
                 .iter()
-                .filter_map(|r| after_reaching(&r.tests, level))
+                .zip(&first)
+                .filter(|(_, f)| f.is_some())
+                .filter_map(|(r, _)| final_window(&r.tests, window))
                 .collect();
-            let fin: Vec<f64> = runs.iter().filter_map(|r| last10(&r.tests)).collect();
+            let fin: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| final_window(&r.tests, window))
+                .collect();
             let walls: Vec<f64> = runs.iter().map(|r| r.wall_seconds).collect();
             let rnn = runs.first().map_or_else(
                 || {
@@ -261,12 +273,7 @@ fn net(c: &CellStats) -> String {
 }
 
 /// Compute the summary and the verdict from the finished runs.
-pub fn summarise(
-    m: &Manifest,
-    done: &[RunRecord],
-    missing: &[Cell],
-    strays: &[String],
-) -> Summary {
+pub fn summarise(m: &Manifest, done: &[RunRecord], missing: &[Cell], strays: &[String]) -> Summary {
     let s = &m.settings;
     let cells = cell_stats(m, done);
     let table1 = table1(m, &cells);
@@ -355,22 +362,19 @@ pub fn summarise(
             }
             _ => {
                 not_shown.push(game.to_string());
-                let best = gc
-                    .iter()
-                    .filter(|c| c.seeds_done > 0)
-                    .max_by(|a, b| {
-                        (a.seeds_reached as f64 / a.seeds_done as f64)
-                            .total_cmp(&(b.seeds_reached as f64 / b.seeds_done as f64))
-                            .then(
-                                a.final_test_success
-                                    .unwrap_or(0.0)
-                                    .total_cmp(&b.final_test_success.unwrap_or(0.0)),
-                            )
-                    });
+                let best = gc.iter().filter(|c| c.seeds_done > 0).max_by(|a, b| {
+                    (a.seeds_reached as f64 / a.seeds_done as f64)
+                        .total_cmp(&(b.seeds_reached as f64 / b.seeds_done as f64))
+                        .then(
+                            a.final_test_success
+                                .unwrap_or(0.0)
+                                .total_cmp(&b.final_test_success.unwrap_or(0.0)),
+                        )
+                });
                 match best {
                     Some(b) => write!(
                         para,
-                        " No configuration qualifies, so Table 1 is not reproduced for this game within the budget; the best is {} with {} of {} finished seeds reaching the level (mean of the last 10 tests {}). Paper: fastest {}, smallest {}.",
+                        " No configuration qualifies, so Table 1 is not reproduced for this game within the budget; the best is {} with {} of {} finished seeds reaching the level (mean of the last tests {}). Paper: fastest {}, smallest {}.",
                         net(b),
                         b.seeds_reached,
                         b.seeds_done,
@@ -549,12 +553,7 @@ pub fn curve_panels(m: &Manifest, rows: &[CurveRow], game: &str) -> Vec<LinePane
                 .filter(|p| p.game == game && p.rnn_layers == Some(l))
             {
                 series.push(Series {
-                    label: format!(
-                        "paper {} {}x{}",
-                        p.case,
-                        p.rnn_size.unwrap_or(0),
-                        l
-                    ),
+                    label: format!("paper {} {}x{}", p.case, p.rnn_size.unwrap_or(0), l),
                     x: vec![p.average_epoch.unwrap_or(f64::NAN)],
                     y: vec![p.average_performance.unwrap_or(f64::NAN)],
                     band: None,
@@ -563,7 +562,11 @@ pub fn curve_panels(m: &Manifest, rows: &[CurveRow], game: &str) -> Vec<LinePane
                 });
             }
             LinePanel {
-                title: format!("{}, {l} layer{}", game_title(game), if l == 1 { "" } else { "s" }),
+                title: format!(
+                    "{}, {l} layer{}",
+                    game_title(game),
+                    if l == 1 { "" } else { "s" }
+                ),
                 x_label: "epoch".into(),
                 y_label: format!("greedy test success (mean of {} tests)", s.window),
                 log_y: false,
@@ -575,28 +578,38 @@ pub fn curve_panels(m: &Manifest, rows: &[CurveRow], game: &str) -> Vec<LinePane
         .collect()
 }
 
-fn runs_table(done: &[RunRecord], level: f64) -> Table {
+fn runs_table(done: &[RunRecord], level: f64, window: usize) -> Table {
     Table::new()
         .col_str("game", done.iter().map(|r| r.cell.game.clone()).collect())
-        .col_u64("hidden", done.iter().map(|r| r.cell.hidden as u64).collect())
-        .col_u64("layers", done.iter().map(|r| r.cell.layers as u64).collect())
+        .col_u64(
+            "hidden",
+            done.iter().map(|r| r.cell.hidden as u64).collect(),
+        )
+        .col_u64(
+            "layers",
+            done.iter().map(|r| r.cell.layers as u64).collect(),
+        )
         .col_u64("seed", done.iter().map(|r| r.cell.seed).collect())
-        .col_u64("epochs_run", done.iter().map(|r| r.epochs_run as u64).collect())
+        .col_u64(
+            "epochs_run",
+            done.iter().map(|r| r.epochs_run as u64).collect(),
+        )
         .col_opt_f64(
             "first_epoch_reaching",
             done.iter()
-                .map(|r| first_reaching(&r.tests, level).map(|e| e as f64))
+                .map(|r| first_reaching(&r.tests, level, window).map(|e| e as f64))
                 .collect(),
         )
         .col_opt_f64(
-            "performance_after_reaching",
-            done.iter().map(|r| after_reaching(&r.tests, level)).collect(),
-        )
-        .col_opt_f64(
             "final_test_success",
-            done.iter().map(|r| last10(&r.tests)).collect(),
+            done.iter()
+                .map(|r| final_window(&r.tests, window))
+                .collect(),
         )
-        .col_f64("wall_seconds", done.iter().map(|r| r.wall_seconds).collect())
+        .col_f64(
+            "wall_seconds",
+            done.iter().map(|r| r.wall_seconds).collect(),
+        )
         .col_f64(
             "epochs_per_second",
             done.iter().map(|r| r.epochs_per_second).collect(),
@@ -610,10 +623,22 @@ fn cells_table(cells: &[CellStats]) -> Table {
         .col_str("rnn", c.iter().map(|x| x.rnn.clone()).collect())
         .col_u64("hidden", c.iter().map(|x| x.hidden as u64).collect())
         .col_u64("layers", c.iter().map(|x| x.layers as u64).collect())
-        .col_u64("epochs_budget", c.iter().map(|x| x.epochs_budget as u64).collect())
-        .col_u64("seeds_expected", c.iter().map(|x| x.seeds_expected as u64).collect())
-        .col_u64("seeds_done", c.iter().map(|x| x.seeds_done as u64).collect())
-        .col_u64("seeds_reached", c.iter().map(|x| x.seeds_reached as u64).collect())
+        .col_u64(
+            "epochs_budget",
+            c.iter().map(|x| x.epochs_budget as u64).collect(),
+        )
+        .col_u64(
+            "seeds_expected",
+            c.iter().map(|x| x.seeds_expected as u64).collect(),
+        )
+        .col_u64(
+            "seeds_done",
+            c.iter().map(|x| x.seeds_done as u64).collect(),
+        )
+        .col_u64(
+            "seeds_reached",
+            c.iter().map(|x| x.seeds_reached as u64).collect(),
+        )
         .col_opt_f64("mean_first_epoch", c.iter().map(|x| x.mean_epoch).collect())
         .col_opt_f64("std_first_epoch", c.iter().map(|x| x.std_epoch).collect())
         .col_opt_f64("performance", c.iter().map(|x| x.performance).collect())
@@ -627,7 +652,10 @@ fn cells_table(cells: &[CellStats]) -> Table {
                 .map(|x| if x.all_reached { "yes" } else { "no" })
                 .collect(),
         )
-        .col_opt_f64("mean_wall_seconds", c.iter().map(|x| x.mean_wall_seconds).collect())
+        .col_opt_f64(
+            "mean_wall_seconds",
+            c.iter().map(|x| x.mean_wall_seconds).collect(),
+        )
 }
 
 fn table1_table(rows: &[Table1Row]) -> Table {
@@ -664,47 +692,120 @@ fn index_md(m: &Manifest, runs: &Path, sum: &Summary, figures: &[(String, String
     let s = &m.settings;
     let mut md = String::new();
     let w = &mut md;
-    writeln!(w, "# Hypothesis 1: the sub-tasks are learnable (paper Table 1){}\n", if m.quick { " — quick run" } else { "" }).ok();
+    writeln!(
+        w,
+        "# Hypothesis 1: the sub-tasks are learnable (paper Table 1){}\n",
+        if m.quick { " — quick run" } else { "" }
+    )
+    .ok();
     writeln!(w, "The paper (section 4.2.1, 5.1) rules out that the Dungeon Lever Game fails because its sub-tasks cannot be learned: for each derived game it reports the fastest and the smallest network that reach 95 % test success in repeated runs (Table 1). This report sweeps RNN size {:?} x layers {:?} over seeds {:?} for each game and ranks the configurations that reach test success {} in every seed.\n", s.hidden, s.layers, sum.seeds, s.success_level).ok();
     writeln!(w, "## Settings\n").ok();
     writeln!(w, "- Every other setting is that of the game's own analysis (`analyses/<game>.toml`, the paper's run scripts, spec section 7.1), including its RNN type; the paper's text says LSTM throughout, its game-a) script uses GRU. The settings of the paper's \"smallest net\" rows are not in its repository (spec 7.1), so they are the same scripts with a smaller RNN here.").ok();
     for g in &s.games {
-        let c = s.cell_config(&Cell { game: g.analysis.clone(), hidden: s.hidden[0], layers: s.layers[0], seed: s.first_seed });
+        let c = s.cell_config(&Cell {
+            game: g.analysis.clone(),
+            hidden: s.hidden[0],
+            layers: s.layers[0],
+            seed: s.first_seed,
+        });
         let desc = c.map_or("?".into(), |c| format!(
             "{} RNN, batch {}, dropout {}, learning rate {}, epsilon {}, gamma {}, comm bits {}, sigma {}",
             rnn_name(&c), c.batch, c.model.dropout, c.train.learning_rate, c.train.epsilon, c.train.gamma, c.model.comm_bits, c.dru.sigma));
-        writeln!(w, "- `{}` ({}): budget {} epochs per run; {desc}{}.", g.analysis, game_title(&g.analysis), g.epochs,
-            if g.set.is_empty() { String::new() } else { format!("; overrides {:?}", g.set) }).ok();
+        writeln!(
+            w,
+            "- `{}` ({}): budget {} epochs per run; {desc}{}.",
+            g.analysis,
+            game_title(&g.analysis),
+            g.epochs,
+            if g.set.is_empty() {
+                String::new()
+            } else {
+                format!("; overrides {:?}", g.set)
+            }
+        )
+        .ok();
     }
-    writeln!(w, "- Early stopping: a run ends {} epochs after its first greedy test (one every 10 epochs, one batch) reaching {} (`train.stop_at_success`, `train.stop_patience`), or at its budget. The paper ran 4500 (a), 31250 (b) and 5000 (c) epochs; a configuration that does not reach the level within the budget here is reported as not reaching it, which says nothing about longer runs.", s.stop_patience, s.success_level).ok();
-    writeln!(w, "- \"Average epoch\": the mean over seeds of the epoch of the first test reaching the level. \"Average performance\": the mean over seeds of the mean test success from that test to the end of the run (the {}-epoch window). Fastest: the lowest average epoch among configurations reaching the level in every seed; smallest: the lowest RNN size (then fewer layers) among them.", s.stop_patience).ok();
+    writeln!(w, "- Success criterion: a run reaches the level at the first test (one every 10 epochs, one batch of the game's batch size) at which the mean of its last {} tests is at least {} (the reference code's te_r, spec 4.6). It then runs {} more epochs and stops (`train.stop_at_success`, `stop_window`, `stop_patience`), or ends at its budget. The paper ran 4500 (a), 31250 (b) and 5000 (c) epochs; a configuration that does not reach the level within the budget here is reported as not reaching it, which says nothing about longer runs.", s.success_window, s.success_level, s.stop_patience).ok();
+    writeln!(w, "- \"Average epoch\": the mean over seeds of the epoch at which the run reached the level. \"Average performance\": the mean over seeds of the mean of the run's last {} tests (te_r at the end of the run, i.e. the tests after reaching). Fastest: the lowest average epoch among configurations reaching the level in every seed; smallest: the lowest RNN size (then fewer layers) among them.", s.success_window).ok();
     writeln!(w, "- Runs: {} of {} finished, in `{}` (one run directory per cell: `config.toml`, `epochs.csv`, `run.json`); their wall times sum to {:.0} s.{}\n",
         sum.runs_done, sum.runs_expected, runs.display(), sum.run_wall_seconds,
         if sum.runs_missing.is_empty() { String::new() } else { format!(" Missing: {}.", sum.runs_missing.join(", ")) }).ok();
     if !sum.stray_directories.is_empty() {
-        writeln!(w, "Directories in the runs directory that are no cell of this sweep (ignored): {}.\n", sum.stray_directories.join(", ")).ok();
+        writeln!(
+            w,
+            "Directories in the runs directory that are no cell of this sweep (ignored): {}.\n",
+            sum.stray_directories.join(", ")
+        )
+        .ok();
     }
     writeln!(w, "## Table 1\n").ok();
     writeln!(w, "| game | case | source | average performance | average epoch | RNN size | RNN layers | RNN | seeds |").ok();
     writeln!(w, "|---|---|---|---|---|---|---|---|---|").ok();
     for r in &sum.table1 {
-        writeln!(w, "| {} | {} | {} | {} | {} | {} | {} | {} | {} |", game_title(&r.game), r.case, r.source,
-            f3(r.average_performance), f0(r.average_epoch), opt_usize(r.rnn_size), opt_usize(r.rnn_layers), r.rnn, opt_usize(r.seeds)).ok();
+        writeln!(
+            w,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            game_title(&r.game),
+            r.case,
+            r.source,
+            f3(r.average_performance),
+            f0(r.average_epoch),
+            opt_usize(r.rnn_size),
+            opt_usize(r.rnn_layers),
+            r.rnn,
+            opt_usize(r.seeds)
+        )
+        .ok();
     }
-    writeln!(w, "\nCSV: `table1.csv`; the paper's rows from `fixtures/paper/table1.csv`.\n").ok();
+    writeln!(
+        w,
+        "\nCSV: `table1.csv`; the paper's rows from `fixtures/paper/table1.csv`.\n"
+    )
+    .ok();
     writeln!(w, "## Every configuration\n").ok();
-    writeln!(w, "| game | RNN | seeds done | seeds reaching {} | first epoch per seed | mean ± std epoch | performance | last-10 tests | mean wall s |", s.success_level).ok();
+    writeln!(w, "| game | RNN | seeds done | seeds reaching {} | epoch reaching, per seed | mean ± std epoch | performance | last {} tests, all seeds | mean wall s |", s.success_level, s.success_window).ok();
     writeln!(w, "|---|---|---|---|---|---|---|---|---|").ok();
     for c in &sum.cells {
-        let firsts: Vec<String> = c.first_epochs.iter().map(|e| e.map_or("never".into(), |e| e.to_string())).collect();
-        writeln!(w, "| {} | {} {} | {} / {} | {} | {} | {} ± {} | {} | {} | {} |", c.game, c.rnn, net(c), c.seeds_done, c.seeds_expected, c.seeds_reached,
-            if firsts.is_empty() { "-".into() } else { firsts.join(", ") }, f0(c.mean_epoch), f0(c.std_epoch), f3(c.performance), f3(c.final_test_success), f0(c.mean_wall_seconds)).ok();
+        let firsts: Vec<String> = c
+            .first_epochs
+            .iter()
+            .map(|e| e.map_or("never".into(), |e| e.to_string()))
+            .collect();
+        writeln!(
+            w,
+            "| {} | {} {} | {} / {} | {} | {} | {} ± {} | {} | {} | {} |",
+            c.game,
+            c.rnn,
+            net(c),
+            c.seeds_done,
+            c.seeds_expected,
+            c.seeds_reached,
+            if firsts.is_empty() {
+                "-".into()
+            } else {
+                firsts.join(", ")
+            },
+            f0(c.mean_epoch),
+            f0(c.std_epoch),
+            f3(c.performance),
+            f3(c.final_test_success),
+            f0(c.mean_wall_seconds)
+        )
+        .ok();
     }
-    writeln!(w, "\nCSV: `configurations.csv` (per configuration), `runs.csv` (per run).\n").ok();
+    writeln!(
+        w,
+        "\nCSV: `configurations.csv` (per configuration), `runs.csv` (per run).\n"
+    )
+    .ok();
     writeln!(w, "## Learning curves\n").ok();
     writeln!(w, "Greedy test success, a trailing mean over {} tests per seed, then mean ± std over seeds. A run that stopped early ends its curve; after that the mean is over the seeds still running (column `seeds` of the CSV). Markers: the paper's Table-1 rows of the same layer count at (average epoch, average performance).\n", s.window).ok();
     for (file, title) in figures {
-        writeln!(w, "### {title}\n\n![{title}]({file}.png)\n\nData: `{file}.csv`\n").ok();
+        writeln!(
+            w,
+            "### {title}\n\n![{title}]({file}.png)\n\nData: `{file}.csv`\n"
+        )
+        .ok();
     }
     writeln!(w, "## Verdict\n").ok();
     for p in &sum.verdict {
@@ -736,7 +837,8 @@ pub fn write_report(
     cells_table(&sum.cells).write_csv(dir.join("configurations.csv"))?;
     let mut sorted: Vec<RunRecord> = done.to_vec();
     sorted.sort_by(|a, b| a.cell.cmp(&b.cell));
-    runs_table(&sorted, m.settings.success_level).write_csv(dir.join("runs.csv"))?;
+    runs_table(&sorted, m.settings.success_level, m.settings.success_window)
+        .write_csv(dir.join("runs.csv"))?;
     let mut figures = Vec::new();
     for g in &m.settings.games {
         let rows = curve_rows(m, &sorted, &g.analysis);
