@@ -65,6 +65,9 @@ pub struct Table1Row {
     pub rnn_layers: Option<usize>,
     pub rnn: String,
     pub seeds: Option<usize>,
+    /// Ours: the configurations of the game whose seeds all finished, of all in the grid
+    /// ("8/8"); only those are ranked.
+    pub ranked: Option<String>,
 }
 
 /// Everything the verdict uses, for scripts and the regression test.
@@ -106,6 +109,7 @@ pub fn paper_table1() -> Vec<Table1Row> {
                 rnn_layers: f[5].parse().ok(),
                 rnn: "lstm (paper text)".into(),
                 seeds: None,
+                ranked: None,
             }
         })
         .collect()
@@ -233,7 +237,7 @@ pub fn ours<'a>(
     (fastest, smallest)
 }
 
-fn row_of(game: &str, case: &str, c: Option<&CellStats>) -> Table1Row {
+fn row_of(game: &str, case: &str, c: Option<&CellStats>, ranked: String) -> Table1Row {
     Table1Row {
         game: game.into(),
         case: case.into(),
@@ -244,6 +248,7 @@ fn row_of(game: &str, case: &str, c: Option<&CellStats>) -> Table1Row {
         rnn_layers: c.map(|c| c.layers),
         rnn: c.map_or("none reached".into(), |c| c.rnn.clone()),
         seeds: c.map(|c| c.seeds_reached),
+        ranked: Some(ranked),
     }
 }
 
@@ -253,8 +258,17 @@ pub fn table1(m: &Manifest, cells: &[CellStats]) -> Vec<Table1Row> {
     let mut rows = Vec::new();
     for g in &m.settings.games {
         let (f, s) = ours(&g.analysis, cells);
-        rows.push(row_of(&g.analysis, "fastest", f));
-        rows.push(row_of(&g.analysis, "smallest", s));
+        let of_game: Vec<&CellStats> = cells.iter().filter(|c| c.game == g.analysis).collect();
+        let ranked = format!(
+            "{}/{}",
+            of_game
+                .iter()
+                .filter(|c| c.seeds_done == c.seeds_expected)
+                .count(),
+            of_game.len()
+        );
+        rows.push(row_of(&g.analysis, "fastest", f, ranked.clone()));
+        rows.push(row_of(&g.analysis, "smallest", s, ranked));
         rows.extend(paper.iter().filter(|p| p.game == g.analysis).cloned());
     }
     rows
@@ -682,6 +696,12 @@ fn table1_table(rows: &[Table1Row]) -> Table {
             "seeds",
             r.iter().map(|x| x.seeds.map(|v| v as f64)).collect(),
         )
+        .col_str(
+            "configurations_ranked",
+            r.iter()
+                .map(|x| x.ranked.clone().unwrap_or_default())
+                .collect(),
+        )
 }
 
 fn opt_usize(v: Option<usize>) -> String {
@@ -739,12 +759,12 @@ fn index_md(m: &Manifest, runs: &Path, sum: &Summary, figures: &[(String, String
         .ok();
     }
     writeln!(w, "## Table 1\n").ok();
-    writeln!(w, "| game | case | source | average performance | average epoch | RNN size | RNN layers | RNN | seeds |").ok();
-    writeln!(w, "|---|---|---|---|---|---|---|---|---|").ok();
+    writeln!(w, "| game | case | source | average performance | average epoch | RNN size | RNN layers | RNN | seeds | configurations ranked (all seeds finished) |").ok();
+    writeln!(w, "|---|---|---|---|---|---|---|---|---|---|").ok();
     for r in &sum.table1 {
         writeln!(
             w,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             game_title(&r.game),
             r.case,
             r.source,
@@ -753,13 +773,14 @@ fn index_md(m: &Manifest, runs: &Path, sum: &Summary, figures: &[(String, String
             opt_usize(r.rnn_size),
             opt_usize(r.rnn_layers),
             r.rnn,
-            opt_usize(r.seeds)
+            opt_usize(r.seeds),
+            r.ranked.as_deref().unwrap_or("-"),
         )
         .ok();
     }
     writeln!(
         w,
-        "\nCSV: `table1.csv`; the paper's rows from `fixtures/paper/table1.csv`.\n"
+        "\nOur rows rank only the configurations whose seeds all finished (last column); while some are missing, \"fastest\" and \"smallest\" are among those only. CSV: `table1.csv`; the paper's rows from `fixtures/paper/table1.csv`.\n"
     )
     .ok();
     writeln!(w, "## Every configuration\n").ok();
