@@ -14,6 +14,9 @@ pub const TRAINING: &[(&str, &str)] = &[
     ("waiting", include_str!("../analyses/waiting.toml")),
     ("upper", include_str!("../analyses/upper.toml")),
     ("lower", include_str!("../analyses/lower.toml")),
+    // The DIAL paper's switch riddle, a sanity benchmark of the engine (n = 3 and n = 4).
+    ("switch", include_str!("../analyses/switch.toml")),
+    ("switch-4", include_str!("../analyses/switch-4.toml")),
 ];
 
 /// The first comment line of an analysis: what it is.

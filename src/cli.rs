@@ -100,6 +100,38 @@ pub enum Command {
         #[arg(long, default_value_t = 30)]
         epochs: usize,
     },
+    /// The switch riddle of the DIAL paper as a sanity benchmark of the DIAL engine: n = 3 and
+    /// n = 4 over seeds, reward normalised by the oracle against epochs, the published DIAL
+    /// curve and the no-communication floor beside it, a computed verdict.
+    /// Settings: analyses/switch-report.toml, analyses/switch.toml, analyses/switch-4.toml.
+    Switch {
+        /// Number of seeds [default: from the settings, 5].
+        #[arg(long)]
+        seeds: Option<usize>,
+        /// Small networks, few epochs, 2 seeds (well under a minute; for CI).
+        #[arg(long)]
+        quick: bool,
+        /// Numbers of prisoners to run: 3, 4 or both.
+        #[arg(long, value_delimiter = ',', default_value = "3,4")]
+        agents: Vec<usize>,
+        /// Report directory [default: reports/switch, or reports/switch-quick].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Parallel runs (each single-threaded); 0 = one per core.
+        #[arg(long, default_value_t = 0)]
+        jobs: usize,
+        /// Replace an existing report, once the new one is complete; `--force false` stops
+        /// instead of touching it.
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        force: bool,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+        /// Also write the report's headline statistics with tolerances as a regression
+        /// baseline to this file (used for fixtures/regression/switch-quick.json).
+        #[arg(long)]
+        write_baseline: Option<PathBuf>,
+    },
 }
 
 /// A progress bar over `len` epochs, hidden when quiet.
@@ -247,6 +279,47 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             println!(
                 "wrote {} in {:.0} s (index.md, figures, tables, summary.json)",
+                opts.out.display(),
+                summary.wall_seconds
+            );
+            Ok(())
+        }
+        Command::Switch {
+            seeds,
+            quick,
+            agents,
+            out,
+            jobs,
+            force,
+            quiet,
+            write_baseline,
+        } => {
+            use crate::experiments::switch::{baseline_json, run_switch, SwitchOptions};
+            let opts = SwitchOptions {
+                seeds,
+                quick,
+                agents,
+                out: out.unwrap_or_else(|| {
+                    PathBuf::from(if quick {
+                        "reports/switch-quick"
+                    } else {
+                        "reports/switch"
+                    })
+                }),
+                jobs,
+                force,
+                quiet,
+            };
+            let summary = run_switch(&opts)?;
+            if let Some(path) = write_baseline {
+                crate::report::write_file(&path, baseline_json(&summary).as_bytes())?;
+                println!("wrote regression baseline {}", path.display());
+            }
+            for p in &summary.verdict {
+                println!("{p}\n");
+            }
+            println!(
+                "wrote {} in {:.0} s (index.md, figure, tables, summary.json)",
                 opts.out.display(),
                 summary.wall_seconds
             );

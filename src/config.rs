@@ -13,9 +13,12 @@ use crate::model::RnnKind;
 pub struct Config {
     /// Which game: dlg, no-limit, memory, waiting, upper, lower.
     pub game: GameKind,
-    /// Episode limit; defaults to the game's (spec section 7).
+    /// Episode limit; defaults to the game's (spec section 7; the switch riddle: 4n - 6).
     #[serde(default)]
     pub nsteps: Option<usize>,
+    /// Number of agents, for the switch riddle only (default 3); the DLG games have fixed ones.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agents: Option<usize>,
     pub seed: u64,
     /// Training epochs (one epoch = one batch of trials, as in the paper).
     pub epochs: usize,
@@ -128,6 +131,10 @@ pub struct TrainConfig {
     /// this level (the epochs after it measure whether the success holds). None: run all epochs.
     pub stop_at_success: Option<f64>,
     pub stop_patience: usize,
+    /// Clip the global L2 norm of the (normalised) gradient to this value instead of clamping
+    /// every element to `grad_clamp` (the PyTorch DIAL port: 10). None: the element clamp.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grad_clip_norm: Option<f64>,
 }
 
 impl Default for TrainConfig {
@@ -146,6 +153,7 @@ impl Default for TrainConfig {
             routing: Routing::Correct,
             stop_at_success: None,
             stop_patience: 100,
+            grad_clip_norm: None,
         }
     }
 }
@@ -198,7 +206,15 @@ impl Config {
     }
 
     pub fn nsteps(&self) -> usize {
-        self.nsteps.unwrap_or_else(|| self.game.default_nsteps())
+        self.nsteps.unwrap_or_else(|| match self.game {
+            GameKind::Switch => crate::game::switch::default_nsteps(self.agents()),
+            other => other.default_nsteps(),
+        })
+    }
+
+    /// The number of agents of the switch riddle (its default where the config names none).
+    pub fn agents(&self) -> usize {
+        self.agents.unwrap_or(crate::game::SWITCH_DEFAULT_AGENTS)
     }
 
     /// Check every value against its allowed range.
@@ -209,8 +225,25 @@ impl Config {
             GameKind::Upper => 2,
             GameKind::Lower => 4,
             GameKind::Memory => 7,
+            GameKind::Switch => 1,
             _ => 5,
         };
+        if let Some(n) = self.agents {
+            use crate::game::switch::{MAX_AGENTS, MIN_AGENTS};
+            check(
+                self.game == GameKind::Switch,
+                "agents",
+                &format!(
+                    "left out for game {} (only the switch riddle has a choice of agents)",
+                    self.game.name()
+                ),
+            )?;
+            check(
+                (MIN_AGENTS..=MAX_AGENTS).contains(&n),
+                "agents",
+                &format!("an integer in {MIN_AGENTS}..={MAX_AGENTS}"),
+            )?;
+        }
         check(
             (min_steps..=32).contains(&self.nsteps()),
             "nsteps",
@@ -282,6 +315,13 @@ impl Config {
             "train.grad_clamp",
             "a finite number > 0",
         )?;
+        if let Some(norm) = t.grad_clip_norm {
+            check(
+                norm.is_finite() && norm > 0.0,
+                "train.grad_clip_norm",
+                "a finite number > 0 (or left out for the per-element clamp)",
+            )?;
+        }
         check(t.target_every >= 1, "train.target_every", "an integer >= 1")?;
         check(t.test_every >= 1, "train.test_every", "an integer >= 1")?;
         if let Some(level) = t.stop_at_success {

@@ -383,6 +383,8 @@ fn references(kind: GameKind, g: &dyn Game, goals: &[u32]) -> Vec<Box<dyn Refere
                     x: 1,
                     done: false,
                 }),
+                // Not in GameKind::ALL: its rules are checked in tests/switch.rs.
+                GameKind::Switch => unreachable!("the switch riddle has its own tests"),
             }
         })
         .collect()
@@ -723,6 +725,7 @@ fn reset_starts_every_trial_on_tile_1_at_step_1() {
                     GameKind::Memory => assert_eq!(o, vec![l, 1]),
                     GameKind::Lower => assert_eq!((o[0], o[2]), (l, 1)),
                     GameKind::Upper => assert_eq!(o, vec![l]),
+                    GameKind::Switch => unreachable!("not in GameKind::ALL"),
                 }
             }
         }

@@ -156,3 +156,10 @@ fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
     assert!(zeroed > 0, "some trial should have walked");
     let _ = kept;
 }
+
+/// The switch riddle: n = 3 agents, each message routed from the previous day's visitor
+/// (possibly the receiver itself) through the game's sender choice.
+#[test]
+fn probe_gradient_matches_finite_differences_switch_gru_two_layers() {
+    check_fd("switch", "gru", 0.0, 2);
+}

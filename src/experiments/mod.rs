@@ -3,3 +3,4 @@
 
 pub mod hypothesis4;
 pub mod sweep;
+pub mod switch;

@@ -3,7 +3,8 @@
 //!
 //! Conventions: steps are counted from 1 as in the paper; actions are 0-based indices
 //! (the spec's action k is our k - 1); agents are 0-based (spec agent 1 = our agent 0).
-//! The other agent of a two-agent game is the only possible sender of a message.
+//! The other agent of a two-agent game is the default sender of a message; a game with more
+//! agents (the switch riddle) names the sender itself ([`Game::message_sender`]).
 
 use crate::rng::Rng;
 
@@ -11,12 +12,14 @@ mod batch;
 mod dlg;
 mod lower;
 mod memory;
+pub mod switch;
 mod upper;
 mod waiting;
 
 pub use dlg::Dlg;
 pub use lower::Lower;
 pub use memory::Memory;
+pub use switch::Switch;
 pub use upper::Upper;
 pub use waiting::Waiting;
 
@@ -67,6 +70,15 @@ pub trait Game: Send {
     /// stores the answer with the episode (never re-evaluates it later, spec 9.1).
     fn comm_available(&self, trial: usize, receiver: usize) -> bool;
 
+    /// The agent whose previous-step message `receiver` in `trial` receives at the current
+    /// step (possibly `receiver` itself), None when nothing is delivered. Default: the other
+    /// agent of a two-agent game whenever [`Game::comm_available`]; games with more agents
+    /// override it (the switch riddle). Decided in the forward pass like the availability.
+    fn message_sender(&self, trial: usize, receiver: usize) -> Option<usize> {
+        let n = self.info().n_agents;
+        (n == 2 && self.comm_available(trial, receiver)).then(|| n - 1 - receiver)
+    }
+
     /// The reference code's backward-pass routing (spec 9.1, `routing = "paper"` only): is the
     /// message received at `step` routed back to its sender when availability is re-evaluated
     /// on the *current* (final) state? Games whose availability depends only on the step keep
@@ -97,6 +109,12 @@ pub trait Game: Send {
     fn expert_action(&self, _trial: usize, _agent: usize) -> Option<usize> {
         None
     }
+
+    /// The return an all-knowing team would get in `trial` (drawn at reset), for games whose
+    /// score is normalised by it (the switch riddle, DIAL paper section 6.1); None elsewhere.
+    fn oracle_return(&self, _trial: usize) -> Option<f32> {
+        None
+    }
 }
 
 /// The games by what they test (paper Table 1 and Table 3 names).
@@ -115,9 +133,14 @@ pub enum GameKind {
     Upper,
     /// The stand-alone controller game: pull at the step given by a goal (spec 1.4).
     Lower,
+    /// The switch riddle of the DIAL paper (Foerster et al. 2016), n agents; not one of the
+    /// DLG family in [`GameKind::ALL`], a sanity benchmark of the DIAL engine.
+    Switch,
 }
 
 impl GameKind {
+    /// The Dungeon Lever Game family. The switch riddle ([`GameKind::Switch`]) is not in it:
+    /// it is a benchmark of the engine with its own agent count.
     pub const ALL: [GameKind; 6] = [
         GameKind::Dlg,
         GameKind::NoLimit,
@@ -136,6 +159,7 @@ impl GameKind {
             GameKind::Waiting => "waiting",
             GameKind::Upper => "upper",
             GameKind::Lower => "lower",
+            GameKind::Switch => "switch",
         }
     }
 
@@ -146,18 +170,38 @@ impl GameKind {
             GameKind::Memory => 10,
             GameKind::Upper => 2,
             GameKind::Lower => 4,
+            GameKind::Switch => switch::default_nsteps(SWITCH_DEFAULT_AGENTS),
         }
     }
 
     /// The kind named `s` (exactly as [`GameKind::name`] spells it).
     pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == s)
+        Self::ALL
+            .into_iter()
+            .chain([GameKind::Switch])
+            .find(|k| k.name() == s)
     }
 }
 
 impl std::fmt::Display for GameKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+/// The number of prisoners of the switch riddle when a config names none.
+pub const SWITCH_DEFAULT_AGENTS: usize = 3;
+
+/// A fresh game of `kind` with episode limit `nsteps` and `agents` agents (only the switch
+/// riddle has a choice; None = its default of 3). Call [`Game::reset`] before use.
+pub fn make_game_with_agents(
+    kind: GameKind,
+    nsteps: usize,
+    agents: Option<usize>,
+) -> Box<dyn Game> {
+    match kind {
+        GameKind::Switch => Box::new(Switch::new(agents.unwrap_or(SWITCH_DEFAULT_AGENTS), nsteps)),
+        other => make_game(other, nsteps),
     }
 }
 
@@ -170,6 +214,7 @@ pub fn make_game(kind: GameKind, nsteps: usize) -> Box<dyn Game> {
         GameKind::Waiting => Box::new(Waiting::new(nsteps)),
         GameKind::Upper => Box::new(Upper::new(nsteps)),
         GameKind::Lower => Box::new(Lower::new(nsteps)),
+        GameKind::Switch => Box::new(Switch::new(SWITCH_DEFAULT_AGENTS, nsteps)),
     }
 }
 

@@ -8,7 +8,7 @@ use super::optim::Optimizer;
 use super::rollout::{rollout, target_max_q, Episode, Mode, Perturb, RolloutSettings};
 use crate::config::Config;
 use crate::error::Result;
-use crate::game::{make_game, Game};
+use crate::game::{make_game_with_agents, Game};
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::{episode_grads, probe_gradients, trial_records, EpisodeGrads, TrialRecord};
 use crate::rng::{rng_for, Rng};
@@ -81,8 +81,8 @@ impl Trainer {
         cfg.validate()?;
         crate::alloc::retain_freed_memory();
         let device = Device::Cpu;
-        let game = make_game(cfg.game, cfg.nsteps());
-        let test_game = make_game(cfg.game, cfg.nsteps());
+        let game = make_game_with_agents(cfg.game, cfg.nsteps(), cfg.agents);
+        let test_game = make_game_with_agents(cfg.game, cfg.nsteps(), cfg.agents);
         let qnet_cfg = qnet_config(cfg, game.as_ref());
         let mut params = ParamSet::new(rng_for(cfg.seed, STREAM_INIT), &device, dtype);
         let net = QNet::new(&qnet_cfg, &mut params)?;
@@ -146,7 +146,7 @@ impl Trainer {
         }
         Ok(EpochStats {
             epoch: self.epoch,
-            train_success: ep.mean_return(),
+            train_success: ep.score(),
             td_loss,
             grads: stats,
             steps: ep.steps.len(),
@@ -176,9 +176,14 @@ impl Trainer {
         Ok((ep, loss))
     }
 
-    /// Divide by n_agents * batch, clamp every element, step (spec 4.5).
+    /// Divide by n_agents * batch, clamp every element (spec 4.5) or clip the global norm
+    /// (`train.grad_clip_norm`), step.
     fn update(&mut self, grads: &candle_core::backprop::GradStore) -> Result<()> {
         let scale = 1.0 / (self.qnet_cfg.n_agents * self.cfg.batch) as f64;
+        if let Some(max_norm) = self.cfg.train.grad_clip_norm {
+            let gs = clip_global_norm(&self.params.vars, grads, scale, max_norm)?;
+            return self.opt.step(&self.params.vars, &gs);
+        }
         let clamp = self.cfg.train.grad_clamp;
         let gs = self
             .params
@@ -207,7 +212,7 @@ impl Trainer {
             &mut self.test_rng,
             &self.device,
         )?;
-        Ok(ep.mean_return())
+        Ok(ep.score())
     }
 
     /// Per-trial gradient records over `probe_trials` trials with frozen weights: ordinary
@@ -244,6 +249,44 @@ impl Trainer {
         }
         Ok((records, all))
     }
+}
+
+/// The gradients of `vars`, scaled by `scale`, then multiplied by `max_norm / (norm + 1e-6)`
+/// where their global L2 norm exceeds `max_norm` (PyTorch's `clip_grad_norm_`, as the DIAL
+/// port uses it).
+pub fn clip_global_norm(
+    vars: &[candle_core::Var],
+    grads: &candle_core::backprop::GradStore,
+    scale: f64,
+    max_norm: f64,
+) -> Result<Vec<Option<Tensor>>> {
+    // Detached, as in `update`: the optimiser must not keep the episode's graph alive.
+    let gs = vars
+        .iter()
+        .map(|v| {
+            grads
+                .get(v.as_tensor())
+                .map(|g| g.detach() * scale)
+                .transpose()
+        })
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let mut sum_sq = 0f64;
+    for g in gs.iter().flatten() {
+        sum_sq += g
+            .sqr()?
+            .sum_all()?
+            .to_dtype(DType::F64)?
+            .to_scalar::<f64>()?;
+    }
+    let norm = sum_sq.sqrt();
+    if norm <= max_norm {
+        return Ok(gs);
+    }
+    let coef = max_norm / (norm + 1e-6);
+    Ok(gs
+        .into_iter()
+        .map(|g| g.map(|g| g * coef).transpose())
+        .collect::<candle_core::Result<Vec<_>>>()?)
 }
 
 /// The summed TD loss 1/2 sum delta^2 over alive transitions (spec 4.3), with bootstrap values

@@ -49,6 +49,8 @@ pub struct StepRecord {
     pub ids: Tensor,
     /// Whether the row's agent receives a message at this step (decided in the forward pass).
     pub delivered: Vec<bool>,
+    /// The agent whose previous message the row receives (None where nothing is delivered).
+    pub senders: Vec<Option<usize>>,
     /// Whether each trial was still running at the start of this step `[batch]`.
     pub alive: Vec<bool>,
     /// Online Q-values `[rows, n_actions]` (part of the autograd graph in training).
@@ -80,6 +82,8 @@ pub struct Episode {
     pub earliest: Vec<usize>,
     /// Return of every row (sum of its rewards).
     pub returns: Vec<f32>,
+    /// The oracle return of every trial, for games normalised by it (the switch riddle).
+    pub oracle: Option<Vec<f32>>,
 }
 
 impl Episode {
@@ -94,6 +98,31 @@ impl Episode {
     /// Mean return over trials and agents: the success rate in the coordination games.
     pub fn mean_return(&self) -> f64 {
         self.returns.iter().map(|&r| r as f64).sum::<f64>() / self.returns.len() as f64
+    }
+
+    /// The batch's score: the mean return, divided by the mean oracle return where the game
+    /// has an oracle (the DIAL code's per-batch normalisation: 1 where both are equal, 0
+    /// where the oracle gets nothing).
+    pub fn score(&self) -> f64 {
+        match &self.oracle {
+            None => self.mean_return(),
+            Some(o) => normalised_reward(
+                self.mean_return(),
+                o.iter().map(|&x| x as f64).sum::<f64>() / o.len() as f64,
+            ),
+        }
+    }
+}
+
+/// `reward / oracle` as the DIAL code computes it per batch: 1 where both are equal (0 / 0
+/// included), 0 where the oracle mean is 0.
+pub fn normalised_reward(reward: f64, oracle: f64) -> f64 {
+    if reward == oracle {
+        1.0
+    } else if oracle == 0.0 {
+        0.0
+    } else {
+        reward / oracle
     }
 }
 
@@ -115,6 +144,29 @@ pub fn from_other_agent(sent: &Tensor, batch: usize) -> Result<Tensor> {
         &[sent.narrow(0, batch, batch)?, sent.narrow(0, 0, batch)?],
         0,
     )?)
+}
+
+/// The message every row receives from the previous step's `sent` `[rows, C]`: row
+/// `agent * batch + trial` gets the message of `senders[row]` in the same trial. Rows without a
+/// sender get an arbitrary row (the delivery mask zeroes it). Two-agent exchanges keep the
+/// block swap of [`from_other_agent`], so their autograd graph (and every sum in the backward
+/// pass) is the one they always had.
+pub fn route_messages(sent: &Tensor, senders: &[Option<usize>], batch: usize) -> Result<Tensor> {
+    let rows = senders.len();
+    let swap = rows == 2 * batch
+        && senders
+            .iter()
+            .enumerate()
+            .all(|(row, s)| s.is_none_or(|a| a == 1 - row / batch));
+    if swap {
+        return from_other_agent(sent, batch);
+    }
+    let idx: Vec<u32> = senders
+        .iter()
+        .enumerate()
+        .map(|(row, s)| (s.unwrap_or(row / batch) * batch + row % batch) as u32)
+        .collect();
+    Ok(sent.index_select(&Tensor::from_vec(idx, rows, sent.device())?, 0)?)
 }
 
 /// Greedy action within the legal set; ties go to the lowest index (as Torch's max on CPU).
@@ -171,6 +223,7 @@ pub fn rollout(
         .map(|(t, i)| game.lever(t, i))
         .collect();
     let earliest = (0..b).map(|t| game.earliest_joint_step(t)).collect();
+    let oracle = (0..b).map(|t| game.oracle_return(t)).collect();
 
     let mut state = net.zero_state(rows, device)?;
     let mut prev_actions: Vec<Option<usize>> = vec![None; rows];
@@ -187,17 +240,24 @@ pub fn rollout(
             break;
         }
         let ids = observe(net, game, &prev_actions, device)?;
-        let delivered: Vec<bool> = (0..rows)
-            .map(|row| c > 0 && t > 1 && game.comm_available(row % b, row / b))
+        let senders: Vec<Option<usize>> = (0..rows)
+            .map(|row| {
+                if c > 0 && t > 1 {
+                    game.message_sender(row % b, row / b)
+                } else {
+                    None
+                }
+            })
             .collect();
+        let delivered: Vec<bool> = senders.iter().map(Option::is_some).collect();
 
-        // The received message: the other agent's previous message where delivered, else 0.
+        // The received message: the sender's previous message where delivered, else 0.
         let (mut probe, mut slot, mut received) = (None, None, None);
         if c > 0 {
             let msg = match &prev_sent {
                 None => Tensor::zeros((rows, c), net.dtype(), device)?,
                 Some(sent) => {
-                    let mut m = from_other_agent(sent, b)?;
+                    let mut m = route_messages(sent, &senders, b)?;
                     if mode == Mode::Train {
                         let p = Var::zeros((rows, c), net.dtype(), device)?;
                         m = (m + p.as_tensor())?;
@@ -279,6 +339,7 @@ pub fn rollout(
         steps.push(StepRecord {
             ids,
             delivered,
+            senders,
             alive,
             q,
             q_host,
@@ -310,6 +371,7 @@ pub fn rollout(
         levers,
         earliest,
         returns,
+        oracle,
     })
 }
 
@@ -330,18 +392,17 @@ pub fn target_max_q(
     let mut prev_sent: Option<Tensor> = None;
     let mut out_max = Vec::with_capacity(ep.steps.len());
     for step in &ep.steps {
-        let received = if c > 0 {
-            Some(match &prev_sent {
-                None => Tensor::zeros((rows, c), target.dtype(), device)?,
-                Some(sent) => from_other_agent(sent, b)?.broadcast_mul(&row_mask(
-                    target,
-                    step.delivered.iter().copied(),
-                    device,
-                )?)?,
-            })
-        } else {
-            None
-        };
+        let received =
+            if c > 0 {
+                Some(match &prev_sent {
+                    None => Tensor::zeros((rows, c), target.dtype(), device)?,
+                    Some(sent) => route_messages(sent, &step.senders, b)?.broadcast_mul(
+                        &row_mask(target, step.delivered.iter().copied(), device)?,
+                    )?,
+                })
+            } else {
+                None
+            };
         let (next, out) = target.forward(&step.ids, received.as_ref(), &state, None)?;
         state = next;
         if c > 0 {
