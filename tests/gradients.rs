@@ -14,7 +14,11 @@ fn check_fd(game: &str, rnn: &str, dropout: f32, layers: usize) {
     let mut cfg = common::small(game, rnn, 16, 4, 0);
     cfg.model.dropout = dropout;
     cfg.model.layers = layers;
-    let mut trainer = Trainer::with_dtype(&cfg, DType::F64).unwrap();
+    check_fd_config(game, &cfg);
+}
+
+fn check_fd_config(game: &str, cfg: &dlg_analyze::Config) {
+    let mut trainer = Trainer::with_dtype(cfg, DType::F64).unwrap();
     let rng0 = rng_for(123, 9);
     let (ep, loss) = trainer.episode_loss(&mut rng0.clone(), None).unwrap();
     let grads = loss.backward().unwrap();
@@ -161,5 +165,14 @@ fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
 /// (possibly the receiver itself) through the game's sender choice.
 #[test]
 fn probe_gradient_matches_finite_differences_switch_gru_two_layers() {
-    check_fd("switch", "gru", 0.0, 2);
+    for agents in [3, 4] {
+        let mut cfg = common::small("switch", "gru", 16, 12, 0);
+        cfg.agents = Some(agents);
+        cfg.model.layers = 2;
+        cfg.model.comm_bits = 1;
+        cfg.train.gamma = 1.0;
+        // Explore, so that greedy first-day tells of an untrained net do not end every trial.
+        cfg.train.epsilon = 0.5;
+        check_fd_config(&format!("switch n = {agents}"), &cfg);
+    }
 }
