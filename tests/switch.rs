@@ -433,7 +433,7 @@ fn rollout_routes_each_message_from_the_previous_visitor() {
             let received = to_host(step.received.as_ref().unwrap()).unwrap();
             let sent_before =
                 (s > 0).then(|| to_host(ep.steps[s - 1].sent.as_ref().unwrap()).unwrap());
-            for row in 0..n * b {
+            for (row, &got) in received.iter().enumerate() {
                 let (trial, agent) = (row % b, row / b);
                 let expected_sender =
                     (s > 0 && visitor(s, trial) == agent).then(|| visitor(s - 1, trial));
@@ -447,10 +447,10 @@ fn rollout_routes_each_message_from_the_previous_visitor() {
                 match expected_sender {
                     Some(from) => {
                         let want = sent_before.as_ref().unwrap()[from * b + trial];
-                        assert_eq!(received[row], want, "step {} row {row}", s + 1);
+                        assert_eq!(got, want, "step {} row {row}", s + 1);
                         self_messages += usize::from(from == agent);
                     }
-                    None => assert_eq!(received[row], 0.0),
+                    None => assert_eq!(got, 0.0),
                 }
             }
         }
