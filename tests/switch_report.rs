@@ -146,3 +146,25 @@ fn quick_statistics_stay_within_their_regression_tolerances() {
         failures.join("\n")
     );
 }
+
+/// Bad flags fail at once with exit code 2, naming the flag and the allowed values.
+#[test]
+fn switch_rejects_bad_input_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, needle) in [
+        (vec!["--agents", "5"], "--agents"),
+        (vec!["--seeds", "0"], "--seeds"),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
+            .arg("switch")
+            .args(&args)
+            .args(["--quiet", "--out"])
+            .arg(dir.path().join("r"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    assert!(!dir.path().join("r").exists(), "nothing written");
+}
