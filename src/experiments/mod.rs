@@ -5,3 +5,4 @@ pub mod hypothesis1;
 pub mod hypothesis4;
 pub mod imitation;
 pub mod sweep;
+pub mod switch;
