@@ -217,6 +217,10 @@ pub struct SeedResult {
     /// protocol, naive (pull on arrival), naive policy with informative messages, stuck (no
     /// joint pulls) or partial.
     pub solution: String,
+    /// Epochs of the evaluations whose success and pulls are those of the naive policy
+    /// (success within NAIVE_SUCCESS_TOL of the baseline, pull on arrival >= NAIVE_EARLY_PULL_MIN),
+    /// with the MI (bits) there.
+    pub naive_phase: Vec<(usize, f64)>,
     pub wall_seconds: f64,
 }
 
@@ -349,6 +353,15 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
                 final_success_unequal_levers: last.success_unequal,
                 solution: classify(last.success, mi, last.early_pull_rate, naive, h_lever)
                     .to_string(),
+                naive_phase: run
+                    .message_evals
+                    .iter()
+                    .filter(|e| {
+                        (e.success - naive).abs() <= NAIVE_SUCCESS_TOL
+                            && e.early_pull_rate.is_some_and(|x| x >= NAIVE_EARLY_PULL_MIN)
+                    })
+                    .map(|e| (e.epoch, e.mi_mean()))
+                    .collect(),
                 wall_seconds: run.wall_seconds,
             }
         })
@@ -421,6 +434,33 @@ fn verdict(s: &ImitationSummary) -> Vec<String> {
         .map(|(k, v)| format!("{k}: {v}"))
         .collect();
     out.push(format!("Solutions by seed: {}.", names.join(", ")));
+    let phases: Vec<String> = s
+        .per_seed
+        .iter()
+        .filter(|x| !x.naive_phase.is_empty())
+        .map(|x| {
+            let mis: Vec<f64> = x.naive_phase.iter().map(|p| p.1).collect();
+            format!(
+                "seed {} at {} evaluations between epochs {} and {} (MI there {}-{} bits)",
+                x.seed,
+                x.naive_phase.len(),
+                x.naive_phase[0].0,
+                x.naive_phase[x.naive_phase.len() - 1].0,
+                sig(mis.iter().copied().fold(f64::INFINITY, f64::min)),
+                sig(mis.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+            )
+        })
+        .collect();
+    out.push(if phases.is_empty() {
+        "No evaluation of any seed showed the naive policy (success near the baseline with the nearer agent pulling on arrival).".into()
+    } else {
+        format!(
+            "During training {} of {n} seeds played the naive policy (success within {NAIVE_SUCCESS_TOL} of {}, the nearer agent pulling on arrival in >= {NAIVE_EARLY_PULL_MIN} of the trials with different levers): {}.",
+            phases.len(),
+            sig(s.naive_baseline),
+            phases.join("; ")
+        )
+    });
     match s.hypothesis {
         Hypothesis::Two => {
             if 2 * protocol.len() > n {
@@ -751,6 +791,10 @@ fn seeds_table(s: &ImitationSummary) -> Table {
             p.iter().map(|x| x.final_early_pull_rate).collect(),
         )
         .col_str("solution", p.iter().map(|x| x.solution.clone()).collect())
+        .col_u64(
+            "naive_phase_evaluations",
+            p.iter().map(|x| x.naive_phase.len() as u64).collect(),
+        )
 }
 
 /// The final (lever, message) counts of sender 0 of every seed as a markdown table.
