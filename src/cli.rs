@@ -81,6 +81,38 @@ pub enum Command {
         #[arg(long)]
         write_baseline: Option<PathBuf>,
     },
+    /// The Table-3 report (paper section 5.5): hierarchical DIAL on the hierarchical DLG, its
+    /// halves trained alone, flat DIAL on the DLG as baseline; learning curves, the gradients at
+    /// the meta-controller's channel, the learned goals, a computed verdict.
+    /// Settings: analyses/hierarchy.toml.
+    Hierarchy {
+        /// Number of seeds [default: from the analysis, 5].
+        #[arg(long)]
+        seeds: Option<usize>,
+        /// Small networks, few epochs, 2 seeds (well under 90 s; for CI and a first look).
+        #[arg(long)]
+        quick: bool,
+        /// Schedule of the combined runs: lower-first (spec 6.4), fixed, or both.
+        #[arg(long, default_value = "lower-first")]
+        schedule: String,
+        /// Report directory [default: reports/hierarchy, or reports/hierarchy-quick].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Parallel runs (each single-threaded); 0 = one per core.
+        #[arg(long, default_value_t = 0)]
+        jobs: usize,
+        /// Replace an existing report, once the new one is complete; `--force false` stops
+        /// instead of touching it.
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        force: bool,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+        /// Also write the report's headline statistics with tolerances as a regression
+        /// baseline to this file (used for fixtures/regression/hierarchy-quick.json).
+        #[arg(long)]
+        write_baseline: Option<PathBuf>,
+    },
     /// Time full training epochs (rollout, target, backward, probes, update) at several network
     /// sizes, each against the time of plain matrix multiplies of the same FLOPs.
     Bench {
@@ -240,6 +272,49 @@ pub fn run(cli: Cli) -> Result<()> {
             if let Some(path) = write_baseline {
                 let text = crate::experiments::hypothesis4::baseline_json(&summary);
                 crate::report::write_file(&path, text.as_bytes())?;
+                println!("wrote regression baseline {}", path.display());
+            }
+            for p in &summary.verdict {
+                println!("{p}\n");
+            }
+            println!(
+                "wrote {} in {:.0} s (index.md, figures, tables, summary.json)",
+                opts.out.display(),
+                summary.wall_seconds
+            );
+            Ok(())
+        }
+        Command::Hierarchy {
+            seeds,
+            quick,
+            schedule,
+            out,
+            jobs,
+            force,
+            quiet,
+            write_baseline,
+        } => {
+            use crate::experiments::hierarchy::{
+                baseline_json, run_hierarchy, HierarchyOptions, ScheduleChoice,
+            };
+            let opts = HierarchyOptions {
+                seeds,
+                quick,
+                schedule: ScheduleChoice::parse(&schedule)?,
+                out: out.unwrap_or_else(|| {
+                    PathBuf::from(if quick {
+                        "reports/hierarchy-quick"
+                    } else {
+                        "reports/hierarchy"
+                    })
+                }),
+                jobs,
+                force,
+                quiet,
+            };
+            let summary = run_hierarchy(&opts)?;
+            if let Some(path) = write_baseline {
+                crate::report::write_file(&path, baseline_json(&summary).as_bytes())?;
                 println!("wrote regression baseline {}", path.display());
             }
             for p in &summary.verdict {

@@ -128,6 +128,51 @@ pub struct TrainConfig {
     /// this level (the epochs after it measure whether the success holds). None: run all epochs.
     pub stop_at_success: Option<f64>,
     pub stop_patience: usize,
+    /// Learning-rate and epsilon schedule after each test (`constant`: none; `test-success`:
+    /// the one of the reference's commWith3States driver, spec 4.5, used by the run script of
+    /// the stand-alone controller game). Not written to config files while `constant`.
+    #[serde(skip_serializing_if = "TrainSchedule::is_constant")]
+    pub schedule: TrainSchedule,
+}
+
+/// Learning-rate and epsilon schedules of flat runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainSchedule {
+    /// The configured learning rate and epsilon throughout.
+    #[default]
+    Constant,
+    /// Spec 4.5 (commWith3States): after each test with success te, te >= 0.99 -> lr * 0.001
+    /// and epsilon 0.002; te >= 0.97 -> lr * 0.01, 0.005; te >= 0.95 -> lr * 0.1, 0.01;
+    /// te <= 0.8 -> the configured lr and 0.05; otherwise unchanged.
+    TestSuccess,
+}
+
+impl TrainSchedule {
+    fn is_constant(&self) -> bool {
+        *self == TrainSchedule::Constant
+    }
+
+    /// The (learning rate, epsilon) after a test with success `te`, from the configured
+    /// learning rate `lr` and the current values; None: no change.
+    pub fn after_test(self, te: f64, lr: f64) -> Option<(f64, f32)> {
+        match self {
+            TrainSchedule::Constant => None,
+            TrainSchedule::TestSuccess => {
+                if te >= 0.99 {
+                    Some((lr * 0.001, 0.002))
+                } else if te >= 0.97 {
+                    Some((lr * 0.01, 0.005))
+                } else if te >= 0.95 {
+                    Some((lr * 0.1, 0.01))
+                } else if te <= 0.8 {
+                    Some((lr, 0.05))
+                } else {
+                    None
+                }
+            }
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -146,6 +191,7 @@ impl Default for TrainConfig {
             routing: Routing::Correct,
             stop_at_success: None,
             stop_patience: 100,
+            schedule: TrainSchedule::Constant,
         }
     }
 }
@@ -318,5 +364,183 @@ impl Config {
             ));
         }
         Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Hierarchical DIAL (paper section 4.3, spec section 6): one run of the meta-controller (upper)
+// and the controller (lower) on the hierarchical DLG.
+
+/// How the two levels' learning rates and exploration change during training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HierarchySchedule {
+    /// Spec 6.4, "lower converges before upper exploits": driven every epoch by the
+    /// controller's mean training return, the upper level explores (epsilon 0.5) with an almost
+    /// zero learning rate until the controller is good, then the controller's rate shrinks and
+    /// the meta-controller's grows to its full value.
+    LowerFirst,
+    /// Both levels train with their configured learning rates and epsilons throughout.
+    Fixed,
+}
+
+/// One level of the hierarchy: its network and its exploration and learning rate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LevelConfig {
+    pub rnn: RnnKind,
+    pub hidden: usize,
+    pub layers: usize,
+    pub dropout: f32,
+    pub batch_norm: bool,
+    /// Whether the previous own action is an input (spec 2.3: the upper has none).
+    pub action_aware: bool,
+    /// Epsilon of the epsilon-greedy policy (the starting value under a schedule).
+    pub epsilon: f32,
+    pub learning_rate: f64,
+    /// Discount of the bootstrap target; the reference's upper level does not bootstrap (0).
+    pub gamma: f32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HierarchyTrainConfig {
+    pub schedule: HierarchySchedule,
+    pub optimizer: OptimizerKind,
+    pub rmsprop_alpha: f64,
+    pub rmsprop_eps: f64,
+    pub momentum: f64,
+    pub grad_clamp: f64,
+    /// The controller's target network is refreshed every this many epochs.
+    pub target_every: usize,
+    pub test_every: usize,
+    /// As `train.stop_at_success` of flat runs, on the combined (upper) test success.
+    pub stop_at_success: Option<f64>,
+    pub stop_patience: usize,
+}
+
+impl Default for HierarchyTrainConfig {
+    fn default() -> Self {
+        let flat = TrainConfig::default();
+        Self {
+            schedule: HierarchySchedule::LowerFirst,
+            optimizer: flat.optimizer,
+            rmsprop_alpha: flat.rmsprop_alpha,
+            rmsprop_eps: flat.rmsprop_eps,
+            momentum: flat.momentum,
+            grad_clamp: flat.grad_clamp,
+            target_every: flat.target_every,
+            test_every: flat.test_every,
+            stop_at_success: None,
+            stop_patience: flat.stop_patience,
+        }
+    }
+}
+
+/// One training run of hierarchical DIAL on the hierarchical DLG.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HierarchyConfig {
+    pub seed: u64,
+    pub epochs: usize,
+    pub batch: usize,
+    /// The controller's episode limit (4 in the reference).
+    pub nsteps: usize,
+    /// Message width of the meta-controller's channel.
+    pub comm_bits: usize,
+    pub upper: LevelConfig,
+    pub lower: LevelConfig,
+    #[serde(default)]
+    pub dru: DruConfig,
+    #[serde(default)]
+    pub train: HierarchyTrainConfig,
+    #[serde(default)]
+    pub probe: ProbeConfig,
+}
+
+impl HierarchyConfig {
+    /// The flat view of one level (`upper` or `lower`): its network, gamma, epsilon and
+    /// learning rate in a flat [`Config`], so that the flat rollout and TD loss serve it.
+    pub fn level(&self, upper: bool) -> Config {
+        let l = if upper { &self.upper } else { &self.lower };
+        let t = &self.train;
+        Config {
+            game: if upper {
+                GameKind::Upper
+            } else {
+                GameKind::Lower
+            },
+            nsteps: None,
+            seed: self.seed,
+            epochs: self.epochs,
+            batch: self.batch,
+            model: ModelConfig {
+                rnn: l.rnn,
+                hidden: l.hidden,
+                layers: l.layers,
+                dropout: l.dropout,
+                batch_norm: l.batch_norm,
+                comm_bits: self.comm_bits,
+                action_aware: l.action_aware,
+            },
+            dru: self.dru.clone(),
+            train: TrainConfig {
+                gamma: l.gamma,
+                epsilon: l.epsilon,
+                optimizer: t.optimizer,
+                learning_rate: l.learning_rate,
+                rmsprop_alpha: t.rmsprop_alpha,
+                rmsprop_eps: t.rmsprop_eps,
+                momentum: t.momentum,
+                grad_clamp: t.grad_clamp,
+                target_every: t.target_every,
+                test_every: t.test_every,
+                routing: Routing::Correct,
+                stop_at_success: t.stop_at_success,
+                stop_patience: t.stop_patience,
+                ..TrainConfig::default()
+            },
+            probe: self.probe.clone(),
+        }
+    }
+
+    /// Check every value against its allowed range (field names as in the TOML).
+    pub fn validate(&self) -> Result<()> {
+        check(
+            (2..=32).contains(&self.nsteps),
+            "nsteps",
+            "an integer in 2..=32 (the controller's episode limit; 4 in the reference)",
+        )?;
+        for (name, upper) in [("upper", true), ("lower", false)] {
+            self.level(upper).validate().map_err(|e| match e {
+                Error::Config { field, message } => {
+                    let level_field = match field.as_str() {
+                        "model.comm_bits" => "comm_bits".to_string(),
+                        "train.gamma" | "train.epsilon" | "train.learning_rate" => {
+                            format!("{name}.{}", &field["train.".len()..])
+                        }
+                        f if f.starts_with("model.") => format!("{name}.{}", &f["model.".len()..]),
+                        _ => field,
+                    };
+                    Error::Config {
+                        field: level_field,
+                        message,
+                    }
+                }
+                other => other,
+            })?;
+        }
+        Ok(())
+    }
+
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let cfg: HierarchyConfig =
+            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
     }
 }

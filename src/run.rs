@@ -63,6 +63,9 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         } else {
             None
         };
+        if let Some(te) = test_success {
+            trainer.after_test(te);
+        }
         let row = EpochRow {
             stats,
             test_success,

@@ -115,3 +115,80 @@ pub fn run_jobs(jobs: Vec<Job<'_>>, workers: usize, quiet: bool) -> Result<Vec<R
     }
     Ok(out)
 }
+
+// ---------------------------------------------------------------------------------------------
+// Tasks of any kind (e.g. hierarchical runs next to flat ones), with the same queue and bars.
+
+/// Reports one finished epoch to a task's progress bar, with its test success if it had one.
+pub type Tick<'t> = &'t mut dyn FnMut(Option<f64>);
+
+/// A unit of work for [`run_tasks`]: its label, its epoch budget (for the bar) and the work.
+pub struct Task<'a, T> {
+    pub label: String,
+    pub epochs: usize,
+    pub work: Box<dyn FnOnce(Tick<'_>) -> Result<T> + Send + 'a>,
+}
+
+/// Run every task on `workers` threads; results in task order. Fails with the first error
+/// (naming its task).
+pub fn run_tasks<T: Send>(tasks: Vec<Task<'_, T>>, workers: usize, quiet: bool) -> Result<Vec<T>> {
+    let n = tasks.len();
+    let multi = if quiet {
+        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
+    } else {
+        MultiProgress::new()
+    };
+    let total = multi.add(ProgressBar::new(n as u64));
+    total.set_style(
+        ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} runs {elapsed_precise}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    total.set_prefix("all runs");
+    let queue: Vec<Mutex<Option<Task<T>>>> =
+        tasks.into_iter().map(|j| Mutex::new(Some(j))).collect();
+    let results: Vec<Mutex<Option<Result<T>>>> = (0..n).map(|_| Mutex::new(None)).collect();
+    let next = AtomicUsize::new(0);
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        for _ in 0..workers.max(1).min(n.max(1)) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= n || failed.load(Ordering::SeqCst) {
+                    break;
+                }
+                let task = queue[i].lock().expect("queue").take().expect("task once");
+                let label = task.label.clone();
+                let pb = multi.add(crate::cli::progress_bar(task.epochs as u64, quiet, &label));
+                let outcome = (task.work)(&mut |test| {
+                    pb.inc(1);
+                    if let Some(t) = test {
+                        pb.set_message(format!("test {t:.2}"));
+                    }
+                });
+                pb.finish_and_clear();
+                multi.remove(&pb);
+                let outcome = outcome.map_err(|e| {
+                    failed.store(true, Ordering::SeqCst);
+                    Error::Other(format!("run {label}: {e}"))
+                });
+                total.inc(1);
+                *results[i].lock().expect("results") = Some(outcome);
+            });
+        }
+    });
+    total.finish_and_clear();
+    let mut out = Vec::with_capacity(n);
+    for r in results {
+        match r.into_inner().expect("results") {
+            Some(Ok(x)) => out.push(x),
+            Some(Err(e)) => return Err(e),
+            None => {
+                return Err(Error::Other(
+                    "a run was not started because another failed".into(),
+                ))
+            }
+        }
+    }
+    Ok(out)
+}

@@ -9,12 +9,14 @@ use crate::rng::Rng;
 
 mod batch;
 mod dlg;
+pub mod hierarchy;
 mod lower;
 mod memory;
 mod upper;
 mod waiting;
 
 pub use dlg::Dlg;
+pub use hierarchy::{Controller, MetaController};
 pub use lower::Lower;
 pub use memory::Memory;
 pub use upper::Upper;

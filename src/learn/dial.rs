@@ -196,6 +196,19 @@ impl Trainer {
         self.opt.step(&self.params.vars, &gs)
     }
 
+    /// Apply `train.schedule` after a test with success `te` (spec 4.5; no-op when constant).
+    pub fn after_test(&mut self, te: f64) {
+        if let Some((lr, eps)) = self
+            .cfg
+            .train
+            .schedule
+            .after_test(te, self.cfg.train.learning_rate)
+        {
+            self.opt.learning_rate = lr;
+            self.settings.epsilon = eps;
+        }
+    }
+
     /// A greedy test batch with discretised messages; returns the mean return (success rate).
     pub fn test(&mut self) -> Result<f64> {
         let net = QNet::new(&self.qnet_cfg, &mut self.params.detached())?;

@@ -1,6 +1,7 @@
 //! Learning: episode rollout, flat DIAL, optimisers.
 
 pub mod dial;
+pub mod hierarchy;
 pub mod late_mask;
 pub mod optim;
 pub mod rollout;

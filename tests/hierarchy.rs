@@ -1,0 +1,356 @@
+//! Hierarchical DIAL (spec 6) and the `--quick` Table-3 report: the schedules, the trainer's
+//! connection of the two levels (upper rewards, repair, gradients at the upper channel),
+//! determinism, configuration errors, and the quick report's files and regression tolerances
+//! (`fixtures/regression/hierarchy-quick.json`).
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use dlg_analyze::config::{HierarchyConfig, HierarchySchedule, TrainSchedule};
+use dlg_analyze::experiments::hierarchy::{
+    run_hierarchy, HierarchyOptions, HierarchyReportConfig, ScheduleChoice,
+};
+use dlg_analyze::learn::hierarchy::{lower_first_schedule, train, HierarchyTrainer, LevelRates};
+use dlg_analyze::report::{column_f64, read_csv};
+
+fn small() -> HierarchyConfig {
+    let mut c = HierarchyReportConfig::load_default().unwrap().combined;
+    c.upper.hidden = 16;
+    c.lower.hidden = 16;
+    c.epochs = 30;
+    c.probe.checkpoints = vec![0, 20];
+    c.probe.probe_trials = 64;
+    c
+}
+
+// ---------------------------------------------------------------------------------------------
+// Schedules
+
+#[test]
+fn lower_first_schedule_follows_the_table_of_spec_6_4() {
+    let start = LevelRates {
+        upper_lr: 7.0,
+        upper_eps: 0.3,
+        lower_lr: 9.0,
+        lower_eps: 0.2,
+    };
+    let at = |te: f64| lower_first_schedule(te, 1.0, 2.0, start);
+    let row = |low_f: f64, low_eps: f32, up_eps: f32, up_f: f64| LevelRates {
+        upper_lr: up_f,
+        upper_eps: up_eps,
+        lower_lr: 2.0 * low_f,
+        lower_eps: low_eps,
+    };
+    assert_eq!(at(1.0), row(1e-4, 0.001, 0.05, 1.0));
+    assert_eq!(at(0.97), row(1e-3, 0.002, 0.05, 0.1));
+    assert_eq!(at(0.96), row(1e-3, 0.002, 0.05, 0.1));
+    assert_eq!(at(0.93), row(1e-2, 0.005, 0.05, 0.01));
+    assert_eq!(at(0.85), row(0.1, 0.01, 0.05, 1e-3));
+    assert_eq!(at(0.8), row(0.1, 0.01, 0.5, 1e-4));
+    assert_eq!(at(0.6), row(1.0, 0.05, 0.5, 1e-5));
+    assert_eq!(at(-0.3), row(1.0, 0.05, 0.5, 1e-5));
+    // 0.6 < te < 0.75 keeps whatever was set before.
+    assert_eq!(at(0.7), start);
+}
+
+#[test]
+fn flat_test_success_schedule_follows_spec_4_5() {
+    let s = TrainSchedule::TestSuccess;
+    assert_eq!(s.after_test(1.0, 2.0), Some((2e-3, 0.002)));
+    assert_eq!(s.after_test(0.98, 2.0), Some((0.02, 0.005)));
+    assert_eq!(s.after_test(0.95, 2.0), Some((0.2, 0.01)));
+    assert_eq!(s.after_test(0.9, 2.0), None);
+    assert_eq!(s.after_test(0.8, 2.0), Some((2.0, 0.05)));
+    assert_eq!(TrainSchedule::Constant.after_test(1.0, 2.0), None);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The trainer
+
+#[test]
+fn one_epoch_connects_the_levels_and_records_the_upper_channel() {
+    let mut t = HierarchyTrainer::new(&small()).unwrap();
+    let e = t.train_epoch().unwrap();
+    assert_eq!(e.epoch, 1);
+    // Every trial delivers 3 bits to each of 2 agents at step 2.
+    assert_eq!(e.grads.all.count, 2 * 32 * 3);
+    assert_eq!(e.grads.by_send_step.keys().copied().collect::<Vec<_>>(), [1]);
+    assert!(e.grads.all.nonzero_frac().unwrap() > 0.5);
+    assert!((0.0..=1.0).contains(&e.train_success));
+    assert!((-1.0..=1.0).contains(&e.lower_return));
+    assert!((0.0..=1.0).contains(&e.failed_frac));
+    // An untrained controller earns little, so the schedule makes the upper level explore.
+    assert_eq!(e.rates.upper_eps, 0.5);
+    assert!(e.upper_td_loss.is_finite() && e.lower_td_loss.is_finite());
+}
+
+#[test]
+fn fixed_schedule_keeps_the_configured_rates() {
+    let mut c = small();
+    c.train.schedule = HierarchySchedule::Fixed;
+    let mut t = HierarchyTrainer::new(&c).unwrap();
+    for _ in 0..3 {
+        let e = t.train_epoch().unwrap();
+        assert_eq!(e.rates.upper_eps, c.upper.epsilon);
+        assert_eq!(e.rates.lower_lr, c.lower.learning_rate);
+        assert_eq!(e.rates.upper_lr, c.upper.learning_rate);
+    }
+}
+
+#[test]
+fn a_run_is_deterministic_and_probes_at_its_checkpoints() {
+    let c = small();
+    let a = train(&c, &mut |_| {}).unwrap();
+    let b = train(&c, &mut |_| {}).unwrap();
+    assert_eq!(a.epochs.len(), 30);
+    let key = |r: &dlg_analyze::learn::hierarchy::HierarchyRun| -> Vec<(f64, f64, Option<(f64, f64)>)> {
+        r.epochs
+            .iter()
+            .map(|e| (e.stats.train_success, e.stats.lower_td_loss, e.test))
+            .collect()
+    };
+    assert_eq!(key(&a), key(&b));
+    assert_eq!(
+        a.probe_summaries.iter().map(|p| p.0).collect::<Vec<_>>(),
+        [0, 20]
+    );
+    assert!(a.probe_summaries[0].1.all.count >= 64 * 3);
+    assert_eq!(a.goals.len(), 100 * 32);
+    assert_eq!(a.goals, b.goals);
+    // Tests every 10 epochs.
+    assert_eq!(a.epochs.iter().filter(|e| e.test.is_some()).count(), 3);
+}
+
+#[test]
+fn early_stop_ends_patience_epochs_after_the_first_test_reaching_the_level() {
+    let mut c = small();
+    // A level every test reaches.
+    c.train.stop_at_success = Some(1e-9);
+    c.train.stop_patience = 5;
+    c.epochs = 100;
+    let r = train(&c, &mut |_| {}).unwrap();
+    let first = r
+        .epochs
+        .iter()
+        .find(|e| e.test.is_some_and(|t| t.0 >= 1e-9))
+        .map(|e| e.stats.epoch);
+    match first {
+        Some(f) => assert_eq!(r.epochs.len(), f + 5),
+        None => assert_eq!(r.epochs.len(), 100),
+    }
+}
+
+#[test]
+fn bad_hierarchy_values_name_their_field() {
+    let mut c = small();
+    c.upper.hidden = 0;
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("upper.hidden"), "{e}");
+    let mut c = small();
+    c.lower.epsilon = 2.0;
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("lower.epsilon"), "{e}");
+    let mut c = small();
+    c.comm_bits = 0;
+    let e = c.validate().unwrap_err().to_string();
+    assert!(e.contains("`comm_bits`"), "{e}");
+    let text = HierarchyReportConfig::load_default()
+        .map(|_| include_str!("../analyses/hierarchy.toml"))
+        .unwrap()
+        .replace("schedule = \"lower-first\"", "schedule = \"sometimes\"");
+    let e = HierarchyReportConfig::from_toml(&text, "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("lower-first") && e.contains("fixed"), "{e}");
+    assert!(ScheduleChoice::parse("often").is_err());
+}
+
+// ---------------------------------------------------------------------------------------------
+// The quick report
+
+struct Quick {
+    _dir: tempfile::TempDir,
+    out: PathBuf,
+    summary: serde_json::Value,
+    seconds: f64,
+}
+
+fn quick() -> &'static Quick {
+    static Q: OnceLock<Quick> = OnceLock::new();
+    Q.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("hier");
+        let opts = HierarchyOptions {
+            seeds: None,
+            quick: true,
+            schedule: ScheduleChoice::LowerFirst,
+            out: out.clone(),
+            jobs: 2,
+            force: false,
+            quiet: true,
+        };
+        let start = std::time::Instant::now();
+        run_hierarchy(&opts).expect("quick report runs");
+        let seconds = start.elapsed().as_secs_f64();
+        let summary =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        Quick {
+            _dir: dir,
+            out,
+            summary,
+            seconds,
+        }
+    })
+}
+
+fn check_png(path: &std::path::Path) {
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    assert!(img.width() >= 600 && img.height() >= 400);
+    let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    assert!(
+        non_white as f64 / (img.width() * img.height()) as f64 > 0.02,
+        "{} looks blank",
+        path.display()
+    );
+}
+
+#[test]
+fn quick_report_writes_every_file_within_90_seconds() {
+    let q = quick();
+    assert!(q.seconds < 90.0, "quick report took {:.0} s", q.seconds);
+    for f in ["learning_curves.png", "upper_channel_gradients.png"] {
+        check_png(&q.out.join(f));
+    }
+    for f in [
+        "table3_hierarchy.csv",
+        "learning_curves.csv",
+        "upper_channel_gradients_nonzero_fraction.csv",
+        "upper_channel_gradients_mean_nonzero.csv",
+        "goal_table.csv",
+        "config.toml",
+        "runs/combined-seed1/epochs.csv",
+        "runs/upper-seed2/epochs.csv",
+        "runs/flat-dlg-seed1/checkpoints.csv",
+    ] {
+        assert!(q.out.join(f).exists(), "missing {f}");
+    }
+    let index = std::fs::read_to_string(q.out.join("index.md")).unwrap();
+    for s in [
+        "## Verdict",
+        "## Table 3",
+        "learning_curves.png",
+        "upper_channel_gradients.png",
+        "## Learned goals",
+        "0.996",
+    ] {
+        assert!(index.contains(s), "index.md lacks {s}");
+    }
+}
+
+#[test]
+fn table3_has_the_paper_values_beside_ours_and_matches_the_runs() {
+    let q = quick();
+    let df = read_csv(q.out.join("table3_hierarchy.csv")).unwrap();
+    let series = df.column("series").unwrap().str().unwrap().clone();
+    let rows: Vec<&str> = (0..df.height()).map(|i| series.get(i).unwrap()).collect();
+    assert_eq!(rows, ["upper", "lower", "combined"]);
+    let paper = column_f64(&df, "paper_average_performance").unwrap();
+    assert_eq!(paper, [Some(1.0), Some(0.999), Some(0.996)]);
+    let epochs = column_f64(&df, "paper_average_epoch").unwrap();
+    assert_eq!(epochs, [Some(1080.0), Some(780.0), Some(1510.0)]);
+    // Combined performance = mean over seeds of the last 10 tests of each run's epochs.csv.
+    let ours = column_f64(&df, "final_test_success_mean").unwrap()[2].unwrap();
+    let mut per_seed = Vec::new();
+    for seed in [1, 2] {
+        let e = read_csv(q.out.join(format!("runs/combined-seed{seed}/epochs.csv"))).unwrap();
+        let t: Vec<f64> = column_f64(&e, "test_success")
+            .unwrap()
+            .into_iter()
+            .flatten()
+            .collect();
+        let last: Vec<f64> = t.iter().rev().take(10).copied().collect();
+        per_seed.push(last.iter().sum::<f64>() / last.len() as f64);
+    }
+    let expect = per_seed.iter().sum::<f64>() / 2.0;
+    assert!((ours - expect).abs() < 1e-12, "{ours} vs {expect}");
+}
+
+#[test]
+fn goal_table_covers_the_lever_pairs_with_their_coordinating_goal() {
+    let q = quick();
+    let df = read_csv(q.out.join("goal_table.csv")).unwrap();
+    let l1 = column_f64(&df, "lever_1").unwrap();
+    let l2 = column_f64(&df, "lever_2").unwrap();
+    let cg = column_f64(&df, "coordinating_goal").unwrap();
+    let n = column_f64(&df, "trials").unwrap();
+    assert!(df.height() >= 2 * 6, "most lever pairs appear in 3200 trials per seed");
+    for i in 0..df.height() {
+        assert_eq!(cg[i].unwrap(), l1[i].unwrap().max(l2[i].unwrap()) - 1.0);
+    }
+    let total: f64 = n.iter().flatten().sum();
+    assert_eq!(total, 2.0 * 3200.0);
+}
+
+#[test]
+fn summary_has_headline_numbers_and_a_verdict() {
+    let s = &quick().summary;
+    assert_eq!(s["quick"], true);
+    assert!(s["verdict"].as_array().unwrap().len() >= 4);
+    let h = s["headline"].as_object().unwrap();
+    for k in [
+        "combined/final_test_success",
+        "upper/final_test_success",
+        "lower/final_test_success",
+        "flat-dlg/final_test_success",
+        "combined/nonzero_frac@100",
+        "flat-dlg/nonzero_frac@100",
+        "combined/goal_share_both_coordinating",
+    ] {
+        assert!(h.contains_key(k), "headline lacks {k}");
+    }
+}
+
+/// `fixtures/regression/hierarchy-quick.json`: statistic -> {value, abs_tol}. Regenerate it with
+/// `cargo run --release -- hierarchy --quick --write-baseline fixtures/regression/hierarchy-quick.json`.
+#[test]
+fn quick_statistics_stay_within_their_regression_tolerances() {
+    let s = &quick().summary;
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("../fixtures/regression/hierarchy-quick.json")).unwrap();
+    let stats = fixture["statistics"].as_object().unwrap();
+    assert!(stats.len() >= 8, "baseline has too few statistics");
+    let mut failures = Vec::new();
+    for (k, spec) in stats {
+        let want = spec["value"].as_f64().unwrap();
+        let tol = spec["abs_tol"].as_f64().unwrap();
+        let got = s["headline"][k].as_f64();
+        match got {
+            Some(g) if (g - want).abs() <= tol => {}
+            _ => failures.push(format!("{k}: got {got:?}, baseline {want} ± {tol}")),
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "statistics left their tolerance:\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn the_command_rejects_bad_flags_with_their_name_and_exit_code_2() {
+    for (args, needle) in [
+        (&["hierarchy", "--schedule", "often"][..], "--schedule"),
+        (&["hierarchy", "--seeds", "0"][..], "--seeds"),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
