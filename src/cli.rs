@@ -95,6 +95,10 @@ pub enum Command {
         /// Schedule of the combined runs: lower-first (spec 6.4), fixed, or both.
         #[arg(long, default_value = "lower-first")]
         schedule: String,
+        /// Train only these series (comma-separated: upper, lower, combined, flat-dlg)
+        /// [default: all].
+        #[arg(long, value_delimiter = ',')]
+        series: Vec<String>,
         /// Report directory [default: reports/hierarchy, or reports/hierarchy-quick].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -288,6 +292,7 @@ pub fn run(cli: Cli) -> Result<()> {
             seeds,
             quick,
             schedule,
+            series,
             out,
             jobs,
             force,
@@ -301,6 +306,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 seeds,
                 quick,
                 schedule: ScheduleChoice::parse(&schedule)?,
+                series,
                 out: out.unwrap_or_else(|| {
                     PathBuf::from(if quick {
                         "reports/hierarchy-quick"

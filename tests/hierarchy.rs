@@ -184,6 +184,7 @@ fn quick() -> &'static Quick {
             seeds: None,
             quick: true,
             schedule: ScheduleChoice::LowerFirst,
+            series: Vec::new(),
             out: out.clone(),
             jobs: 2,
             force: false,
@@ -344,6 +345,7 @@ fn the_command_rejects_bad_flags_with_their_name_and_exit_code_2() {
     for (args, needle) in [
         (&["hierarchy", "--schedule", "often"][..], "--schedule"),
         (&["hierarchy", "--seeds", "0"][..], "--seeds"),
+        (&["hierarchy", "--series", "combined,middle"][..], "--series"),
     ] {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
             .args(args)

@@ -86,6 +86,9 @@ pub struct HierarchyOptions {
     pub seeds: Option<usize>,
     pub quick: bool,
     pub schedule: ScheduleChoice,
+    /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train;
+    /// empty: all.
+    pub series: Vec<String>,
     pub out: PathBuf,
     pub jobs: usize,
     pub force: bool,
@@ -287,8 +290,33 @@ pub struct HierarchyRuns {
     pub wall_seconds: f64,
 }
 
+/// The series names `--series` accepts.
+pub const SERIES: [&str; 4] = ["upper", "lower", "combined", "flat-dlg"];
+
+impl HierarchyOptions {
+    /// Check `--series`: every name one of [`SERIES`].
+    pub fn check(&self) -> Result<()> {
+        match self.series.iter().find(|s| !SERIES.contains(&s.as_str())) {
+            Some(bad) => Err(Error::config(
+                "--series",
+                format!("must be a list of {} (got `{bad}`)", SERIES.join(", ")),
+            )),
+            None => Ok(()),
+        }
+    }
+
+    fn wants(&self, id: SeriesId) -> bool {
+        let key = match id {
+            SeriesId::CombinedFixed => "combined",
+            other => other.key(),
+        };
+        self.series.is_empty() || self.series.iter().any(|s| s == key)
+    }
+}
+
 /// Train every run of the report, one per core, combined runs first (they take longest).
 pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result<HierarchyRuns> {
+    opts.check()?;
     let start = Instant::now();
     let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
     let mut tasks: Vec<Task<Finished>> = Vec::new();
@@ -298,6 +326,9 @@ pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result
             HierarchySchedule::LowerFirst => SeriesId::Combined,
             HierarchySchedule::Fixed => SeriesId::CombinedFixed,
         };
+        if !opts.wants(id) {
+            continue;
+        }
         for &seed in &seeds {
             let mut c = cfg.combined.clone();
             c.seed = seed;
@@ -318,6 +349,9 @@ pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result
         (SeriesId::Lower, &cfg.lower),
         (SeriesId::FlatDlg, &cfg.dlg),
     ] {
+        if !opts.wants(id) {
+            continue;
+        }
         for &seed in &seeds {
             let mut c = base.clone();
             c.seed = seed;
@@ -376,6 +410,7 @@ pub fn paper_table3() -> Vec<(String, f64, f64)> {
 
 /// The whole command: resolve, train, write.
 pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Summary> {
+    opts.check()?;
     let cfg = HierarchyReportConfig::load_default()?.resolve(opts)?;
     super::hypothesis4::check_writable(&opts.out, opts.force)?;
     let runs = train_all(&cfg, opts)?;
