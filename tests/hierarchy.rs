@@ -172,6 +172,7 @@ struct Quick {
     _dir: tempfile::TempDir,
     out: PathBuf,
     summary: serde_json::Value,
+    /// CPU seconds of the whole process while the report ran (other tests included).
     seconds: f64,
 }
 
@@ -190,9 +191,9 @@ fn quick() -> &'static Quick {
             force: false,
             quiet: true,
         };
-        let start = std::time::Instant::now();
+        let start = cpu_seconds();
         run_hierarchy(&opts).expect("quick report runs");
-        let seconds = start.elapsed().as_secs_f64();
+        let seconds = cpu_seconds() - start;
         let summary =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
@@ -203,6 +204,16 @@ fn quick() -> &'static Quick {
             seconds,
         }
     })
+}
+
+/// CPU seconds (user + system, all threads) of this process: the quick report's budget is
+/// "90 s on one core", which wall time on a shared machine cannot show.
+fn cpu_seconds() -> f64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage only writes into the struct we pass.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
 }
 
 fn check_png(path: &std::path::Path) {
@@ -219,9 +230,9 @@ fn check_png(path: &std::path::Path) {
 }
 
 #[test]
-fn quick_report_writes_every_file_within_90_seconds() {
+fn quick_report_writes_every_file_within_90_cpu_seconds() {
     let q = quick();
-    assert!(q.seconds < 90.0, "quick report took {:.0} s", q.seconds);
+    assert!(q.seconds < 90.0, "quick report took {:.0} CPU s", q.seconds);
     for f in ["learning_curves.png", "upper_channel_gradients.png"] {
         check_png(&q.out.join(f));
     }
