@@ -74,7 +74,10 @@ fn one_epoch_connects_the_levels_and_records_the_upper_channel() {
     assert_eq!(e.epoch, 1);
     // Every trial delivers 3 bits to each of 2 agents at step 2.
     assert_eq!(e.grads.all.count, 2 * 32 * 3);
-    assert_eq!(e.grads.by_send_step.keys().copied().collect::<Vec<_>>(), [1]);
+    assert_eq!(
+        e.grads.by_send_step.keys().copied().collect::<Vec<_>>(),
+        [1]
+    );
     assert!(e.grads.all.nonzero_frac().unwrap() > 0.5);
     assert!((0.0..=1.0).contains(&e.train_success));
     assert!((-1.0..=1.0).contains(&e.lower_return));
@@ -103,7 +106,8 @@ fn a_run_is_deterministic_and_probes_at_its_checkpoints() {
     let a = train(&c, &mut |_| {}).unwrap();
     let b = train(&c, &mut |_| {}).unwrap();
     assert_eq!(a.epochs.len(), 30);
-    let key = |r: &dlg_analyze::learn::hierarchy::HierarchyRun| -> Vec<(f64, f64, Option<(f64, f64)>)> {
+    type Trace = Vec<(f64, f64, Option<(f64, f64)>)>;
+    let key = |r: &dlg_analyze::learn::hierarchy::HierarchyRun| -> Trace {
         r.epochs
             .iter()
             .map(|e| (e.stats.train_success, e.stats.lower_td_loss, e.test))
@@ -298,7 +302,10 @@ fn goal_table_covers_the_lever_pairs_with_their_coordinating_goal() {
     let l2 = column_f64(&df, "lever_2").unwrap();
     let cg = column_f64(&df, "coordinating_goal").unwrap();
     let n = column_f64(&df, "trials").unwrap();
-    assert!(df.height() >= 2 * 6, "most lever pairs appear in 3200 trials per seed");
+    assert!(
+        df.height() >= 2 * 6,
+        "most lever pairs appear in 3200 trials per seed"
+    );
     for i in 0..df.height() {
         assert_eq!(cg[i].unwrap(), l1[i].unwrap().max(l2[i].unwrap()) - 1.0);
     }
@@ -356,7 +363,10 @@ fn the_command_rejects_bad_flags_with_their_name_and_exit_code_2() {
     for (args, needle) in [
         (&["hierarchy", "--schedule", "often"][..], "--schedule"),
         (&["hierarchy", "--seeds", "0"][..], "--seeds"),
-        (&["hierarchy", "--series", "combined,middle"][..], "--series"),
+        (
+            &["hierarchy", "--series", "combined,middle"][..],
+            "--series",
+        ),
     ] {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
             .args(args)

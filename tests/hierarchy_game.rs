@@ -241,9 +241,15 @@ fn a_lone_pull_pays_the_puller_and_the_other_pull_ends_the_trial() {
     let levers = [2, 3];
     let goals = [1, 2];
     let mut c = controller(levers, goals);
-    assert_eq!(step(&mut c, &[FORWARD, FORWARD]), (vec![0.0, 0.0], vec![false]));
+    assert_eq!(
+        step(&mut c, &[FORWARD, FORWARD]),
+        (vec![0.0, 0.0], vec![false])
+    );
     // Step 2: agent 1 pulls alone at its goal step: +1, not terminal.
-    assert_eq!(step(&mut c, &[PULL, FORWARD]), (vec![1.0, 0.0], vec![false]));
+    assert_eq!(
+        step(&mut c, &[PULL, FORWARD]),
+        (vec![1.0, 0.0], vec![false])
+    );
     // Step 3: agent 1's repeated pull does nothing; agent 2 pulls at its goal step: +1, end.
     assert_eq!(step(&mut c, &[PULL, PULL]), (vec![0.0, 1.0], vec![true]));
     // Not simultaneous: no upper reward, even though each met its own goal.
@@ -254,8 +260,14 @@ fn a_lone_pull_pays_the_puller_and_the_other_pull_ends_the_trial() {
 fn a_repeated_pull_of_the_first_agent_does_nothing() {
     let mut c = controller([2, 4], [1, 3]);
     step(&mut c, &[FORWARD, FORWARD]);
-    assert_eq!(step(&mut c, &[PULL, FORWARD]), (vec![1.0, 0.0], vec![false]));
-    assert_eq!(step(&mut c, &[PULL, FORWARD]), (vec![0.0, 0.0], vec![false]));
+    assert_eq!(
+        step(&mut c, &[PULL, FORWARD]),
+        (vec![1.0, 0.0], vec![false])
+    );
+    assert_eq!(
+        step(&mut c, &[PULL, FORWARD]),
+        (vec![0.0, 0.0], vec![false])
+    );
     // Step 4 = nsteps ends it anyway (agent 2 is on its lever but waits).
     assert_eq!(step(&mut c, &[PULL, STAY]), (vec![0.0, 0.0], vec![true]));
 }
@@ -264,7 +276,11 @@ fn a_repeated_pull_of_the_first_agent_does_nothing() {
 fn the_trial_ends_at_step_4_without_pulls_and_pays_nothing_after() {
     let mut c = controller([2, 2], [3, 3]);
     for s in 1..=3 {
-        let a = if s == 1 { [FORWARD, FORWARD] } else { [STAY, STAY] };
+        let a = if s == 1 {
+            [FORWARD, FORWARD]
+        } else {
+            [STAY, STAY]
+        };
         assert_eq!(step(&mut c, &a), (vec![0.0, 0.0], vec![false]));
     }
     assert_eq!(step(&mut c, &[STAY, STAY]), (vec![0.0, 0.0], vec![true]));
@@ -304,7 +320,10 @@ fn coordinating_goals_followed_by_the_expert_earn_the_upper_reward() {
         })
         .collect();
     let (goals, failed) = repair_goals(&levers, &goals, &mut r);
-    assert!(failed.iter().all(|f| !f), "the coordinating goal is always feasible");
+    assert!(
+        failed.iter().all(|f| !f),
+        "the coordinating goal is always feasible"
+    );
     let mut c = Controller::new(CONTROLLER_STEPS);
     c.start(&levers, &goals);
     while (0..500).any(|t| !c.is_terminal(t)) {
@@ -375,9 +394,9 @@ impl RefTrial {
                 self.terminal = true;
             }
         }
-        for i in 0..2 {
-            if a[i] == FORWARD {
-                self.x[i] += 1;
+        for (x, &ai) in self.x.iter_mut().zip(&a) {
+            if ai == FORWARD {
+                *x += 1;
             }
         }
         r

@@ -376,7 +376,9 @@ pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result
                 flat.push((id, *r));
             }
             Finished::Hierarchy(r) => {
-                runs.entry(id).or_default().push(RunView::from_hierarchy(&r));
+                runs.entry(id)
+                    .or_default()
+                    .push(RunView::from_hierarchy(&r));
                 combined.push((id, *r));
             }
         }

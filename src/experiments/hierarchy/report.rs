@@ -111,7 +111,9 @@ fn table3_table(rows: &[Table3Row]) -> Table {
         )
         .col_opt_f64(
             "final_test_success_std",
-            rows.iter().map(|r| r.final_success.map(|m| m.std)).collect(),
+            rows.iter()
+                .map(|r| r.final_success.map(|m| m.std))
+                .collect(),
         )
         .col_opt_f64(
             "first_epoch_095_mean",
@@ -125,7 +127,10 @@ fn table3_table(rows: &[Table3Row]) -> Table {
                 .map(|r| r.first_epoch_095.map(|m| m.std))
                 .collect(),
         )
-        .col_u64("seeds_reaching_095", rows.iter().map(|r| r.reached as u64).collect())
+        .col_u64(
+            "seeds_reaching_095",
+            rows.iter().map(|r| r.reached as u64).collect(),
+        )
         .col_u64("seeds", rows.iter().map(|r| r.seeds as u64).collect())
         .col_f64(
             "share_reaching_095",
@@ -164,7 +169,10 @@ fn curve_table(rows: &[CurveRow]) -> Table {
         .col_opt_f64("mean", rows.iter().map(|r| r.mean).collect())
         .col_opt_f64("std", rows.iter().map(|r| r.std).collect())
         .col_u64("n", rows.iter().map(|r| r.n as u64).collect())
-        .col_u64("n_running", rows.iter().map(|r| r.n_running as u64).collect())
+        .col_u64(
+            "n_running",
+            rows.iter().map(|r| r.n_running as u64).collect(),
+        )
 }
 
 /// Test success against epoch, mean and std over seeds. A run that stopped early (it held 0.95
@@ -222,7 +230,11 @@ fn gradient_rows(h: &HierarchyRuns, magnitude: bool) -> Vec<CurveRow> {
         }
     };
     let mut rows = Vec::new();
-    for id in [SeriesId::Combined, SeriesId::CombinedFixed, SeriesId::FlatDlg] {
+    for id in [
+        SeriesId::Combined,
+        SeriesId::CombinedFixed,
+        SeriesId::FlatDlg,
+    ] {
         let Some(rs) = h.runs.get(&id) else { continue };
         let budget = rs.iter().map(|r| r.budget).max().unwrap_or(0);
         let w = h.cfg.window;
@@ -342,7 +354,11 @@ fn gradient_panels(frac: &[CurveRow], mag: &[CurveRow]) -> Vec<LinePanel> {
     let mut panels = Vec::new();
     for (rows, magnitude) in [(frac, false), (mag, true)] {
         let mut series = Vec::new();
-        for id in [SeriesId::FlatDlg, SeriesId::CombinedFixed, SeriesId::Combined] {
+        for id in [
+            SeriesId::FlatDlg,
+            SeriesId::CombinedFixed,
+            SeriesId::Combined,
+        ] {
             let what = if id == SeriesId::FlatDlg {
                 "flat DIAL on the DLG".to_string()
             } else {
@@ -427,9 +443,8 @@ fn goal_rows(h: &HierarchyRuns) -> Vec<GoalRow> {
                         })
                         .unwrap_or(1)
                 };
-                let share = |f: &dyn Fn(&GoalSample) -> bool| {
-                    s.iter().filter(|x| f(x)).count() as f64 / n
-                };
+                let share =
+                    |f: &dyn Fn(&GoalSample) -> bool| s.iter().filter(|x| f(x)).count() as f64 / n;
                 out.push(GoalRow {
                     seed: r.seed,
                     levers: [a, b],
@@ -515,7 +530,11 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
             headline.insert("flat-dlg/final_test_success".into(), m.mean);
         }
     }
-    for id in [SeriesId::Combined, SeriesId::CombinedFixed, SeriesId::FlatDlg] {
+    for id in [
+        SeriesId::Combined,
+        SeriesId::CombinedFixed,
+        SeriesId::FlatDlg,
+    ] {
         let Some(rs) = h.runs.get(&id) else { continue };
         let epochs: std::collections::BTreeSet<usize> = rs
             .iter()
@@ -712,14 +731,12 @@ fn verdict(
 }
 
 /// The report page.
-fn index_md(
-    h: &HierarchyRuns,
-    s: &Summary,
-    goals: &[GoalRow],
-    figures: &[(&str, &str)],
-) -> String {
+fn index_md(h: &HierarchyRuns, s: &Summary, goals: &[GoalRow], figures: &[(&str, &str)]) -> String {
     let mut m = String::new();
-    let _ = writeln!(m, "# Table 3: hierarchical DIAL on the Dungeon Lever Game\n");
+    let _ = writeln!(
+        m,
+        "# Table 3: hierarchical DIAL on the Dungeon Lever Game\n"
+    );
     let _ = writeln!(
         m,
         "Reproduces section 5.5 of Ossenkopf, Jorgensen, Geihs (SAC'19): the meta-controller (upper level) exchanges messages and picks a goal, the controller (lower level) walks and pulls, rewarded by the internal critic (spec 6). Seeds {:?}{}. Wall time {:.0} s. dlg-analyze {} (candle {}), git commit {}.\n",
@@ -754,7 +771,16 @@ fn index_md(
             r.paper_epoch.map_or("n/a".into(), |e| format!("{e}"))
         );
     }
-    let _ = writeln!(m, "\nPer seed (final performance, first epoch at 0.95):\n\n| policy | {} |\n|---|{}", s.seeds.iter().map(|x| format!("seed {x}")).collect::<Vec<_>>().join(" | "), "---|".repeat(s.seeds.len()));
+    let _ = writeln!(
+        m,
+        "\nPer seed (final performance, first epoch at 0.95):\n\n| policy | {} |\n|---|{}",
+        s.seeds
+            .iter()
+            .map(|x| format!("seed {x}"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(s.seeds.len())
+    );
     for r in &s.table3 {
         let cells: Vec<String> = r
             .per_seed_final
@@ -911,12 +937,18 @@ pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
             "train_lower_return",
             e.iter().map(|x| x.stats.lower_return).collect(),
         )
-        .col_opt_f64("test_success", e.iter().map(|x| x.test.map(|t| t.0)).collect())
+        .col_opt_f64(
+            "test_success",
+            e.iter().map(|x| x.test.map(|t| t.0)).collect(),
+        )
         .col_opt_f64(
             "test_lower_return",
             e.iter().map(|x| x.test.map(|t| t.1)).collect(),
         )
-        .col_f64("failed_frac", e.iter().map(|x| x.stats.failed_frac).collect())
+        .col_f64(
+            "failed_frac",
+            e.iter().map(|x| x.stats.failed_frac).collect(),
+        )
         .col_f64(
             "upper_td_loss",
             e.iter().map(|x| x.stats.upper_td_loss).collect(),
@@ -925,12 +957,18 @@ pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
             "lower_td_loss",
             e.iter().map(|x| x.stats.lower_td_loss).collect(),
         )
-        .col_f64("upper_lr", e.iter().map(|x| x.stats.rates.upper_lr).collect())
+        .col_f64(
+            "upper_lr",
+            e.iter().map(|x| x.stats.rates.upper_lr).collect(),
+        )
         .col_f64(
             "upper_epsilon",
             e.iter().map(|x| x.stats.rates.upper_eps as f64).collect(),
         )
-        .col_f64("lower_lr", e.iter().map(|x| x.stats.rates.lower_lr).collect())
+        .col_f64(
+            "lower_lr",
+            e.iter().map(|x| x.stats.rates.lower_lr).collect(),
+        )
         .col_f64(
             "lower_epsilon",
             e.iter().map(|x| x.stats.rates.lower_eps as f64).collect(),
