@@ -64,6 +64,19 @@ fn flat_test_success_schedule_follows_spec_4_5() {
     assert_eq!(TrainSchedule::Constant.after_test(1.0, 2.0), None);
 }
 
+#[test]
+fn batch_reaching_probability_is_the_binomial_tail() {
+    use dlg_analyze::experiments::hierarchy::batch_reaches;
+    // 0.95 of 32 needs 31 or 32 successes: 32 p^31 (1 - p) + p^32.
+    let p: f64 = 0.85;
+    let want = 32.0 * p.powi(31) * (1.0 - p) + p.powi(32);
+    assert!((batch_reaches(p, 32, 0.95) - want).abs() < 1e-12);
+    assert!((batch_reaches(1.0, 32, 0.95) - 1.0).abs() < 1e-12);
+    assert_eq!(batch_reaches(0.0, 32, 0.95), 0.0);
+    // Level 0: always.
+    assert!((batch_reaches(0.3, 10, 0.0) - 1.0).abs() < 1e-9);
+}
+
 // ---------------------------------------------------------------------------------------------
 // The trainer
 
@@ -248,6 +261,7 @@ fn quick_report_writes_every_file_within_90_cpu_seconds() {
         "goal_table.csv",
         "config.toml",
         "runs/combined-seed1/epochs.csv",
+        "runs/combined-seed2/checkpoints.csv",
         "runs/upper-seed2/epochs.csv",
         "runs/flat-dlg-seed1/checkpoints.csv",
     ] {
@@ -375,5 +389,39 @@ fn the_command_rejects_bad_flags_with_their_name_and_exit_code_2() {
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn gradient_figure_data_is_the_mean_of_the_runs_checkpoints() {
+    let q = quick();
+    let fig = read_csv(q.out.join("upper_channel_gradients_nonzero_fraction.csv")).unwrap();
+    let series = fig.column("series").unwrap().str().unwrap().clone();
+    let source = fig.column("source").unwrap().str().unwrap().clone();
+    let epoch = column_f64(&fig, "epoch").unwrap();
+    let meanv = column_f64(&fig, "mean").unwrap();
+    for (name, dir) in [("combined", "combined"), ("flat-dlg", "flat-dlg")] {
+        let plotted = (0..fig.height())
+            .find(|&i| {
+                series.get(i) == Some(name)
+                    && source.get(i) == Some("checkpoint probe")
+                    && epoch[i] == Some(100.0)
+            })
+            .map(|i| meanv[i].unwrap())
+            .unwrap_or_else(|| panic!("{name} checkpoint 100 plotted"));
+        let mut per_seed = Vec::new();
+        for seed in [1, 2] {
+            let ck =
+                read_csv(q.out.join(format!("runs/{dir}-seed{seed}/checkpoints.csv"))).unwrap();
+            let e = column_f64(&ck, "epoch").unwrap();
+            let f = column_f64(&ck, "grad_nonzero_frac").unwrap();
+            let i = e.iter().position(|&x| x == Some(100.0)).unwrap();
+            per_seed.push(f[i].unwrap());
+        }
+        let expect = per_seed.iter().sum::<f64>() / per_seed.len() as f64;
+        assert!(
+            (plotted - expect).abs() < 1e-12,
+            "{name}: {plotted} vs {expect}"
+        );
     }
 }

@@ -502,11 +502,3 @@ pub fn train(
         wall_seconds: start.elapsed().as_secs_f64(),
     })
 }
-
-/// First epoch whose combined test success reached `level`.
-pub fn first_epoch_reaching(r: &HierarchyRun, level: f64) -> Option<usize> {
-    r.epochs
-        .iter()
-        .find(|e| e.test.is_some_and(|(s, _)| s >= level))
-        .map(|e| e.stats.epoch)
-}

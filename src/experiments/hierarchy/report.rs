@@ -59,6 +59,8 @@ pub struct Table3Row {
     pub final_success: Option<MeanStd>,
     pub first_epoch_095: Option<MeanStd>,
     pub reached: usize,
+    /// Seeds whose final performance (mean of the last tests) is at least 0.95.
+    pub held: usize,
     pub seeds: usize,
     pub per_seed_final: Vec<Option<f64>>,
     pub per_seed_first_epoch: Vec<Option<usize>>,
@@ -89,6 +91,7 @@ fn table3_rows(h: &HierarchyRuns) -> Vec<Table3Row> {
                         .collect::<Vec<_>>(),
                 ),
                 reached: firsts.iter().flatten().count(),
+                held: finals.iter().flatten().filter(|&&f| f >= LEVEL).count(),
                 seeds: rs.len(),
                 per_seed_final: finals,
                 per_seed_first_epoch: firsts,
@@ -130,6 +133,10 @@ fn table3_table(rows: &[Table3Row]) -> Table {
         .col_u64(
             "seeds_reaching_095",
             rows.iter().map(|r| r.reached as u64).collect(),
+        )
+        .col_u64(
+            "seeds_holding_095",
+            rows.iter().map(|r| r.held as u64).collect(),
         )
         .col_u64("seeds", rows.iter().map(|r| r.seeds as u64).collect())
         .col_f64(
@@ -580,6 +587,28 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
     }
 }
 
+/// The probability that a batch of `n` trials, each a success with probability `p`, has a
+/// success rate of at least `level`.
+pub fn batch_reaches(p: f64, n: usize, level: f64) -> f64 {
+    let k0 = (level * n as f64 - 1e-9).ceil() as usize;
+    let ln_choose = |k: usize| -> f64 {
+        (1..=k)
+            .map(|i| ((n - k + i) as f64).ln() - (i as f64).ln())
+            .sum()
+    };
+    (k0..=n)
+        .map(|k| {
+            if p <= 0.0 {
+                f64::from(u8::from(k == 0))
+            } else if p >= 1.0 {
+                f64::from(u8::from(k == n))
+            } else {
+                (ln_choose(k) + k as f64 * p.ln() + (n - k) as f64 * (1.0 - p).ln()).exp()
+            }
+        })
+        .sum()
+}
+
 fn verdict(
     h: &HierarchyRuns,
     table3: &[Table3Row],
@@ -605,18 +634,32 @@ fn verdict(
     };
     if let Some(c) = row("combined") {
         let most = c.reached * 2 > c.seeds;
+        let held = c
+            .per_seed_final
+            .iter()
+            .flatten()
+            .filter(|&&f| f >= LEVEL)
+            .count();
         v.push(format!(
-            "Combined (hierarchical DIAL with the lower-first schedule of spec 6.4): greedy test success {} (mean of the last {} tests per seed), {} of {} seeds reached 0.95 (first at epoch {} on average over those). Per seed: {}. {}",
+            "Combined (hierarchical DIAL with the lower-first schedule of spec 6.4): greedy test success {} (mean of the last {} tests per seed), {} of {} seeds reached 0.95 in some test batch of 32 trials (first at epoch {} on average over those), and {held} of {} held 0.95 on average over their last {} tests. Per seed: {}. {}",
             fmt(c.final_success),
             h.cfg.final_tests,
             c.reached,
             c.seeds,
             fmt(c.first_epoch_095),
+            c.seeds,
+            h.cfg.final_tests,
             per_seed(c),
-            if most {
-                "Most seeds reach 0.95: the hierarchy learns the hierarchical DLG, as the paper reports."
-            } else {
-                "Fewer than half of the seeds reach 0.95: the paper's result (0.996, epoch 1510) is not reproduced with these settings."
+            match (most, held * 2 > c.seeds) {
+                (true, true) => "Most seeds reach and hold 0.95: the hierarchy learns the hierarchical DLG, as the paper reports.".to_string(),
+                (true, false) => format!(
+                    "Most seeds reach 0.95 in a test batch (the paper's criterion, as far as it can be inferred), but most do not hold it: their final performance ({}) stays below 0.95 and below the paper's 0.996 (at a true success rate of {} one test batch of {} trials reaches 0.95 with probability {}, and a run has hundreds of tests).",
+                    fmt(c.final_success),
+                    c.final_success.map_or("n/a".into(), |m| sig(m.mean)),
+                    h.cfg.combined.batch,
+                    c.final_success.map_or("n/a".into(), |m| sig(batch_reaches(m.mean, h.cfg.combined.batch, LEVEL)))
+                ),
+                _ => "Fewer than half of the seeds reach 0.95: the paper's result (0.996, epoch 1510) is not reproduced with these settings.".to_string(),
             }
         ));
         let paper = (c.paper_performance, c.paper_epoch);
@@ -757,15 +800,17 @@ fn index_md(h: &HierarchyRuns, s: &Summary, goals: &[GoalRow], figures: &[(&str,
         "Average performance: the mean over seeds of each run's last {} greedy test batches (32 trials each). Average epoch: the first epoch whose test reached 0.95, averaged over the seeds that got there.\n",
         h.cfg.final_tests
     );
-    let _ = writeln!(m, "| policy | average performance (ours) | average epoch to 0.95 (ours) | seeds reaching 0.95 | paper performance | paper epoch |\n|---|---|---|---|---|---|");
+    let _ = writeln!(m, "| policy | average performance (ours) | average epoch to 0.95 (ours) | seeds reaching 0.95 | seeds holding 0.95 (final performance) | paper performance | paper epoch |\n|---|---|---|---|---|---|---|");
     for r in &s.table3 {
         let _ = writeln!(
             m,
-            "| {} | {} | {} | {} of {} | {} | {} |",
+            "| {} | {} | {} | {} of {} | {} of {} | {} | {} |",
             r.policy,
             fmt(r.final_success),
             fmt(r.first_epoch_095),
             r.reached,
+            r.seeds,
+            r.held,
             r.seeds,
             r.paper_performance.map_or("n/a".into(), sig),
             r.paper_epoch.map_or("n/a".into(), |e| format!("{e}"))
@@ -909,6 +954,27 @@ pub fn write_report(h: &HierarchyRuns, opts: &HierarchyOptions) -> Result<Summar
         std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
         write_file(rd.join("config.toml"), r.config.to_toml().as_bytes())?;
         hierarchy_epochs_table(r).write_csv(rd.join("epochs.csv"))?;
+        let p = &r.probe_summaries;
+        Table::new()
+            .col_u64("epoch", p.iter().map(|x| x.0 as u64).collect())
+            .col_u64("grad_count", p.iter().map(|x| x.1.all.count).collect())
+            .col_opt_f64(
+                "grad_nonzero_frac",
+                p.iter().map(|x| x.1.all.nonzero_frac()).collect(),
+            )
+            .col_opt_f64(
+                "grad_above_eps_frac",
+                p.iter().map(|x| x.1.all.above_eps_frac()).collect(),
+            )
+            .col_opt_f64(
+                "grad_mean_abs_nonzero",
+                p.iter().map(|x| x.1.all.mean_abs_nonzero()).collect(),
+            )
+            .col_opt_f64(
+                "grad_std_abs_nonzero",
+                p.iter().map(|x| x.1.all.std_abs_nonzero()).collect(),
+            )
+            .write_csv(rd.join("checkpoints.csv"))?;
     }
     write_file(
         dir.join("index.md"),
