@@ -92,9 +92,10 @@ pub enum Command {
         /// Small networks, few epochs, 2 seeds (well under 90 s; for CI and a first look).
         #[arg(long)]
         quick: bool,
-        /// Schedule of the combined runs: lower-first (spec 6.4), fixed, or both.
-        #[arg(long, default_value = "lower-first")]
-        schedule: String,
+        /// Schedule of the combined runs: lower-first (spec 6.4), fixed, or both
+        /// [default: the analysis's `combined.train.schedule`].
+        #[arg(long)]
+        schedule: Option<String>,
         /// Train only these series (comma-separated: upper, lower, combined, flat-dlg)
         /// [default: all].
         #[arg(long, value_delimiter = ',')]
@@ -305,7 +306,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let opts = HierarchyOptions {
                 seeds,
                 quick,
-                schedule: ScheduleChoice::parse(&schedule)?,
+                schedule: schedule.as_deref().map(ScheduleChoice::parse).transpose()?,
                 series,
                 out: out.unwrap_or_else(|| {
                     PathBuf::from(if quick {

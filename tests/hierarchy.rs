@@ -82,7 +82,9 @@ fn batch_reaching_probability_is_the_binomial_tail() {
 
 #[test]
 fn one_epoch_connects_the_levels_and_records_the_upper_channel() {
-    let mut t = HierarchyTrainer::new(&small()).unwrap();
+    let mut c = small();
+    c.train.schedule = HierarchySchedule::LowerFirst;
+    let mut t = HierarchyTrainer::new(&c).unwrap();
     let e = t.train_epoch().unwrap();
     assert_eq!(e.epoch, 1);
     // Every trial delivers 3 bits to each of 2 agents at step 2.
@@ -174,7 +176,7 @@ fn bad_hierarchy_values_name_their_field() {
     let text = HierarchyReportConfig::load_default()
         .map(|_| include_str!("../analyses/hierarchy.toml"))
         .unwrap()
-        .replace("schedule = \"lower-first\"", "schedule = \"sometimes\"");
+        .replace("schedule = \"fixed\"", "schedule = \"sometimes\"");
     let e = HierarchyReportConfig::from_toml(&text, "x.toml")
         .unwrap_err()
         .to_string();
@@ -201,7 +203,7 @@ fn quick() -> &'static Quick {
         let opts = HierarchyOptions {
             seeds: None,
             quick: true,
-            schedule: ScheduleChoice::LowerFirst,
+            schedule: None,
             series: Vec::new(),
             out: out.clone(),
             jobs: 2,

@@ -71,11 +71,17 @@ impl ScheduleChoice {
         }
     }
 
-    fn schedules(self) -> Vec<HierarchySchedule> {
+    /// The schedules to run, the first one being the "Combined" row; `default` is the
+    /// analysis's own schedule.
+    fn schedules(self, default: HierarchySchedule) -> Vec<HierarchySchedule> {
+        let other = match default {
+            HierarchySchedule::LowerFirst => HierarchySchedule::Fixed,
+            HierarchySchedule::Fixed => HierarchySchedule::LowerFirst,
+        };
         match self {
             Self::LowerFirst => vec![HierarchySchedule::LowerFirst],
             Self::Fixed => vec![HierarchySchedule::Fixed],
-            Self::Both => vec![HierarchySchedule::LowerFirst, HierarchySchedule::Fixed],
+            Self::Both => vec![default, other],
         }
     }
 }
@@ -85,7 +91,8 @@ impl ScheduleChoice {
 pub struct HierarchyOptions {
     pub seeds: Option<usize>,
     pub quick: bool,
-    pub schedule: ScheduleChoice,
+    /// None: the analysis's `combined.train.schedule`.
+    pub schedule: Option<ScheduleChoice>,
     /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train;
     /// empty: all.
     pub series: Vec<String>,
@@ -146,6 +153,12 @@ impl HierarchyReportConfig {
         if let Some(s) = opts.seeds {
             self.seeds = s;
         }
+        if let Some(first) = opts
+            .schedule
+            .map(|c| c.schedules(self.combined.train.schedule)[0])
+        {
+            self.combined.train.schedule = first;
+        }
         self.check()?;
         Ok(self)
     }
@@ -156,8 +169,10 @@ impl HierarchyReportConfig {
 pub enum SeriesId {
     Upper,
     Lower,
+    /// The combined runs with the analysis's schedule (or the first one `--schedule` names).
     Combined,
-    CombinedFixed,
+    /// With the other schedule (`--schedule both`).
+    CombinedOther,
     FlatDlg,
 }
 
@@ -167,7 +182,7 @@ impl SeriesId {
             Self::Upper => "upper",
             Self::Lower => "lower",
             Self::Combined => "combined",
-            Self::CombinedFixed => "combined-fixed",
+            Self::CombinedOther => "combined-other-schedule",
             Self::FlatDlg => "flat-dlg",
         }
     }
@@ -176,8 +191,8 @@ impl SeriesId {
         match self {
             Self::Upper => "Upper (upper game, flat DIAL)",
             Self::Lower => "Lower (lower game, recurrent DQN)",
-            Self::Combined => "Combined (hierarchical DIAL, lower-first schedule)",
-            Self::CombinedFixed => "Combined (hierarchical DIAL, fixed rates)",
+            Self::Combined => "Combined (hierarchical DIAL)",
+            Self::CombinedOther => "Combined (hierarchical DIAL, the other schedule)",
             Self::FlatDlg => "flat DIAL on the DLG",
         }
     }
@@ -187,7 +202,7 @@ impl SeriesId {
         match self {
             Self::Upper => Some("Upper"),
             Self::Lower => Some("Lower"),
-            Self::Combined | Self::CombinedFixed => Some("Combined"),
+            Self::Combined | Self::CombinedOther => Some("Combined"),
             Self::FlatDlg => None,
         }
     }
@@ -197,7 +212,7 @@ impl SeriesId {
             Self::Upper => 0,
             Self::Lower => 2,
             Self::Combined => 3,
-            Self::CombinedFixed => 4,
+            Self::CombinedOther => 4,
             Self::FlatDlg => 7,
         }
     }
@@ -307,7 +322,7 @@ impl HierarchyOptions {
 
     fn wants(&self, id: SeriesId) -> bool {
         let key = match id {
-            SeriesId::CombinedFixed => "combined",
+            SeriesId::CombinedOther => "combined",
             other => other.key(),
         };
         self.series.is_empty() || self.series.iter().any(|s| s == key)
@@ -321,10 +336,15 @@ pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result
     let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
     let mut tasks: Vec<Task<Finished>> = Vec::new();
     let mut order = Vec::new();
-    for schedule in opts.schedule.schedules() {
-        let id = match schedule {
-            HierarchySchedule::LowerFirst => SeriesId::Combined,
-            HierarchySchedule::Fixed => SeriesId::CombinedFixed,
+    let default = cfg.combined.train.schedule;
+    let schedules = opts
+        .schedule
+        .map_or(vec![default], |c| c.schedules(default));
+    for (k, schedule) in schedules.into_iter().enumerate() {
+        let id = if k == 0 {
+            SeriesId::Combined
+        } else {
+            SeriesId::CombinedOther
         };
         if !opts.wants(id) {
             continue;

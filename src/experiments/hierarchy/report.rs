@@ -239,7 +239,7 @@ fn gradient_rows(h: &HierarchyRuns, magnitude: bool) -> Vec<CurveRow> {
     let mut rows = Vec::new();
     for id in [
         SeriesId::Combined,
-        SeriesId::CombinedFixed,
+        SeriesId::CombinedOther,
         SeriesId::FlatDlg,
     ] {
         let Some(rs) = h.runs.get(&id) else { continue };
@@ -363,7 +363,7 @@ fn gradient_panels(frac: &[CurveRow], mag: &[CurveRow]) -> Vec<LinePanel> {
         let mut series = Vec::new();
         for id in [
             SeriesId::FlatDlg,
-            SeriesId::CombinedFixed,
+            SeriesId::CombinedOther,
             SeriesId::Combined,
         ] {
             let what = if id == SeriesId::FlatDlg {
@@ -539,7 +539,7 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
     }
     for id in [
         SeriesId::Combined,
-        SeriesId::CombinedFixed,
+        SeriesId::CombinedOther,
         SeriesId::FlatDlg,
     ] {
         let Some(rs) = h.runs.get(&id) else { continue };
@@ -584,6 +584,13 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
         table3,
         headline,
         verdict,
+    }
+}
+
+fn schedule_name(s: HierarchySchedule) -> &'static str {
+    match s {
+        HierarchySchedule::LowerFirst => "lower-first (spec 6.4)",
+        HierarchySchedule::Fixed => "fixed (configured rates throughout)",
     }
 }
 
@@ -641,7 +648,8 @@ fn verdict(
             .filter(|&&f| f >= LEVEL)
             .count();
         v.push(format!(
-            "Combined (hierarchical DIAL with the lower-first schedule of spec 6.4): greedy test success {} (mean of the last {} tests per seed), {} of {} seeds reached 0.95 in some test batch of 32 trials (first at epoch {} on average over those), and {held} of {} held 0.95 on average over their last {} tests. Per seed: {}. {}",
+            "Combined (hierarchical DIAL, schedule `{}`): greedy test success {} (mean of the last {} tests per seed), {} of {} seeds reached 0.95 in some test batch of 32 trials (first at epoch {} on average over those), and {held} of {} held 0.95 on average over their last {} tests. Per seed: {}. {}",
+            schedule_name(h.cfg.combined.train.schedule),
             fmt(c.final_success),
             h.cfg.final_tests,
             c.reached,
@@ -695,9 +703,14 @@ fn verdict(
             ));
         }
     }
-    if let Some(r) = row("combined-fixed") {
+    if let Some(r) = row("combined-other-schedule") {
+        let other = match h.cfg.combined.train.schedule {
+            HierarchySchedule::LowerFirst => HierarchySchedule::Fixed,
+            HierarchySchedule::Fixed => HierarchySchedule::LowerFirst,
+        };
         v.push(format!(
-            "With fixed learning rates and epsilons instead of the schedule: {} ({} of {} seeds reached 0.95, first at epoch {}).",
+            "With the other schedule, `{}`: {} ({} of {} seeds reached 0.95, first at epoch {}).",
+            schedule_name(other),
             fmt(r.final_success),
             r.reached,
             r.seeds,
