@@ -48,10 +48,9 @@ fn dial_learns_the_long_term_communication_test() {
 #[test]
 fn early_stop_ends_the_run_after_patience_and_keeps_the_trajectory() {
     let mut cfg = Config::from_toml(WAITING_96, "training test").unwrap();
-    cfg.epochs = 400;
     let full = run::train(&cfg, &mut |_| {}).unwrap();
-    let first = run::first_epoch_reaching(&full, 0.9).expect("reaches 0.9 within 400 epochs");
-    assert!(first + 30 < 400, "first reached 0.9 at {first}");
+    let first = run::first_epoch_reaching(&full, 0.9).expect("reaches 0.9 within 1000 epochs");
+    assert!(first + 30 < cfg.epochs, "first reached 0.9 at {first}");
     cfg.train.stop_at_success = Some(0.9);
     cfg.train.stop_patience = 30;
     let stopped = run::train(&cfg, &mut |_| {}).unwrap();

@@ -10,6 +10,7 @@ use crate::rng::Rng;
 
 mod batch;
 mod dlg;
+pub mod hierarchy;
 mod lower;
 mod memory;
 pub mod switch;
@@ -17,6 +18,7 @@ mod upper;
 mod waiting;
 
 pub use dlg::Dlg;
+pub use hierarchy::{Controller, MetaController};
 pub use lower::Lower;
 pub use memory::Memory;
 pub use switch::Switch;
