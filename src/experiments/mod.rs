@@ -3,4 +3,5 @@
 
 pub mod hypothesis1;
 pub mod hypothesis4;
+pub mod imitation;
 pub mod sweep;
