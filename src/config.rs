@@ -165,6 +165,10 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()
 }
 
+fn is_one(v: &usize) -> bool {
+    *v == 1
+}
+
 fn is_two(v: &usize) -> bool {
     *v == 2
 }
@@ -205,6 +209,7 @@ pub struct TrainConfig {
     pub imitation_every: usize,
     /// The stop level applies to the mean of the last `stop_window` tests (1: a single test;
     /// 10: the reference code's `te_r`, spec 4.6).
+    #[serde(skip_serializing_if = "is_one")]
     pub stop_window: usize,
     /// Clip the global L2 norm of the (normalised) gradient to this value instead of clamping
     /// every element to `grad_clamp` (the PyTorch DIAL port: 10). None: the element clamp.
