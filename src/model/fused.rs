@@ -14,7 +14,7 @@ use num_traits::Float;
 type CResult<T> = candle_core::Result<T>;
 
 /// The element types the kernels run on (f32 in training, f64 in the gradient checks).
-trait Elem: Float + WithDType {
+trait Elem: Float + num_traits::NumAssign + WithDType {
     fn sigmoid(x: Self) -> Self {
         Self::one() / (Self::one() + Self::exp_fast(-x))
     }
@@ -49,7 +49,7 @@ impl Elem for f32 {
         p = p * r + 8.333_452e-3;
         p = p * r + 4.166_579_6e-2;
         p = p * r + 1.666_666_5e-1;
-        p = p * r + 5.000_000_1e-1;
+        p = p * r + 0.5;
         let y = p * r * r + r + 1.0;
         y * f32::from_bits(((n as i32 + 127) as u32) << 23)
     }
@@ -116,6 +116,7 @@ fn bn_forward<T: Elem>(x: &[T], gb: &[T], f: usize, groups: usize, eps: f64, out
 
 /// Backward of [`bn_forward`]: from `dy` (`[rows, f]`) the input gradient into `dx` and
 /// `[dgamma; dbeta]` added into `dgb` (`2 f`).
+#[allow(clippy::too_many_arguments)]
 fn bn_backward<T: Elem>(
     dy: &[T],
     x: &[T],
