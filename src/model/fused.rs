@@ -83,15 +83,15 @@ fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -> (Vec<T>, 
         let block = &x[g * n * f..(g + 1) * n * f];
         for row in block.chunks_exact(f) {
             for (mj, &xj) in m.iter_mut().zip(row) {
-                *mj = *mj + xj;
+                *mj += xj;
             }
         }
-        m.iter_mut().for_each(|v| *v = *v / nt);
+        m.iter_mut().for_each(|v| *v /= nt);
         let v = &mut inv[g * f..(g + 1) * f];
         for row in block.chunks_exact(f) {
             for ((vj, &xj), &mj) in v.iter_mut().zip(row).zip(m.iter()) {
                 let d = xj - mj;
-                *vj = *vj + d * d;
+                *vj += d * d;
             }
         }
         v.iter_mut()
@@ -144,11 +144,11 @@ fn bn_backward<T: Elem>(
         {
             for j in 0..f {
                 let xhat = (xr[j] - m[j]) * s[j];
-                dbeta[j] = dbeta[j] + dyr[j];
-                dgamma[j] = dgamma[j] + dyr[j] * xhat;
+                dbeta[j] += dyr[j];
+                dgamma[j] += dyr[j] * xhat;
                 let d = dyr[j] * gamma[j];
-                sum_d[j] = sum_d[j] + d;
-                sum_dx[j] = sum_dx[j] + d * xhat;
+                sum_d[j] += d;
+                sum_dx[j] += d * xhat;
             }
         }
         let rows = dy[span.clone()]
@@ -296,7 +296,7 @@ impl CustomOp2 for BiasAdd {
             let mut out = y.to_vec();
             for row in out.chunks_exact_mut(f) {
                 for (o, &bj) in row.iter_mut().zip(b) {
-                    *o = *o + bj;
+                    *o += bj;
                 }
             }
             out
@@ -330,7 +330,7 @@ impl CustomOp1 for ColumnSum {
             let mut out = vec![T::zero(); f];
             for row in x.chunks_exact(f) {
                 for (o, &v) in out.iter_mut().zip(row) {
-                    *o = *o + v;
+                    *o += v;
                 }
             }
             out
@@ -367,7 +367,7 @@ fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
         for &id in row_ids {
             let src = &table[id as usize * h..(id as usize + 1) * h];
             for (ov, &t) in o.iter_mut().zip(src) {
-                *ov = *ov + t;
+                *ov += t;
             }
         }
     }
@@ -380,7 +380,7 @@ fn scatter_add<T: Elem>(grad: &[T], ids: &[u32], h: usize, k: usize, table_rows:
         for &id in row_ids {
             let dst = &mut out[id as usize * h..(id as usize + 1) * h];
             for (d, &gv) in dst.iter_mut().zip(g) {
-                *d = *d + gv;
+                *d += gv;
             }
         }
     }
