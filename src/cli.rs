@@ -268,6 +268,31 @@ pub struct ImitationArgs {
     write_baseline: Option<PathBuf>,
 }
 
+/// `reports/<name>`, or `reports/<name>-quick` for a `--quick` report.
+fn default_report_dir(name: &str, quick: bool) -> PathBuf {
+    PathBuf::from(format!(
+        "reports/{name}{}",
+        if quick { "-quick" } else { "" }
+    ))
+}
+
+/// `--write-baseline FILE`: the report's regression baseline, written only when asked for.
+fn save_baseline(path: Option<PathBuf>, json: impl FnOnce() -> String) -> Result<()> {
+    if let Some(path) = path {
+        crate::report::write_file(&path, json().as_bytes())?;
+        println!("wrote regression baseline {}", path.display());
+    }
+    Ok(())
+}
+
+/// The end of a report command: its verdict, and where it went.
+fn print_report(verdict: &[String], out: &std::path::Path, seconds: f64, contents: &str) {
+    for p in verdict {
+        println!("{p}\n");
+    }
+    println!("wrote {} in {seconds:.0} s ({contents})", out.display());
+}
+
 fn run_imitation_report(
     h: crate::experiments::imitation::Hypothesis,
     a: ImitationArgs,
@@ -276,29 +301,20 @@ fn run_imitation_report(
     let opts = ImitationOptions {
         seeds: a.seeds,
         quick: a.quick,
-        out: a.out.unwrap_or_else(|| {
-            PathBuf::from(format!(
-                "reports/{}{}",
-                h.name(),
-                if a.quick { "-quick" } else { "" }
-            ))
-        }),
+        out: a
+            .out
+            .unwrap_or_else(|| default_report_dir(h.name(), a.quick)),
         jobs: a.jobs,
         force: a.force,
         quiet: a.quiet,
     };
     let summary = run_imitation(h, &opts)?;
-    if let Some(path) = a.write_baseline {
-        crate::report::write_file(&path, baseline_json(&summary).as_bytes())?;
-        println!("wrote regression baseline {}", path.display());
-    }
-    for p in &summary.verdict {
-        println!("{p}\n");
-    }
-    println!(
-        "wrote {} in {:.0} s (index.md, figures, tables, summary.json)",
-        opts.out.display(),
-        summary.wall_seconds
+    save_baseline(a.write_baseline, || baseline_json(&summary))?;
+    print_report(
+        &summary.verdict,
+        &opts.out,
+        summary.wall_seconds,
+        "index.md, figures, tables, summary.json",
     );
     Ok(())
 }
@@ -450,30 +466,20 @@ pub fn run(cli: Cli) -> Result<()> {
                 seeds,
                 quick,
                 routing: RoutingChoice::parse(&routing)?,
-                out: out.unwrap_or_else(|| {
-                    PathBuf::from(if quick {
-                        "reports/hypothesis4-quick"
-                    } else {
-                        "reports/hypothesis4"
-                    })
-                }),
+                out: out.unwrap_or_else(|| default_report_dir("hypothesis4", quick)),
                 jobs,
                 force,
                 quiet,
             };
             let summary = run_hypothesis4(&opts)?;
-            if let Some(path) = write_baseline {
-                let text = crate::experiments::hypothesis4::baseline_json(&summary);
-                crate::report::write_file(&path, text.as_bytes())?;
-                println!("wrote regression baseline {}", path.display());
-            }
-            for p in &summary.verdict {
-                println!("{p}\n");
-            }
-            println!(
-                "wrote {} in {:.0} s (index.md, figures, tables, summary.json)",
-                opts.out.display(),
-                summary.wall_seconds
+            save_baseline(write_baseline, || {
+                crate::experiments::hypothesis4::baseline_json(&summary)
+            })?;
+            print_report(
+                &summary.verdict,
+                &opts.out,
+                summary.wall_seconds,
+                "index.md, figures, tables, summary.json",
             );
             Ok(())
         }
@@ -492,29 +498,18 @@ pub fn run(cli: Cli) -> Result<()> {
                 seeds,
                 quick,
                 agents,
-                out: out.unwrap_or_else(|| {
-                    PathBuf::from(if quick {
-                        "reports/switch-quick"
-                    } else {
-                        "reports/switch"
-                    })
-                }),
+                out: out.unwrap_or_else(|| default_report_dir("switch", quick)),
                 jobs,
                 force,
                 quiet,
             };
             let summary = run_switch(&opts)?;
-            if let Some(path) = write_baseline {
-                crate::report::write_file(&path, baseline_json(&summary).as_bytes())?;
-                println!("wrote regression baseline {}", path.display());
-            }
-            for p in &summary.verdict {
-                println!("{p}\n");
-            }
-            println!(
-                "wrote {} in {:.0} s (index.md, figure, tables, summary.json)",
-                opts.out.display(),
-                summary.wall_seconds
+            save_baseline(write_baseline, || baseline_json(&summary))?;
+            print_report(
+                &summary.verdict,
+                &opts.out,
+                summary.wall_seconds,
+                "index.md, figure, tables, summary.json",
             );
             Ok(())
         }
@@ -543,29 +538,18 @@ pub fn run(cli: Cli) -> Result<()> {
                 quick,
                 schedule: schedule.as_deref().map(ScheduleChoice::parse).transpose()?,
                 series,
-                out: out.unwrap_or_else(|| {
-                    PathBuf::from(if quick {
-                        "reports/hierarchy-quick"
-                    } else {
-                        "reports/hierarchy"
-                    })
-                }),
+                out: out.unwrap_or_else(|| default_report_dir("hierarchy", quick)),
                 jobs,
                 force,
                 quiet,
             };
             let summary = run_hierarchy(&opts)?;
-            if let Some(path) = write_baseline {
-                crate::report::write_file(&path, baseline_json(&summary).as_bytes())?;
-                println!("wrote regression baseline {}", path.display());
-            }
-            for p in &summary.verdict {
-                println!("{p}\n");
-            }
-            println!(
-                "wrote {} in {:.0} s (index.md, figures, tables, summary.json)",
-                opts.out.display(),
-                summary.wall_seconds
+            save_baseline(write_baseline, || baseline_json(&summary))?;
+            print_report(
+                &summary.verdict,
+                &opts.out,
+                summary.wall_seconds,
+                "index.md, figures, tables, summary.json",
             );
             Ok(())
         }
@@ -612,11 +596,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     );
                 }
                 H1Outcome::Report(summary) => {
-                    if let Some(path) = write_baseline {
-                        let text = h1::baseline_json(&summary);
-                        crate::report::write_file(&path, text.as_bytes())?;
-                        println!("wrote regression baseline {}", path.display());
-                    }
+                    save_baseline(write_baseline, || h1::baseline_json(&summary))?;
                     print_h1(&summary, &opts.out, start.elapsed().as_secs_f64());
                 }
             }
