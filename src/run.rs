@@ -315,7 +315,11 @@ pub fn probe_table(records: &[TrialRecord]) -> Table {
 
 /// `checkpoints.csv`: gradient statistics over each checkpoint's probe trials.
 pub fn checkpoints_table(r: &RunResult) -> Table {
-    let p = &r.probe_summaries;
+    checkpoint_stats_table(&r.probe_summaries)
+}
+
+/// The `checkpoints.csv` table of any trainer's (checkpoint epoch, probe statistics) pairs.
+pub fn checkpoint_stats_table(p: &[(usize, EpisodeGrads)]) -> Table {
     Table::new()
         .col_u64("epoch", p.iter().map(|x| x.0 as u64).collect())
         .col_u64("grad_count", p.iter().map(|x| x.1.all.count).collect())

@@ -9,6 +9,7 @@
 //! the oracle, and what the step-1 messages say about the sender's lever (plug-in mutual
 //! information over greedy test trials); every seed's solution is named from the data.
 
+use crate::report::sig;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -298,18 +299,6 @@ pub fn classify(
         "stuck (no joint pulls)"
     } else {
         "partial"
-    }
-}
-
-fn sig(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() {
-        return format!("{v}");
-    }
-    let mag = v.abs().log10().floor() as i32;
-    if (-3..4).contains(&mag) {
-        format!("{:.*}", (2 - mag).max(0) as usize, v)
-    } else {
-        format!("{v:.2e}")
     }
 }
 

@@ -14,3 +14,17 @@ pub use figure::{
 };
 pub use stats::{mean, mean_std_by_index, std, welch_t_test, Ellipse, TTest};
 pub use table::{column_f64, read_csv, Table};
+
+/// A number with 3 significant digits, as the report pages print them (scientific notation
+/// outside 0.001..10000).
+pub fn sig(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let mag = v.abs().log10().floor() as i32;
+    if (-3..4).contains(&mag) {
+        format!("{:.*}", (2 - mag).max(0) as usize, v)
+    } else {
+        format!("{v:.2e}")
+    }
+}

@@ -2,6 +2,7 @@
 //! meta-controller's channel, the goal table, the computed verdict, `index.md`, `summary.json`
 //! and the regression baseline.
 
+use crate::report::sig;
 use std::fmt::Write as _;
 
 use super::*;
@@ -28,19 +29,6 @@ fn mean_std(values: &[Option<f64>]) -> Option<MeanStd> {
         std: std(&v),
         n: v.len(),
     })
-}
-
-/// A number with 3 significant digits.
-fn sig(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() {
-        return format!("{v}");
-    }
-    let mag = v.abs().log10().floor() as i32;
-    if (-3..4).contains(&mag) {
-        format!("{:.*}", (2 - mag).max(0) as usize, v)
-    } else {
-        format!("{v:.2e}")
-    }
 }
 
 fn fmt(v: Option<MeanStd>) -> String {
@@ -967,27 +955,7 @@ pub fn write_report(h: &HierarchyRuns, opts: &HierarchyOptions) -> Result<Summar
         std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
         write_file(rd.join("config.toml"), r.config.to_toml().as_bytes())?;
         hierarchy_epochs_table(r).write_csv(rd.join("epochs.csv"))?;
-        let p = &r.probe_summaries;
-        Table::new()
-            .col_u64("epoch", p.iter().map(|x| x.0 as u64).collect())
-            .col_u64("grad_count", p.iter().map(|x| x.1.all.count).collect())
-            .col_opt_f64(
-                "grad_nonzero_frac",
-                p.iter().map(|x| x.1.all.nonzero_frac()).collect(),
-            )
-            .col_opt_f64(
-                "grad_above_eps_frac",
-                p.iter().map(|x| x.1.all.above_eps_frac()).collect(),
-            )
-            .col_opt_f64(
-                "grad_mean_abs_nonzero",
-                p.iter().map(|x| x.1.all.mean_abs_nonzero()).collect(),
-            )
-            .col_opt_f64(
-                "grad_std_abs_nonzero",
-                p.iter().map(|x| x.1.all.std_abs_nonzero()).collect(),
-            )
-            .write_csv(rd.join("checkpoints.csv"))?;
+        run::checkpoint_stats_table(&r.probe_summaries).write_csv(rd.join("checkpoints.csv"))?;
     }
     write_file(
         dir.join("index.md"),

@@ -1,6 +1,7 @@
 //! The headline statistics, the computed verdict, the report page and the regression baseline.
 
 use super::*;
+use crate::report::sig;
 
 /// A Welch t-test as written to `summary.json`.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -41,19 +42,6 @@ pub(super) fn fmt(v: Option<MeanStd>) -> String {
         Some(m) if m.n > 1 => format!("{} ± {}", sig(m.mean), sig(m.std)),
         Some(m) => sig(m.mean),
         None => "n/a".into(),
-    }
-}
-
-/// A number with 3 significant digits.
-pub(super) fn sig(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() {
-        return format!("{v}");
-    }
-    let mag = v.abs().log10().floor() as i32;
-    if (-3..4).contains(&mag) {
-        format!("{:.*}", (2 - mag).max(0) as usize, v)
-    } else {
-        format!("{v:.2e}")
     }
 }
 
