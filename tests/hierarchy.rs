@@ -3,6 +3,8 @@
 //! determinism, configuration errors, and the quick report's files and regression tolerances
 //! (`fixtures/regression/hierarchy-quick.json`).
 
+mod common;
+
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -352,25 +354,10 @@ fn summary_has_headline_numbers_and_a_verdict() {
 /// `cargo run --release -- hierarchy --quick --write-baseline fixtures/regression/hierarchy-quick.json`.
 #[test]
 fn quick_statistics_stay_within_their_regression_tolerances() {
-    let s = &quick().summary;
-    let fixture: serde_json::Value =
-        serde_json::from_str(include_str!("../fixtures/regression/hierarchy-quick.json")).unwrap();
-    let stats = fixture["statistics"].as_object().unwrap();
-    assert!(stats.len() >= 8, "baseline has too few statistics");
-    let mut failures = Vec::new();
-    for (k, spec) in stats {
-        let want = spec["value"].as_f64().unwrap();
-        let tol = spec["abs_tol"].as_f64().unwrap();
-        let got = s["headline"][k].as_f64();
-        match got {
-            Some(g) if (g - want).abs() <= tol => {}
-            _ => failures.push(format!("{k}: got {got:?}, baseline {want} ± {tol}")),
-        }
-    }
-    assert!(
-        failures.is_empty(),
-        "statistics left their tolerance:\n{}",
-        failures.join("\n")
+    common::assert_within_baseline(
+        &quick().summary,
+        include_str!("../fixtures/regression/hierarchy-quick.json"),
+        8,
     );
 }
 

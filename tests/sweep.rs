@@ -2,6 +2,8 @@
 //! directories that `collect` accepts; resuming skips finished runs; a run directory made with
 //! another config is refused; the `--quick` report's figures, tables and regression baseline.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -392,26 +394,10 @@ fn running_the_sweep_again_trains_nothing() {
 /// with `cargo run --release -- hypothesis1 --quick --write-baseline fixtures/regression/hypothesis1-quick.json`.
 #[test]
 fn quick_statistics_stay_within_their_regression_tolerances() {
-    let s = &quick().summary;
-    let fixture: serde_json::Value = serde_json::from_str(include_str!(
-        "../fixtures/regression/hypothesis1-quick.json"
-    ))
-    .unwrap();
-    let stats = fixture["statistics"].as_object().unwrap();
-    assert!(stats.len() >= 12, "baseline has too few statistics");
-    let mut failures = Vec::new();
-    for (k, spec) in stats {
-        let want = spec["value"].as_f64().unwrap();
-        let tol = spec["abs_tol"].as_f64().unwrap();
-        match s["headline"][k].as_f64() {
-            Some(g) if (g - want).abs() <= tol => {}
-            got => failures.push(format!("{k}: got {got:?}, baseline {want} ± {tol}")),
-        }
-    }
-    assert!(
-        failures.is_empty(),
-        "statistics left their tolerance:\n{}",
-        failures.join("\n")
+    common::assert_within_baseline(
+        &quick().summary,
+        include_str!("../fixtures/regression/hypothesis1-quick.json"),
+        12,
     );
 }
 

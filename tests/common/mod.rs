@@ -30,3 +30,26 @@ learning_rate = 5e-4
     );
     Config::from_toml(&text, "test config").expect("valid test config")
 }
+
+/// A quick report's headline statistics against its regression baseline (the JSON text of
+/// `fixtures/regression/<name>-quick.json`: statistic -> {value, abs_tol}); the baseline must
+/// hold at least `min_stats` statistics.
+pub fn assert_within_baseline(summary: &serde_json::Value, baseline: &str, min_stats: usize) {
+    let fixture: serde_json::Value = serde_json::from_str(baseline).unwrap();
+    let stats = fixture["statistics"].as_object().unwrap();
+    assert!(stats.len() >= min_stats, "baseline has too few statistics");
+    let mut failures = Vec::new();
+    for (k, spec) in stats {
+        let want = spec["value"].as_f64().unwrap();
+        let tol = spec["abs_tol"].as_f64().unwrap();
+        match summary["headline"][k].as_f64() {
+            Some(g) if (g - want).abs() <= tol => {}
+            got => failures.push(format!("{k}: got {got:?}, baseline {want} ± {tol}")),
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "statistics left their tolerance:\n{}",
+        failures.join("\n")
+    );
+}
