@@ -88,15 +88,26 @@ fn fused_batch_norm_matches_tensor_ops() {
 }
 
 #[test]
-fn fused_bias_add_matches_tensor_ops() {
+fn fused_linear_matches_tensor_ops() {
     for dtype in [DType::F32, DType::F64] {
         let x = Var::from_tensor(&random(4, &[40, 7], dtype)).unwrap();
         let mut p = ParamSet::new(rng_for(5, 0), &Device::Cpu, dtype);
         let mut lin = Linear::new(&mut p, "l", 7, 5, true, Init::Uniform(-1.0, 1.0)).unwrap();
+        // Used three times (as at three steps): the deferred weight gradient is one product
+        // of the stacked records, the tensor-op one a sum of three products.
         let mut run = |fused| {
             lin.fused = fused;
-            let y = lin.forward(x.as_tensor()).unwrap();
-            let g = weighted_sum(&y, 6).backward().unwrap();
+            let mut loss = Tensor::zeros((), dtype, &Device::Cpu).unwrap();
+            let mut ys = Vec::new();
+            for step in 0..3 {
+                let xs = (x.as_tensor() * (1.0 + step as f64)).unwrap();
+                let y = lin.forward(&xs).unwrap();
+                loss = (loss + weighted_sum(&y, 6 + step)).unwrap();
+                ys.push(y);
+            }
+            let mut g = loss.backward().unwrap();
+            lin.collect_weight_grad(&mut g, true).unwrap();
+            let y = Tensor::cat(&ys, 0).unwrap();
             (y, grad(&g, &x), grad(&g, &p.vars[0]), grad(&g, &p.vars[1]))
         };
         let a = run(true);
@@ -157,7 +168,7 @@ fn unroll(cfg: &QNetConfig, dtype: DType) -> (Vec<Tensor>, Vec<Tensor>) {
         loss = (loss + weighted_sum(h, 40 + i as u64)).unwrap();
         outs.push(h.clone());
     }
-    let g = loss.backward().unwrap();
+    let g = net.backward(&loss).unwrap();
     let grads = params.vars.iter().map(|v| grad(&g, v)).collect();
     (outs, grads)
 }
@@ -199,4 +210,75 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
             }
         }
     }
+}
+
+/// The fused optimiser pass against the tensor-op rules: every rule, with and without the
+/// scale-and-clamp preparation and momentum, over several steps, f32 and f64. They perform
+/// the same operations in the same order, so the parameters must agree bit for bit.
+#[test]
+fn fused_optimizer_step_matches_tensor_ops_exactly() {
+    use dlg_analyze::config::OptimizerKind;
+    use dlg_analyze::learn::optim::Optimizer;
+    let shape = [7, 5];
+    for dtype in [DType::F32, DType::F64] {
+        for (kind, momentum) in [
+            (OptimizerKind::Rmsprop, 0.0),
+            (OptimizerKind::Rmsprop, 0.9),
+            (OptimizerKind::Adam, 0.0),
+            (OptimizerKind::SignSgd, 0.0),
+        ] {
+            for prepared in [false, true] {
+                let start = random(1, &shape, dtype);
+                let vars = [
+                    Var::from_tensor(&start.copy().unwrap()).unwrap(),
+                    Var::from_tensor(&start.copy().unwrap()).unwrap(),
+                ];
+                let mut opts = [true, false].map(|fused| {
+                    let mut o = Optimizer::new(kind, 1, 0.01, 0.95, 1e-6, momentum);
+                    o.fused = fused;
+                    o
+                });
+                for step in 0..4u64 {
+                    // Gradients large enough that clamping at 1.5 bites on some entries.
+                    let g = (random(10 + step, &shape, dtype) * 3.0).unwrap();
+                    for (var, opt) in vars.iter().zip(opts.iter_mut()) {
+                        let v = std::slice::from_ref(var);
+                        if prepared {
+                            let loss = (var.as_tensor() * &g).unwrap().sum_all().unwrap();
+                            let grads = loss.backward().unwrap();
+                            opt.step_from(v, &grads, 0.5, 1.5).unwrap();
+                        } else {
+                            opt.step(v, &[Some(g.clone())]).unwrap();
+                        }
+                    }
+                    let (a, b) = (host(vars[0].as_tensor()), host(vars[1].as_tensor()));
+                    let what = format!(
+                        "{kind:?} momentum {momentum} prepared {prepared} {dtype:?} step {step}"
+                    );
+                    assert_eq!(a, b, "{what}");
+                    assert_ne!(a, host(&start), "{what}: the parameters moved");
+                }
+            }
+        }
+    }
+}
+
+/// A backward pass whose deferred weight gradients were never collected is an error at the
+/// next forward, not a silently missing gradient.
+#[test]
+fn uncollected_weight_gradients_are_an_error() {
+    let x = random(4, &[6, 7], DType::F32);
+    let mut p = ParamSet::new(rng_for(5, 0), &Device::Cpu, DType::F32);
+    let lin = Linear::new(&mut p, "l", 7, 5, true, Init::Uniform(-1.0, 1.0)).unwrap();
+    let y = lin.forward(&x).unwrap();
+    let mut g = y.sum_all().unwrap().backward().unwrap();
+    assert!(
+        g.get(p.vars[0].as_tensor()).is_none(),
+        "deferred, not yet formed"
+    );
+    let err = lin.forward(&x).expect_err("stale tape").to_string();
+    assert!(err.contains("QNet::backward"), "{err}");
+    lin.collect_weight_grad(&mut g, true).unwrap();
+    assert!(g.get(p.vars[0].as_tensor()).is_some());
+    lin.forward(&x).unwrap();
 }

@@ -21,7 +21,7 @@ fn check_fd_config(game: &str, cfg: &dlg_analyze::Config) {
     let mut trainer = Trainer::with_dtype(cfg, DType::F64).unwrap();
     let rng0 = rng_for(123, 9);
     let (ep, loss) = trainer.episode_loss(&mut rng0.clone(), None).unwrap();
-    let grads = loss.backward().unwrap();
+    let grads = trainer.net.backward(&loss).unwrap();
     let mut checked = 0;
     for s in 1..ep.steps.len() {
         let step = &ep.steps[s];
@@ -118,8 +118,8 @@ fn paper_routing_masks_gradients_of_trials_where_an_agent_walked() {
         loss_p.to_scalar::<f64>().unwrap(),
         "the forward pass must not change"
     );
-    let g_c = loss_c.backward().unwrap();
-    let g_p = loss_p.backward().unwrap();
+    let g_c = correct.net.backward(&loss_c).unwrap();
+    let g_p = paper.net.backward(&loss_p).unwrap();
     let b = ep_c.batch;
     // Step-2 messages: delivered to everyone; kept by the paper only where nobody ever walked.
     let s = 1;

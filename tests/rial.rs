@@ -49,7 +49,7 @@ fn bias_grad_and_td_sums(cfg: &Config) -> (Vec<f64>, Vec<f64>) {
     let (ep, loss) = trainer
         .episode_loss(&mut rng_for(11, 9), None)
         .expect("episode");
-    let grads = loss.backward().unwrap();
+    let grads = trainer.net.backward(&loss).unwrap();
     let i = trainer
         .params
         .names

@@ -92,7 +92,7 @@ impl Trainer {
         let net = QNet::new(&qnet_cfg, &mut params)?;
         let target = QNet::new(&qnet_cfg, &mut params.snapshot()?)?;
         let t = &cfg.train;
-        let opt = Optimizer::new(
+        let mut opt = Optimizer::new(
             t.optimizer,
             params.vars.len(),
             t.learning_rate,
@@ -100,6 +100,7 @@ impl Trainer {
             t.rmsprop_eps,
             t.momentum,
         );
+        opt.fused = cfg.model.fused;
         let settings = RolloutSettings {
             batch: cfg.batch,
             epsilon: t.epsilon,
@@ -153,7 +154,7 @@ impl Trainer {
             &self.device,
         )?;
         let (loss, td_loss) = loss_of(&self.target, &ep, &self.cfg, &mut self.rng, &self.device)?;
-        let grads = loss.backward()?;
+        let grads = self.net.backward(&loss)?;
         let stats = episode_grads(
             &ep,
             &probe_gradients(&ep, &grads)?,
@@ -205,20 +206,7 @@ impl Trainer {
             return self.opt.step(&self.params.vars, &gs);
         }
         let clamp = self.cfg.train.grad_clamp;
-        let gs = self
-            .params
-            .vars
-            .iter()
-            .map(|v| {
-                // A Var's gradient is not detached by candle and keeps the episode's graph
-                // alive; the optimiser's state must not hold on to it (it leaked ~100 MB/epoch).
-                grads
-                    .get(v.as_tensor())
-                    .map(|g| (g.detach() * scale)?.clamp(-clamp, clamp))
-                    .transpose()
-            })
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        self.opt.step(&self.params.vars, &gs)
+        self.opt.step_from(&self.params.vars, grads, scale, clamp)
     }
 
     /// Apply `train.schedule` after a test with success `te` (spec 4.5; no-op when constant).
@@ -271,7 +259,7 @@ impl Trainer {
                 &mut self.probe_rng,
                 &self.device,
             )?;
-            let grads = loss.backward()?;
+            let grads = self.net.backward_inputs(&loss)?;
             let pull = self.game.info().pull_action;
             let gradients = probe_gradients(&ep, &grads)?;
             records.extend(trial_records(

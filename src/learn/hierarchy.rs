@@ -7,7 +7,6 @@
 
 use std::time::Instant;
 
-use candle_core::backprop::GradStore;
 use candle_core::{DType, Device};
 
 use super::dial::{qnet_config, td_loss};
@@ -143,14 +142,16 @@ impl HierarchyTrainer {
         let lower_target = QNet::new(&lower_qcfg, &mut lower_params.snapshot()?)?;
         let opt = |c: &Config, n: usize| {
             let t = &c.train;
-            Optimizer::new(
+            let mut o = Optimizer::new(
                 t.optimizer,
                 n,
                 t.learning_rate,
                 t.rmsprop_alpha,
                 t.rmsprop_eps,
                 t.momentum,
-            )
+            );
+            o.fused = c.model.fused;
+            o
         };
         let upper_opt = opt(&upper_cfg, upper_params.vars.len());
         let lower_opt = opt(&lower_cfg, lower_params.vars.len());
@@ -231,7 +232,7 @@ impl HierarchyTrainer {
             &mut self.rng,
             &self.device,
         )?;
-        let upper_grads = upper_loss.backward()?;
+        let upper_grads = self.upper_net.backward(&upper_loss)?;
         let grads = episode_grads(
             &played.upper,
             &probe_gradients(&played.upper, &upper_grads)?,
@@ -247,20 +248,16 @@ impl HierarchyTrainer {
             &mut self.rng,
             &self.device,
         )?;
-        let lower_grads = lower_loss.backward()?;
+        let lower_grads = self.lower_net.backward(&lower_loss)?;
 
         let scale = 1.0 / (2 * self.cfg.batch) as f64;
         let clamp = self.cfg.train.grad_clamp;
         self.upper_opt.learning_rate = rates.upper_lr;
-        self.upper_opt.step(
-            &self.upper_params.vars,
-            &clamped(&self.upper_params, &upper_grads, scale, clamp)?,
-        )?;
+        self.upper_opt
+            .step_from(&self.upper_params.vars, &upper_grads, scale, clamp)?;
         self.lower_opt.learning_rate = rates.lower_lr;
-        self.lower_opt.step(
-            &self.lower_params.vars,
-            &clamped(&self.lower_params, &lower_grads, scale, clamp)?,
-        )?;
+        self.lower_opt
+            .step_from(&self.lower_params.vars, &lower_grads, scale, clamp)?;
 
         self.epoch += 1;
         if self.epoch % self.cfg.train.target_every == 0 {
@@ -378,7 +375,7 @@ impl HierarchyTrainer {
             let frozen = QNet::new(&self.upper_qcfg, &mut self.upper_params.detached())?;
             let loss = td_loss(&frozen, &p.upper, &self.upper_cfg, &mut rng, &self.device);
             self.probe_rng = rng;
-            let grads = loss?.0.backward()?;
+            let grads = self.upper_net.backward_inputs(&loss?.0)?;
             all.merge(&episode_grads(
                 &p.upper,
                 &probe_gradients(&p.upper, &grads)?,
@@ -415,26 +412,6 @@ pub struct GoalSample {
     pub goals: [u32; 2],
     /// The trial earned the upper reward.
     pub success: bool,
-}
-
-/// Gradients divided by n_agents * batch and clamped element-wise (spec 6.3, as flat 4.5).
-fn clamped(
-    params: &ParamSet,
-    grads: &GradStore,
-    scale: f64,
-    clamp: f64,
-) -> Result<Vec<Option<candle_core::Tensor>>> {
-    Ok(params
-        .vars
-        .iter()
-        .map(|v| {
-            // Detached: a Var's gradient keeps the episode's graph alive otherwise (dial.rs).
-            grads
-                .get(v.as_tensor())
-                .map(|g| (g.detach() * scale)?.clamp(-clamp, clamp))
-                .transpose()
-        })
-        .collect::<candle_core::Result<Vec<_>>>()?)
 }
 
 // ---------------------------------------------------------------------------------------------

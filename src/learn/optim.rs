@@ -1,8 +1,17 @@
 //! Optimisers for the DIAL update (spec 4.5). candle-nn has no RMSprop, so the three rules are
 //! written here over a list of `Var`s: RMSprop (PyTorch semantics), Adam, and the sign-SGD the
 //! reference code effectively ran after its state-reset bug (spec 9.2).
+//!
+//! Each rule exists twice: as one in-place pass per parameter (`fused`, the default; at hidden
+//! 512 the tensor-op version made a dozen full passes with a fresh allocation each over 10 MB
+//! of parameters per update), and as plain tensor ops, the reference the pass is tested
+//! against. Both compute the same f32 operations in the same order, so they agree bit for bit.
 
-use candle_core::{Tensor, Var};
+use std::cell::RefCell;
+
+use candle_core::backprop::GradStore;
+use candle_core::{CpuStorage, InplaceOp2, Layout, Tensor, Var};
+use num_traits::Float;
 
 use crate::config::OptimizerKind;
 use crate::error::Result;
@@ -17,7 +26,11 @@ pub struct Optimizer {
     second: Vec<Option<Tensor>>,
     /// Per parameter: RMSprop momentum buffer / Adam first moment.
     first: Vec<Option<Tensor>>,
+    /// State of the fused pass per parameter (both moments, zero before the first step).
+    state: Vec<Option<HostState>>,
     steps: u64,
+    /// One in-place pass per parameter; false: the tensor-op version.
+    pub fused: bool,
 }
 
 impl Optimizer {
@@ -37,13 +50,48 @@ impl Optimizer {
             momentum,
             second: vec![None; n_params],
             first: vec![None; n_params],
+            state: (0..n_params).map(|_| None).collect(),
             steps: 0,
+            fused: true,
         }
+    }
+
+    /// Apply one update from raw gradients: each is first scaled by `scale` and clamped to
+    /// `[-clamp, clamp]` (spec 4.5). Parameters without a gradient are left alone.
+    pub fn step_from(
+        &mut self,
+        vars: &[Var],
+        grads: &GradStore,
+        scale: f64,
+        clamp: f64,
+    ) -> Result<()> {
+        if self.fused {
+            let gs: Vec<Option<Tensor>> = vars
+                .iter()
+                .map(|v| grads.get(v.as_tensor()).cloned())
+                .collect();
+            return self.step_fused(vars, &gs, Some((scale, clamp)));
+        }
+        let gs = vars
+            .iter()
+            .map(|v| {
+                // A Var's gradient is not detached by candle and keeps the episode's graph
+                // alive; the optimiser's state must not hold on to it (it leaked ~100 MB/epoch).
+                grads
+                    .get(v.as_tensor())
+                    .map(|g| (g.detach() * scale)?.clamp(-clamp, clamp))
+                    .transpose()
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        self.step(vars, &gs)
     }
 
     /// Apply one update; `grads[i]` is the (already normalised and clamped) gradient of
     /// `vars[i]`, None where the parameter received none.
     pub fn step(&mut self, vars: &[Var], grads: &[Option<Tensor>]) -> Result<()> {
+        if self.fused {
+            return self.step_fused(vars, grads, None);
+        }
         self.steps += 1;
         let lr = self.learning_rate;
         for (i, (var, g)) in vars.iter().zip(grads).enumerate() {
@@ -92,6 +140,214 @@ impl Optimizer {
                 }
             };
             var.set(&(theta - update)?)?;
+        }
+        Ok(())
+    }
+}
+
+impl Optimizer {
+    /// The fused version of [`Optimizer::step`] (with `prep`: of [`Optimizer::step_from`]).
+    fn step_fused(
+        &mut self,
+        vars: &[Var],
+        grads: &[Option<Tensor>],
+        prep: Option<(f64, f64)>,
+    ) -> Result<()> {
+        self.steps += 1;
+        let t = self.steps as i32;
+        let rule = match self.kind {
+            OptimizerKind::Rmsprop => Rule::Rmsprop {
+                alpha: self.alpha,
+                eps: self.eps,
+                momentum: self.momentum,
+            },
+            // The tensor version divides by (1 - b^t), which candle computes as a product
+            // with its reciprocal.
+            OptimizerKind::Adam => Rule::Adam {
+                inv1: 1.0 / (1.0 - 0.9f64.powi(t)),
+                inv2: 1.0 / (1.0 - 0.999f64.powi(t)),
+            },
+            OptimizerKind::SignSgd => Rule::SignSgd,
+        };
+        for (i, (var, g)) in vars.iter().zip(grads).enumerate() {
+            let Some(g) = g else { continue };
+            let theta = var.as_tensor();
+            let n = theta.elem_count();
+            let state = self.state[i].get_or_insert_with(|| HostState::zeros(theta.dtype(), n));
+            let g = g.detach().contiguous()?;
+            let op = FusedStep {
+                rule,
+                lr: self.learning_rate,
+                prep,
+                state: RefCell::new(state),
+            };
+            theta.inplace_op2(&g, &op)?;
+        }
+        Ok(())
+    }
+}
+
+/// Both moments of one parameter, in its dtype.
+enum HostState {
+    F32(Vec<f32>, Vec<f32>),
+    F64(Vec<f64>, Vec<f64>),
+}
+
+impl HostState {
+    fn zeros(dtype: candle_core::DType, n: usize) -> Self {
+        match dtype {
+            candle_core::DType::F64 => Self::F64(vec![0.0; n], vec![0.0; n]),
+            _ => Self::F32(vec![0.0; n], vec![0.0; n]),
+        }
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Rule {
+    Rmsprop { alpha: f64, eps: f64, momentum: f64 },
+    Adam { inv1: f64, inv2: f64 },
+    SignSgd,
+}
+
+/// `theta -= update(g)` in place, moments updated alongside.
+struct FusedStep<'a> {
+    rule: Rule,
+    lr: f64,
+    prep: Option<(f64, f64)>,
+    state: RefCell<&'a mut HostState>,
+}
+
+/// candle's `x * a + b` (its `affine`, which every tensor-scalar operation goes through).
+#[inline]
+fn affine<T: Float>(x: T, a: T, b: T) -> T {
+    x * a + b
+}
+
+/// One rule over one parameter. Every line is the tensor version's operation, in its order:
+/// the scalar forms `x * c`, `x / c`, `x + c` are candle's `affine(c, 0)`, `affine(1/c, 0)`
+/// and `affine(1, c)`, `clamp` is `maximum` then `minimum`.
+fn fused_step<T: Float>(
+    theta: &mut [T],
+    g: &[T],
+    first: &mut [T],
+    second: &mut [T],
+    rule: Rule,
+    lr: f64,
+    prep: Option<(f64, f64)>,
+) {
+    let c = |x: f64| T::from(x).expect("finite constant");
+    match prep {
+        Some((s, k)) => {
+            let (s, lo, hi, zero) = (c(s), c(-k), c(k), T::zero());
+            let prep = |gj: T| {
+                let gj = affine(gj, s, zero);
+                let gj = if gj < lo { lo } else { gj };
+                if gj > hi {
+                    hi
+                } else {
+                    gj
+                }
+            };
+            apply_rule(theta, g, first, second, rule, c(lr), prep)
+        }
+        None => apply_rule(theta, g, first, second, rule, c(lr), |gj| gj),
+    }
+}
+
+/// The rule's loop, one per rule (and preparation) so that each vectorises.
+fn apply_rule<T: Float>(
+    theta: &mut [T],
+    g: &[T],
+    first: &mut [T],
+    second: &mut [T],
+    rule: Rule,
+    lr: T,
+    prep: impl Fn(T) -> T,
+) {
+    let c = |x: f64| T::from(x).expect("finite constant");
+    let (zero, one) = (T::zero(), T::one());
+    let elems = theta
+        .iter_mut()
+        .zip(g)
+        .zip(first.iter_mut().zip(second.iter_mut()));
+    match rule {
+        Rule::Rmsprop {
+            alpha,
+            eps,
+            momentum,
+        } => {
+            let (a, a1, eps, mom) = (c(alpha), c(1.0 - alpha), c(eps), c(momentum));
+            let with_momentum = momentum > 0.0;
+            for ((th, &gj), (m, v)) in elems {
+                let gj = prep(gj);
+                *v = affine(*v, a, zero) + affine(gj * gj, a1, zero);
+                let mut u = gj / affine(v.sqrt(), one, eps);
+                if with_momentum {
+                    u = affine(*m, mom, zero) + u;
+                    *m = u;
+                }
+                *th = *th - affine(u, lr, zero);
+            }
+        }
+        Rule::Adam { inv1, inv2 } => {
+            let (b1, b1c, b2, b2c) = (c(0.9), c(1.0 - 0.9), c(0.999), c(1.0 - 0.999));
+            let (inv1, inv2, eps) = (c(inv1), c(inv2), c(1e-8));
+            for ((th, &gj), (m, v)) in elems {
+                let gj = prep(gj);
+                *m = affine(*m, b1, zero) + affine(gj, b1c, zero);
+                *v = affine(*v, b2, zero) + affine(gj * gj, b2c, zero);
+                let (m_hat, v_hat) = (affine(*m, inv1, zero), affine(*v, inv2, zero));
+                *th = *th - affine(m_hat / affine(v_hat.sqrt(), one, eps), lr, zero);
+            }
+        }
+        Rule::SignSgd => {
+            let (tenth, eps) = (c(0.1), c(1e-8));
+            for ((th, &gj), _) in elems {
+                let gj = prep(gj);
+                let denom = affine(affine(gj.abs(), tenth, zero), one, eps);
+                *th = *th - affine(gj / denom, lr, zero);
+            }
+        }
+    }
+}
+
+impl InplaceOp2 for FusedStep<'_> {
+    fn name(&self) -> &'static str {
+        "fused-optimizer-step"
+    }
+
+    fn cpu_fwd(
+        &self,
+        dst: &mut CpuStorage,
+        dst_l: &Layout,
+        src: &CpuStorage,
+        src_l: &Layout,
+    ) -> candle_core::Result<()> {
+        let (Some((a, b)), Some((c, d))) = (dst_l.contiguous_offsets(), src_l.contiguous_offsets())
+        else {
+            candle_core::bail!("{}: parameter and gradient must be contiguous", self.name())
+        };
+        let mut state = self.state.borrow_mut();
+        match (dst, src, &mut **state) {
+            (CpuStorage::F32(theta), CpuStorage::F32(g), HostState::F32(m, v)) => fused_step(
+                &mut theta[a..b],
+                &g[c..d],
+                m,
+                v,
+                self.rule,
+                self.lr,
+                self.prep,
+            ),
+            (CpuStorage::F64(theta), CpuStorage::F64(g), HostState::F64(m, v)) => fused_step(
+                &mut theta[a..b],
+                &g[c..d],
+                m,
+                v,
+                self.rule,
+                self.lr,
+                self.prep,
+            ),
+            _ => candle_core::bail!("{}: f32 or f64 of one dtype only", self.name()),
         }
         Ok(())
     }

@@ -5,9 +5,18 @@
 //! than the cell). `tests/fused.rs` checks every kernel against the tensor-op version of the
 //! same computation, forward and gradient.
 //!
+//! The matrix products of the linear maps keep candle's GEMM but defer their weight gradient
+//! ([`TapedMatMul`]): per step, candle would form `x^T dy`, a zero-filled gradient buffer and a
+//! sum for every weight; instead each backward step records `(x, dy)` and the weight gradient
+//! of the whole episode is one product of the stacked records (`[in, T rows] x [T rows, out]`).
+//!
 //! Layout: rows are agent-major, `[groups * trials, features]`, contiguous; statistics of
 //! batch norm are per group (agent), as in `layers::BatchNorm`.
 
+use std::sync::{Arc, Mutex};
+
+use candle_core::backend::BackendStorage;
+use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
 use num_traits::Float;
 
@@ -42,7 +51,8 @@ impl Elem for f32 {
         // Round to nearest by adding and subtracting 1.5 * 2^23 (vectorises, unlike floorf).
         const ROUND: f32 = 12_582_912.0;
         let x = x.clamp(-87.0, 88.0);
-        let n = (x * LOG2E + ROUND) - ROUND;
+        let t = x * LOG2E + ROUND;
+        let n = t - ROUND;
         let r = x - n * LN2_HI - n * LN2_LO;
         let mut p = 1.987_569_1e-4f32;
         p = p * r + 1.398_199_9e-3;
@@ -51,7 +61,10 @@ impl Elem for f32 {
         p = p * r + 1.666_666_5e-1;
         p = p * r + 0.5;
         let y = p * r * r + r + 1.0;
-        y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+        // 2^n from the integer n held in the low mantissa bits of `t` (an `as i32` cast
+        // saturates, which is a branch per element and kept the loops scalar).
+        let n_int = t.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
+        y * f32::from_bits(((n_int + 127) as u32) << 23)
     }
 }
 
@@ -350,6 +363,94 @@ impl CustomOp1 for ColumnSum {
 /// `y + b` through the fused kernel.
 pub fn bias_add(y: &Tensor, b: &Tensor) -> CResult<Tensor> {
     y.contiguous()?.apply_op2(b, BiasAdd)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Linear maps with deferred weight gradients
+
+/// The `(x, dy)` pairs of one weight matrix's uses, recorded during a backward pass.
+#[derive(Default)]
+pub struct WeightTape(Mutex<Vec<(Tensor, Tensor)>>);
+
+impl WeightTape {
+    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<(Tensor, Tensor)>> {
+        // A poisoned lock only means another thread panicked mid-push; the data is still a list.
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries().is_empty()
+    }
+
+    /// Drop the records without forming the gradient (a backward pass that only needs the
+    /// gradients at the messages).
+    pub fn clear(&self) {
+        self.entries().clear();
+    }
+
+    /// Add `sum_t x_t^T dy_t`, computed as one product, to the gradient of `w` in `grads`;
+    /// empties the tape.
+    pub fn collect(&self, w: &Tensor, grads: &mut GradStore) -> CResult<()> {
+        let entries = std::mem::take(&mut *self.entries());
+        if entries.is_empty() {
+            return Ok(());
+        }
+        let (xs, dys): (Vec<Tensor>, Vec<Tensor>) = entries.into_iter().unzip();
+        let dw = Tensor::cat(&xs, 0)?.t()?.matmul(&Tensor::cat(&dys, 0)?)?;
+        let dw = match grads.remove(w) {
+            Some(g) => (g + dw)?,
+            None => dw,
+        };
+        grads.insert(w, dw);
+        Ok(())
+    }
+}
+
+/// `x w` (`[rows, in] x [in, out]`) through candle's own CPU GEMM; the backward returns the
+/// input gradient `dy w^T` and records `(x, dy)` on the tape instead of a weight gradient.
+pub struct TapedMatMul(pub Arc<WeightTape>);
+
+impl CustomOp2 for TapedMatMul {
+    fn name(&self) -> &'static str {
+        "taped-matmul"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let ((m, k), (k2, n)) = (l1.shape().dims2()?, l2.shape().dims2()?);
+        if k != k2 {
+            candle_core::bail!("{}: [{m}, {k}] x [{k2}, {n}]", self.name())
+        }
+        Ok((s1.matmul(s2, (1, m, n, k), l1, l2)?, Shape::from((m, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let dx = grad.matmul(&w.detach().t()?)?;
+        self.0.entries().push((x.detach(), grad.detach()));
+        Ok((Some(dx), None))
+    }
+}
+
+/// `x w` with the weight gradient deferred to `tape` (see [`TapedMatMul`]).
+pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
+    if !tape.is_empty() {
+        candle_core::bail!(
+            "weight gradients of an earlier backward pass were never collected \
+             (use QNet::backward instead of Tensor::backward)"
+        )
+    }
+    x.apply_op2(w, TapedMatMul(tape.clone()))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -918,5 +1019,11 @@ mod tests {
         assert!(worst.0 < 4e-7, "exp relative error {:e}", worst.0);
         assert!(worst.1 < 3e-7, "tanh absolute error {:e}", worst.1);
         assert!(worst.2 < 3e-7, "sigmoid absolute error {:e}", worst.2);
+        // The ends of the clamped range, where 2^n is built from the extreme exponents.
+        for x in [-1e4f32, -87.0, -86.99, 87.99, 88.0, 1e4] {
+            let c = x.clamp(-87.0, 88.0) as f64;
+            let e = (f32::exp_fast(x) as f64 - c.exp()).abs() / c.exp();
+            assert!(e < 4e-7, "exp({x}) relative error {e:e}");
+        }
     }
 }

@@ -1,10 +1,13 @@
 //! The small building blocks of the Q-network (spec 2.1): linear maps, summed embeddings,
 //! batch normalisation with statistics per agent, and seeded inverted dropout.
 
+use std::sync::Arc;
+
+use candle_core::backprop::GradStore;
 use candle_core::Tensor;
 use rand::Rng as _;
 
-use super::fused;
+use super::fused::{self, WeightTape};
 use super::params::{Init, ParamSource};
 use crate::error::Result;
 use crate::rng::Rng;
@@ -19,8 +22,11 @@ pub fn torch_linear_init(fan_in: usize) -> Init {
 pub struct Linear {
     pub w: Tensor,
     pub b: Option<Tensor>,
-    /// Bias add through the fused kernel (`model::fused`); false: the tensor-op version.
+    /// Bias add and deferred weight gradient through the fused kernels (`model::fused`);
+    /// false: the tensor-op version.
     pub fused: bool,
+    /// Records of the weight's uses for its deferred gradient; only for a trainable weight.
+    tape: Option<Arc<WeightTape>>,
 }
 
 impl Linear {
@@ -38,16 +44,40 @@ impl Linear {
         } else {
             None
         };
-        Ok(Self { w, b, fused: true })
+        let tape = w.is_variable().then(Default::default);
+        Ok(Self {
+            w,
+            b,
+            fused: true,
+            tape,
+        })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = x.matmul(&self.w)?;
+        let y = match &self.tape {
+            Some(tape) if self.fused => fused::taped_matmul(x, &self.w, tape)?,
+            _ => x.matmul(&self.w)?,
+        };
         Ok(match &self.b {
             Some(b) if self.fused => fused::bias_add(&y, b)?,
             Some(b) => (y + repeat_rows(b, x.dim(0)?)?)?,
             None => y,
         })
+    }
+}
+
+impl Linear {
+    /// Form the deferred weight gradient of the last backward pass into `grads`; with
+    /// `weights = false` only drop its records.
+    pub fn collect_weight_grad(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
+        if let Some(tape) = &self.tape {
+            if weights {
+                tape.collect(&self.w, grads)?;
+            } else {
+                tape.clear();
+            }
+        }
+        Ok(())
     }
 }
 

@@ -2,6 +2,7 @@
 //! observation, agent id and previous action, plus the received message through
 //! sigmoid -> batch norm -> linear -> ReLU; an LSTM/GRU; a head giving Q-values and message logits.
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::ops::sigmoid;
 
@@ -116,6 +117,28 @@ impl QNet {
             .map(|(i, v)| v + self.embed.offsets[i % k])
             .collect();
         Ok(Tensor::from_vec(shifted, (raw.len() / k, k), device)?)
+    }
+
+    /// Gradients of `loss` with respect to every tensor it depends on, including the weights'
+    /// deferred gradients (`model::fused`): always use this rather than `loss.backward()`.
+    pub fn backward(&self, loss: &Tensor) -> Result<GradStore> {
+        self.backward_with(loss, true)
+    }
+
+    /// As [`QNet::backward`] but without the weight gradients (for passes that only read the
+    /// gradients at the messages: the checkpoint probes).
+    pub fn backward_inputs(&self, loss: &Tensor) -> Result<GradStore> {
+        self.backward_with(loss, false)
+    }
+
+    fn backward_with(&self, loss: &Tensor, weights: bool) -> Result<GradStore> {
+        let mut grads = loss.backward()?;
+        let message = self.message.as_ref().map(|m| &m.linear);
+        let heads = [&self.head1, &self.head2];
+        for linear in message.into_iter().chain(self.rnn.linears()).chain(heads) {
+            linear.collect_weight_grad(&mut grads, weights)?;
+        }
+        Ok(grads)
     }
 
     pub fn zero_state(&self, rows: usize, device: &Device) -> Result<RnnState> {

@@ -144,6 +144,17 @@ impl Rnn {
         }
     }
 
+    /// Every linear map of every layer.
+    pub fn linears(&self) -> Vec<&Linear> {
+        self.cells
+            .iter()
+            .flat_map(|cell| match cell {
+                Cell::Lstm { ih, hh, .. } => vec![ih, hh],
+                Cell::Gru { x, h_zr, h_n } => vec![x, h_zr, h_n],
+            })
+            .collect()
+    }
+
     pub fn zero_state(
         &self,
         rows: usize,
