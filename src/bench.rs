@@ -1,6 +1,11 @@
 //! Speed of one full DIAL training epoch against the machine's own matrix-multiply speed,
 //! measured in the same run (shared machines are noisy, so only ratios are comparable).
 //! Used by `dlg-analyze bench` and `cargo bench --bench epoch`.
+//!
+//! Every time is taken twice: wall clock, and the CPU time of the measuring thread (runs are
+//! single-threaded). On a machine shared with other work the wall clock also counts the time
+//! the thread waited for a core; its CPU time does not, so the CPU columns stay comparable
+//! between a busy and an idle machine (memory-bandwidth contention still shows in both).
 
 use std::time::Instant;
 
@@ -27,6 +32,45 @@ pub struct BenchRow {
     pub floor_ms: f64,
     pub ratio: f64,
     pub mean_steps: f64,
+    /// The same three from the thread's CPU time.
+    pub cpu_ms_per_epoch: f64,
+    pub cpu_floor_ms: f64,
+    pub cpu_ratio: f64,
+}
+
+/// CPU time consumed by the calling thread, in seconds.
+pub fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant libc knows.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// A wall-clock and a thread-CPU stopwatch started together.
+struct Stopwatch {
+    wall: Instant,
+    cpu: f64,
+}
+
+impl Stopwatch {
+    fn start() -> Self {
+        Self {
+            wall: Instant::now(),
+            cpu: thread_cpu_seconds(),
+        }
+    }
+
+    /// (wall seconds, CPU seconds) since the start.
+    fn elapsed(&self) -> (f64, f64) {
+        (
+            self.wall.elapsed().as_secs_f64(),
+            thread_cpu_seconds() - self.cpu,
+        )
+    }
 }
 
 /// Matrix-product FLOPs of one forward step over `rows` rows.
@@ -43,22 +87,24 @@ pub fn step_flops(cfg: &Config, rows: usize, n_actions: usize, comm_bits: usize)
     rnn + head + msg
 }
 
-/// GFLOP/s of a plain `[rows, h] x [h, gates*h]` matmul, the model's dominant product.
-pub fn matmul_rate(rows: usize, h: usize, out: usize, min_seconds: f64) -> Result<f64> {
+/// GFLOP/s of a plain `[rows, h] x [h, gates*h]` matmul, the model's dominant product: per
+/// wall-clock second and per CPU second of the thread.
+pub fn matmul_rate(rows: usize, h: usize, out: usize, min_seconds: f64) -> Result<(f64, f64)> {
     let dev = Device::Cpu;
     let a = Tensor::ones((rows, h), DType::F32, &dev)?;
     let b = Tensor::ones((h, out), DType::F32, &dev)?;
     for _ in 0..3 {
         a.matmul(&b)?;
     }
-    let start = Instant::now();
+    let clock = Stopwatch::start();
     let mut reps = 0u64;
-    while start.elapsed().as_secs_f64() < min_seconds {
+    while clock.wall.elapsed().as_secs_f64() < min_seconds {
         a.matmul(&b)?;
         reps += 1;
     }
-    let flops = 2.0 * rows as f64 * h as f64 * out as f64 * reps as f64;
-    Ok(flops / start.elapsed().as_secs_f64() / 1e9)
+    let (wall, cpu) = clock.elapsed();
+    let gflop = 2.0 * rows as f64 * h as f64 * out as f64 * reps as f64 / 1e9;
+    Ok((gflop / wall, gflop / cpu))
 }
 
 /// Time `epochs` training epochs of `cfg` after `warmup` epochs.
@@ -68,12 +114,14 @@ pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRo
         trainer.train_epoch()?;
     }
     let mut steps = 0usize;
-    let start = Instant::now();
+    let clock = Stopwatch::start();
     for _ in 0..epochs {
         let s = trainer.train_epoch()?;
         steps += s.steps;
     }
-    let ms = start.elapsed().as_secs_f64() * 1e3 / epochs as f64;
+    let (wall, cpu) = clock.elapsed();
+    let ms = wall * 1e3 / epochs as f64;
+    let cpu_ms = cpu * 1e3 / epochs as f64;
     let q = &trainer.qnet_cfg;
     let rows = q.n_agents * cfg.batch;
     let mean_steps = steps as f64 / epochs as f64;
@@ -83,8 +131,9 @@ pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRo
         RnnKind::Lstm => 4,
         RnnKind::Gru => 3,
     };
-    let rate = matmul_rate(rows, cfg.model.hidden, gates * cfg.model.hidden, 0.5)?;
+    let (rate, cpu_rate) = matmul_rate(rows, cfg.model.hidden, gates * cfg.model.hidden, 0.5)?;
     let floor_ms = flops / (rate * 1e9) * 1e3;
+    let cpu_floor_ms = flops / (cpu_rate * 1e9) * 1e3;
     Ok(BenchRow {
         game: cfg.game.name().to_string(),
         kernels: kernels_name(cfg.model.fused).to_string(),
@@ -96,6 +145,9 @@ pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRo
         floor_ms,
         ratio: ms / floor_ms,
         mean_steps,
+        cpu_ms_per_epoch: cpu_ms,
+        cpu_floor_ms,
+        cpu_ratio: cpu_ms / cpu_floor_ms,
     })
 }
 
@@ -183,11 +235,11 @@ pub fn scaling(cfg: &Config, workers: usize, epochs: usize) -> Result<(f64, f64)
 /// The bench table as Markdown.
 pub fn markdown(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| game | kernels | rnn | hidden | batch | steps/epoch | ms/epoch | GFLOP/epoch | FLOP-floor ms | ratio |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| game | kernels | rnn | hidden | batch | steps/epoch | ms/epoch | GFLOP/epoch | FLOP-floor ms | ratio | CPU ms/epoch | CPU FLOP-floor ms | CPU ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {:.1} | {:.2} | {:.3} | {:.2} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {:.1} | {:.2} | {:.3} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
             r.game,
             r.kernels,
             r.rnn,
@@ -197,7 +249,10 @@ pub fn markdown(rows: &[BenchRow]) -> String {
             r.ms_per_epoch,
             r.gflop_per_epoch,
             r.floor_ms,
-            r.ratio
+            r.ratio,
+            r.cpu_ms_per_epoch,
+            r.cpu_floor_ms,
+            r.cpu_ratio
         );
     }
     s

@@ -633,12 +633,19 @@ fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &Lst
         .zip(c.chunks_exact(h))
         .zip(cn.chunks_exact(h))
     {
-        for k in 0..h {
-            let th = T::tanh_fast(cnr[k]);
-            o[6 * h + k] = th;
-            o[k] = o[4 * h + k] * th; // o-gate * tanh(BN(c))
-            o[h + k] = cr[k];
+        // The row: h, c, the activated gates (4h), tanh(BN(c)).
+        let (h_out, rest) = o.split_at_mut(h);
+        let (c_out, rest) = rest.split_at_mut(h);
+        let (gates, th_out) = rest.split_at_mut(4 * h);
+        // One output per loop: a loop writing several slices of one row is left scalar
+        // (too many possible overlaps for the vectoriser to check).
+        for (t, &x) in th_out.iter_mut().zip(cnr) {
+            *t = T::tanh_fast(x);
         }
+        for ((hk, &og), &t) in h_out.iter_mut().zip(&gates[2 * h..3 * h]).zip(&*th_out) {
+            *hk = og * t; // o-gate * tanh(BN(c))
+        }
+        c_out.copy_from_slice(cr);
     }
     out
 }
@@ -671,26 +678,49 @@ fn lstm_backward<T: Elem>(
         }
     }
     if cell.bn {
-        let c: Vec<T> = res
-            .chunks_exact(w)
-            .flat_map(|o| o[h..2 * h].to_vec())
-            .collect();
+        let mut c = Vec::with_capacity(rows * h);
+        for o in res.chunks_exact(w) {
+            c.extend_from_slice(&o[h..2 * h]);
+        }
         let mut dx = vec![T::zero(); rows * h];
         bn_backward(&dc, &c, gb, h, cell.groups, cell.eps, &mut dx, dgb);
         dc = dx;
     }
     for r in 0..rows {
         let (g, o) = (&dout[r * w..(r + 1) * w], &res[r * w..(r + 1) * w]);
-        let a = &o[2 * h..6 * h];
+        let (i, f, og, gg) = (
+            &o[2 * h..3 * h],
+            &o[3 * h..4 * h],
+            &o[4 * h..5 * h],
+            &o[5 * h..6 * h],
+        );
+        let (dh, dc_next, th) = (&g[..h], &g[h..2 * h], &o[6 * h..7 * h]);
+        let (dc_r, cp) = (&dc[r * h..(r + 1) * h], &c_prev[r * h..(r + 1) * h]);
         let dp = &mut dpre[r * 4 * h..(r + 1) * 4 * h];
-        for k in 0..h {
-            let dct = dc[r * h + k] + g[h + k];
-            let (i, f, og, gg) = (a[k], a[h + k], a[2 * h + k], a[3 * h + k]);
-            dp[k] = dct * gg * i * (T::one() - i);
-            dp[h + k] = dct * c_prev[r * h + k] * f * (T::one() - f);
-            dp[2 * h + k] = g[k] * o[6 * h + k] * og * (T::one() - og);
-            dp[3 * h + k] = dct * i * (T::one() - gg * gg);
-            dcp[r * h + k] = dct * f;
+        let (di, rest) = dp.split_at_mut(h);
+        let (df, rest) = rest.split_at_mut(h);
+        let (dog, dgg) = rest.split_at_mut(h);
+        let dcp_r = &mut dcp[r * h..(r + 1) * h];
+        let one = T::one();
+        // The cell gradient first, then one output per loop (so that each vectorises).
+        let dct = &mut dcp_r[..];
+        for ((d, &a), &b) in dct.iter_mut().zip(dc_r).zip(dc_next) {
+            *d = a + b;
+        }
+        for (((d, &dc), &g), &iv) in di.iter_mut().zip(&*dct).zip(gg).zip(i) {
+            *d = dc * g * iv * (one - iv);
+        }
+        for (((d, &dc), &c), &fv) in df.iter_mut().zip(&*dct).zip(cp).zip(f) {
+            *d = dc * c * fv * (one - fv);
+        }
+        for (((d, &dhv), &t), &o) in dog.iter_mut().zip(dh).zip(th).zip(og) {
+            *d = dhv * t * o * (one - o);
+        }
+        for (((d, &dc), &iv), &g) in dgg.iter_mut().zip(&*dct).zip(i).zip(gg) {
+            *d = dc * iv * (one - g * g);
+        }
+        for (d, &fv) in dct.iter_mut().zip(f) {
+            *d *= fv; // dc_prev = dct * f
         }
     }
     out
