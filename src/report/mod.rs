@@ -12,7 +12,9 @@ pub use figure::{
     ScatterGroup, ScatterPanel, Series, SeriesStyle, LINE_PANEL_SIZE, SCATTER_PANEL_SIZE,
     TITLE_HEIGHT,
 };
-pub use stats::{mean, mean_std_by_index, std, welch_t_test, Ellipse, TTest};
+pub use stats::{
+    fmt_mean_std, mean, mean_std, mean_std_by_index, std, welch_t_test, Ellipse, MeanStd, TTest,
+};
 pub use table::{column_f64, read_csv, Table};
 
 /// A number with 3 significant digits, as the report pages print them (scientific notation

@@ -22,6 +22,39 @@ pub fn std(x: &[f64]) -> f64 {
     (ss / (x.len() - 1) as f64).sqrt()
 }
 
+/// Mean and sample std over seeds of the values that exist.
+#[derive(Debug, Clone, Copy, serde::Serialize, PartialEq)]
+pub struct MeanStd {
+    pub mean: f64,
+    pub std: f64,
+    pub n: usize,
+}
+
+/// [`MeanStd`] of the finite values among `values` (a seed without a value is left out);
+/// None when there are none.
+pub fn mean_std(values: &[Option<f64>]) -> Option<MeanStd> {
+    let v: Vec<f64> = values
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|x| x.is_finite())
+        .collect();
+    (!v.is_empty()).then(|| MeanStd {
+        mean: mean(&v),
+        std: std(&v),
+        n: v.len(),
+    })
+}
+
+/// `mean ± std` (3 significant digits), the mean alone for one value, `n/a` for none.
+pub fn fmt_mean_std(v: Option<MeanStd>) -> String {
+    match v {
+        Some(m) if m.n > 1 => format!("{} ± {}", super::sig(m.mean), super::sig(m.std)),
+        Some(m) => super::sig(m.mean),
+        None => "n/a".into(),
+    }
+}
+
 /// Per-position mean and sample std over runs (e.g. one curve per seed). Runs may differ in
 /// length; the result is as long as the longest. NaN values are ignored; a position without any
 /// value has mean NaN and std 0.

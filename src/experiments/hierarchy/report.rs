@@ -8,36 +8,12 @@ use std::fmt::Write as _;
 use super::*;
 use crate::game::hierarchy::coordinating_goal;
 use crate::report::{
-    line_figure, mean, std, write_file, LinePanel, Series, SeriesStyle, StagedDir, Table,
+    fmt_mean_std as fmt, line_figure, mean, mean_std, write_file, LinePanel, MeanStd, Series,
+    SeriesStyle, StagedDir, Table,
 };
 
 /// Table 3 level.
 const LEVEL: f64 = 0.95;
-
-/// Mean and sample std over the values that exist.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct MeanStd {
-    pub mean: f64,
-    pub std: f64,
-    pub n: usize,
-}
-
-fn mean_std(values: &[Option<f64>]) -> Option<MeanStd> {
-    let v: Vec<f64> = values.iter().flatten().copied().collect();
-    (!v.is_empty()).then(|| MeanStd {
-        mean: mean(&v),
-        std: std(&v),
-        n: v.len(),
-    })
-}
-
-fn fmt(v: Option<MeanStd>) -> String {
-    match v {
-        Some(m) if m.n > 1 => format!("{} ± {}", sig(m.mean), sig(m.std)),
-        Some(m) => sig(m.mean),
-        None => "n/a".into(),
-    }
-}
 
 /// One row of Table 3.
 #[derive(Debug, Clone, Serialize)]

@@ -28,8 +28,9 @@ use super::sweep::{self, Job};
 use crate::config::{Config, Routing};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
+pub use crate::report::MeanStd;
 use crate::report::{
-    line_figure, mean, scatter_figure, std, welch_t_test, write_file, LinePanel, ScatterGroup,
+    line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file, LinePanel, ScatterGroup,
     ScatterPanel, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
@@ -294,28 +295,6 @@ pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
         runs,
         fig4_epochs,
         wall_seconds: start.elapsed().as_secs_f64(),
-    })
-}
-
-/// Mean and sample std over seeds of the values that exist.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct MeanStd {
-    pub mean: f64,
-    pub std: f64,
-    pub n: usize,
-}
-
-fn mean_std(values: &[Option<f64>]) -> Option<MeanStd> {
-    let v: Vec<f64> = values
-        .iter()
-        .flatten()
-        .copied()
-        .filter(|x| x.is_finite())
-        .collect();
-    (!v.is_empty()).then(|| MeanStd {
-        mean: mean(&v),
-        std: std(&v),
-        n: v.len(),
     })
 }
 

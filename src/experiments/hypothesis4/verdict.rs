@@ -37,13 +37,7 @@ pub struct Summary {
     pub verdict: Vec<String>,
 }
 
-pub(super) fn fmt(v: Option<MeanStd>) -> String {
-    match v {
-        Some(m) if m.n > 1 => format!("{} ± {}", sig(m.mean), sig(m.std)),
-        Some(m) => sig(m.mean),
-        None => "n/a".into(),
-    }
-}
+pub(super) use crate::report::fmt_mean_std as fmt;
 
 /// Per run: the mean of its last 10 greedy test batches (as the reference code's `te_r`; one
 /// batch of 32 trials alone is too noisy to call a run converged or not).
