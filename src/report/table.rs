@@ -15,7 +15,7 @@ use crate::report::atomic::write_file;
 enum Values {
     F64(Vec<Option<f64>>),
     I64(Vec<i64>),
-    U64(Vec<u64>),
+    U64(Vec<Option<u64>>),
     Str(Vec<String>),
 }
 
@@ -61,6 +61,11 @@ impl Table {
     }
 
     pub fn col_u64(self, name: &str, values: Vec<u64>) -> Self {
+        self.push(name, Values::U64(values.into_iter().map(Some).collect()))
+    }
+
+    /// A count column with missing values; `None` becomes an empty cell.
+    pub fn col_opt_u64(self, name: &str, values: Vec<Option<u64>>) -> Self {
         self.push(name, Values::U64(values))
     }
 

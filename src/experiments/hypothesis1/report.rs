@@ -683,18 +683,18 @@ fn table1_table(rows: &[Table1Row]) -> Table {
             r.iter().map(|x| x.average_performance).collect(),
         )
         .col_opt_f64("average_epoch", r.iter().map(|x| x.average_epoch).collect())
-        .col_opt_f64(
+        .col_opt_u64(
             "rnn_size",
-            r.iter().map(|x| x.rnn_size.map(|v| v as f64)).collect(),
+            r.iter().map(|x| x.rnn_size.map(|v| v as u64)).collect(),
         )
-        .col_opt_f64(
+        .col_opt_u64(
             "rnn_layers",
-            r.iter().map(|x| x.rnn_layers.map(|v| v as f64)).collect(),
+            r.iter().map(|x| x.rnn_layers.map(|v| v as u64)).collect(),
         )
         .col_str("rnn", r.iter().map(|x| x.rnn.clone()).collect())
-        .col_opt_f64(
+        .col_opt_u64(
             "seeds",
-            r.iter().map(|x| x.seeds.map(|v| v as f64)).collect(),
+            r.iter().map(|x| x.seeds.map(|v| v as u64)).collect(),
         )
         .col_str(
             "configurations_ranked",
