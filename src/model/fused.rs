@@ -442,14 +442,76 @@ impl CustomOp2 for TapedMatMul {
     }
 }
 
-/// `x w` with the weight gradient deferred to `tape` (see [`TapedMatMul`]).
-pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
+/// `x w + b` in one op: [`TapedMatMul`] with the bias added to the product's rows, the
+/// operations of [`BiasAdd`] after it (so the same values), one graph node instead of two.
+/// The bias gradient is returned per use, as [`BiasAdd`] does.
+pub struct TapedLinear(pub Arc<WeightTape>);
+
+impl CustomOp3 for TapedLinear {
+    fn name(&self) -> &'static str {
+        "taped-linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        let (mut y, shape) = TapedMatMul(self.0.clone()).cpu_fwd(s1, l1, s2, l2)?;
+        let f = shape.dims()[1];
+        fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize) {
+            for row in y.chunks_exact_mut(f) {
+                for (o, &bj) in row.iter_mut().zip(b) {
+                    *o += bj;
+                }
+            }
+        }
+        match (&mut y, s3) {
+            (CpuStorage::F32(y), CpuStorage::F32(b)) => add_rows(y, view(b, l3, self.name())?, f),
+            (CpuStorage::F64(y), CpuStorage::F64(b)) => add_rows(y, view(b, l3, self.name())?, f),
+            _ => candle_core::bail!("{}: f32 or f64 of one dtype only", self.name()),
+        }
+        Ok((y, shape))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let db = grad.apply_op1_no_bwd(&ColumnSum)?;
+        let (dx, _) = TapedMatMul(self.0.clone()).bwd(x, w, _res, &grad)?;
+        Ok((dx, None, Some(db)))
+    }
+}
+
+/// `x w + b` with the weight gradient deferred to `tape` (see [`TapedLinear`]).
+pub fn taped_linear(x: &Tensor, w: &Tensor, b: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
+    check_collected(tape)?;
+    x.apply_op3(w, b, TapedLinear(tape.clone()))
+}
+
+fn check_collected(tape: &WeightTape) -> CResult<()> {
     if !tape.is_empty() {
         candle_core::bail!(
             "weight gradients of an earlier backward pass were never collected \
              (use QNet::backward instead of Tensor::backward)"
         )
     }
+    Ok(())
+}
+
+/// `x w` with the weight gradient deferred to `tape` (see [`TapedMatMul`]).
+pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
+    check_collected(tape)?;
     x.apply_op2(w, TapedMatMul(tape.clone()))
 }
 

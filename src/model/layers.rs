@@ -54,10 +54,13 @@ impl Linear {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = match &self.tape {
-            Some(tape) if self.fused => fused::taped_matmul(x, &self.w, tape)?,
-            _ => x.matmul(&self.w)?,
-        };
+        if let (Some(tape), true) = (&self.tape, self.fused) {
+            return Ok(match &self.b {
+                Some(b) => fused::taped_linear(x, &self.w, b, tape)?,
+                None => fused::taped_matmul(x, &self.w, tape)?,
+            });
+        }
+        let y = x.matmul(&self.w)?;
         Ok(match &self.b {
             Some(b) if self.fused => fused::bias_add(&y, b)?,
             Some(b) => (y + repeat_rows(b, x.dim(0)?)?)?,
