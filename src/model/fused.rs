@@ -38,6 +38,8 @@ trait Elem: Float + num_traits::NumAssign + WithDType {
         }
     }
     fn exp_fast(x: Self) -> Self;
+    fn wrap_stats(stats: (Vec<Self>, Vec<Self>)) -> CachedStats;
+    fn unwrap_stats(c: &CachedStats) -> Option<&(Vec<Self>, Vec<Self>)>;
 }
 
 impl Elem for f32 {
@@ -66,11 +68,33 @@ impl Elem for f32 {
         let n_int = t.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
         y * f32::from_bits(((n_int + 127) as u32) << 23)
     }
+
+    fn wrap_stats(stats: (Vec<f32>, Vec<f32>)) -> CachedStats {
+        CachedStats::F32(stats)
+    }
+
+    fn unwrap_stats(c: &CachedStats) -> Option<&(Vec<f32>, Vec<f32>)> {
+        match c {
+            CachedStats::F32(s) => Some(s),
+            CachedStats::F64(_) => None,
+        }
+    }
 }
 
 impl Elem for f64 {
     fn exp_fast(x: f64) -> f64 {
         x.exp()
+    }
+
+    fn wrap_stats(stats: (Vec<f64>, Vec<f64>)) -> CachedStats {
+        CachedStats::F64(stats)
+    }
+
+    fn unwrap_stats(c: &CachedStats) -> Option<&(Vec<f64>, Vec<f64>)> {
+        match c {
+            CachedStats::F64(s) => Some(s),
+            CachedStats::F32(_) => None,
+        }
     }
 }
 
@@ -113,9 +137,52 @@ fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -> (Vec<T>, 
     (mean, inv)
 }
 
-/// `y = gamma * xhat + beta` into `out`, `gb = [gamma; beta]` (`2 f`).
-fn bn_forward<T: Elem>(x: &[T], gb: &[T], f: usize, groups: usize, eps: f64, out: &mut [T]) {
-    let (mean, inv) = group_stats(x, f, groups, eps);
+/// Batch-norm statistics kept by a forward pass for its backward (which would otherwise
+/// compute the same values again).
+#[derive(Default)]
+pub struct StatsCache(Mutex<Option<Arc<CachedStats>>>);
+
+/// `(mean, inv_std)` per group and feature, in the dtype of the op's input.
+pub enum CachedStats {
+    F32((Vec<f32>, Vec<f32>)),
+    F64((Vec<f64>, Vec<f64>)),
+}
+
+impl StatsCache {
+    fn put<T: Elem>(&self, stats: (Vec<T>, Vec<T>)) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::new(T::wrap_stats(stats)));
+    }
+
+    fn get(&self) -> Option<Arc<CachedStats>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+/// The statistics of `x` from `cache` when it holds them in `x`'s type, else computed.
+fn stats_for<'a, T: Elem>(
+    cache: Option<&'a CachedStats>,
+    x: &[T],
+    f: usize,
+    groups: usize,
+    eps: f64,
+) -> std::borrow::Cow<'a, (Vec<T>, Vec<T>)> {
+    match cache.and_then(T::unwrap_stats) {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(group_stats(x, f, groups, eps)),
+    }
+}
+
+/// `y = gamma * xhat + beta` into `out`, `gb = [gamma; beta]` (`2 f`), with the statistics
+/// `(mean, inv)` of [`group_stats`].
+fn bn_forward<T: Elem>(
+    x: &[T],
+    gb: &[T],
+    stats: (&[T], &[T]),
+    f: usize,
+    groups: usize,
+    out: &mut [T],
+) {
+    let (mean, inv) = stats;
     let n = x.len() / f / groups;
     let (gamma, beta) = gb.split_at(f);
     for (r, (row, o)) in x.chunks_exact(f).zip(out.chunks_exact_mut(f)).enumerate() {
@@ -134,13 +201,13 @@ fn bn_backward<T: Elem>(
     dy: &[T],
     x: &[T],
     gb: &[T],
+    stats: (&[T], &[T]),
     f: usize,
     groups: usize,
-    eps: f64,
     dx: &mut [T],
     dgb: &mut [T],
 ) {
-    let (mean, inv) = group_stats(x, f, groups, eps);
+    let (mean, inv) = stats;
     let n = x.len() / f / groups;
     let nt = T::from(n).expect("row count");
     let gamma = &gb[..f];
@@ -205,6 +272,7 @@ macro_rules! dispatch {
 pub struct BatchNormOp {
     pub groups: usize,
     pub eps: f64,
+    stats: StatsCache,
 }
 
 impl CustomOp2 for BatchNormOp {
@@ -223,7 +291,9 @@ impl CustomOp2 for BatchNormOp {
         let (groups, eps) = (self.groups, self.eps);
         dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |x, gb| {
             let mut out = vec![num_traits::zero(); x.len()];
-            bn_forward(x, gb, f, groups, eps, &mut out);
+            let (mean, inv) = group_stats(x, f, groups, eps);
+            bn_forward(x, gb, (&mean, &inv), f, groups, &mut out);
+            self.stats.put((mean, inv));
             out
         })
     }
@@ -236,7 +306,8 @@ impl CustomOp2 for BatchNormOp {
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let packed = grad.apply_op3_no_bwd(x, gb, &BatchNormBackward(self.groups, self.eps))?;
+        let op = BatchNormBackward(self.groups, self.eps, self.stats.get());
+        let packed = grad.apply_op3_no_bwd(x, gb, &op)?;
         let (rows, f) = x.dims2()?;
         let dx = packed.narrow(0, 0, rows * f)?.reshape((rows, f))?;
         let dgb = packed.narrow(0, rows * f, 2 * f)?;
@@ -244,8 +315,9 @@ impl CustomOp2 for BatchNormOp {
     }
 }
 
-/// `(dy, x, gb) -> [dx (rows*f); dgamma (f); dbeta (f)]`, one flat vector.
-struct BatchNormBackward(usize, f64);
+/// `(dy, x, gb) -> [dx (rows*f); dgamma (f); dbeta (f)]`, one flat vector; with the forward
+/// pass's statistics when it kept them.
+struct BatchNormBackward(usize, f64, Option<Arc<CachedStats>>);
 
 impl CustomOp3 for BatchNormBackward {
     fn name(&self) -> &'static str {
@@ -267,7 +339,8 @@ impl CustomOp3 for BatchNormBackward {
         dispatch!(self.name(), Shape::from(len), [s1: l1, s2: l2, s3: l3], |dy, x, gb| {
             let mut out = vec![num_traits::zero(); len];
             let (dx, dgb) = out.split_at_mut(x.len());
-            bn_backward(dy, x, gb, f, groups, eps, dx, dgb);
+            let st = stats_for(self.2.as_deref(), x, f, groups, eps);
+            bn_backward(dy, x, gb, (&st.0, &st.1), f, groups, dx, dgb);
             out
         })
     }
@@ -282,7 +355,12 @@ pub fn batch_norm(
     eps: f64,
 ) -> CResult<Tensor> {
     let gb = Tensor::cat(&[gamma, beta], 0)?;
-    x.contiguous()?.apply_op2(&gb, BatchNormOp { groups, eps })
+    let op = BatchNormOp {
+        groups,
+        eps,
+        stats: StatsCache::default(),
+    };
+    x.contiguous()?.apply_op2(&gb, op)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -657,6 +735,8 @@ pub struct LstmCell {
     pub groups: usize,
     pub eps: f64,
     pub bn: bool,
+    /// The cell batch norm's statistics, kept for the backward.
+    stats: StatsCache,
 }
 
 /// Width of the packed output, in units of `h`.
@@ -685,7 +765,9 @@ fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &Lst
     }
     let cn = if cell.bn {
         let mut y = vec![T::zero(); c.len()];
-        bn_forward(&c, gb, h, cell.groups, cell.eps, &mut y);
+        let (mean, inv) = group_stats(&c, h, cell.groups, cell.eps);
+        bn_forward(&c, gb, (&mean, &inv), h, cell.groups, &mut y);
+        cell.stats.put((mean, inv));
         y
     } else {
         c.clone()
@@ -745,7 +827,9 @@ fn lstm_backward<T: Elem>(
             c.extend_from_slice(&o[h..2 * h]);
         }
         let mut dx = vec![T::zero(); rows * h];
-        bn_backward(&dc, &c, gb, h, cell.groups, cell.eps, &mut dx, dgb);
+        let cached = cell.stats.get();
+        let st = stats_for(cached.as_deref(), &c, h, cell.groups, cell.eps);
+        bn_backward(&dc, &c, gb, (&st.0, &st.1), h, cell.groups, &mut dx, dgb);
         dc = dx;
     }
     for r in 0..rows {
@@ -872,9 +956,16 @@ pub fn lstm_cell(
         Some((g, b)) => (Tensor::cat(&[g, b], 0)?, true),
         None => (Tensor::zeros(2 * h, pre.dtype(), pre.device())?, false),
     };
-    let out =
-        pre.contiguous()?
-            .apply_op3(&c_prev.contiguous()?, &gb, LstmCell { groups, eps, bn })?;
+    let out = pre.contiguous()?.apply_op3(
+        &c_prev.contiguous()?,
+        &gb,
+        LstmCell {
+            groups,
+            eps,
+            bn,
+            stats: StatsCache::default(),
+        },
+    )?;
     Ok((out.narrow(1, 0, h)?, out.narrow(1, h, h)?))
 }
 
