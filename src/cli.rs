@@ -70,20 +70,8 @@ pub enum Command {
         /// Report directory [default: reports/hypothesis4, or reports/hypothesis4-quick].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Parallel runs (each single-threaded); 0 = one per core.
-        #[arg(long, default_value_t = 0)]
-        jobs: usize,
-        /// Replace an existing report, once the new one is complete; `--force false` stops
-        /// instead of touching it.
-        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-        force: bool,
-        /// No progress bars.
-        #[arg(long)]
-        quiet: bool,
-        /// Also write the report's headline statistics with tolerances as a regression
-        /// baseline to this file (used for fixtures/regression/hypothesis4-quick.json).
-        #[arg(long)]
-        write_baseline: Option<PathBuf>,
+        #[command(flatten)]
+        flags: ReportFlags,
     },
     /// The Hypothesis-2 report (paper sections 4.2.2, 5.2): RIAL with imitation of the expert's
     /// actions and messages on `dlg` over seeds; learning curve against the naive baseline and
@@ -116,20 +104,8 @@ pub enum Command {
         /// Report directory [default: reports/hierarchy, or reports/hierarchy-quick].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Parallel runs (each single-threaded); 0 = one per core.
-        #[arg(long, default_value_t = 0)]
-        jobs: usize,
-        /// Replace an existing report, once the new one is complete; `--force false` stops
-        /// instead of touching it.
-        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-        force: bool,
-        /// No progress bars.
-        #[arg(long)]
-        quiet: bool,
-        /// Also write the report's headline statistics with tolerances as a regression
-        /// baseline to this file (used for fixtures/regression/hierarchy-quick.json).
-        #[arg(long)]
-        write_baseline: Option<PathBuf>,
+        #[command(flatten)]
+        flags: ReportFlags,
     },
     /// Time full training epochs (rollout, target, backward, probes, update) at several network
     /// sizes, each against the time of plain matrix multiplies of the same FLOPs.
@@ -160,7 +136,8 @@ pub enum Command {
     /// The Hypothesis-1 report (paper section 5.1, Table 1): RNN size x layers x seeds on the
     /// derived games no-limit, memory and waiting; the fastest and the smallest configuration
     /// reaching 95 % test success in every seed. Settings: analyses/hypothesis1.toml. Runs
-    /// already finished in the runs directory are skipped (resume).
+    /// already finished in the runs directory are skipped (resume); run directories are never
+    /// replaced.
     Hypothesis1 {
         /// Number of seeds [default: from the analysis, 3].
         #[arg(long)]
@@ -175,24 +152,12 @@ pub enum Command {
         /// Report directory [default: reports/hypothesis1, or reports/hypothesis1-quick].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Parallel runs (each single-threaded); 0 = one per core.
-        #[arg(long, default_value_t = 0)]
-        jobs: usize,
         /// Do not train: write one `dlg-analyze train ...` command per unfinished run to FILE
         /// (for a Slurm job array or GNU parallel), then merge with `dlg-analyze collect`.
         #[arg(long, value_name = "FILE")]
         emit_jobs: Option<PathBuf>,
-        /// Replace an existing report, once the new one is complete; `--force false` stops
-        /// instead of touching it. Run directories are never replaced.
-        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-        force: bool,
-        /// No progress bars.
-        #[arg(long)]
-        quiet: bool,
-        /// Also write the report's headline statistics with tolerances as a regression
-        /// baseline to this file (used for fixtures/regression/hypothesis1-quick.json).
-        #[arg(long)]
-        write_baseline: Option<PathBuf>,
+        #[command(flatten)]
+        flags: ReportFlags,
     },
     /// The switch riddle of the DIAL paper as a sanity benchmark of the DIAL engine: n = 3 and
     /// n = 4 over seeds, reward normalised by the oracle against epochs, the published DIAL
@@ -211,20 +176,8 @@ pub enum Command {
         /// Report directory [default: reports/switch, or reports/switch-quick].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Parallel runs (each single-threaded); 0 = one per core.
-        #[arg(long, default_value_t = 0)]
-        jobs: usize,
-        /// Replace an existing report, once the new one is complete; `--force false` stops
-        /// instead of touching it.
-        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
-        force: bool,
-        /// No progress bars.
-        #[arg(long)]
-        quiet: bool,
-        /// Also write the report's headline statistics with tolerances as a regression
-        /// baseline to this file (used for fixtures/regression/switch-quick.json).
-        #[arg(long)]
-        write_baseline: Option<PathBuf>,
+        #[command(flatten)]
+        flags: ReportFlags,
     },
     /// Build a sweep's report from the finished run directories in DIR (made by
     /// `hypothesis1 --emit-jobs` and the emitted commands); missing runs are listed as such.
@@ -252,6 +205,13 @@ pub struct ImitationArgs {
     /// Report directory [default: reports/<name>, or reports/<name>-quick].
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    flags: ReportFlags,
+}
+
+/// The flags every report command shares.
+#[derive(Debug, Args)]
+pub struct ReportFlags {
     /// Parallel runs (each single-threaded); 0 = one per core.
     #[arg(long, default_value_t = 0)]
     jobs: usize,
@@ -304,12 +264,12 @@ fn run_imitation_report(
         out: a
             .out
             .unwrap_or_else(|| default_report_dir(h.name(), a.quick)),
-        jobs: a.jobs,
-        force: a.force,
-        quiet: a.quiet,
+        jobs: a.flags.jobs,
+        force: a.flags.force,
+        quiet: a.flags.quiet,
     };
     let summary = run_imitation(h, &opts)?;
-    save_baseline(a.write_baseline, || baseline_json(&summary))?;
+    save_baseline(a.flags.write_baseline, || baseline_json(&summary))?;
     print_report(
         &summary.verdict,
         &opts.out,
@@ -456,10 +416,7 @@ pub fn run(cli: Cli) -> Result<()> {
             quick,
             routing,
             out,
-            jobs,
-            force,
-            quiet,
-            write_baseline,
+            flags,
         } => {
             use crate::experiments::hypothesis4::{run_hypothesis4, H4Options, RoutingChoice};
             let opts = H4Options {
@@ -467,12 +424,12 @@ pub fn run(cli: Cli) -> Result<()> {
                 quick,
                 routing: RoutingChoice::parse(&routing)?,
                 out: out.unwrap_or_else(|| default_report_dir("hypothesis4", quick)),
-                jobs,
-                force,
-                quiet,
+                jobs: flags.jobs,
+                force: flags.force,
+                quiet: flags.quiet,
             };
             let summary = run_hypothesis4(&opts)?;
-            save_baseline(write_baseline, || {
+            save_baseline(flags.write_baseline, || {
                 crate::experiments::hypothesis4::baseline_json(&summary)
             })?;
             print_report(
@@ -488,10 +445,7 @@ pub fn run(cli: Cli) -> Result<()> {
             quick,
             agents,
             out,
-            jobs,
-            force,
-            quiet,
-            write_baseline,
+            flags,
         } => {
             use crate::experiments::switch::{baseline_json, run_switch, SwitchOptions};
             let opts = SwitchOptions {
@@ -499,12 +453,12 @@ pub fn run(cli: Cli) -> Result<()> {
                 quick,
                 agents,
                 out: out.unwrap_or_else(|| default_report_dir("switch", quick)),
-                jobs,
-                force,
-                quiet,
+                jobs: flags.jobs,
+                force: flags.force,
+                quiet: flags.quiet,
             };
             let summary = run_switch(&opts)?;
-            save_baseline(write_baseline, || baseline_json(&summary))?;
+            save_baseline(flags.write_baseline, || baseline_json(&summary))?;
             print_report(
                 &summary.verdict,
                 &opts.out,
@@ -525,10 +479,7 @@ pub fn run(cli: Cli) -> Result<()> {
             schedule,
             series,
             out,
-            jobs,
-            force,
-            quiet,
-            write_baseline,
+            flags,
         } => {
             use crate::experiments::hierarchy::{
                 baseline_json, run_hierarchy, HierarchyOptions, ScheduleChoice,
@@ -539,12 +490,12 @@ pub fn run(cli: Cli) -> Result<()> {
                 schedule: schedule.as_deref().map(ScheduleChoice::parse).transpose()?,
                 series,
                 out: out.unwrap_or_else(|| default_report_dir("hierarchy", quick)),
-                jobs,
-                force,
-                quiet,
+                jobs: flags.jobs,
+                force: flags.force,
+                quiet: flags.quiet,
             };
             let summary = run_hierarchy(&opts)?;
-            save_baseline(write_baseline, || baseline_json(&summary))?;
+            save_baseline(flags.write_baseline, || baseline_json(&summary))?;
             print_report(
                 &summary.verdict,
                 &opts.out,
@@ -564,22 +515,19 @@ pub fn run(cli: Cli) -> Result<()> {
             quick,
             runs,
             out,
-            jobs,
             emit_jobs,
-            force,
-            quiet,
-            write_baseline,
+            flags,
         } => {
             use crate::experiments::hypothesis1::{self as h1, H1Options, H1Outcome};
             let opts = H1Options {
                 seeds,
                 quick,
                 runs: runs.unwrap_or_else(|| h1::default_runs(quick)),
-                out: out.unwrap_or_else(|| h1::default_out(quick)),
-                jobs,
+                out: out.unwrap_or_else(|| default_report_dir("hypothesis1", quick)),
+                jobs: flags.jobs,
                 emit_jobs,
-                force,
-                quiet,
+                force: flags.force,
+                quiet: flags.quiet,
             };
             let start = std::time::Instant::now();
             match h1::run_hypothesis1(&opts)? {
@@ -596,7 +544,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     );
                 }
                 H1Outcome::Report(summary) => {
-                    save_baseline(write_baseline, || h1::baseline_json(&summary))?;
+                    save_baseline(flags.write_baseline, || h1::baseline_json(&summary))?;
                     print_h1(&summary, &opts.out, start.elapsed().as_secs_f64());
                 }
             }
@@ -606,7 +554,7 @@ pub fn run(cli: Cli) -> Result<()> {
             use crate::experiments::hypothesis1 as h1;
             let start = std::time::Instant::now();
             let quick = h1::read_manifest(&dir)?.quick;
-            let out = out.unwrap_or_else(|| h1::default_out(quick));
+            let out = out.unwrap_or_else(|| default_report_dir("hypothesis1", quick));
             let summary = h1::collect(&dir, &out, force)?;
             print_h1(&summary, &out, start.elapsed().as_secs_f64());
             Ok(())

@@ -599,15 +599,6 @@ pub fn collect(runs: &Path, out: &Path, force: bool) -> Result<Summary> {
     write_report(&m, runs, &done, &missing, &strays, out, force)
 }
 
-/// The default report directory of a manifest.
-pub fn default_out(quick: bool) -> PathBuf {
-    PathBuf::from(if quick {
-        "reports/hypothesis1-quick"
-    } else {
-        "reports/hypothesis1"
-    })
-}
-
 /// The default runs directory.
 pub fn default_runs(quick: bool) -> PathBuf {
     PathBuf::from(if quick {
