@@ -43,77 +43,18 @@ pub fn workers(requested: usize) -> usize {
 
 /// Run every job; results in job order. Fails with the first error (naming its job).
 pub fn run_jobs(jobs: Vec<Job<'_>>, workers: usize, quiet: bool) -> Result<Vec<RunResult>> {
-    let n = jobs.len();
-    let multi = if quiet {
-        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
-    } else {
-        MultiProgress::new()
-    };
-    let total = multi.add(ProgressBar::new(n as u64));
-    total.set_style(
-        ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} runs {elapsed_precise}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    total.set_prefix("all runs");
-    let queue: Vec<Mutex<Option<Job>>> = jobs.into_iter().map(|j| Mutex::new(Some(j))).collect();
-    let results: Vec<Mutex<Option<Result<RunResult>>>> = (0..n).map(|_| Mutex::new(None)).collect();
-    let next = AtomicUsize::new(0);
-    let failed = std::sync::atomic::AtomicBool::new(false);
-    std::thread::scope(|scope| {
-        for _ in 0..workers.max(1).min(n.max(1)) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= n || failed.load(Ordering::SeqCst) {
-                    break;
-                }
-                let job = queue[i]
-                    .lock()
-                    .expect("queue")
-                    .take()
-                    .expect("job taken once");
-                let label = job.label.clone();
-                let outcome = (job.config)().and_then(|cfg| {
-                    let pb = multi.add(crate::cli::progress_bar(cfg.epochs as u64, quiet, &label));
-                    let r = run::train(&cfg, &mut |row| {
-                        pb.inc(1);
-                        if let Some(t) = row.test_success {
-                            pb.set_message(format!("test {t:.2}"));
-                        }
-                    });
-                    pb.finish_and_clear();
-                    multi.remove(&pb);
-                    r
-                });
-                if let Some(done) = job.on_done {
-                    done(outcome.as_ref().ok());
-                }
-                let outcome = match outcome {
-                    Ok(r) => Ok(r),
-                    Err(e) => {
-                        failed.store(true, Ordering::SeqCst);
-                        Err(Error::Other(format!("run {label}: {e}")))
-                    }
-                };
-                total.inc(1);
-                *results[i].lock().expect("results") = Some(outcome);
-            });
+    run_queue(jobs, workers, quiet, |job, multi| {
+        let label = job.label;
+        let outcome = (job.config)().and_then(|cfg| {
+            with_bar(multi, cfg.epochs, quiet, &label, |tick| {
+                run::train(&cfg, &mut |row| tick(row.test_success))
+            })
+        });
+        if let Some(done) = job.on_done {
+            done(outcome.as_ref().ok());
         }
-    });
-    total.finish_and_clear();
-    let mut out = Vec::with_capacity(n);
-    for r in results {
-        match r.into_inner().expect("results") {
-            Some(Ok(x)) => out.push(x),
-            Some(Err(e)) => return Err(e),
-            None => {
-                return Err(Error::Other(
-                    "a run was not started because another failed".into(),
-                ))
-            }
-        }
-    }
-    Ok(out)
+        (label, outcome)
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -132,7 +73,46 @@ pub struct Task<'a, T> {
 /// Run every task on `workers` threads; results in task order. Fails with the first error
 /// (naming its task).
 pub fn run_tasks<T: Send>(tasks: Vec<Task<'_, T>>, workers: usize, quiet: bool) -> Result<Vec<T>> {
-    let n = tasks.len();
+    run_queue(tasks, workers, quiet, |task, multi| {
+        let outcome = with_bar(multi, task.epochs, quiet, &task.label, task.work);
+        (task.label, outcome)
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// The queue both runners share.
+
+/// One progress bar for a run of `epochs` epochs while `f` runs; `f` ticks it once per epoch.
+fn with_bar<R>(
+    multi: &MultiProgress,
+    epochs: usize,
+    quiet: bool,
+    label: &str,
+    f: impl FnOnce(Tick<'_>) -> R,
+) -> R {
+    let pb = multi.add(crate::cli::progress_bar(epochs as u64, quiet, label));
+    let r = f(&mut |test| {
+        pb.inc(1);
+        if let Some(t) = test {
+            pb.set_message(format!("test {t:.2}"));
+        }
+    });
+    pb.finish_and_clear();
+    multi.remove(&pb);
+    r
+}
+
+/// Serve `items` to `workers` threads in order, each through `run_one`, which returns the
+/// item's label and outcome; results in item order, an overall bar over all of them. After
+/// the first failure no further item starts, and the first error (named by its label) is
+/// returned.
+fn run_queue<W: Send, T: Send>(
+    items: Vec<W>,
+    workers: usize,
+    quiet: bool,
+    run_one: impl Fn(W, &MultiProgress) -> (String, Result<T>) + Sync,
+) -> Result<Vec<T>> {
+    let n = items.len();
     let multi = if quiet {
         MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
     } else {
@@ -145,8 +125,7 @@ pub fn run_tasks<T: Send>(tasks: Vec<Task<'_, T>>, workers: usize, quiet: bool) 
             .progress_chars("=> "),
     );
     total.set_prefix("all runs");
-    let queue: Vec<Mutex<Option<Task<T>>>> =
-        tasks.into_iter().map(|j| Mutex::new(Some(j))).collect();
+    let queue: Vec<Mutex<Option<W>>> = items.into_iter().map(|j| Mutex::new(Some(j))).collect();
     let results: Vec<Mutex<Option<Result<T>>>> = (0..n).map(|_| Mutex::new(None)).collect();
     let next = AtomicUsize::new(0);
     let failed = std::sync::atomic::AtomicBool::new(false);
@@ -157,17 +136,12 @@ pub fn run_tasks<T: Send>(tasks: Vec<Task<'_, T>>, workers: usize, quiet: bool) 
                 if i >= n || failed.load(Ordering::SeqCst) {
                     break;
                 }
-                let task = queue[i].lock().expect("queue").take().expect("task once");
-                let label = task.label.clone();
-                let pb = multi.add(crate::cli::progress_bar(task.epochs as u64, quiet, &label));
-                let outcome = (task.work)(&mut |test| {
-                    pb.inc(1);
-                    if let Some(t) = test {
-                        pb.set_message(format!("test {t:.2}"));
-                    }
-                });
-                pb.finish_and_clear();
-                multi.remove(&pb);
+                let item = queue[i]
+                    .lock()
+                    .expect("queue")
+                    .take()
+                    .expect("item taken once");
+                let (label, outcome) = run_one(item, &multi);
                 let outcome = outcome.map_err(|e| {
                     failed.store(true, Ordering::SeqCst);
                     Error::Other(format!("run {label}: {e}"))
