@@ -22,8 +22,8 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::make_game;
 use crate::report::{
-    line_figure, mean, mean_std_by_index, std, write_file, LinePanel, Series, SeriesStyle,
-    StagedDir, Table,
+    line_figure, mean, mean_std_by_index, std, write_file, write_toml, LinePanel, Series,
+    SeriesStyle, StagedDir, Table,
 };
 use crate::rng::rng_for;
 use crate::run::{self, RunResult};
@@ -614,12 +614,7 @@ pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<Imitat
     let staged = StagedDir::new(&opts.out, opts.force)?;
     let dir = staged.path().to_path_buf();
     let summary = summarise(r, opts.quick);
-    write_file(
-        dir.join("config.toml"),
-        toml::to_string(&r.cfg)
-            .expect("config serialises")
-            .as_bytes(),
-    )?;
+    write_toml(dir.join("config.toml"), &r.cfg)?;
     let x_max = r.cfg.run.epochs as f64;
 
     let success = over_seeds("test_success", &test_curves(r));

@@ -16,8 +16,8 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::switch::no_comm_floor;
 use crate::report::{
-    line_figure, mean, mean_std_by_index, std, write_file, LinePanel, Series, SeriesStyle,
-    StagedDir, Table,
+    line_figure, mean, mean_std_by_index, std, write_file, write_toml, LinePanel, Series,
+    SeriesStyle, StagedDir, Table,
 };
 use crate::run::{self, first_epoch_reaching, RunResult};
 
@@ -626,10 +626,7 @@ pub fn write_report(h: &SwitchRuns, opts: &SwitchOptions) -> Result<SwitchSummar
             .map(|(n, c)| (format!("n{n}"), c))
             .collect(),
     };
-    write_file(
-        dir.join("config.toml"),
-        toml::to_string(&plan).expect("plan serialises").as_bytes(),
-    )?;
+    write_toml(dir.join("config.toml"), &plan)?;
     curves_table(h).write_csv(dir.join("curves.csv"))?;
     mean_table(h).write_csv(dir.join("curve_mean.csv"))?;
     seeds_table(&summary).write_csv(dir.join("seeds.csv"))?;

@@ -42,6 +42,12 @@ fn sync_dir(dir: &Path) {
     }
 }
 
+/// `value` as TOML through [`write_file`] (a report's or sweep's resolved settings).
+pub fn write_toml(path: impl AsRef<Path>, value: &impl serde::Serialize) -> Result<()> {
+    let text = toml::to_string(value).expect("settings serialise as TOML");
+    write_file(path, text.as_bytes())
+}
+
 /// Write `bytes` to `path` atomically: a temporary file in the same directory (so the rename
 /// stays on one filesystem), fsync, rename. Readers see either the old or the new content.
 /// The parent directory must exist.

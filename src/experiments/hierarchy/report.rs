@@ -8,8 +8,8 @@ use std::fmt::Write as _;
 use super::*;
 use crate::game::hierarchy::coordinating_goal;
 use crate::report::{
-    fmt_mean_std as fmt, line_figure, mean, mean_std, write_file, LinePanel, MeanStd, Series,
-    SeriesStyle, StagedDir, Table,
+    fmt_mean_std as fmt, line_figure, mean, mean_std, write_file, write_toml, LinePanel, MeanStd,
+    Series, SeriesStyle, StagedDir, Table,
 };
 
 /// Table 3 level.
@@ -885,12 +885,7 @@ pub fn write_report(h: &HierarchyRuns, opts: &HierarchyOptions) -> Result<Summar
     let staged = StagedDir::new(&opts.out, opts.force)?;
     let dir = staged.path().to_path_buf();
     let summary = summarise(h, opts.quick);
-    write_file(
-        dir.join("config.toml"),
-        toml::to_string(&h.cfg)
-            .expect("config serialises")
-            .as_bytes(),
-    )?;
+    write_toml(dir.join("config.toml"), &h.cfg)?;
     table3_table(&summary.table3).write_csv(dir.join("table3_hierarchy.csv"))?;
     let mut figures = Vec::new();
     let curves = learning_curves(h);

@@ -22,7 +22,7 @@ use super::sweep::{self, Job};
 use crate::analyses;
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::report::{column_f64, read_csv, write_file, StagedDir};
+use crate::report::{column_f64, read_csv, write_file, write_toml, StagedDir};
 use crate::run::{self, RunResult};
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/hypothesis1.toml");
@@ -479,10 +479,7 @@ pub fn strays(cfg: &H1Config, runs: &Path) -> Vec<String> {
 /// Write `sweep.toml` into the runs directory (creating it).
 pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
     std::fs::create_dir_all(runs).map_err(|e| Error::io(runs, e))?;
-    write_file(
-        runs.join(MANIFEST),
-        toml::to_string(m).expect("manifest serialises").as_bytes(),
-    )
+    write_toml(runs.join(MANIFEST), m)
 }
 
 /// What `hypothesis1` did.

@@ -11,8 +11,8 @@ use serde::Serialize;
 use super::{Cell, Manifest, RunRecord};
 use crate::error::{Error, Result};
 use crate::report::{
-    line_figure, mean, mean_std_by_index, std, write_file, LinePanel, Series, SeriesStyle,
-    StagedDir, Table,
+    line_figure, mean, mean_std_by_index, std, write_file, write_toml, LinePanel, Series,
+    SeriesStyle, StagedDir, Table,
 };
 
 const PAPER_TABLE1: &str = include_str!("../../../fixtures/paper/table1.csv");
@@ -850,10 +850,7 @@ pub fn write_report(
     let staged = StagedDir::new(out, force)?;
     let dir = staged.path().to_path_buf();
     let sum = summarise(m, done, missing, strays);
-    write_file(
-        dir.join("config.toml"),
-        toml::to_string(m).expect("manifest serialises").as_bytes(),
-    )?;
+    write_toml(dir.join("config.toml"), m)?;
     table1_table(&sum.table1).write_csv(dir.join("table1.csv"))?;
     cells_table(&sum.cells).write_csv(dir.join("configurations.csv"))?;
     let mut sorted: Vec<RunRecord> = done.to_vec();

@@ -30,8 +30,8 @@ use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
-    line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file, LinePanel, ScatterGroup,
-    ScatterPanel, Series, SeriesStyle, StagedDir, TTest, Table,
+    line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file, write_toml, LinePanel,
+    ScatterGroup, ScatterPanel, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
 
@@ -303,12 +303,7 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     let staged = StagedDir::new(&opts.out, opts.force)?;
     let dir = staged.path().to_path_buf();
     let summary = summarise(h, opts.quick);
-    write_file(
-        dir.join("config.toml"),
-        toml::to_string(&h.cfg)
-            .expect("config serialises")
-            .as_bytes(),
-    )?;
+    write_toml(dir.join("config.toml"), &h.cfg)?;
 
     let mut figures: Vec<(&str, &str)> = Vec::new();
     for (magnitude, file, title) in [
