@@ -12,7 +12,7 @@ use crate::error::Result;
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::messages::{evaluate_messages, MessageEval, STREAM_MESSAGES};
 use crate::probe::{EpisodeGrads, TrialRecord};
-use crate::report::atomic::{write_file, StagedDir};
+use crate::report::atomic::{write_file, write_json, StagedDir};
 use crate::report::table::Table;
 
 /// One row of `epochs.csv`.
@@ -426,6 +426,5 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         message_info_table(&r.message_evals).write_csv(dir.join("message_info.csv"))?;
         messages_table(&r.message_evals).write_csv(dir.join("messages.csv"))?;
     }
-    let info = serde_json::to_string_pretty(&run_info(analysis, r)).expect("run info serialises");
-    write_file(dir.join("run.json"), info.as_bytes())
+    write_json(dir.join("run.json"), &run_info(analysis, r))
 }

@@ -22,8 +22,8 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::make_game;
 use crate::report::{
-    line_figure, mean, mean_std_by_index, std, write_file, write_toml, LinePanel, Series,
-    SeriesStyle, StagedDir, Table,
+    line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, LinePanel,
+    Series, SeriesStyle, StagedDir, Table,
 };
 use crate::rng::rng_for;
 use crate::run::{self, RunResult};
@@ -732,12 +732,7 @@ pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<Imitat
         dir.join("index.md"),
         index_md(r, &summary, &counts_md(r)).as_bytes(),
     )?;
-    write_file(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)
-            .expect("summary serialises")
-            .as_bytes(),
-    )?;
+    write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
 }

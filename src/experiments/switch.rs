@@ -16,8 +16,8 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::switch::no_comm_floor;
 use crate::report::{
-    line_figure, mean, mean_std_by_index, std, write_file, write_toml, LinePanel, Series,
-    SeriesStyle, StagedDir, Table,
+    line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, LinePanel,
+    Series, SeriesStyle, StagedDir, Table,
 };
 use crate::run::{self, first_epoch_reaching, RunResult};
 
@@ -644,12 +644,7 @@ pub fn write_report(h: &SwitchRuns, opts: &SwitchOptions) -> Result<SwitchSummar
         }
     }
     write_file(dir.join("index.md"), index_md(h, &summary).as_bytes())?;
-    write_file(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)
-            .expect("summary serialises")
-            .as_bytes(),
-    )?;
+    write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
 }

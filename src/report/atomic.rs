@@ -44,7 +44,18 @@ fn sync_dir(dir: &Path) {
 
 /// `value` as TOML through [`write_file`] (a report's or sweep's resolved settings).
 pub fn write_toml(path: impl AsRef<Path>, value: &impl serde::Serialize) -> Result<()> {
-    let text = toml::to_string(value).expect("settings serialise as TOML");
+    let path = path.as_ref();
+    let text = toml::to_string(value)
+        .map_err(|e| Error::Other(format!("{}: cannot serialise: {e}", path.display())))?;
+    write_file(path, text.as_bytes())
+}
+
+/// `value` as pretty-printed JSON through [`write_file`] (a report's `summary.json`, a run's
+/// `run.json`).
+pub fn write_json(path: impl AsRef<Path>, value: &impl serde::Serialize) -> Result<()> {
+    let path = path.as_ref();
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| Error::Other(format!("{}: cannot serialise: {e}", path.display())))?;
     write_file(path, text.as_bytes())
 }
 

@@ -8,8 +8,8 @@ use std::fmt::Write as _;
 use super::*;
 use crate::game::hierarchy::coordinating_goal;
 use crate::report::{
-    fmt_mean_std as fmt, line_figure, mean, mean_std, write_file, write_toml, LinePanel, MeanStd,
-    Series, SeriesStyle, StagedDir, Table,
+    fmt_mean_std as fmt, line_figure, mean, mean_std, write_file, write_json, write_toml,
+    LinePanel, MeanStd, Series, SeriesStyle, StagedDir, Table,
 };
 
 /// Table 3 level.
@@ -932,12 +932,7 @@ pub fn write_report(h: &HierarchyRuns, opts: &HierarchyOptions) -> Result<Summar
         dir.join("index.md"),
         index_md(h, &summary, &goals, &figures).as_bytes(),
     )?;
-    write_file(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)
-            .expect("summary serialises")
-            .as_bytes(),
-    )?;
+    write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
 }

@@ -9,10 +9,10 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::{Cell, Manifest, RunRecord};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::report::{
-    line_figure, mean, mean_std_by_index, std, write_file, write_toml, LinePanel, Series,
-    SeriesStyle, StagedDir, Table,
+    line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, LinePanel,
+    Series, SeriesStyle, StagedDir, Table,
 };
 
 const PAPER_TABLE1: &str = include_str!("../../../fixtures/paper/table1.csv");
@@ -877,12 +877,7 @@ pub fn write_report(
         dir.join("index.md"),
         index_md(m, runs, &sum, &figures).as_bytes(),
     )?;
-    write_file(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&sum)
-            .map_err(|e| Error::Other(e.to_string()))?
-            .as_bytes(),
-    )?;
+    write_json(dir.join("summary.json"), &sum)?;
     staged.commit()?;
     Ok(sum)
 }

@@ -30,8 +30,8 @@ use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
-    line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file, write_toml, LinePanel,
-    ScatterGroup, ScatterPanel, Series, SeriesStyle, StagedDir, TTest, Table,
+    line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file, write_json, write_toml,
+    LinePanel, ScatterGroup, ScatterPanel, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
 
@@ -429,12 +429,7 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
         dir.join("index.md"),
         index_md(h, &summary, &codes, &fig4_note, &figures).as_bytes(),
     )?;
-    write_file(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)
-            .expect("summary serialises")
-            .as_bytes(),
-    )?;
+    write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
 }
