@@ -24,10 +24,12 @@ type CResult<T> = candle_core::Result<T>;
 
 /// The element types the kernels run on (f32 in training, f64 in the gradient checks).
 trait Elem: Float + num_traits::NumAssign + WithDType {
+    #[inline(always)]
     fn sigmoid(x: Self) -> Self {
         Self::one() / (Self::one() + Self::exp_fast(-x))
     }
     /// `tanh` through `exp` (glibc's `tanhf` is several times slower than `expf`).
+    #[inline(always)]
     fn tanh_fast(x: Self) -> Self {
         let e = Self::exp_fast(-(x + x).abs());
         let t = (Self::one() - e) / (Self::one() + e);
@@ -45,7 +47,7 @@ trait Elem: Float + num_traits::NumAssign + WithDType {
 impl Elem for f32 {
     /// Cephes' `expf` (range reduction by ln 2, degree-5 polynomial): within about 2 ulp of
     /// the correctly rounded value, and branch-free so that the loops vectorise.
-    #[inline]
+    #[inline(always)]
     fn exp_fast(x: f32) -> f32 {
         const LOG2E: f32 = std::f32::consts::LOG2_E;
         const LN2_HI: f32 = 0.693_359_4;
@@ -82,6 +84,7 @@ impl Elem for f32 {
 }
 
 impl Elem for f64 {
+    #[inline(always)]
     fn exp_fast(x: f64) -> f64 {
         x.exp()
     }
@@ -108,6 +111,7 @@ fn view<'a, T>(data: &'a [T], layout: &Layout, op: &str) -> CResult<&'a [T]> {
 
 /// Per-group, per-feature mean and 1/sqrt(var + eps) of `x` `[rows, f]` (biased variance, as
 /// Torch normalises in training mode). Returns `(mean, inv_std)`, each `[groups * f]`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -> (Vec<T>, Vec<T>) {
     let rows = x.len() / f;
     let n = rows / groups;
@@ -174,6 +178,7 @@ fn stats_for<'a, T: Elem>(
 
 /// `y = gamma * xhat + beta` into `out`, `gb = [gamma; beta]` (`2 f`), with the statistics
 /// `(mean, inv)` of [`group_stats`].
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn bn_forward<T: Elem>(
     x: &[T],
     gb: &[T],
@@ -197,6 +202,7 @@ fn bn_forward<T: Elem>(
 /// Backward of [`bn_forward`]: from `dy` (`[rows, f]`) the input gradient into `dx` and
 /// `[dgamma; dbeta]` added into `dgb` (`2 f`).
 #[allow(clippy::too_many_arguments)]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn bn_backward<T: Elem>(
     dy: &[T],
     x: &[T],
@@ -246,6 +252,10 @@ fn bn_backward<T: Elem>(
 }
 
 /// Dispatch a kernel on the dtype of its inputs; inputs must be contiguous.
+///
+/// The kernels' loops are compiled several times (`multiversion`): for AVX-512, for AVX2 and
+/// for the baseline, and the widest the machine has runs. Rust neither reassociates nor
+/// contracts floating-point operations, so every version gives the same bits.
 macro_rules! dispatch {
     ($op:expr, $shape:expr, [$($s:ident : $l:ident),+], |$($v:ident),+| $body:expr) => {{
         let name = $op;
@@ -601,6 +611,7 @@ pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<T
 /// each output row's gradient into the table rows it was looked up from.
 pub struct EmbeddingSum;
 
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
     let n = ids.len() / k;
     let mut out = vec![T::zero(); n * h];
@@ -615,6 +626,7 @@ fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
     out
 }
 
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn scatter_add<T: Elem>(grad: &[T], ids: &[u32], h: usize, k: usize, table_rows: usize) -> Vec<T> {
     let mut out = vec![T::zero(); table_rows * h];
     for (g, row_ids) in grad.chunks_exact(h).zip(ids.chunks_exact(k)) {
@@ -742,6 +754,7 @@ pub struct LstmCell {
 /// Width of the packed output, in units of `h`.
 const LSTM_OUT: usize = 7;
 
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &LstmCell) -> Vec<T> {
     let rows = c_prev.len() / h;
     let w = LSTM_OUT * h;
@@ -796,6 +809,7 @@ fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &Lst
 
 /// Backward of [`lstm_forward`]: `dout` is the gradient of the packed output (only its `h`
 /// and `c` parts are used: the rest are internal values). Returns `[dpre; dc_prev; dgb]`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn lstm_backward<T: Elem>(
     dout: &[T],
     res: &[T],
@@ -1149,6 +1163,7 @@ pub fn gru_cell(
     out.narrow(1, 0, h)
 }
 
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); rows * 3 * h];
     for r in 0..rows {
@@ -1168,6 +1183,7 @@ fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T
     out
 }
 
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn gru_out_backward<T: Elem>(g: &[T], o: &[T], gt: &[T], rows: usize, h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); rows * 7 * h];
     for r in 0..rows {
