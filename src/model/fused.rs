@@ -1,6 +1,7 @@
 //! Fused CPU kernels for the hot parts of the Q-network step (issue: performance): per-agent
-//! batch normalisation, the bias add, and the LSTM cell's pointwise part with its cell batch
-//! norm. Each is one candle `CustomOp` with a hand-written backward, replacing a dozen small
+//! batch normalisation, the bias add, and the whole LSTM layer step after its two products
+//! (both batch norms, their sum, the gates and the cell batch norm: [`LstmStep`]). Each is one
+//! candle `CustomOp` with a hand-written backward, replacing a dozen small
 //! tensor ops (and the block-averaging matrix products that made batch norm cost more FLOPs
 //! than the cell). `tests/fused.rs` checks every kernel against the tensor-op version of the
 //! same computation, forward and gradient.
@@ -735,7 +736,7 @@ pub fn embedding_sum(table: &Tensor, ids: &Tensor) -> CResult<Tensor> {
 // ---------------------------------------------------------------------------------------------
 // LSTM cell
 
-/// The pointwise part of an LSTM step (gates in the order input, forget, output, candidate):
+/// The pointwise part of an LSTM step inside [`LstmStep`] (gates in the order input, forget, output, candidate):
 /// from the gate pre-activations `pre` `[rows, 4h]` and the previous cell `c_prev` `[rows, h]`,
 /// `c = f c_prev + i g`, `h = o tanh(BN(c))` (BN with `gb_c = [gamma; beta]` when `bn`, else
 /// the identity and `gb_c` is ignored).
@@ -743,10 +744,10 @@ pub fn embedding_sum(table: &Tensor, ids: &Tensor) -> CResult<Tensor> {
 /// Output `[rows, 7h]`: `h`, then `c` (before BN, the state the next step carries), then the
 /// activated gates (4h) and `tanh(BN(c))` (h), which the backward reads instead of
 /// recomputing the transcendental functions.
-pub struct LstmCell {
-    pub groups: usize,
-    pub eps: f64,
-    pub bn: bool,
+struct LstmCell {
+    groups: usize,
+    eps: f64,
+    bn: bool,
     /// The cell batch norm's statistics, kept for the backward.
     stats: StatsCache,
 }
@@ -886,9 +887,125 @@ fn lstm_backward<T: Elem>(
     out
 }
 
-impl CustomOp3 for LstmCell {
+/// The LSTM layer step of the batch-normalised LSTM as one op: from the two products
+/// `a = x W_ih + b_ih` and `b = h W_hh` (each `[rows, 4h]`) and `c_prev`, the packed
+/// [`LstmCell`] output of `BN_ih(a) + BN_hh(b)` (or `a + b` without batch norm). The six
+/// batch-norm parameter vectors are read from [`LstmBnParams`], not passed as inputs, so that
+/// no `cat` of them runs per step; their gradients go to its [`ParamTape`].
+pub struct LstmStep {
+    cell: LstmCell,
+    bn: Option<Arc<LstmBnParams>>,
+    ih_stats: StatsCache,
+    hh_stats: StatsCache,
+}
+
+/// The batch-norm parameters of one LSTM layer, in the packed order
+/// `[gamma_ih, beta_ih, gamma_hh, beta_hh, gamma_c, beta_c]` (`4h, 4h, 4h, 4h, h, h`).
+pub struct LstmBnParams {
+    pub params: [Tensor; 6],
+    pub tape: ParamTape,
+}
+
+impl LstmBnParams {
+    pub fn new(params: [Tensor; 6]) -> Self {
+        Self {
+            params,
+            tape: ParamTape::default(),
+        }
+    }
+
+    /// The six vectors, concatenated, as host values of the op's dtype.
+    fn packed<T: WithDType>(&self) -> CResult<Vec<T>> {
+        let mut out = Vec::new();
+        for p in &self.params {
+            out.extend(p.to_vec1::<T>()?);
+        }
+        Ok(out)
+    }
+
+    /// Add the recorded gradients to `grads` (`weights = false`: only drop them).
+    pub fn collect(&self, grads: &mut GradStore, weights: bool) -> CResult<()> {
+        if weights {
+            let refs: Vec<&Tensor> = self.params.iter().collect();
+            self.tape.collect(&refs, grads)
+        } else {
+            self.tape.clear();
+            Ok(())
+        }
+    }
+}
+
+/// The per-step gradients of a packed parameter vector, recorded by backward passes of ops
+/// that read their parameters outside candle's graph ([`LstmStep`]).
+#[derive(Default)]
+pub struct ParamTape(Mutex<Vec<Tensor>>);
+
+impl ParamTape {
+    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<Tensor>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries().is_empty()
+    }
+
+    pub fn clear(&self) {
+        self.entries().clear();
+    }
+
+    /// Sum the records in the order the backward pass made them (candle's own order of summing
+    /// a parameter's gradients, so runs keep their bits), split the sum into `params` in order
+    /// and add each part to its gradient in `grads`; empties the tape.
+    pub fn collect(&self, params: &[&Tensor], grads: &mut GradStore) -> CResult<()> {
+        let records = std::mem::take(&mut *self.entries());
+        let mut sum: Option<Tensor> = None;
+        for g in records.iter() {
+            sum = Some(match sum {
+                None => g.clone(),
+                Some(s) => (s + g)?,
+            });
+        }
+        let Some(sum) = sum else { return Ok(()) };
+        let mut offset = 0;
+        for p in params {
+            let n = p.elem_count();
+            let g = sum.narrow(0, offset, n)?.reshape(p.shape())?;
+            offset += n;
+            let g = match grads.remove(p) {
+                Some(prev) => (prev + g)?,
+                None => g,
+            };
+            grads.insert(p, g);
+        }
+        Ok(())
+    }
+}
+
+/// `BN_ih(a) + BN_hh(b)` (or `a + b`) into a new vector; `gb` holds the ih and hh parameters.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn lstm_pre<T: Elem>(a: &[T], b: &[T], gb: Option<&[T]>, h: usize, op: &LstmStep) -> Vec<T> {
+    let f = 4 * h;
+    let Some(gb) = gb else {
+        return a.iter().zip(b).map(|(&x, &y)| x + y).collect();
+    };
+    let (groups, eps) = (op.cell.groups, op.cell.eps);
+    let mut pa = vec![T::zero(); a.len()];
+    let mut pb = vec![T::zero(); b.len()];
+    let (ma, ia) = group_stats(a, f, groups, eps);
+    bn_forward(a, &gb[..2 * f], (&ma, &ia), f, groups, &mut pa);
+    op.ih_stats.put((ma, ia));
+    let (mb, ib) = group_stats(b, f, groups, eps);
+    bn_forward(b, &gb[2 * f..4 * f], (&mb, &ib), f, groups, &mut pb);
+    op.hh_stats.put((mb, ib));
+    for (x, &y) in pa.iter_mut().zip(&pb) {
+        *x += y;
+    }
+    pa
+}
+
+impl CustomOp3 for LstmStep {
     fn name(&self) -> &'static str {
-        "fused-lstm-cell"
+        "fused-lstm-step"
     }
 
     fn cpu_fwd(
@@ -900,41 +1017,121 @@ impl CustomOp3 for LstmCell {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l2.dims()[0], l2.dims()[1]);
+        let (rows, h) = (l3.dims()[0], l3.dims()[1]);
         let shape = Shape::from((rows, LSTM_OUT * h));
-        dispatch!(self.name(), shape, [s1: l1, s2: l2, s3: l3], |pre, c_prev, gb| {
-            lstm_forward(pre, c_prev, gb, h, self)
+        dispatch!(self.name(), shape, [s1: l1, s2: l2, s3: l3], |a, b, c_prev| {
+            match &self.bn {
+                Some(bn) => {
+                    let gb = bn.packed()?;
+                    let pre = lstm_pre(a, b, Some(&gb[..16 * h]), h, self);
+                    lstm_forward(&pre, c_prev, &gb[16 * h..], h, &self.cell)
+                }
+                None => {
+                    let pre = lstm_pre(a, b, None, h, self);
+                    lstm_forward(&pre, c_prev, &[], h, &self.cell)
+                }
+            }
         })
     }
 
     fn bwd(
         &self,
-        _pre: &Tensor,
+        a: &Tensor,
+        b: &Tensor,
         c_prev: &Tensor,
-        gb: &Tensor,
         res: &Tensor,
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (rows, h) = c_prev.dims2()?;
         let grad = grad.contiguous()?;
-        let inputs = Tensor::cat(&[c_prev.flatten_all()?, gb.clone()], 0)?;
-        let packed = grad.apply_op3_no_bwd(res, &inputs, &LstmCellBackward(self, h))?;
-        let dpre = packed.narrow(0, 0, rows * 4 * h)?.reshape((rows, 4 * h))?;
-        let dcp = packed
-            .narrow(0, rows * 4 * h, rows * h)?
-            .reshape((rows, h))?;
-        // Without BN `gb_c` is a zero placeholder and its gradient stays zero.
-        let dgb = packed.narrow(0, rows * 5 * h, 2 * h)?;
-        Ok((Some(dpre), Some(dcp), Some(dgb)))
+        let op = LstmStepBackward {
+            step: self,
+            inputs: [a.detach(), b.detach(), c_prev.detach()],
+        };
+        let packed = grad.apply_op2_no_bwd(res, &op)?;
+        let n = rows * 4 * h;
+        let da = packed.narrow(0, 0, n)?.reshape((rows, 4 * h))?;
+        let db = packed.narrow(0, n, n)?.reshape((rows, 4 * h))?;
+        let dcp = packed.narrow(0, 2 * n, rows * h)?.reshape((rows, h))?;
+        if let Some(bn) = &self.bn {
+            let start = 2 * n + rows * h;
+            bn.tape
+                .entries()
+                .push(packed.narrow(0, start, packed.elem_count() - start)?);
+        }
+        Ok((Some(da), Some(db), Some(dcp)))
     }
 }
 
-/// `(dout, res, [c_prev; gb]) -> [dpre; dc_prev; dgb]`, one flat vector.
-struct LstmCellBackward<'a>(&'a LstmCell, usize);
+/// `(dout, res) -> [da; db; dc_prev; dgb]`, one flat vector, `dgb` (the six parameter
+/// vectors' gradients) only with batch norm. Reads the step's inputs from `inputs`.
+struct LstmStepBackward<'a> {
+    step: &'a LstmStep,
+    inputs: [Tensor; 3],
+}
 
-impl CustomOp3 for LstmCellBackward<'_> {
+/// The contiguous host values of a tensor of type `T`.
+fn host_values<T: WithDType>(t: &Tensor) -> CResult<Vec<T>> {
+    t.flatten_all()?.to_vec1::<T>()
+}
+
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn lstm_step_backward<T: Elem>(
+    dout: &[T],
+    res: &[T],
+    ab: (&[T], &[T]),
+    c_prev: &[T],
+    gb: Option<&[T]>,
+    h: usize,
+    op: &LstmStep,
+) -> Vec<T> {
+    let rows = c_prev.len() / h;
+    let (a, b) = ab;
+    let f = 4 * h;
+    let gb_c = gb.map_or(&[][..], |g| &g[16 * h..]);
+    // [dpre; dc_prev; dgb_c] from the cell
+    let cell = lstm_backward(dout, res, c_prev, gb_c, h, &op.cell);
+    let (dpre, rest) = cell.split_at(rows * f);
+    let (dcp, dgb_c) = rest.split_at(rows * h);
+    let n_gb = if gb.is_some() { 18 * h } else { 0 };
+    let mut out = vec![T::zero(); 2 * rows * f + rows * h + n_gb];
+    let (da, rest) = out.split_at_mut(rows * f);
+    let (db, rest) = rest.split_at_mut(rows * f);
+    let (dcp_out, dgb) = rest.split_at_mut(rows * h);
+    dcp_out.copy_from_slice(dcp);
+    match gb {
+        None => {
+            da.copy_from_slice(dpre);
+            db.copy_from_slice(dpre);
+        }
+        Some(gb) => {
+            let (groups, eps) = (op.cell.groups, op.cell.eps);
+            let (dgb_ih, rest) = dgb.split_at_mut(2 * f);
+            let (dgb_hh, dgb_c_out) = rest.split_at_mut(2 * f);
+            let cached = op.ih_stats.get();
+            let st = stats_for(cached.as_deref(), a, f, groups, eps);
+            bn_backward(dpre, a, &gb[..2 * f], (&st.0, &st.1), f, groups, da, dgb_ih);
+            let cached = op.hh_stats.get();
+            let st = stats_for(cached.as_deref(), b, f, groups, eps);
+            bn_backward(
+                dpre,
+                b,
+                &gb[2 * f..4 * f],
+                (&st.0, &st.1),
+                f,
+                groups,
+                db,
+                dgb_hh,
+            );
+            dgb_c_out.copy_from_slice(&dgb_c[..2 * h]);
+        }
+    }
+    out
+}
+
+impl CustomOp2 for LstmStepBackward<'_> {
     fn name(&self) -> &'static str {
-        "fused-lstm-cell-backward"
+        "fused-lstm-step-backward"
     }
 
     fn cpu_fwd(
@@ -943,43 +1140,58 @@ impl CustomOp3 for LstmCellBackward<'_> {
         l1: &Layout,
         s2: &CpuStorage,
         l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
     ) -> CResult<(CpuStorage, Shape)> {
-        let (cell, h) = (self.0, self.1);
-        let rows = l2.dims()[0];
-        let shape = Shape::from(rows * 5 * h + 2 * h);
-        dispatch!(self.name(), shape, [s1: l1, s2: l2, s3: l3], |dout, res, inputs| {
-            let (c_prev, gb) = inputs.split_at(rows * h);
-            lstm_backward(dout, res, c_prev, gb, h, cell)
+        let [a, b, c_prev] = &self.inputs;
+        let (rows, h) = c_prev.dims2()?;
+        let n_gb = if self.step.bn.is_some() { 18 * h } else { 0 };
+        let shape = Shape::from(2 * rows * 4 * h + rows * h + n_gb);
+        let step = self.step;
+        dispatch!(self.name(), shape, [s1: l1, s2: l2], |dout, res| {
+            let (a, b, cp) = (host_values(a)?, host_values(b)?, host_values(c_prev)?);
+            match &step.bn {
+                Some(bn) => {
+                    let gb = bn.packed()?;
+                    lstm_step_backward(dout, res, (&a, &b), &cp, Some(&gb), h, step)
+                }
+                None => lstm_step_backward(dout, res, (&a, &b), &cp, None, h, step),
+            }
         })
     }
 }
 
-/// One LSTM cell step through the fused kernel: returns `(h, c)`, each `[rows, h]`.
-/// `bn_c`: the cell batch norm's `(gamma, beta)`, if any.
-pub fn lstm_cell(
-    pre: &Tensor,
+/// One LSTM layer step through the fused kernel: `a = x W_ih + b_ih`, `b = h W_hh`; returns
+/// `(h, c)`, each `[rows, h]`. `bn`: the layer's batch-norm parameters, if any.
+pub fn lstm_step(
+    a: &Tensor,
+    b: &Tensor,
     c_prev: &Tensor,
-    bn_c: Option<(&Tensor, &Tensor)>,
+    bn: Option<&Arc<LstmBnParams>>,
     groups: usize,
     eps: f64,
 ) -> CResult<(Tensor, Tensor)> {
     let h = c_prev.dim(1)?;
-    let (gb, bn) = match bn_c {
-        Some((g, b)) => (Tensor::cat(&[g, b], 0)?, true),
-        None => (Tensor::zeros(2 * h, pre.dtype(), pre.device())?, false),
-    };
-    let out = pre.contiguous()?.apply_op3(
-        &c_prev.contiguous()?,
-        &gb,
-        LstmCell {
+    if let Some(bn) = bn {
+        if !bn.tape.is_empty() {
+            candle_core::bail!(
+                "fused-lstm-step: the batch-norm gradients of the last backward pass were not \
+                 collected (use QNet::backward or QNet::backward_inputs)"
+            )
+        }
+    }
+    let op = LstmStep {
+        cell: LstmCell {
             groups,
             eps,
-            bn,
+            bn: bn.is_some(),
             stats: StatsCache::default(),
         },
-    )?;
+        bn: bn.cloned(),
+        ih_stats: StatsCache::default(),
+        hh_stats: StatsCache::default(),
+    };
+    let out = a
+        .contiguous()?
+        .apply_op3(&b.contiguous()?, &c_prev.contiguous()?, op)?;
     Ok((out.narrow(1, 0, h)?, out.narrow(1, h, h)?))
 }
 

@@ -138,6 +138,7 @@ impl QNet {
         for linear in message.into_iter().chain(self.rnn.linears()).chain(heads) {
             linear.collect_weight_grad(&mut grads, weights)?;
         }
+        self.rnn.collect_param_grads(&mut grads, weights)?;
         Ok(grads)
     }
 

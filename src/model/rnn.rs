@@ -1,6 +1,9 @@
 //! Recurrent cells of the reference code (spec 2.2): LSTM with optional recurrent batch
 //! normalisation (Cooijmans et al.) and the GRU variant, stacked in layers.
 
+use std::sync::Arc;
+
+use candle_core::backprop::GradStore;
 use candle_core::Tensor;
 use candle_nn::ops::sigmoid;
 use serde::{Deserialize, Serialize};
@@ -39,6 +42,28 @@ struct LstmBn {
     ih: BatchNorm,
     hh: BatchNorm,
     cell: BatchNorm,
+    /// The same six vectors for the fused step, which reads them outside candle's graph.
+    fused: Arc<fused::LstmBnParams>,
+}
+
+impl LstmBn {
+    fn with_fused(ih: BatchNorm, hh: BatchNorm, cell: BatchNorm) -> Self {
+        let params = [
+            &ih.gamma,
+            &ih.beta,
+            &hh.gamma,
+            &hh.beta,
+            &cell.gamma,
+            &cell.beta,
+        ];
+        let fused = Arc::new(fused::LstmBnParams::new(params.map(Tensor::clone)));
+        Self {
+            ih,
+            hh,
+            cell,
+            fused,
+        }
+    }
 }
 
 enum Cell {
@@ -83,23 +108,14 @@ impl Rnn {
                     ih: Linear::new(src, &format!("{p}.ih"), h, 4 * h, true, RNN_INIT)?,
                     hh: Linear::new(src, &format!("{p}.hh"), h, 4 * h, false, RNN_INIT)?,
                     bn: if batch_norm {
-                        Some(LstmBn {
-                            ih: BatchNorm::new(
-                                src,
-                                &format!("{p}.bn_ih"),
-                                4 * h,
-                                RNN_INIT,
-                                RNN_INIT,
-                            )?,
-                            hh: BatchNorm::new(
-                                src,
-                                &format!("{p}.bn_hh"),
-                                4 * h,
-                                RNN_INIT,
-                                RNN_INIT,
-                            )?,
-                            cell: BatchNorm::new(src, &format!("{p}.bn_c"), h, RNN_INIT, RNN_INIT)?,
-                        })
+                        // Drawn in the order ih, hh, cell (the parameter order of a run).
+                        let ih =
+                            BatchNorm::new(src, &format!("{p}.bn_ih"), 4 * h, RNN_INIT, RNN_INIT)?;
+                        let hh =
+                            BatchNorm::new(src, &format!("{p}.bn_hh"), 4 * h, RNN_INIT, RNN_INIT)?;
+                        let cell =
+                            BatchNorm::new(src, &format!("{p}.bn_c"), h, RNN_INIT, RNN_INIT)?;
+                        Some(LstmBn::with_fused(ih, hh, cell))
                     } else {
                         None
                     },
@@ -155,6 +171,17 @@ impl Rnn {
             .collect()
     }
 
+    /// Add the batch-norm parameters' gradients recorded by the fused LSTM steps of the last
+    /// backward pass to `grads` (`weights = false`: only drop the records).
+    pub fn collect_param_grads(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
+        for cell in &self.cells {
+            if let Cell::Lstm { bn: Some(bn), .. } = cell {
+                bn.fused.collect(grads, weights)?;
+            }
+        }
+        Ok(())
+    }
+
     pub fn zero_state(
         &self,
         rows: usize,
@@ -197,20 +224,21 @@ impl Rnn {
             let h_new = match cell {
                 Cell::Lstm { ih, hh, bn } => {
                     let (mut a, mut b) = (ih.forward(&input)?, hh.forward(h_prev)?);
-                    if let Some(bn) = bn {
-                        a = bn.ih.forward(&a, groups)?;
-                        b = bn.hh.forward(&b, groups)?;
-                    }
-                    let pre = (a + b)?;
                     if self.fused {
-                        let bn_c = bn.as_ref().map(|bn| (&bn.cell.gamma, &bn.cell.beta));
                         let eps = bn.as_ref().map_or(1e-5, |bn| bn.cell.eps);
-                        let (h_new, c) = fused::lstm_cell(&pre, &state.c[l], bn_c, groups, eps)?;
+                        let params = bn.as_ref().map(|bn| &bn.fused);
+                        let (h_new, c) =
+                            fused::lstm_step(&a, &b, &state.c[l], params, groups, eps)?;
                         out.c.push(c);
                         input = h_new.clone();
                         out.h.push(h_new);
                         continue;
                     }
+                    if let Some(bn) = bn {
+                        a = bn.ih.forward(&a, groups)?;
+                        b = bn.hh.forward(&b, groups)?;
+                    }
+                    let pre = (a + b)?;
                     let gates = sigmoid(&pre.narrow(1, 0, 3 * h)?)?;
                     let (i, f, o) = (
                         gates.narrow(1, 0, h)?,
