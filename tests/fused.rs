@@ -307,7 +307,7 @@ fn uncollected_lstm_batch_norm_gradients_are_an_error() {
         g.get(vars[0].as_tensor()).is_none(),
         "deferred, not yet formed"
     );
-    let err = step().err().expect("stale tape").to_string();
+    let err = step().expect_err("stale tape").to_string();
     assert!(err.contains("QNet::backward"), "{err}");
     bn.collect(&mut g, true).unwrap();
     for v in &vars {
