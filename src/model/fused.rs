@@ -525,7 +525,9 @@ impl CustomOp2 for TapedMatMul {
         _res: &Tensor,
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
-        let dx = grad.matmul(&w.detach().t()?)?;
+        // dx = dy w^T, formed as (w dy^T)^T: candle's GEMM multiplies by the transposed view
+        // `w^T` at about half its rate, and `w` itself is contiguous (benches/NOTES.md entry 6).
+        let dx = w.detach().matmul(&grad.t()?)?.t()?.contiguous()?;
         self.0.entries().push((x.detach(), grad.detach()));
         Ok((Some(dx), None))
     }
