@@ -69,20 +69,27 @@ fn fused_batch_norm_matches_tensor_ops() {
                 Init::Uniform(-1.0, 1.0),
             )
             .unwrap();
-            let run = |bn: &BatchNorm| {
-                let y = bn.forward(x.as_tensor(), groups).unwrap();
-                let g = weighted_sum(&y, 3).backward().unwrap();
-                (y, grad(&g, &x), grad(&g, &p.vars[0]), grad(&g, &p.vars[1]))
-            };
-            bn.fused = true;
-            let a = run(&bn);
-            bn.fused = false;
-            let b = run(&bn);
-            let case = format!("{dtype:?} rows {rows} f {f} groups {groups}");
-            assert_close(&format!("{case} y"), &a.0, &b.0);
-            assert_close(&format!("{case} dx"), &a.1, &b.1);
-            assert_close(&format!("{case} dgamma"), &a.2, &b.2);
-            assert_close(&format!("{case} dbeta"), &a.3, &b.3);
+            // Plain, and with the sigmoid in front (the message path's fused op).
+            for sigmoid in [false, true] {
+                let run = |bn: &BatchNorm| {
+                    let y = if sigmoid {
+                        bn.forward_sigmoid(x.as_tensor(), groups).unwrap()
+                    } else {
+                        bn.forward(x.as_tensor(), groups).unwrap()
+                    };
+                    let g = weighted_sum(&y, 3).backward().unwrap();
+                    (y, grad(&g, &x), grad(&g, &p.vars[0]), grad(&g, &p.vars[1]))
+                };
+                bn.fused = true;
+                let a = run(&bn);
+                bn.fused = false;
+                let b = run(&bn);
+                let case = format!("{dtype:?} rows {rows} f {f} groups {groups} sigmoid {sigmoid}");
+                assert_close(&format!("{case} y"), &a.0, &b.0);
+                assert_close(&format!("{case} dx"), &a.1, &b.1);
+                assert_close(&format!("{case} dgamma"), &a.2, &b.2);
+                assert_close(&format!("{case} dbeta"), &a.3, &b.3);
+            }
         }
     }
 }
@@ -95,13 +102,18 @@ fn fused_linear_matches_tensor_ops() {
         let mut lin = Linear::new(&mut p, "l", 7, 5, true, Init::Uniform(-1.0, 1.0)).unwrap();
         // Used three times (as at three steps): the deferred weight gradient is one product
         // of the stacked records, the tensor-op one a sum of three products.
-        let mut run = |fused| {
+        // Plain, and with the ReLU in the same op.
+        let mut run = |fused, relu| {
             lin.fused = fused;
             let mut loss = Tensor::zeros((), dtype, &Device::Cpu).unwrap();
             let mut ys = Vec::new();
             for step in 0..3 {
                 let xs = (x.as_tensor() * (1.0 + step as f64)).unwrap();
-                let y = lin.forward(&xs).unwrap();
+                let y = if relu {
+                    lin.forward_relu(&xs).unwrap()
+                } else {
+                    lin.forward(&xs).unwrap()
+                };
                 loss = (loss + weighted_sum(&y, 6 + step)).unwrap();
                 ys.push(y);
             }
@@ -110,12 +122,15 @@ fn fused_linear_matches_tensor_ops() {
             let y = Tensor::cat(&ys, 0).unwrap();
             (y, grad(&g, &x), grad(&g, &p.vars[0]), grad(&g, &p.vars[1]))
         };
-        let a = run(true);
-        let b = run(false);
-        assert_close("y", &a.0, &b.0);
-        assert_close("dx", &a.1, &b.1);
-        assert_close("dw", &a.2, &b.2);
-        assert_close("db", &a.3, &b.3);
+        for relu in [false, true] {
+            let a = run(true, relu);
+            let b = run(false, relu);
+            let case = format!("{dtype:?} relu {relu}");
+            assert_close(&format!("{case} y"), &a.0, &b.0);
+            assert_close(&format!("{case} dx"), &a.1, &b.1);
+            assert_close(&format!("{case} dw"), &a.2, &b.2);
+            assert_close(&format!("{case} db"), &a.3, &b.3);
+        }
     }
 }
 

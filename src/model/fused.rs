@@ -279,11 +279,28 @@ macro_rules! dispatch {
 // ---------------------------------------------------------------------------------------------
 // Batch normalisation
 
-/// Per-group batch norm of `x` `[rows, f]` with `gb = [gamma; beta]` (`[2 f]`).
+/// Per-group batch norm of `x` `[rows, f]` with `gb = [gamma; beta]` (`[2 f]`); with
+/// `sigmoid`, of `sigmoid(x)` (the received message's path: the DRU's sigmoid, then BN).
 pub struct BatchNormOp {
     pub groups: usize,
     pub eps: f64,
+    pub sigmoid: bool,
     stats: StatsCache,
+}
+
+/// `d <- d * ((1 - s) * s)`: candle-nn's sigmoid backward from its output `s`.
+fn through_sigmoid<T: Elem>(d: &mut [T], s: &[T]) {
+    for (dv, &sv) in d.iter_mut().zip(s) {
+        *dv = *dv * ((T::one() - sv) * sv);
+    }
+}
+
+/// candle-nn's sigmoid, operation for operation (`1 / (exp(-x) + 1)`, the library `exp`), so
+/// that the fused message path gives the bits of the unfused one.
+fn sigmoid_exact<T: Elem>(x: &[T]) -> Vec<T> {
+    x.iter()
+        .map(|&v| T::one() / ((-v).exp() + T::one()))
+        .collect()
 }
 
 impl CustomOp2 for BatchNormOp {
@@ -301,6 +318,13 @@ impl CustomOp2 for BatchNormOp {
         let f = l1.dims()[1];
         let (groups, eps) = (self.groups, self.eps);
         dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |x, gb| {
+            let sig;
+            let x = if self.sigmoid {
+                sig = sigmoid_exact(x);
+                &sig[..]
+            } else {
+                x
+            };
             let mut out = vec![num_traits::zero(); x.len()];
             let (mean, inv) = group_stats(x, f, groups, eps);
             bn_forward(x, gb, (&mean, &inv), f, groups, &mut out);
@@ -317,7 +341,7 @@ impl CustomOp2 for BatchNormOp {
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let op = BatchNormBackward(self.groups, self.eps, self.stats.get());
+        let op = BatchNormBackward(self.groups, self.eps, self.stats.get(), self.sigmoid);
         let packed = grad.apply_op3_no_bwd(x, gb, &op)?;
         let (rows, f) = x.dims2()?;
         let dx = packed.narrow(0, 0, rows * f)?.reshape((rows, f))?;
@@ -328,7 +352,7 @@ impl CustomOp2 for BatchNormOp {
 
 /// `(dy, x, gb) -> [dx (rows*f); dgamma (f); dbeta (f)]`, one flat vector; with the forward
 /// pass's statistics when it kept them.
-struct BatchNormBackward(usize, f64, Option<Arc<CachedStats>>);
+struct BatchNormBackward(usize, f64, Option<Arc<CachedStats>>, bool);
 
 impl CustomOp3 for BatchNormBackward {
     fn name(&self) -> &'static str {
@@ -350,8 +374,16 @@ impl CustomOp3 for BatchNormBackward {
         dispatch!(self.name(), Shape::from(len), [s1: l1, s2: l2, s3: l3], |dy, x, gb| {
             let mut out = vec![num_traits::zero(); len];
             let (dx, dgb) = out.split_at_mut(x.len());
-            let st = stats_for(self.2.as_deref(), x, f, groups, eps);
-            bn_backward(dy, x, gb, (&st.0, &st.1), f, groups, dx, dgb);
+            if self.3 {
+                // Through the sigmoid as candle-nn does it: dx = g * ((1 - s) * s).
+                let sig = sigmoid_exact(x);
+                let st = stats_for(self.2.as_deref(), &sig, f, groups, eps);
+                bn_backward(dy, &sig, gb, (&st.0, &st.1), f, groups, dx, dgb);
+                through_sigmoid(dx, &sig);
+            } else {
+                let st = stats_for(self.2.as_deref(), x, f, groups, eps);
+                bn_backward(dy, x, gb, (&st.0, &st.1), f, groups, dx, dgb);
+            }
             out
         })
     }
@@ -365,10 +397,33 @@ pub fn batch_norm(
     groups: usize,
     eps: f64,
 ) -> CResult<Tensor> {
+    batch_norm_op(x, gamma, beta, groups, eps, false)
+}
+
+/// `BN(sigmoid(x))` through the fused kernel (the message path of the Q-network).
+pub fn sigmoid_batch_norm(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    groups: usize,
+    eps: f64,
+) -> CResult<Tensor> {
+    batch_norm_op(x, gamma, beta, groups, eps, true)
+}
+
+fn batch_norm_op(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    groups: usize,
+    eps: f64,
+    sigmoid: bool,
+) -> CResult<Tensor> {
     let gb = Tensor::cat(&[gamma, beta], 0)?;
     let op = BatchNormOp {
         groups,
         eps,
+        sigmoid,
         stats: StatsCache::default(),
     };
     x.contiguous()?.apply_op2(&gb, op)
@@ -536,7 +591,11 @@ impl CustomOp2 for TapedMatMul {
 /// `x w + b` in one op: [`TapedMatMul`] with the bias added to the product's rows, the
 /// operations of [`BiasAdd`] after it (so the same values), one graph node instead of two.
 /// The bias gradient is returned per use, as [`BiasAdd`] does.
-pub struct TapedLinear(pub Arc<WeightTape>);
+pub struct TapedLinear {
+    pub tape: Arc<WeightTape>,
+    /// `relu(x w + b)`: the ReLU in the same op (its backward masks the gradient by `y > 0`).
+    pub relu: bool,
+}
 
 impl CustomOp3 for TapedLinear {
     fn name(&self) -> &'static str {
@@ -552,18 +611,27 @@ impl CustomOp3 for TapedLinear {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> CResult<(CpuStorage, Shape)> {
-        let (mut y, shape) = TapedMatMul(self.0.clone()).cpu_fwd(s1, l1, s2, l2)?;
+        let (mut y, shape) = TapedMatMul(self.tape.clone()).cpu_fwd(s1, l1, s2, l2)?;
         let f = shape.dims()[1];
-        fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize) {
+        let relu = self.relu;
+        fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize, relu: bool) {
             for row in y.chunks_exact_mut(f) {
                 for (o, &bj) in row.iter_mut().zip(b) {
                     *o += bj;
                 }
             }
+            if relu {
+                // candle's relu: max(y, 0)
+                y.iter_mut().for_each(|v| *v = Float::max(*v, T::zero()));
+            }
         }
         match (&mut y, s3) {
-            (CpuStorage::F32(y), CpuStorage::F32(b)) => add_rows(y, view(b, l3, self.name())?, f),
-            (CpuStorage::F64(y), CpuStorage::F64(b)) => add_rows(y, view(b, l3, self.name())?, f),
+            (CpuStorage::F32(y), CpuStorage::F32(b)) => {
+                add_rows(y, view(b, l3, self.name())?, f, relu)
+            }
+            (CpuStorage::F64(y), CpuStorage::F64(b)) => {
+                add_rows(y, view(b, l3, self.name())?, f, relu)
+            }
             _ => candle_core::bail!("{}: f32 or f64 of one dtype only", self.name()),
         }
         Ok((y, shape))
@@ -574,20 +642,61 @@ impl CustomOp3 for TapedLinear {
         x: &Tensor,
         w: &Tensor,
         _b: &Tensor,
-        _res: &Tensor,
+        res: &Tensor,
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
+        let grad = if self.relu {
+            grad.apply_op2_no_bwd(&res.contiguous()?, &ReluMask)?
+        } else {
+            grad
+        };
         let db = grad.apply_op1_no_bwd(&ColumnSum)?;
-        let (dx, _) = TapedMatMul(self.0.clone()).bwd(x, w, _res, &grad)?;
+        let (dx, _) = TapedMatMul(self.tape.clone()).bwd(x, w, res, &grad)?;
         Ok((dx, None, Some(db)))
     }
 }
 
-/// `x w + b` with the weight gradient deferred to `tape` (see [`TapedLinear`]).
-pub fn taped_linear(x: &Tensor, w: &Tensor, b: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
+/// `x w + b` (`relu`: `relu(x w + b)`) with the weight gradient deferred to `tape` (see
+/// [`TapedLinear`]).
+pub fn taped_linear(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    tape: &Arc<WeightTape>,
+    relu: bool,
+) -> CResult<Tensor> {
     check_collected(tape)?;
-    x.apply_op3(w, b, TapedLinear(tape.clone()))
+    let op = TapedLinear {
+        tape: tape.clone(),
+        relu,
+    };
+    x.apply_op3(w, b, op)
+}
+
+/// `(g, y) -> g * (y > 0)`: the gradient through a ReLU from its output (zero where the
+/// input was negative; the input is exactly 0 only on a measure-zero set).
+struct ReluMask;
+
+impl CustomOp2 for ReluMask {
+    fn name(&self) -> &'static str {
+        "relu-mask"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |g, y| {
+            g.iter()
+                .zip(y)
+                .map(|(&gv, &yv)| if yv > num_traits::zero() { gv } else { num_traits::zero() })
+                .collect()
+        })
+    }
 }
 
 fn check_collected(tape: &WeightTape) -> CResult<()> {

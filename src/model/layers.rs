@@ -56,7 +56,7 @@ impl Linear {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         if let (Some(tape), true) = (&self.tape, self.fused) {
             return Ok(match &self.b {
-                Some(b) => fused::taped_linear(x, &self.w, b, tape)?,
+                Some(b) => fused::taped_linear(x, &self.w, b, tape, false)?,
                 None => fused::taped_matmul(x, &self.w, tape)?,
             });
         }
@@ -70,6 +70,14 @@ impl Linear {
 }
 
 impl Linear {
+    /// `relu(x W + b)`; fused into the product's op where it can be.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        if let (Some(tape), true, Some(b)) = (&self.tape, self.fused, &self.b) {
+            return Ok(fused::taped_linear(x, &self.w, b, tape, true)?);
+        }
+        Ok(self.forward(x)?.relu()?)
+    }
+
     /// Form the deferred weight gradient of the last backward pass into `grads`; with
     /// `weights = false` only drop its records.
     pub fn collect_weight_grad(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
@@ -109,6 +117,20 @@ impl BatchNorm {
             eps: 1e-5,
             fused: true,
         })
+    }
+
+    /// `BN(sigmoid(x))`; one fused op where it can be.
+    pub fn forward_sigmoid(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
+        if self.fused {
+            return Ok(fused::sigmoid_batch_norm(
+                x,
+                &self.gamma,
+                &self.beta,
+                groups,
+                self.eps,
+            )?);
+        }
+        self.forward(&candle_nn::ops::sigmoid(x)?, groups)
     }
 
     pub fn forward(&self, x: &Tensor, groups: usize) -> Result<Tensor> {

@@ -169,18 +169,19 @@ impl QNet {
         let groups = self.cfg.n_agents;
         let mut x = self.embed.forward(ids)?; // [rows, hidden]
         if let (Some(path), Some(m)) = (&self.message, message) {
-            let mut s = sigmoid(m)?; // the DRU's sigmoid sits at the receiver
-            if let Some(bn) = &path.bn {
-                s = bn.forward(&s, groups)?;
-            }
-            x = (x + path.linear.forward(&s)?.relu()?)?;
+            // The DRU's sigmoid sits at the receiver.
+            let s = match &path.bn {
+                Some(bn) => bn.forward_sigmoid(m, groups)?,
+                None => sigmoid(m)?,
+            };
+            x = (x + path.linear.forward_relu(&s)?)?;
         }
         let state = self.rnn.step(&x, state, groups, rng.as_deref_mut())?;
         let mut y = state.top().clone();
         if let Some(r) = rng {
             y = dropout(&y, self.cfg.dropout, r)?;
         }
-        let out = self.head2.forward(&self.head1.forward(&y)?.relu()?)?;
+        let out = self.head2.forward(&self.head1.forward_relu(&y)?)?;
         Ok((state, out))
     }
 }
