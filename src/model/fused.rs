@@ -291,7 +291,7 @@ pub struct BatchNormOp {
 /// `d <- d * ((1 - s) * s)`: candle-nn's sigmoid backward from its output `s`.
 fn through_sigmoid<T: Elem>(d: &mut [T], s: &[T]) {
     for (dv, &sv) in d.iter_mut().zip(s) {
-        *dv = *dv * ((T::one() - sv) * sv);
+        *dv *= (T::one() - sv) * sv;
     }
 }
 
