@@ -550,6 +550,9 @@ impl WeightTape {
     }
 }
 
+/// Weights of at least this many elements get their input gradient as `(w dy^T)^T`.
+const TRANSPOSED_DX_MIN: usize = 128 * 512;
+
 /// `x w` (`[rows, in] x [in, out]`) through candle's own CPU GEMM; the backward returns the
 /// input gradient `dy w^T` and records `(x, dy)` on the tape instead of a weight gradient.
 pub struct TapedMatMul(pub Arc<WeightTape>);
@@ -580,9 +583,17 @@ impl CustomOp2 for TapedMatMul {
         _res: &Tensor,
         grad: &Tensor,
     ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
-        // dx = dy w^T, formed as (w dy^T)^T: candle's GEMM multiplies by the transposed view
-        // `w^T` at about half its rate, and `w` itself is contiguous (benches/NOTES.md entry 6).
-        let dx = w.detach().matmul(&grad.t()?)?.t()?.contiguous()?;
+        // dx = dy w^T. For a large weight as (w dy^T)^T: candle's GEMM multiplies by the
+        // transposed view `w^T` at about half its rate, and `w` itself is contiguous. For a
+        // small one the copy of the transposed result costs more than that saves
+        // (benches/NOTES.md entry 6: 3.08 -> 1.73 ms at [512, 2048], 135 -> 123 us at
+        // [128, 512], but 27 -> 51 us at [128, 128]).
+        let w = w.detach();
+        let dx = if w.elem_count() >= TRANSPOSED_DX_MIN {
+            w.matmul(&grad.t()?)?.t()?.contiguous()?
+        } else {
+            grad.matmul(&w.t()?)?
+        };
         self.0.entries().push((x.detach(), grad.detach()));
         Ok((Some(dx), None))
     }
