@@ -138,7 +138,7 @@ impl MessageEvals {
 
     /// Evaluate at epoch 0, every `every` epochs and (`last`) at the final epoch.
     fn at(&mut self, t: &Trainer, last: bool) -> Result<()> {
-        let due = t.epoch % self.every.max(1) == 0 || last;
+        let due = t.epoch.is_multiple_of(self.every.max(1)) || last;
         let done = self.evals.last().is_some_and(|e| e.epoch == t.epoch);
         if self.every == 0 || !due || done {
             return Ok(());

@@ -112,7 +112,8 @@ impl MetaController {
     /// drawing them; the batch must then be `levers.len() / 2`.
     pub fn fix_levers(&mut self, levers: Vec<u32>) {
         assert!(
-            levers.len() % N_AGENTS == 0 && levers.iter().all(|l| (2..=MAX_LEVER).contains(l)),
+            levers.len().is_multiple_of(N_AGENTS)
+                && levers.iter().all(|l| (2..=MAX_LEVER).contains(l)),
             "hierarchy levers lie in 2..=4, two per trial"
         );
         self.fixed = Some(levers);

@@ -132,7 +132,7 @@ impl Trainer {
     /// Whether the next training episode imitates the expert, and how (spec 4.2 step 1).
     pub fn imitation_now(&self) -> Imitation {
         let t = &self.cfg.train;
-        if (self.epoch + 1) % t.imitation_every == 0 {
+        if (self.epoch + 1).is_multiple_of(t.imitation_every) {
             t.imitation
         } else {
             Imitation::None
@@ -162,7 +162,7 @@ impl Trainer {
         );
         self.update(&grads)?;
         self.epoch += 1;
-        if self.epoch % self.cfg.train.target_every == 0 {
+        if self.epoch.is_multiple_of(self.cfg.train.target_every) {
             self.target = QNet::new(&self.qnet_cfg, &mut self.params.snapshot()?)?;
         }
         Ok(EpochStats {

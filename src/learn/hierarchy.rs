@@ -260,7 +260,7 @@ impl HierarchyTrainer {
             .step_from(&self.lower_params.vars, &lower_grads, scale, clamp)?;
 
         self.epoch += 1;
-        if self.epoch % self.cfg.train.target_every == 0 {
+        if self.epoch.is_multiple_of(self.cfg.train.target_every) {
             self.lower_target = QNet::new(&self.lower_qcfg, &mut self.lower_params.snapshot()?)?;
         }
         Ok(HierarchyEpoch {
