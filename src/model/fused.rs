@@ -389,29 +389,9 @@ impl CustomOp3 for BatchNormBackward {
     }
 }
 
-/// Batch norm of `x` through the fused kernel; `gamma`, `beta` are `[f]` parameters.
+/// Batch norm of `x` (`sigmoid`: of `sigmoid(x)`, the message path) through the fused kernel;
+/// `gamma`, `beta` are `[f]` parameters.
 pub fn batch_norm(
-    x: &Tensor,
-    gamma: &Tensor,
-    beta: &Tensor,
-    groups: usize,
-    eps: f64,
-) -> CResult<Tensor> {
-    batch_norm_op(x, gamma, beta, groups, eps, false)
-}
-
-/// `BN(sigmoid(x))` through the fused kernel (the message path of the Q-network).
-pub fn sigmoid_batch_norm(
-    x: &Tensor,
-    gamma: &Tensor,
-    beta: &Tensor,
-    groups: usize,
-    eps: f64,
-) -> CResult<Tensor> {
-    batch_norm_op(x, gamma, beta, groups, eps, true)
-}
-
-fn batch_norm_op(
     x: &Tensor,
     gamma: &Tensor,
     beta: &Tensor,
@@ -512,12 +492,19 @@ pub fn bias_add(y: &Tensor, b: &Tensor) -> CResult<Tensor> {
 // ---------------------------------------------------------------------------------------------
 // Linear maps with deferred weight gradients
 
-/// The `(x, dy)` pairs of one weight matrix's uses, recorded during a backward pass.
-#[derive(Default)]
-pub struct WeightTape(Mutex<Vec<(Tensor, Tensor)>>);
+/// Records made by the backward passes of ops whose parameter gradients are formed later, at
+/// `QNet::backward` ([`WeightTape`], [`ParamTape`]): a list behind a lock, as the ops only
+/// hold `&self`.
+pub struct Tape<R>(Mutex<Vec<R>>);
 
-impl WeightTape {
-    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<(Tensor, Tensor)>> {
+impl<R> Default for Tape<R> {
+    fn default() -> Self {
+        Self(Mutex::new(Vec::new()))
+    }
+}
+
+impl<R> Tape<R> {
+    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<R>> {
         // A poisoned lock only means another thread panicked mid-push; the data is still a list.
         self.0.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -532,6 +519,33 @@ impl WeightTape {
         self.entries().clear();
     }
 
+    /// An error if an earlier backward pass left records that were never collected: its
+    /// gradients would silently be missing or mixed into the next pass's.
+    fn check_collected(&self) -> CResult<()> {
+        if !self.is_empty() {
+            candle_core::bail!(
+                "parameter gradients of an earlier backward pass were never collected \
+                 (use QNet::backward or QNet::backward_inputs instead of Tensor::backward)"
+            )
+        }
+        Ok(())
+    }
+}
+
+/// Add `g` to the gradient of `p` in `grads`.
+fn add_grad(grads: &mut GradStore, p: &Tensor, g: Tensor) -> CResult<()> {
+    let g = match grads.remove(p) {
+        Some(prev) => (prev + g)?,
+        None => g,
+    };
+    grads.insert(p, g);
+    Ok(())
+}
+
+/// The `(x, dy)` pairs of one weight matrix's uses, recorded during a backward pass.
+pub type WeightTape = Tape<(Tensor, Tensor)>;
+
+impl WeightTape {
     /// Add `sum_t x_t^T dy_t`, computed as one product, to the gradient of `w` in `grads`;
     /// empties the tape.
     pub fn collect(&self, w: &Tensor, grads: &mut GradStore) -> CResult<()> {
@@ -541,12 +555,7 @@ impl WeightTape {
         }
         let (xs, dys): (Vec<Tensor>, Vec<Tensor>) = entries.into_iter().unzip();
         let dw = Tensor::cat(&xs, 0)?.t()?.matmul(&Tensor::cat(&dys, 0)?)?;
-        let dw = match grads.remove(w) {
-            Some(g) => (g + dw)?,
-            None => dw,
-        };
-        grads.insert(w, dw);
-        Ok(())
+        add_grad(grads, w, dw)
     }
 }
 
@@ -677,7 +686,7 @@ pub fn taped_linear(
     tape: &Arc<WeightTape>,
     relu: bool,
 ) -> CResult<Tensor> {
-    check_collected(tape)?;
+    tape.check_collected()?;
     let op = TapedLinear {
         tape: tape.clone(),
         relu,
@@ -710,19 +719,9 @@ impl CustomOp2 for ReluMask {
     }
 }
 
-fn check_collected(tape: &WeightTape) -> CResult<()> {
-    if !tape.is_empty() {
-        candle_core::bail!(
-            "weight gradients of an earlier backward pass were never collected \
-             (use QNet::backward instead of Tensor::backward)"
-        )
-    }
-    Ok(())
-}
-
 /// `x w` with the weight gradient deferred to `tape` (see [`TapedMatMul`]).
 pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
-    check_collected(tape)?;
+    tape.check_collected()?;
     x.apply_op2(w, TapedMatMul(tape.clone()))
 }
 
@@ -1059,22 +1058,9 @@ impl LstmBnParams {
 
 /// The per-step gradients of a packed parameter vector, recorded by backward passes of ops
 /// that read their parameters outside candle's graph ([`LstmStep`]).
-#[derive(Default)]
-pub struct ParamTape(Mutex<Vec<Tensor>>);
+pub type ParamTape = Tape<Tensor>;
 
 impl ParamTape {
-    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<Tensor>> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.entries().is_empty()
-    }
-
-    pub fn clear(&self) {
-        self.entries().clear();
-    }
-
     /// Sum the records in the order the backward pass made them (candle's own order of summing
     /// a parameter's gradients, so runs keep their bits), split the sum into `params` in order
     /// and add each part to its gradient in `grads`; empties the tape.
@@ -1091,13 +1077,8 @@ impl ParamTape {
         let mut offset = 0;
         for p in params {
             let n = p.elem_count();
-            let g = sum.narrow(0, offset, n)?.reshape(p.shape())?;
+            add_grad(grads, p, sum.narrow(0, offset, n)?.reshape(p.shape())?)?;
             offset += n;
-            let g = match grads.remove(p) {
-                Some(prev) => (prev + g)?,
-                None => g,
-            };
-            grads.insert(p, g);
         }
         Ok(())
     }
@@ -1293,12 +1274,7 @@ pub fn lstm_step(
 ) -> CResult<(Tensor, Tensor)> {
     let h = c_prev.dim(1)?;
     if let Some(bn) = bn {
-        if !bn.tape.is_empty() {
-            candle_core::bail!(
-                "fused-lstm-step: the batch-norm gradients of the last backward pass were not \
-                 collected (use QNet::backward or QNet::backward_inputs)"
-            )
-        }
+        bn.tape.check_collected()?;
     }
     let op = LstmStep {
         cell: LstmCell {

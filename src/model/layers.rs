@@ -119,21 +119,16 @@ impl BatchNorm {
         })
     }
 
-    /// `BN(sigmoid(x))`; one fused op where it can be.
-    pub fn forward_sigmoid(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
-        if self.fused {
-            return Ok(fused::sigmoid_batch_norm(
-                x,
-                &self.gamma,
-                &self.beta,
-                groups,
-                self.eps,
-            )?);
-        }
-        self.forward(&candle_nn::ops::sigmoid(x)?, groups)
+    pub fn forward(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
+        self.forward_with(x, groups, false)
     }
 
-    pub fn forward(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
+    /// `BN(sigmoid(x))`; one fused op where it can be.
+    pub fn forward_sigmoid(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
+        self.forward_with(x, groups, true)
+    }
+
+    fn forward_with(&self, x: &Tensor, groups: usize, sigmoid: bool) -> Result<Tensor> {
         if self.fused {
             return Ok(fused::batch_norm(
                 x,
@@ -141,8 +136,14 @@ impl BatchNorm {
                 &self.beta,
                 groups,
                 self.eps,
+                sigmoid,
             )?);
         }
+        let x = &if sigmoid {
+            candle_nn::ops::sigmoid(x)?
+        } else {
+            x.clone()
+        };
         let rows = x.dim(0)?;
         let avg = group_average(rows, groups, x)?;
         let mean = avg.matmul(x)?; // every row: the mean of its agent's rows
