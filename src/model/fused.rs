@@ -194,8 +194,14 @@ fn bn_forward<T: Elem>(
     for (r, (row, o)) in x.chunks_exact(f).zip(out.chunks_exact_mut(f)).enumerate() {
         let g = r / n;
         let (m, s) = (&mean[g * f..(g + 1) * f], &inv[g * f..(g + 1) * f]);
-        for j in 0..f {
-            o[j] = gamma[j] * (row[j] - m[j]) * s[j] + beta[j];
+        // Zipped, not indexed: bounds checks kept the indexed loop scalar.
+        let cols = o
+            .iter_mut()
+            .zip(row)
+            .zip(m.iter().zip(s))
+            .zip(gamma.iter().zip(beta));
+        for (((oj, &xj), (&mj, &sj)), (&gj, &bj)) in cols {
+            *oj = gj * (xj - mj) * sj + bj;
         }
     }
 }
@@ -222,20 +228,32 @@ fn bn_backward<T: Elem>(
     for g in 0..groups {
         let (m, s) = (&mean[g * f..(g + 1) * f], &inv[g * f..(g + 1) * f]);
         let span = g * n * f..(g + 1) * n * f;
-        // Per feature: sum of dxhat and of dxhat * xhat over the group's rows.
+        // Per feature: sum of dxhat and of dxhat * xhat over the group's rows. One output per
+        // loop, through row buffers of xhat and dxhat, so that each loop vectorises.
         let mut sum_d = vec![T::zero(); f];
         let mut sum_dx = vec![T::zero(); f];
+        let (mut xhat, mut d) = (vec![T::zero(); f], vec![T::zero(); f]);
         for (dyr, xr) in dy[span.clone()]
             .chunks_exact(f)
             .zip(x[span.clone()].chunks_exact(f))
         {
-            for j in 0..f {
-                let xhat = (xr[j] - m[j]) * s[j];
-                dbeta[j] += dyr[j];
-                dgamma[j] += dyr[j] * xhat;
-                let d = dyr[j] * gamma[j];
-                sum_d[j] += d;
-                sum_dx[j] += d * xhat;
+            for ((xh, &xj), (&mj, &sj)) in xhat.iter_mut().zip(xr).zip(m.iter().zip(s)) {
+                *xh = (xj - mj) * sj;
+            }
+            for (dj, (&dyj, &gj)) in d.iter_mut().zip(dyr.iter().zip(gamma)) {
+                *dj = dyj * gj;
+            }
+            for (db, &dyj) in dbeta.iter_mut().zip(dyr) {
+                *db += dyj;
+            }
+            for (dg, (&dyj, &xh)) in dgamma.iter_mut().zip(dyr.iter().zip(&xhat)) {
+                *dg += dyj * xh;
+            }
+            for (sd, &dj) in sum_d.iter_mut().zip(&d) {
+                *sd += dj;
+            }
+            for (sx, (&dj, &xh)) in sum_dx.iter_mut().zip(d.iter().zip(&xhat)) {
+                *sx += dj * xh;
             }
         }
         let rows = dy[span.clone()]
@@ -243,10 +261,13 @@ fn bn_backward<T: Elem>(
             .zip(x[span.clone()].chunks_exact(f))
             .zip(dx[span].chunks_exact_mut(f));
         for ((dyr, xr), dxr) in rows {
-            for j in 0..f {
-                let xhat = (xr[j] - m[j]) * s[j];
-                let d = dyr[j] * gamma[j];
-                dxr[j] = s[j] / nt * (nt * d - sum_d[j] - xhat * sum_dx[j]);
+            let stats = m.iter().zip(s).zip(gamma);
+            let sums = sum_d.iter().zip(&sum_dx);
+            let cols = dxr.iter_mut().zip(dyr.iter().zip(xr)).zip(stats).zip(sums);
+            for (((dxj, (&dyj, &xj)), ((&mj, &sj), &gj)), (&sd, &sx)) in cols {
+                let xhat = (xj - mj) * sj;
+                let d = dyj * gj;
+                *dxj = sj / nt * (nt * d - sd - xhat * sx);
             }
         }
     }
@@ -894,8 +915,12 @@ fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &Lst
         for (ak, &pk) in a[3 * h..].iter_mut().zip(&p[3 * h..]) {
             *ak = T::tanh_fast(pk);
         }
-        for k in 0..h {
-            cr[k] = a[h + k] * cp[k] + a[k] * a[3 * h + k];
+        let (ig, rest) = a.split_at(h);
+        let (fg, rest) = rest.split_at(h);
+        let gg = &rest[h..];
+        for ((ck, &cpk), ((&fk, &ik), &gk)) in cr.iter_mut().zip(cp).zip(fg.iter().zip(ig).zip(gg))
+        {
+            *ck = fk * cpk + ik * gk;
         }
     }
     let cn = if cell.bn {
@@ -952,9 +977,12 @@ fn lstm_backward<T: Elem>(
         .zip(res.chunks_exact(w))
         .zip(dc.chunks_exact_mut(h))
     {
-        for k in 0..h {
-            let th = o[6 * h + k];
-            d[k] = g[k] * o[4 * h + k] * (T::one() - th * th);
+        let cols = d
+            .iter_mut()
+            .zip(&g[..h])
+            .zip(o[4 * h..5 * h].iter().zip(&o[6 * h..]));
+        for ((dk, &gk), (&ok, &th)) in cols {
+            *dk = gk * ok * (T::one() - th * th);
         }
     }
     if cell.bn {
