@@ -152,7 +152,9 @@ fn qnet_config(rnn: RnnKind, layers: usize, batch_norm: bool, fused: bool) -> QN
 
 /// Unroll the network 4 steps over 2 agents x 16 trials with random inputs and messages and
 /// return the outputs of every step, the final state and the gradient of every parameter.
-fn unroll(cfg: &QNetConfig, dtype: DType) -> (Vec<Tensor>, Vec<Tensor>) {
+/// `messages = false`: no message arrives; with `cfg.dropout > 0` in training
+/// mode (dropout masks from a seeded RNG, the same for both versions).
+fn unroll(cfg: &QNetConfig, dtype: DType, messages: bool) -> (Vec<Tensor>, Vec<Tensor>) {
     let dev = Device::Cpu;
     let mut params = ParamSet::new(rng_for(11, 0), &dev, dtype);
     let net = QNet::new(cfg, &mut params).unwrap();
@@ -174,7 +176,10 @@ fn unroll(cfg: &QNetConfig, dtype: DType) -> (Vec<Tensor>, Vec<Tensor>) {
             .collect();
         let ids = net.input_ids(&raw, &dev).unwrap();
         let msg = random(20 + step, &[rows, 2], dtype);
-        let (s, out) = net.forward(&ids, Some(&msg), &state, None).unwrap();
+        let msg = messages.then_some(&msg);
+        let mut dropout_rng = rng_for(13, step);
+        let train = (cfg.dropout > 0.0).then_some(&mut dropout_rng);
+        let (s, out) = net.forward(&ids, msg, &state, train).unwrap();
         state = s;
         loss = (loss + weighted_sum(&out, 30 + step)).unwrap();
         outs.push(out);
@@ -196,11 +201,21 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
         (RnnKind::Lstm, 1, false),
         (RnnKind::Gru, 2, true),
     ];
+    // (dropout, messages): plain; dropout between the layers and before the head; no message.
+    let variants = [(0.0, true), (0.5, true), (0.0, false)];
     for dtype in [DType::F64, DType::F32] {
-        for (rnn, layers, bn) in cases {
-            let (a_out, a_grad) = unroll(&qnet_config(rnn, layers, bn, true), dtype);
-            let (b_out, b_grad) = unroll(&qnet_config(rnn, layers, bn, false), dtype);
-            let case = format!("{dtype:?} {rnn:?} x{layers} bn {bn}");
+        for ((rnn, layers, bn), (dropout, messages)) in
+            cases.into_iter().flat_map(|c| variants.map(|v| (c, v)))
+        {
+            let cfg = |fused| QNetConfig {
+                dropout,
+                ..qnet_config(rnn, layers, bn, fused)
+            };
+            let (a_out, a_grad) = unroll(&cfg(true), dtype, messages);
+            let (b_out, b_grad) = unroll(&cfg(false), dtype, messages);
+            let case = format!(
+                "{dtype:?} {rnn:?} x{layers} bn {bn} dropout {dropout} messages {messages}"
+            );
             for (i, (a, b)) in a_out.iter().zip(&b_out).enumerate() {
                 assert_close(&format!("{case} output {i}"), a, b);
             }
@@ -330,4 +345,42 @@ fn uncollected_lstm_batch_norm_gradients_are_an_error() {
         assert_eq!(grad.dims(), v.as_tensor().dims());
     }
     step().unwrap();
+}
+
+/// The same for the whole-network step of a fused LSTM network (`model::step`): its vector
+/// parameters' and weights' records must be collected by `QNet::backward`, which gives every
+/// parameter its gradient.
+#[test]
+fn uncollected_network_step_gradients_are_an_error() {
+    let dev = Device::Cpu;
+    let cfg = qnet_config(RnnKind::Lstm, 2, true, true);
+    let rows = 8;
+    let raw: Vec<u32> = (0..rows).flat_map(|r| [1, 2, (r / 4) as u32, 0]).collect();
+    let msg = random(3, &[rows, 2], DType::F32);
+    for collect in [false, true] {
+        let mut params = ParamSet::new(rng_for(11, 0), &dev, DType::F32);
+        let net = QNet::new(&cfg, &mut params).unwrap();
+        let ids = net.input_ids(&raw, &dev).unwrap();
+        let state = net.zero_state(rows, &dev).unwrap();
+        let (_, out) = net.forward(&ids, Some(&msg), &state, None).unwrap();
+        let loss = weighted_sum(&out, 4);
+        if collect {
+            let g = net.backward(&loss).unwrap();
+            for (i, v) in params.vars.iter().enumerate() {
+                assert!(
+                    g.get(v.as_tensor()).is_some(),
+                    "parameter {i} has no gradient"
+                );
+            }
+            net.forward(&ids, Some(&msg), &state, None).unwrap();
+        } else {
+            let _ = loss.backward().unwrap(); // not QNet::backward: the records stay
+            let err = net
+                .forward(&ids, Some(&msg), &state, None)
+                .err()
+                .expect("stale tape")
+                .to_string();
+            assert!(err.contains("QNet::backward"), "{err}");
+        }
+    }
 }

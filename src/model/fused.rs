@@ -24,7 +24,7 @@ use num_traits::Float;
 type CResult<T> = candle_core::Result<T>;
 
 /// The element types the kernels run on (f32 in training, f64 in the gradient checks).
-trait Elem: Float + num_traits::NumAssign + WithDType {
+pub(crate) trait Elem: Float + num_traits::NumAssign + WithDType {
     #[inline(always)]
     fn sigmoid(x: Self) -> Self {
         Self::one() / (Self::one() + Self::exp_fast(-x))
@@ -103,7 +103,7 @@ impl Elem for f64 {
 }
 
 /// The contiguous slice a layout describes.
-fn view<'a, T>(data: &'a [T], layout: &Layout, op: &str) -> CResult<&'a [T]> {
+pub(crate) fn view<'a, T>(data: &'a [T], layout: &Layout, op: &str) -> CResult<&'a [T]> {
     match layout.contiguous_offsets() {
         Some((start, end)) => Ok(&data[start..end]),
         None => candle_core::bail!("{op}: input must be contiguous"),
@@ -113,7 +113,7 @@ fn view<'a, T>(data: &'a [T], layout: &Layout, op: &str) -> CResult<&'a [T]> {
 /// Per-group, per-feature mean and 1/sqrt(var + eps) of `x` `[rows, f]` (biased variance, as
 /// Torch normalises in training mode). Returns `(mean, inv_std)`, each `[groups * f]`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -> (Vec<T>, Vec<T>) {
+pub(crate) fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -> (Vec<T>, Vec<T>) {
     let rows = x.len() / f;
     let n = rows / groups;
     let nt = T::from(n).expect("row count");
@@ -180,7 +180,7 @@ fn stats_for<'a, T: Elem>(
 /// `y = gamma * xhat + beta` into `out`, `gb = [gamma; beta]` (`2 f`), with the statistics
 /// `(mean, inv)` of [`group_stats`].
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn bn_forward<T: Elem>(
+pub(crate) fn bn_forward<T: Elem>(
     x: &[T],
     gb: &[T],
     stats: (&[T], &[T]),
@@ -210,7 +210,7 @@ fn bn_forward<T: Elem>(
 /// `[dgamma; dbeta]` added into `dgb` (`2 f`).
 #[allow(clippy::too_many_arguments)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn bn_backward<T: Elem>(
+pub(crate) fn bn_backward<T: Elem>(
     dy: &[T],
     x: &[T],
     gb: &[T],
@@ -310,7 +310,7 @@ pub struct BatchNormOp {
 }
 
 /// `d <- d * ((1 - s) * s)`: candle-nn's sigmoid backward from its output `s`.
-fn through_sigmoid<T: Elem>(d: &mut [T], s: &[T]) {
+pub(crate) fn through_sigmoid<T: Elem>(d: &mut [T], s: &[T]) {
     for (dv, &sv) in d.iter_mut().zip(s) {
         *dv *= (T::one() - sv) * sv;
     }
@@ -318,7 +318,7 @@ fn through_sigmoid<T: Elem>(d: &mut [T], s: &[T]) {
 
 /// candle-nn's sigmoid, operation for operation (`1 / (exp(-x) + 1)`, the library `exp`), so
 /// that the fused message path gives the bits of the unfused one.
-fn sigmoid_exact<T: Elem>(x: &[T]) -> Vec<T> {
+pub(crate) fn sigmoid_exact<T: Elem>(x: &[T]) -> Vec<T> {
     x.iter()
         .map(|&v| T::one() / ((-v).exp() + T::one()))
         .collect()
@@ -525,7 +525,7 @@ impl<R> Default for Tape<R> {
 }
 
 impl<R> Tape<R> {
-    fn entries(&self) -> std::sync::MutexGuard<'_, Vec<R>> {
+    pub(crate) fn entries(&self) -> std::sync::MutexGuard<'_, Vec<R>> {
         // A poisoned lock only means another thread panicked mid-push; the data is still a list.
         self.0.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -542,7 +542,7 @@ impl<R> Tape<R> {
 
     /// An error if an earlier backward pass left records that were never collected: its
     /// gradients would silently be missing or mixed into the next pass's.
-    fn check_collected(&self) -> CResult<()> {
+    pub(crate) fn check_collected(&self) -> CResult<()> {
         if !self.is_empty() {
             candle_core::bail!(
                 "parameter gradients of an earlier backward pass were never collected \
@@ -581,7 +581,7 @@ impl WeightTape {
 }
 
 /// Weights of at least this many elements get their input gradient as `(w dy^T)^T`.
-const TRANSPOSED_DX_MIN: usize = 128 * 512;
+pub(crate) const TRANSPOSED_DX_MIN: usize = 128 * 512;
 
 /// `x w` (`[rows, in] x [in, out]`) through candle's own CPU GEMM; the backward returns the
 /// input gradient `dy w^T` and records `(x, dy)` on the tape instead of a weight gradient.
@@ -655,17 +655,6 @@ impl CustomOp3 for TapedLinear {
         let (mut y, shape) = TapedMatMul(self.tape.clone()).cpu_fwd(s1, l1, s2, l2)?;
         let f = shape.dims()[1];
         let relu = self.relu;
-        fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize, relu: bool) {
-            for row in y.chunks_exact_mut(f) {
-                for (o, &bj) in row.iter_mut().zip(b) {
-                    *o += bj;
-                }
-            }
-            if relu {
-                // candle's relu: max(y, 0)
-                y.iter_mut().for_each(|v| *v = Float::max(*v, T::zero()));
-            }
-        }
         match (&mut y, s3) {
             (CpuStorage::F32(y), CpuStorage::F32(b)) => {
                 add_rows(y, view(b, l3, self.name())?, f, relu)
@@ -695,6 +684,18 @@ impl CustomOp3 for TapedLinear {
         let db = grad.apply_op1_no_bwd(&ColumnSum)?;
         let (dx, _) = TapedMatMul(self.tape.clone()).bwd(x, w, res, &grad)?;
         Ok((dx, None, Some(db)))
+    }
+}
+
+/// `y += b` on every row of `y` `[rows, f]`, then (`relu`) candle's ReLU, `max(y, 0)`.
+pub(crate) fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize, relu: bool) {
+    for row in y.chunks_exact_mut(f) {
+        for (o, &bj) in row.iter_mut().zip(b) {
+            *o += bj;
+        }
+    }
+    if relu {
+        y.iter_mut().for_each(|v| *v = Float::max(*v, T::zero()));
     }
 }
 
@@ -755,7 +756,7 @@ pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<T
 pub struct EmbeddingSum;
 
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
+pub(crate) fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
     let n = ids.len() / k;
     let mut out = vec![T::zero(); n * h];
     for (o, row_ids) in out.chunks_exact_mut(h).zip(ids.chunks_exact(k)) {
@@ -770,7 +771,13 @@ fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
 }
 
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn scatter_add<T: Elem>(grad: &[T], ids: &[u32], h: usize, k: usize, table_rows: usize) -> Vec<T> {
+pub(crate) fn scatter_add<T: Elem>(
+    grad: &[T],
+    ids: &[u32],
+    h: usize,
+    k: usize,
+    table_rows: usize,
+) -> Vec<T> {
     let mut out = vec![T::zero(); table_rows * h];
     for (g, row_ids) in grad.chunks_exact(h).zip(ids.chunks_exact(k)) {
         for &id in row_ids {
@@ -886,7 +893,7 @@ pub fn embedding_sum(table: &Tensor, ids: &Tensor) -> CResult<Tensor> {
 /// Output `[rows, 7h]`: `h`, then `c` (before BN, the state the next step carries), then the
 /// activated gates (4h) and `tanh(BN(c))` (h), which the backward reads instead of
 /// recomputing the transcendental functions.
-struct LstmCell {
+pub(crate) struct LstmCell {
     groups: usize,
     eps: f64,
     bn: bool,
@@ -895,10 +902,16 @@ struct LstmCell {
 }
 
 /// Width of the packed output, in units of `h`.
-const LSTM_OUT: usize = 7;
+pub(crate) const LSTM_OUT: usize = 7;
 
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn lstm_forward<T: Elem>(pre: &[T], c_prev: &[T], gb: &[T], h: usize, cell: &LstmCell) -> Vec<T> {
+pub(crate) fn lstm_forward<T: Elem>(
+    pre: &[T],
+    c_prev: &[T],
+    gb: &[T],
+    h: usize,
+    cell: &LstmCell,
+) -> Vec<T> {
     let rows = c_prev.len() / h;
     let w = LSTM_OUT * h;
     let mut out = vec![T::zero(); rows * w];
@@ -1055,6 +1068,28 @@ pub struct LstmBnParams {
     pub tape: ParamTape,
 }
 
+impl LstmStep {
+    /// A step with empty statistics caches; `bn`: the layer's batch-norm parameters.
+    pub(crate) fn new(groups: usize, eps: f64, bn: Option<Arc<LstmBnParams>>) -> Self {
+        Self {
+            cell: LstmCell {
+                groups,
+                eps,
+                bn: bn.is_some(),
+                stats: StatsCache::default(),
+            },
+            bn,
+            ih_stats: StatsCache::default(),
+            hh_stats: StatsCache::default(),
+        }
+    }
+
+    /// The pointwise cell part of this step.
+    pub(crate) fn cell(&self) -> &LstmCell {
+        &self.cell
+    }
+}
+
 impl LstmBnParams {
     pub fn new(params: [Tensor; 6]) -> Self {
         Self {
@@ -1064,7 +1099,7 @@ impl LstmBnParams {
     }
 
     /// The six vectors, concatenated, as host values of the op's dtype.
-    fn packed<T: WithDType>(&self) -> CResult<Vec<T>> {
+    pub(crate) fn packed<T: WithDType>(&self) -> CResult<Vec<T>> {
         let mut out = Vec::new();
         for p in &self.params {
             out.extend(p.to_vec1::<T>()?);
@@ -1114,7 +1149,13 @@ impl ParamTape {
 
 /// `BN_ih(a) + BN_hh(b)` (or `a + b`) into a new vector; `gb` holds the ih and hh parameters.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn lstm_pre<T: Elem>(a: &[T], b: &[T], gb: Option<&[T]>, h: usize, op: &LstmStep) -> Vec<T> {
+pub(crate) fn lstm_pre<T: Elem>(
+    a: &[T],
+    b: &[T],
+    gb: Option<&[T]>,
+    h: usize,
+    op: &LstmStep,
+) -> Vec<T> {
     let f = 4 * h;
     let Some(gb) = gb else {
         return a.iter().zip(b).map(|(&x, &y)| x + y).collect();
@@ -1207,7 +1248,7 @@ fn host_values<T: WithDType>(t: &Tensor) -> CResult<Vec<T>> {
 }
 
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn lstm_step_backward<T: Elem>(
+pub(crate) fn lstm_step_backward<T: Elem>(
     dout: &[T],
     res: &[T],
     ab: (&[T], &[T]),
@@ -1304,17 +1345,7 @@ pub fn lstm_step(
     if let Some(bn) = bn {
         bn.tape.check_collected()?;
     }
-    let op = LstmStep {
-        cell: LstmCell {
-            groups,
-            eps,
-            bn: bn.is_some(),
-            stats: StatsCache::default(),
-        },
-        bn: bn.cloned(),
-        ih_stats: StatsCache::default(),
-        hh_stats: StatsCache::default(),
-    };
+    let op = LstmStep::new(groups, eps, bn.cloned());
     let out = a
         .contiguous()?
         .apply_op3(&b.contiguous()?, &c_prev.contiguous()?, op)?;

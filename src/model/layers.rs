@@ -78,6 +78,15 @@ impl Linear {
         Ok(self.forward(x)?.relu()?)
     }
 
+    /// This map as the whole-network step reads it (`model::step`).
+    pub(crate) fn step_linear(&self) -> super::step::StepLinear {
+        super::step::StepLinear {
+            w: self.w.clone(),
+            b: self.b.clone(),
+            tape: self.tape.clone(),
+        }
+    }
+
     /// Form the deferred weight gradient of the last backward pass into `grads`; with
     /// `weights = false` only drop its records.
     pub fn collect_weight_grad(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
@@ -224,14 +233,23 @@ impl SummedEmbedding {
 
 /// Inverted dropout with a mask from the run's RNG (candle's own dropout is unseedable).
 pub fn dropout(x: &Tensor, p: f32, rng: &mut Rng) -> Result<Tensor> {
-    if p <= 0.0 {
+    let Some(mask) = dropout_mask(x.elem_count(), p, rng) else {
         return Ok(x.clone());
-    }
-    let keep = 1.0 / (1.0 - p);
-    let n = x.elem_count();
-    let mask: Vec<f32> = (0..n)
-        .map(|_| if rng.random::<f32>() < p { 0.0 } else { keep })
-        .collect();
+    };
     let mask = Tensor::from_vec(mask, x.shape(), x.device())?.to_dtype(x.dtype())?;
     Ok((x * mask)?)
+}
+
+/// The mask of [`dropout`] for `n` elements: 0 with probability `p`, else `1 / (1 - p)`; None
+/// (and nothing drawn) for `p <= 0`.
+pub fn dropout_mask(n: usize, p: f32, rng: &mut Rng) -> Option<Vec<f32>> {
+    if p <= 0.0 {
+        return None;
+    }
+    let keep = 1.0 / (1.0 - p);
+    Some(
+        (0..n)
+            .map(|_| if rng.random::<f32>() < p { 0.0 } else { keep })
+            .collect(),
+    )
 }

@@ -7,6 +7,7 @@ pub mod layers;
 pub mod params;
 pub mod qnet;
 pub mod rnn;
+pub mod step;
 
 pub use params::{Init, ParamSet, ParamSource, Snapshot};
 pub use qnet::{QNet, QNetConfig};

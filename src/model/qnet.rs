@@ -6,9 +6,12 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::ops::sigmoid;
 
-use super::layers::{dropout, torch_linear_init, BatchNorm, Linear, SummedEmbedding};
+use std::sync::Arc;
+
+use super::layers::{dropout, dropout_mask, torch_linear_init, BatchNorm, Linear, SummedEmbedding};
 use super::params::{Init, ParamSource};
 use super::rnn::{Rnn, RnnKind, RnnState};
+use super::step::{StepMasks, StepMessage, StepNet};
 use crate::error::Result;
 use crate::rng::Rng;
 
@@ -52,6 +55,8 @@ pub struct QNet {
     rnn: Rnn,
     head1: Linear,
     head2: Linear,
+    /// The whole step as one op (`model::step`): fused LSTM networks.
+    step: Option<Arc<StepNet>>,
 }
 
 impl QNet {
@@ -97,14 +102,42 @@ impl QNet {
         rnn.set_fused(cfg.fused);
         head1.fused = cfg.fused;
         head2.fused = cfg.fused;
-        Ok(Self {
+        let mut net = Self {
             cfg: cfg.clone(),
             embed,
             message,
             rnn,
             head1,
             head2,
-        })
+            step: None,
+        };
+        net.step = net.step_net().map(Arc::new);
+        Ok(net)
+    }
+
+    /// The parameters as the whole-network step reads them, for a fused LSTM network.
+    fn step_net(&self) -> Option<StepNet> {
+        if !self.cfg.fused {
+            return None;
+        }
+        let (layers, lstm_eps) = self.rnn.step_layers()?;
+        let message = self.message.as_ref().map(|m| StepMessage {
+            bn: m
+                .bn
+                .as_ref()
+                .map(|bn| (bn.gamma.clone(), bn.beta.clone(), bn.eps)),
+            linear: m.linear.step_linear(),
+        });
+        Some(StepNet::new(
+            self.cfg.n_agents,
+            self.cfg.n_inputs(),
+            message,
+            layers,
+            lstm_eps,
+            [self.head1.step_linear(), self.head2.step_linear()],
+            self.cfg.dropout,
+            self.embed.table.is_variable(),
+        ))
     }
 
     /// Input ids tensor `[rows, n_inputs]` from raw values laid out row by row in the order
@@ -139,11 +172,19 @@ impl QNet {
             linear.collect_weight_grad(&mut grads, weights)?;
         }
         self.rnn.collect_param_grads(&mut grads, weights)?;
+        if let Some(step) = &self.step {
+            step.collect(&mut grads, weights)?;
+        }
         Ok(grads)
     }
 
     pub fn zero_state(&self, rows: usize, device: &Device) -> Result<RnnState> {
-        self.rnn.zero_state(rows, self.dtype(), device)
+        let mut state = self.rnn.zero_state(rows, self.dtype(), device)?;
+        if let Some(step) = &self.step {
+            let width = step.state_width();
+            state.packed = Some(Tensor::zeros((rows, width), self.dtype(), device)?);
+        }
+        Ok(state)
     }
 
     /// The floating-point type of the parameters.
@@ -166,6 +207,9 @@ impl QNet {
         state: &RnnState,
         mut rng: Option<&mut Rng>,
     ) -> Result<(RnnState, Tensor)> {
+        if let Some(step) = &self.step {
+            return self.forward_step(step, ids, message, state, rng);
+        }
         let groups = self.cfg.n_agents;
         let mut x = self.embed.forward(ids)?; // [rows, hidden]
         if let (Some(path), Some(m)) = (&self.message, message) {
@@ -183,5 +227,47 @@ impl QNet {
         }
         let out = self.head2.forward(&self.head1.forward_relu(&y)?)?;
         Ok((state, out))
+    }
+
+    /// [`QNet::forward`] as one op (`model::step`). Dropout masks are drawn in the order of
+    /// the per-op path: the inputs of layers 1.., then the head's input.
+    fn forward_step(
+        &self,
+        step: &Arc<StepNet>,
+        ids: &Tensor,
+        message: Option<&Tensor>,
+        state: &RnnState,
+        mut rng: Option<&mut Rng>,
+    ) -> Result<(RnnState, Tensor)> {
+        let (rows, h, layers) = (ids.dim(0)?, self.cfg.hidden, self.cfg.layers);
+        let mut masks = StepMasks::default();
+        if let Some(r) = rng.as_deref_mut() {
+            for _ in 1..layers {
+                masks
+                    .layers
+                    .push(dropout_mask(rows * h, self.cfg.dropout, r));
+            }
+            masks.head = dropout_mask(rows * h, self.cfg.dropout, r);
+        } else {
+            masks.layers = vec![None; layers.saturating_sub(1)];
+        }
+        let packed = state.packed.as_ref().ok_or_else(|| {
+            crate::error::Error::Other(
+                "a fused LSTM network needs its packed state (QNet::zero_state)".into(),
+            )
+        })?;
+        let message = message.filter(|_| self.message.is_some());
+        let out = super::step::step(step, &self.embed.table, ids, message, packed, masks)?;
+        let next = RnnState {
+            h: (0..layers)
+                .map(|l| out.narrow(1, 2 * h * l, h))
+                .collect::<candle_core::Result<_>>()?,
+            c: (0..layers)
+                .map(|l| out.narrow(1, 2 * h * l + h, h))
+                .collect::<candle_core::Result<_>>()?,
+            packed: Some(out.clone()),
+        };
+        let head = out.narrow(1, step.state_width(), step.out_width())?;
+        Ok((next, head))
     }
 }

@@ -29,6 +29,9 @@ const RNN_INIT: Init = Init::Uniform(-0.08, 0.08);
 pub struct RnnState {
     pub h: Vec<Tensor>,
     pub c: Vec<Tensor>,
+    /// The whole-network step's packed output (`model::step`), whose first columns are `h`
+    /// and `c` of every layer; the next step reads its state from it.
+    pub packed: Option<Tensor>,
 }
 
 impl RnnState {
@@ -171,6 +174,27 @@ impl Rnn {
             .collect()
     }
 
+    /// The LSTM layers as the whole-network step reads them (None for a GRU), and the
+    /// batch norms' epsilon.
+    pub(crate) fn step_layers(&self) -> Option<(Vec<super::step::StepLayer>, f64)> {
+        let mut eps = 1e-5;
+        let mut layers = Vec::with_capacity(self.cells.len());
+        for cell in &self.cells {
+            let Cell::Lstm { ih, hh, bn } = cell else {
+                return None;
+            };
+            if let Some(bn) = bn {
+                eps = bn.cell.eps;
+            }
+            layers.push(super::step::StepLayer {
+                ih: ih.step_linear(),
+                hh: hh.step_linear(),
+                bn: bn.as_ref().map(|bn| bn.fused.clone()),
+            });
+        }
+        Some((layers, eps))
+    }
+
     /// Add the batch-norm parameters' gradients recorded by the fused LSTM steps of the last
     /// backward pass to `grads` (`weights = false`: only drop the records).
     pub fn collect_param_grads(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
@@ -196,6 +220,7 @@ impl Rnn {
                 RnnKind::Lstm => vec![z; n],
                 RnnKind::Gru => Vec::new(),
             },
+            packed: None,
         })
     }
 
@@ -213,6 +238,7 @@ impl Rnn {
         let mut out = RnnState {
             h: Vec::with_capacity(self.cells.len()),
             c: Vec::with_capacity(state.c.len()),
+            packed: None,
         };
         for (l, cell) in self.cells.iter().enumerate() {
             if l > 0 {

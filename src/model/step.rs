@@ -1,0 +1,712 @@
+//! The whole step of an LSTM Q-network as one candle op (issue 6, performance): the summed
+//! embeddings, the received message's path, every LSTM layer with its batch norms and
+//! dropout, and the head, forward and backward, over host buffers with candle's CPU GEMM
+//! called directly. In candle's graph a step is then one node instead of about fifteen, and
+//! candle's costs per node (a zero-filled gradient buffer and a sum for every input, an
+//! allocation for every output) are paid once per step.
+//!
+//! The op computes what the per-op kernels of `model::fused` compute, with the same kernels
+//! and the same products in the same order, so runs keep their bits. Parameters are read
+//! outside the graph and their gradients deferred to tapes, as [`fused::TapedMatMul`] does:
+//! the weight matrices' `(x, dy)` records go on each `Linear`'s tape, every vector parameter's
+//! gradient on one [`ParamTape`] record per step. The embedding table is the op's first input,
+//! so that candle records the op whenever the network is trainable, and returns the table's
+//! gradient as usual.
+//!
+//! Output `[rows, 2 h L + out]`: per layer `h`, then `c` (before the cell batch norm), then
+//! the head's output (Q-values, message logits). The next step reads its state from the first
+//! `2 h L` columns of this tensor.
+
+use std::any::Any;
+use std::sync::{Arc, Mutex};
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
+
+use super::fused::{self, Elem, LstmBnParams, LstmStep, ParamTape, WeightTape, LSTM_OUT};
+
+type CResult<T> = candle_core::Result<T>;
+
+/// A linear map as the step reads it: weight `[in, out]`, bias, and the tape of the weight's
+/// deferred gradient (None for a frozen weight).
+pub struct StepLinear {
+    pub w: Tensor,
+    pub b: Option<Tensor>,
+    pub tape: Option<Arc<WeightTape>>,
+}
+
+/// One LSTM layer: `ih` (with bias) and `hh` (without), the batch-norm parameters if any.
+pub struct StepLayer {
+    pub ih: StepLinear,
+    pub hh: StepLinear,
+    pub bn: Option<Arc<LstmBnParams>>,
+}
+
+/// The received message's path: `relu(linear(BN(sigmoid(m))))` (without BN: of `sigmoid(m)`).
+pub struct StepMessage {
+    /// `gamma`, `beta` and the epsilon of the batch norm.
+    pub bn: Option<(Tensor, Tensor, f64)>,
+    pub linear: StepLinear,
+}
+
+/// Everything a step reads besides its inputs; one per network.
+pub struct StepNet {
+    /// Agents: batch-norm statistics are per group of rows.
+    pub groups: usize,
+    pub hidden: usize,
+    /// Input columns of the ids (state components, agent, previous action).
+    pub n_inputs: usize,
+    pub message: Option<StepMessage>,
+    pub layers: Vec<StepLayer>,
+    /// Epsilon of the LSTM batch norms.
+    pub lstm_eps: f64,
+    pub head: [StepLinear; 2],
+    /// Dropout probability (masks are drawn by the caller).
+    pub dropout: f32,
+    /// Every vector parameter in the order of the records on `tape`.
+    vectors: Vec<Tensor>,
+    tape: ParamTape,
+    /// Whether the parameters are trainable (records are kept only then).
+    trainable: bool,
+}
+
+impl StepNet {
+    pub fn new(
+        groups: usize,
+        n_inputs: usize,
+        message: Option<StepMessage>,
+        layers: Vec<StepLayer>,
+        lstm_eps: f64,
+        head: [StepLinear; 2],
+        dropout: f32,
+        trainable: bool,
+    ) -> Self {
+        let hidden = head[0].w.dims()[0];
+        let mut vectors = Vec::new();
+        if let Some(m) = &message {
+            if let Some((gamma, beta, _)) = &m.bn {
+                vectors.extend([gamma.clone(), beta.clone()]);
+            }
+            vectors.extend(m.linear.b.clone());
+        }
+        for l in &layers {
+            vectors.extend(l.ih.b.clone());
+            if let Some(bn) = &l.bn {
+                vectors.extend(bn.params.iter().cloned());
+            }
+        }
+        for lin in &head {
+            vectors.extend(lin.b.clone());
+        }
+        Self {
+            groups,
+            hidden,
+            n_inputs,
+            message,
+            layers,
+            lstm_eps,
+            head,
+            dropout,
+            vectors,
+            tape: ParamTape::default(),
+            trainable,
+        }
+    }
+
+    /// Width of the packed state: `h` and `c` of every layer.
+    pub fn state_width(&self) -> usize {
+        2 * self.hidden * self.layers.len()
+    }
+
+    /// Width of the head's output.
+    pub fn out_width(&self) -> usize {
+        self.head[1].w.dims()[1]
+    }
+
+    /// Add the vector parameters' recorded gradients to `grads` (`weights = false`: drop them).
+    pub fn collect(
+        &self,
+        grads: &mut candle_core::backprop::GradStore,
+        weights: bool,
+    ) -> CResult<()> {
+        if weights {
+            let refs: Vec<&Tensor> = self.vectors.iter().collect();
+            self.tape.collect(&refs, grads)
+        } else {
+            self.tape.clear();
+            Ok(())
+        }
+    }
+
+    fn linears(&self) -> impl Iterator<Item = &StepLinear> {
+        let msg = self.message.iter().map(|m| &m.linear);
+        let rnn = self.layers.iter().flat_map(|l| [&l.ih, &l.hh]);
+        msg.chain(rnn).chain(&self.head)
+    }
+}
+
+/// Dropout masks of one step, as `layers::dropout` draws them (0 or `1 / (1 - p)`).
+#[derive(Default)]
+pub struct StepMasks {
+    /// The inputs of layers 1.. (index `l - 1`).
+    pub layers: Vec<Option<Vec<f32>>>,
+    /// The head's input.
+    pub head: Option<Vec<f32>>,
+}
+
+/// One step of `net`: from the embedding `table`, the `[rows, n_inputs]` offset `ids`, the
+/// received `message` `[rows, C]` (None: the network has no channel or nothing arrives) and
+/// the packed `state` (a previous step's output, or zeros `[rows, 2 h L]`), the packed output.
+pub fn step(
+    net: &Arc<StepNet>,
+    table: &Tensor,
+    ids: &Tensor,
+    message: Option<&Tensor>,
+    state: &Tensor,
+    masks: StepMasks,
+) -> CResult<Tensor> {
+    net.tape.check_collected()?;
+    for lin in net.linears() {
+        if let Some(t) = &lin.tape {
+            t.check_collected()?;
+        }
+    }
+    let op = NetStep {
+        net: net.clone(),
+        ids: ids.flatten_all()?.to_vec1::<u32>()?,
+        masks,
+        acts: Mutex::new(None),
+    };
+    let table = table.contiguous()?;
+    let state = state.contiguous()?;
+    match message {
+        Some(m) => table.apply_op3(&m.contiguous()?, &state, op),
+        None => table.apply_op2(&state, op),
+    }
+}
+
+struct NetStep {
+    net: Arc<StepNet>,
+    ids: Vec<u32>,
+    masks: StepMasks,
+    /// The forward pass's values the backward reads ([`Acts`] of the op's dtype).
+    acts: Mutex<Option<Box<dyn Any + Send + Sync>>>,
+}
+
+struct MessageActs<T> {
+    sig: Vec<T>,
+    stats: Option<(Vec<T>, Vec<T>)>,
+    /// The linear map's input (the batch norm's output).
+    u: Vec<T>,
+    /// Its output after the ReLU.
+    r: Vec<T>,
+}
+
+struct LayerActs<T> {
+    /// The layer's input (after dropout).
+    input: Vec<T>,
+    a: Vec<T>,
+    b: Vec<T>,
+    c_prev: Vec<T>,
+    /// The cell kernel's packed output `[rows, 7h]`.
+    res: Vec<T>,
+    step: LstmStep,
+    gb: Option<Vec<T>>,
+}
+
+struct Acts<T> {
+    message: Option<MessageActs<T>>,
+    layers: Vec<LayerActs<T>>,
+    /// The head's input (after dropout) and its first layer's output.
+    y: Vec<T>,
+    z: Vec<T>,
+}
+
+/// The CPU storage of a tensor.
+fn cpu(s: &Storage) -> CResult<&CpuStorage> {
+    match s {
+        Storage::Cpu(s) => Ok(s),
+        _ => candle_core::bail!("network step: CPU tensors only"),
+    }
+}
+
+/// `x w` through candle's CPU GEMM (the bits of `Tensor::matmul`); `x` in any layout.
+fn storage_matmul(xs: &CpuStorage, xl: &Layout, w: &Tensor) -> CResult<CpuStorage> {
+    let (guard, wl) = w.storage_and_layout();
+    let (m, k) = xl.shape().dims2()?;
+    let (k2, n) = wl.shape().dims2()?;
+    if k != k2 {
+        candle_core::bail!("network step: [{m}, {k}] x [{k2}, {n}]")
+    }
+    xs.matmul(cpu(&guard)?, (1, m, n, k), xl, wl)
+}
+
+/// `x w` for a host `x` `[rows, in]` (moved into a storage and back, not copied).
+fn matmul<T: Elem>(x: &mut Vec<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
+    let layout = Layout::contiguous((rows, x.len() / rows));
+    let xs = T::to_cpu_storage_owned(std::mem::take(x));
+    let y = storage_matmul(&xs, &layout, w);
+    *x = T::cpu_storage_data(xs)?;
+    T::cpu_storage_data(y?)
+}
+
+/// `x w + b`, then (`relu`) the ReLU, as `fused::TapedLinear` computes it.
+fn linear<T: Elem>(lin: &StepLinear, x: &mut Vec<T>, rows: usize, relu: bool) -> CResult<Vec<T>> {
+    let mut y = matmul(x, rows, &lin.w)?;
+    let out = y.len() / rows;
+    match &lin.b {
+        Some(b) => fused::add_rows(&mut y, &b.to_vec1::<T>()?, out, relu),
+        None if relu => fused::add_rows(&mut y, &[], out, true),
+        None => {}
+    }
+    Ok(y)
+}
+
+/// The input gradient `dy w^T` as `fused::TapedMatMul` forms it (for a large weight as
+/// `(w dy^T)^T`).
+fn input_grad<T: Elem>(dy: &mut Vec<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
+    let (inp, out) = w.dims2()?;
+    let dys = T::to_cpu_storage_owned(std::mem::take(dy));
+    let (guard, wl) = w.storage_and_layout();
+    let ws = cpu(&guard)?;
+    let dx = if w.elem_count() >= fused::TRANSPOSED_DX_MIN {
+        let dyt = Layout::new(Shape::from((out, rows)), vec![1, out], 0);
+        let t = T::cpu_storage_data(ws.matmul(&dys, (1, inp, rows, out), wl, &dyt)?)?;
+        let mut dx = vec![T::zero(); rows * inp];
+        for (i, col) in t.chunks_exact(rows).enumerate() {
+            for (r, &v) in col.iter().enumerate() {
+                dx[r * inp + i] = v;
+            }
+        }
+        dx
+    } else {
+        let dl = Layout::contiguous((rows, out));
+        T::cpu_storage_data(dys.matmul(ws, (1, rows, inp, out), &dl, &wl.transpose(0, 1)?)?)?
+    };
+    *dy = T::cpu_storage_data(dys)?;
+    Ok(dx)
+}
+
+/// Sum over the rows of `[rows, f]`, as `fused::ColumnSum`.
+fn column_sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); f];
+    for row in x.chunks_exact(f) {
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+    out
+}
+
+/// `x * mask` elementwise (dropout forward, and its backward on the gradient).
+fn apply_mask<T: Elem>(x: &mut [T], mask: &[f32]) {
+    for (v, &m) in x.iter_mut().zip(mask) {
+        *v *= T::from(m).expect("mask value");
+    }
+}
+
+/// `g <- g * (y > 0)`: the gradient through a ReLU from its output.
+fn relu_mask<T: Elem>(g: &mut [T], y: &[T]) {
+    for (gv, &yv) in g.iter_mut().zip(y) {
+        if yv <= T::zero() {
+            *gv = T::zero();
+        }
+    }
+}
+
+/// Record `(x, dy)` on a weight's tape (nothing for a frozen weight).
+fn record<T: Elem>(lin: &StepLinear, x: Tensor, dy: Vec<T>, rows: usize) -> CResult<()> {
+    if let Some(tape) = &lin.tape {
+        let out = dy.len() / rows;
+        let dy = Tensor::from_vec(dy, (rows, out), x.device())?;
+        tape.entries().push((x, dy));
+    }
+    Ok(())
+}
+
+fn host_tensor<T: Elem>(v: Vec<T>, rows: usize) -> CResult<Tensor> {
+    let cols = v.len() / rows;
+    Tensor::from_vec(v, (rows, cols), &candle_core::Device::Cpu)
+}
+
+impl NetStep {
+    fn rows(&self) -> usize {
+        self.ids.len() / self.net.n_inputs
+    }
+
+    fn forward<T: Elem>(
+        &self,
+        table: &[T],
+        message: Option<&[T]>,
+        state: (&CpuStorage, &Layout),
+    ) -> CResult<Vec<T>> {
+        let net = &*self.net;
+        let (h, g, rows) = (net.hidden, net.groups, self.rows());
+        let (sw, width) = (state.1.dims()[1], net.state_width() + net.out_width());
+        let mut x = fused::gather_sum(table, &self.ids, h, net.n_inputs);
+        let mut msg_acts = None;
+        if let (Some(m), Some(path)) = (message, &net.message) {
+            let c = m.len() / rows;
+            // The DRU's sigmoid sits at the receiver.
+            let sig = fused::sigmoid_exact(m);
+            let (mut u, stats) = match &path.bn {
+                Some((gamma, beta, eps)) => {
+                    let gb = Tensor::cat(&[gamma, beta], 0)?.to_vec1::<T>()?;
+                    let st = fused::group_stats(&sig, c, g, *eps);
+                    let mut u = vec![T::zero(); sig.len()];
+                    fused::bn_forward(&sig, &gb, (&st.0, &st.1), c, g, &mut u);
+                    (u, Some(st))
+                }
+                None => (sig.clone(), None),
+            };
+            let r = linear(&path.linear, &mut u, rows, true)?;
+            for (xv, &rv) in x.iter_mut().zip(&r) {
+                *xv += rv;
+            }
+            msg_acts = Some(MessageActs { sig, stats, u, r });
+        }
+        let st = fused::view(T::cpu_storage_as_slice(state.0)?, state.1, "network step")?;
+        let mut out = vec![T::zero(); rows * width];
+        let mut layers = Vec::with_capacity(net.layers.len());
+        let mut input = x;
+        for (l, layer) in net.layers.iter().enumerate() {
+            if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
+                apply_mask(&mut input, mask);
+            }
+            let (hc, cc) = (2 * h * l, 2 * h * l + h);
+            let a = linear(&layer.ih, &mut input, rows, false)?;
+            let b = storage_matmul(state.0, &state.1.narrow(1, hc, h)?, &layer.hh.w)?;
+            let b = T::cpu_storage_data(b)?;
+            let mut c_prev = Vec::with_capacity(rows * h);
+            for row in st.chunks_exact(sw) {
+                c_prev.extend_from_slice(&row[cc..cc + h]);
+            }
+            let step = LstmStep::new(g, net.lstm_eps, layer.bn.clone());
+            let gb = layer.bn.as_ref().map(|bn| bn.packed::<T>()).transpose()?;
+            let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
+            let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
+            let gb_c = gb.as_ref().map_or(&[][..], |g| &g[16 * h..]);
+            let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, step.cell());
+            let mut h_new = Vec::with_capacity(rows * h);
+            for (o, r) in out
+                .chunks_exact_mut(width)
+                .zip(res.chunks_exact(LSTM_OUT * h))
+            {
+                o[hc..hc + 2 * h].copy_from_slice(&r[..2 * h]);
+                h_new.extend_from_slice(&r[..h]);
+            }
+            layers.push(LayerActs {
+                input: std::mem::replace(&mut input, h_new),
+                a,
+                b,
+                c_prev,
+                res,
+                step,
+                gb,
+            });
+        }
+        let mut y = input;
+        if let Some(mask) = &self.masks.head {
+            apply_mask(&mut y, mask);
+        }
+        let mut z = linear(&net.head[0], &mut y, rows, true)?;
+        let q = linear(&net.head[1], &mut z, rows, false)?;
+        let s0 = net.state_width();
+        for (o, qr) in out
+            .chunks_exact_mut(width)
+            .zip(q.chunks_exact(net.out_width()))
+        {
+            o[s0..].copy_from_slice(qr);
+        }
+        let acts = Acts {
+            message: msg_acts,
+            layers,
+            y,
+            z,
+        };
+        *self.acts.lock().unwrap_or_else(|e| e.into_inner()) = Some(Box::new(acts));
+        Ok(out)
+    }
+
+    /// `(d table, d message, d state)` from the gradient of the packed output.
+    fn backward<T: Elem>(
+        &self,
+        grad: &[T],
+        table_rows: usize,
+        state: &Tensor,
+    ) -> CResult<[Tensor; 3]> {
+        let net = &*self.net;
+        let (h, g, rows) = (net.hidden, net.groups, self.rows());
+        let (s0, out_w) = (net.state_width(), net.out_width());
+        let width = s0 + out_w;
+        let sw = state.dim(1)?;
+        let acts = self
+            .acts
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+            .and_then(|a| a.downcast::<Acts<T>>().ok())
+            .ok_or_else(|| {
+                candle_core::Error::Msg("network step: backward without its forward".into())
+            })?;
+        let Acts {
+            message,
+            mut layers,
+            y,
+            z,
+        } = *acts;
+        // The head.
+        let mut d2 = Vec::with_capacity(rows * out_w);
+        for row in grad.chunks_exact(width) {
+            d2.extend_from_slice(&row[s0..]);
+        }
+        let db2 = column_sum(&d2, out_w);
+        let mut dz = input_grad(&mut d2, rows, &net.head[1].w)?;
+        relu_mask(&mut dz, &z);
+        record(&net.head[1], host_tensor(z, rows)?, d2, rows)?;
+        let db1 = column_sum(&dz, h);
+        let mut dy = input_grad(&mut dz, rows, &net.head[0].w)?;
+        record(&net.head[0], host_tensor(y, rows)?, dz, rows)?;
+        if let Some(mask) = &self.masks.head {
+            apply_mask(&mut dy, mask);
+        }
+        // The layers, top down. `d_above`: the gradient of the layer's output from above.
+        let mut d_above = dy;
+        let mut dstate = vec![T::zero(); rows * sw];
+        let mut layer_vectors = Vec::with_capacity(net.layers.len());
+        for (l, layer) in net.layers.iter().enumerate().rev() {
+            let la = layers.pop().expect("one record per layer");
+            let (hc, cc) = (2 * h * l, 2 * h * l + h);
+            let w7 = LSTM_OUT * h;
+            let mut dout = vec![T::zero(); rows * w7];
+            for ((d, gr), da) in dout
+                .chunks_exact_mut(w7)
+                .zip(grad.chunks_exact(width))
+                .zip(d_above.chunks_exact(h))
+            {
+                for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
+                    *dv = a + b;
+                }
+                d[h..2 * h].copy_from_slice(&gr[cc..cc + h]);
+            }
+            let gb = la.gb.as_deref();
+            let packed = fused::lstm_step_backward(
+                &dout,
+                &la.res,
+                (&la.a, &la.b),
+                &la.c_prev,
+                gb,
+                h,
+                &la.step,
+            );
+            let n = rows * 4 * h;
+            let mut da = packed[..n].to_vec();
+            let mut db = packed[n..2 * n].to_vec();
+            let dcp = &packed[2 * n..2 * n + rows * h];
+            let dgb = packed[2 * n + rows * h..].to_vec();
+            let db_ih = column_sum(&da, 4 * h);
+            let mut dx = input_grad(&mut da, rows, &layer.ih.w)?;
+            record(&layer.ih, host_tensor(la.input, rows)?, da, rows)?;
+            let dh_prev = input_grad(&mut db, rows, &layer.hh.w)?;
+            record(&layer.hh, state.narrow(1, hc, h)?.detach(), db, rows)?;
+            for ((ds, dh), dc) in dstate
+                .chunks_exact_mut(sw)
+                .zip(dh_prev.chunks_exact(h))
+                .zip(dcp.chunks_exact(h))
+            {
+                ds[hc..hc + h].copy_from_slice(dh);
+                ds[cc..cc + h].copy_from_slice(dc);
+            }
+            layer_vectors.push((db_ih, dgb));
+            if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
+                apply_mask(&mut dx, mask);
+            }
+            d_above = dx;
+        }
+        layer_vectors.reverse();
+        // The first layer's input: the embeddings plus the message path's output.
+        let dtable = fused::scatter_add(&d_above, &self.ids, h, net.n_inputs, table_rows);
+        let mut vectors: Vec<T> = Vec::new();
+        let mut dmsg = None;
+        if let (Some(ma), Some(path)) = (message, &net.message) {
+            let c = ma.sig.len() / rows;
+            let mut dr = d_above;
+            relu_mask(&mut dr, &ma.r);
+            let dbm = column_sum(&dr, h);
+            let du = input_grad(&mut dr, rows, &path.linear.w)?;
+            record(&path.linear, host_tensor(ma.u, rows)?, dr, rows)?;
+            let mut dm = vec![T::zero(); rows * c];
+            match (&path.bn, &ma.stats) {
+                (Some((gamma, beta, _)), Some(st)) => {
+                    let gb = Tensor::cat(&[gamma, beta], 0)?.to_vec1::<T>()?;
+                    let mut dgb = vec![T::zero(); 2 * c];
+                    let stats = (&st.0[..], &st.1[..]);
+                    fused::bn_backward(&du, &ma.sig, &gb, stats, c, g, &mut dm, &mut dgb);
+                    vectors.extend(dgb);
+                }
+                _ => dm.copy_from_slice(&du),
+            }
+            fused::through_sigmoid(&mut dm, &ma.sig);
+            if path.linear.b.is_some() {
+                vectors.extend(dbm);
+            }
+            dmsg = Some(host_tensor(dm, rows)?);
+        } else if let Some(path) = &net.message {
+            // No message arrived: the path's parameters get a zero gradient from this step
+            // (the rollouts always pass one, zeros at the first step).
+            let c = path.linear.w.dim(0)?;
+            let n =
+                2 * c * usize::from(path.bn.is_some()) + h * usize::from(path.linear.b.is_some());
+            vectors.resize(n, T::zero());
+        }
+        for (layer, (db_ih, dgb)) in net.layers.iter().zip(layer_vectors) {
+            if layer.ih.b.is_some() {
+                vectors.extend(db_ih);
+            }
+            if layer.bn.is_some() {
+                vectors.extend(dgb);
+            }
+        }
+        for (lin, db) in net.head.iter().zip([db1, db2]) {
+            if lin.b.is_some() {
+                vectors.extend(db);
+            }
+        }
+        if net.trainable {
+            let n = vectors.len();
+            net.tape
+                .entries()
+                .push(Tensor::from_vec(vectors, n, state.device())?);
+        }
+        let dmsg = match dmsg {
+            Some(d) => d,
+            None => Tensor::zeros((rows, 0), state.dtype(), state.device())?,
+        };
+        Ok([
+            host_tensor(dtable, table_rows)?,
+            dmsg,
+            host_tensor(dstate, rows)?,
+        ])
+    }
+}
+
+impl NetStep {
+    /// Forward in the dtype of the table.
+    fn cpu_forward(
+        &self,
+        table: (&CpuStorage, &Layout),
+        message: Option<(&CpuStorage, &Layout)>,
+        state: (&CpuStorage, &Layout),
+    ) -> CResult<(CpuStorage, Shape)> {
+        fn run<T: Elem>(
+            op: &NetStep,
+            table: (&CpuStorage, &Layout),
+            message: Option<(&CpuStorage, &Layout)>,
+            state: (&CpuStorage, &Layout),
+        ) -> CResult<CpuStorage> {
+            let name = "network step";
+            let t = fused::view(T::cpu_storage_as_slice(table.0)?, table.1, name)?;
+            let m = match message {
+                Some((s, l)) => Some(fused::view(T::cpu_storage_as_slice(s)?, l, name)?),
+                None => None,
+            };
+            Ok(T::to_cpu_storage_owned(op.forward(t, m, state)?))
+        }
+        let width = self.net.state_width() + self.net.out_width();
+        let shape = Shape::from((self.rows(), width));
+        let out = match table.0 {
+            CpuStorage::F32(_) => run::<f32>(self, table, message, state)?,
+            CpuStorage::F64(_) => run::<f64>(self, table, message, state)?,
+            _ => candle_core::bail!("network step: f32 or f64 only"),
+        };
+        Ok((out, shape))
+    }
+
+    fn tensor_backward(
+        &self,
+        table: &Tensor,
+        state: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<[Tensor; 3]> {
+        fn run<T: Elem>(
+            op: &NetStep,
+            table_rows: usize,
+            state: &Tensor,
+            grad: &Tensor,
+        ) -> CResult<[Tensor; 3]> {
+            let (guard, layout) = grad.storage_and_layout();
+            let g = fused::view(
+                T::cpu_storage_as_slice(cpu(&guard)?)?,
+                layout,
+                "network step",
+            )?;
+            op.backward(g, table_rows, state)
+        }
+        let grad = grad.contiguous()?;
+        let rows = table.dim(0)?;
+        match grad.dtype() {
+            candle_core::DType::F32 => run::<f32>(self, rows, state, &grad),
+            candle_core::DType::F64 => run::<f64>(self, rows, state, &grad),
+            d => candle_core::bail!("network step: f32 or f64 only, not {d:?}"),
+        }
+    }
+}
+
+/// `(table, message, state)`.
+impl CustomOp3 for NetStep {
+    fn name(&self) -> &'static str {
+        "network-step"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        self.cpu_forward((s1, l1), Some((s2, l2)), (s3, l3))
+    }
+
+    fn bwd(
+        &self,
+        table: &Tensor,
+        _message: &Tensor,
+        state: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let [dt, dm, ds] = self.tensor_backward(table, state, grad)?;
+        Ok((Some(dt), Some(dm), Some(ds)))
+    }
+}
+
+/// `(table, state)`: no message.
+impl CustomOp2 for NetStep {
+    fn name(&self) -> &'static str {
+        "network-step"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> CResult<(CpuStorage, Shape)> {
+        self.cpu_forward((s1, l1), None, (s2, l2))
+    }
+
+    fn bwd(
+        &self,
+        table: &Tensor,
+        state: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
+        let [dt, _, ds] = self.tensor_backward(table, state, grad)?;
+        Ok((Some(dt), Some(ds)))
+    }
+}
