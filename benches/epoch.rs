@@ -11,6 +11,10 @@ use dlg_analyze::bench::{self, BenchOptions};
 use dlg_analyze::learn::Trainer;
 use dlg_analyze::model::RnnKind;
 
+/// The binary's allocator, so that the bench times what `dlg-analyze` runs.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const HIDDEN: [usize; 3] = [64, 128, 512];
 
 fn quick() -> bool {

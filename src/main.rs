@@ -2,6 +2,11 @@
 
 use clap::Parser;
 
+/// Every step allocates and frees buffers of the network's size; mimalloc serves them from
+/// per-size free lists, without glibc's consolidation passes (benches/NOTES.md entry 7).
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     // Small networks run fastest single-threaded; seeds run in parallel instead (one per core).
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
