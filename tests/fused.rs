@@ -313,40 +313,6 @@ fn uncollected_weight_gradients_are_an_error() {
     lin.forward(&x).unwrap();
 }
 
-/// The same for the batch-norm parameters of the fused LSTM step, whose gradients are recorded
-/// on their own tape.
-#[test]
-fn uncollected_lstm_batch_norm_gradients_are_an_error() {
-    use dlg_analyze::model::fused::{lstm_step, LstmBnParams};
-    use std::sync::Arc;
-    let (rows, h) = (8, 3);
-    let vars: Vec<Var> = [4 * h, 4 * h, 4 * h, 4 * h, h, h]
-        .iter()
-        .enumerate()
-        .map(|(i, &n)| Var::from_tensor(&random(50 + i as u64, &[n], DType::F32)).unwrap())
-        .collect();
-    let params: [Tensor; 6] = std::array::from_fn(|i| vars[i].as_tensor().clone());
-    let bn = Arc::new(LstmBnParams::new(params));
-    let a = Var::from_tensor(&random(60, &[rows, 4 * h], DType::F32)).unwrap();
-    let b = random(61, &[rows, 4 * h], DType::F32);
-    let c = random(62, &[rows, h], DType::F32);
-    let step = || lstm_step(a.as_tensor(), &b, &c, Some(&bn), 2, 1e-5);
-    let (h_new, _) = step().unwrap();
-    let mut g = weighted_sum(&h_new, 63).backward().unwrap();
-    assert!(
-        g.get(vars[0].as_tensor()).is_none(),
-        "deferred, not yet formed"
-    );
-    let err = step().expect_err("stale tape").to_string();
-    assert!(err.contains("QNet::backward"), "{err}");
-    bn.collect(&mut g, true).unwrap();
-    for v in &vars {
-        let grad = g.get(v.as_tensor()).expect("formed");
-        assert_eq!(grad.dims(), v.as_tensor().dims());
-    }
-    step().unwrap();
-}
-
 /// The same for the whole-network step of a fused LSTM network (`model::step`): its vector
 /// parameters' and weights' records must be collected by `QNet::backward`, which gives every
 /// parameter its gradient.

@@ -1,10 +1,11 @@
 //! Fused CPU kernels for the hot parts of the Q-network step (issue: performance): per-agent
-//! batch normalisation, the bias add, and the whole LSTM layer step after its two products
-//! (both batch norms, their sum, the gates and the cell batch norm: [`LstmStep`]). Each is one
-//! candle `CustomOp` with a hand-written backward, replacing a dozen small
-//! tensor ops (and the block-averaging matrix products that made batch norm cost more FLOPs
-//! than the cell). `tests/fused.rs` checks every kernel against the tensor-op version of the
-//! same computation, forward and gradient.
+//! batch normalisation, the bias add, the summed embeddings, the GRU cell, and the kernels of
+//! the LSTM layer step (both batch norms, their sum, the gates and the cell batch norm:
+//! [`LstmStep`]), which `model::step` runs inside its one op per network step. The others are
+//! each one candle `CustomOp` with a hand-written backward, replacing a dozen small tensor ops
+//! (and the block-averaging matrix products that made batch norm cost more FLOPs than the
+//! cell). `tests/fused.rs` checks every kernel against the tensor-op version of the same
+//! computation, forward and gradient.
 //!
 //! The matrix products of the linear maps keep candle's GEMM but defer their weight gradient
 //! ([`TapedMatMul`]): per step, candle would form `x^T dy`, a zero-filled gradient buffer and a
@@ -1049,14 +1050,13 @@ fn lstm_backward<T: Elem>(
     out
 }
 
-/// The LSTM layer step of the batch-normalised LSTM as one op: from the two products
+/// One LSTM layer at one step, for the kernels [`lstm_pre`], [`lstm_forward`] and
+/// [`lstm_step_backward`] (called by `model::step`): from the two products
 /// `a = x W_ih + b_ih` and `b = h W_hh` (each `[rows, 4h]`) and `c_prev`, the packed
-/// [`LstmCell`] output of `BN_ih(a) + BN_hh(b)` (or `a + b` without batch norm). The six
-/// batch-norm parameter vectors are read from [`LstmBnParams`], not passed as inputs, so that
-/// no `cat` of them runs per step; their gradients go to its [`ParamTape`].
+/// [`LstmCell`] output of `BN_ih(a) + BN_hh(b)` (or `a + b` without batch norm). Keeps the
+/// forward pass's batch-norm statistics for the backward.
 pub struct LstmStep {
     cell: LstmCell,
-    bn: Option<Arc<LstmBnParams>>,
     ih_stats: StatsCache,
     hh_stats: StatsCache,
 }
@@ -1065,20 +1065,18 @@ pub struct LstmStep {
 /// `[gamma_ih, beta_ih, gamma_hh, beta_hh, gamma_c, beta_c]` (`4h, 4h, 4h, 4h, h, h`).
 pub struct LstmBnParams {
     pub params: [Tensor; 6],
-    pub tape: ParamTape,
 }
 
 impl LstmStep {
-    /// A step with empty statistics caches; `bn`: the layer's batch-norm parameters.
-    pub(crate) fn new(groups: usize, eps: f64, bn: Option<Arc<LstmBnParams>>) -> Self {
+    /// A step with empty statistics caches; `bn`: whether the layer has batch norms.
+    pub(crate) fn new(groups: usize, eps: f64, bn: bool) -> Self {
         Self {
             cell: LstmCell {
                 groups,
                 eps,
-                bn: bn.is_some(),
+                bn,
                 stats: StatsCache::default(),
             },
-            bn,
             ih_stats: StatsCache::default(),
             hh_stats: StatsCache::default(),
         }
@@ -1092,10 +1090,7 @@ impl LstmStep {
 
 impl LstmBnParams {
     pub fn new(params: [Tensor; 6]) -> Self {
-        Self {
-            params,
-            tape: ParamTape::default(),
-        }
+        Self { params }
     }
 
     /// The six vectors, concatenated, as host values of the op's dtype.
@@ -1106,21 +1101,10 @@ impl LstmBnParams {
         }
         Ok(out)
     }
-
-    /// Add the recorded gradients to `grads` (`weights = false`: only drop them).
-    pub fn collect(&self, grads: &mut GradStore, weights: bool) -> CResult<()> {
-        if weights {
-            let refs: Vec<&Tensor> = self.params.iter().collect();
-            self.tape.collect(&refs, grads)
-        } else {
-            self.tape.clear();
-            Ok(())
-        }
-    }
 }
 
 /// The per-step gradients of a packed parameter vector, recorded by backward passes of ops
-/// that read their parameters outside candle's graph ([`LstmStep`]).
+/// that read their parameters outside candle's graph (`model::step`).
 pub type ParamTape = Tape<Tensor>;
 
 impl ParamTape {
@@ -1175,78 +1159,6 @@ pub(crate) fn lstm_pre<T: Elem>(
     pa
 }
 
-impl CustomOp3 for LstmStep {
-    fn name(&self) -> &'static str {
-        "fused-lstm-step"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l3.dims()[0], l3.dims()[1]);
-        let shape = Shape::from((rows, LSTM_OUT * h));
-        dispatch!(self.name(), shape, [s1: l1, s2: l2, s3: l3], |a, b, c_prev| {
-            match &self.bn {
-                Some(bn) => {
-                    let gb = bn.packed()?;
-                    let pre = lstm_pre(a, b, Some(&gb[..16 * h]), h, self);
-                    lstm_forward(&pre, c_prev, &gb[16 * h..], h, &self.cell)
-                }
-                None => {
-                    let pre = lstm_pre(a, b, None, h, self);
-                    lstm_forward(&pre, c_prev, &[], h, &self.cell)
-                }
-            }
-        })
-    }
-
-    fn bwd(
-        &self,
-        a: &Tensor,
-        b: &Tensor,
-        c_prev: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (rows, h) = c_prev.dims2()?;
-        let grad = grad.contiguous()?;
-        let op = LstmStepBackward {
-            step: self,
-            inputs: [a.detach(), b.detach(), c_prev.detach()],
-        };
-        let packed = grad.apply_op2_no_bwd(res, &op)?;
-        let n = rows * 4 * h;
-        let da = packed.narrow(0, 0, n)?.reshape((rows, 4 * h))?;
-        let db = packed.narrow(0, n, n)?.reshape((rows, 4 * h))?;
-        let dcp = packed.narrow(0, 2 * n, rows * h)?.reshape((rows, h))?;
-        if let Some(bn) = &self.bn {
-            let start = 2 * n + rows * h;
-            bn.tape
-                .entries()
-                .push(packed.narrow(0, start, packed.elem_count() - start)?);
-        }
-        Ok((Some(da), Some(db), Some(dcp)))
-    }
-}
-
-/// `(dout, res) -> [da; db; dc_prev; dgb]`, one flat vector, `dgb` (the six parameter
-/// vectors' gradients) only with batch norm. Reads the step's inputs from `inputs`.
-struct LstmStepBackward<'a> {
-    step: &'a LstmStep,
-    inputs: [Tensor; 3],
-}
-
-/// The contiguous host values of a tensor of type `T`.
-fn host_values<T: WithDType>(t: &Tensor) -> CResult<Vec<T>> {
-    t.flatten_all()?.to_vec1::<T>()
-}
-
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn lstm_step_backward<T: Elem>(
     dout: &[T],
@@ -1299,57 +1211,6 @@ pub(crate) fn lstm_step_backward<T: Elem>(
         }
     }
     out
-}
-
-impl CustomOp2 for LstmStepBackward<'_> {
-    fn name(&self) -> &'static str {
-        "fused-lstm-step-backward"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let [a, b, c_prev] = &self.inputs;
-        let (rows, h) = c_prev.dims2()?;
-        let n_gb = if self.step.bn.is_some() { 18 * h } else { 0 };
-        let shape = Shape::from(2 * rows * 4 * h + rows * h + n_gb);
-        let step = self.step;
-        dispatch!(self.name(), shape, [s1: l1, s2: l2], |dout, res| {
-            let (a, b, cp) = (host_values(a)?, host_values(b)?, host_values(c_prev)?);
-            match &step.bn {
-                Some(bn) => {
-                    let gb = bn.packed()?;
-                    lstm_step_backward(dout, res, (&a, &b), &cp, Some(&gb), h, step)
-                }
-                None => lstm_step_backward(dout, res, (&a, &b), &cp, None, h, step),
-            }
-        })
-    }
-}
-
-/// One LSTM layer step through the fused kernel: `a = x W_ih + b_ih`, `b = h W_hh`; returns
-/// `(h, c)`, each `[rows, h]`. `bn`: the layer's batch-norm parameters, if any.
-pub fn lstm_step(
-    a: &Tensor,
-    b: &Tensor,
-    c_prev: &Tensor,
-    bn: Option<&Arc<LstmBnParams>>,
-    groups: usize,
-    eps: f64,
-) -> CResult<(Tensor, Tensor)> {
-    let h = c_prev.dim(1)?;
-    if let Some(bn) = bn {
-        bn.tape.check_collected()?;
-    }
-    let op = LstmStep::new(groups, eps, bn.cloned());
-    let out = a
-        .contiguous()?
-        .apply_op3(&b.contiguous()?, &c_prev.contiguous()?, op)?;
-    Ok((out.narrow(1, 0, h)?, out.narrow(1, h, h)?))
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -135,7 +135,6 @@ impl QNet {
             layers,
             lstm_eps,
             [self.head1.step_linear(), self.head2.step_linear()],
-            self.cfg.dropout,
             self.embed.table.is_variable(),
         ))
     }
@@ -171,7 +170,6 @@ impl QNet {
         for linear in message.into_iter().chain(self.rnn.linears()).chain(heads) {
             linear.collect_weight_grad(&mut grads, weights)?;
         }
-        self.rnn.collect_param_grads(&mut grads, weights)?;
         if let Some(step) = &self.step {
             step.collect(&mut grads, weights)?;
         }
@@ -237,11 +235,11 @@ impl QNet {
         ids: &Tensor,
         message: Option<&Tensor>,
         state: &RnnState,
-        mut rng: Option<&mut Rng>,
+        rng: Option<&mut Rng>,
     ) -> Result<(RnnState, Tensor)> {
         let (rows, h, layers) = (ids.dim(0)?, self.cfg.hidden, self.cfg.layers);
         let mut masks = StepMasks::default();
-        if let Some(r) = rng.as_deref_mut() {
+        if let Some(r) = rng {
             for _ in 1..layers {
                 masks
                     .layers

@@ -3,7 +3,6 @@
 
 use std::sync::Arc;
 
-use candle_core::backprop::GradStore;
 use candle_core::Tensor;
 use candle_nn::ops::sigmoid;
 use serde::{Deserialize, Serialize};
@@ -45,7 +44,8 @@ struct LstmBn {
     ih: BatchNorm,
     hh: BatchNorm,
     cell: BatchNorm,
-    /// The same six vectors for the fused step, which reads them outside candle's graph.
+    /// The same six vectors for the whole-network step (`model::step`), which reads them
+    /// outside candle's graph.
     fused: Arc<fused::LstmBnParams>,
 }
 
@@ -195,17 +195,6 @@ impl Rnn {
         Some((layers, eps))
     }
 
-    /// Add the batch-norm parameters' gradients recorded by the fused LSTM steps of the last
-    /// backward pass to `grads` (`weights = false`: only drop the records).
-    pub fn collect_param_grads(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
-        for cell in &self.cells {
-            if let Cell::Lstm { bn: Some(bn), .. } = cell {
-                bn.fused.collect(grads, weights)?;
-            }
-        }
-        Ok(())
-    }
-
     pub fn zero_state(
         &self,
         rows: usize,
@@ -249,17 +238,8 @@ impl Rnn {
             let h_prev = &state.h[l];
             let h_new = match cell {
                 Cell::Lstm { ih, hh, bn } => {
+                    // The tensor-op version; a fused LSTM network runs `model::step` instead.
                     let (mut a, mut b) = (ih.forward(&input)?, hh.forward(h_prev)?);
-                    if self.fused {
-                        let eps = bn.as_ref().map_or(1e-5, |bn| bn.cell.eps);
-                        let params = bn.as_ref().map(|bn| &bn.fused);
-                        let (h_new, c) =
-                            fused::lstm_step(&a, &b, &state.c[l], params, groups, eps)?;
-                        out.c.push(c);
-                        input = h_new.clone();
-                        out.h.push(h_new);
-                        continue;
-                    }
                     if let Some(bn) = bn {
                         a = bn.ih.forward(&a, groups)?;
                         b = bn.hh.forward(&b, groups)?;

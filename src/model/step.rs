@@ -61,8 +61,6 @@ pub struct StepNet {
     /// Epsilon of the LSTM batch norms.
     pub lstm_eps: f64,
     pub head: [StepLinear; 2],
-    /// Dropout probability (masks are drawn by the caller).
-    pub dropout: f32,
     /// Every vector parameter in the order of the records on `tape`.
     vectors: Vec<Tensor>,
     tape: ParamTape,
@@ -78,7 +76,6 @@ impl StepNet {
         layers: Vec<StepLayer>,
         lstm_eps: f64,
         head: [StepLinear; 2],
-        dropout: f32,
         trainable: bool,
     ) -> Self {
         let hidden = head[0].w.dims()[0];
@@ -106,7 +103,6 @@ impl StepNet {
             layers,
             lstm_eps,
             head,
-            dropout,
             vectors,
             tape: ParamTape::default(),
             trainable,
@@ -381,7 +377,7 @@ impl NetStep {
             for row in st.chunks_exact(sw) {
                 c_prev.extend_from_slice(&row[cc..cc + h]);
             }
-            let step = LstmStep::new(g, net.lstm_eps, layer.bn.clone());
+            let step = LstmStep::new(g, net.lstm_eps, layer.bn.is_some());
             let gb = layer.bn.as_ref().map(|bn| bn.packed::<T>()).transpose()?;
             let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
             let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
