@@ -20,7 +20,6 @@
 use std::any::Any;
 use std::sync::{Arc, Mutex};
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
 
 use super::fused::{self, Elem, LstmBnParams, LstmStep, ParamTape, WeightTape, LSTM_OUT};
@@ -226,29 +225,76 @@ fn cpu(s: &Storage) -> CResult<&CpuStorage> {
     }
 }
 
-/// `x w` through candle's CPU GEMM (the bits of `Tensor::matmul`); `x` in any layout.
-fn storage_matmul(xs: &CpuStorage, xl: &Layout, w: &Tensor) -> CResult<CpuStorage> {
-    let (guard, wl) = w.storage_and_layout();
-    let (m, k) = xl.shape().dims2()?;
-    let (k2, n) = wl.shape().dims2()?;
-    if k != k2 {
-        candle_core::bail!("network step: [{m}, {k}] x [{k2}, {n}]")
+/// A matrix operand: values, and the strides of a row and of a column.
+type Operand<'a, T> = (&'a [T], usize, usize);
+
+/// `a b` (`[m, k] x [k, n]`) as a new row-major `[m, n]`, through gemm with the arguments
+/// candle's CPU matmul passes it (so the bits of `Tensor::matmul`), into a buffer that is not
+/// zero-filled first.
+fn gemm_product<T: Elem>(m: usize, n: usize, k: usize, a: Operand<T>, b: Operand<T>) -> Vec<T> {
+    let last = |(v, rs, cs): Operand<T>, rows: usize, cols: usize| {
+        assert!(
+            rows == 0 || cols == 0 || (rows - 1) * rs + (cols - 1) * cs < v.len(),
+            "network step: operand out of bounds"
+        );
+    };
+    last(a, m, k);
+    last(b, k, n);
+    let mut dst = Vec::with_capacity(m * n);
+    if m * n == 0 {
+        return dst;
     }
-    xs.matmul(cpu(&guard)?, (1, m, n, k), xl, wl)
+    let parallelism = match candle_core::utils::get_num_threads() {
+        1 => gemm::Parallelism::None,
+        t => gemm::Parallelism::Rayon(t),
+    };
+    // SAFETY: both operands are in bounds (checked above); `dst` has room for `m * n` values,
+    // and gemm writes every one of them (`read_dst = false`) before the length is set.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.0.as_ptr(),
+            a.2 as isize,
+            a.1 as isize,
+            b.0.as_ptr(),
+            b.2 as isize,
+            b.1 as isize,
+            T::zero(),
+            T::one(),
+            false,
+            false,
+            false,
+            parallelism,
+        );
+        dst.set_len(m * n);
+    }
+    dst
 }
 
-/// `x w` for a host `x` `[rows, in]` (moved into a storage and back, not copied).
-fn matmul<T: Elem>(x: &mut Vec<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
-    let layout = Layout::contiguous((rows, x.len() / rows));
-    let xs = T::to_cpu_storage_owned(std::mem::take(x));
-    let y = storage_matmul(&xs, &layout, w);
-    *x = T::cpu_storage_data(xs)?;
-    T::cpu_storage_data(y?)
+/// `f(values, row stride, column stride)` of a 2-D parameter tensor.
+fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> R) -> CResult<R> {
+    let (guard, layout) = w.storage_and_layout();
+    let values = T::cpu_storage_as_slice(cpu(&guard)?)?;
+    let (rs, cs) = (layout.stride()[0], layout.stride()[1]);
+    Ok(f((&values[layout.start_offset()..], rs, cs)))
+}
+
+/// `x w` for `x` `[rows, in]` given as an operand (row-major, or a column block of the state).
+fn matmul<T: Elem>(x: Operand<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
+    let (inp, out) = w.dims2()?;
+    with_matrix(w, |w| gemm_product(rows, out, inp, x, w))
 }
 
 /// `x w + b`, then (`relu`) the ReLU, as `fused::TapedLinear` computes it.
-fn linear<T: Elem>(lin: &StepLinear, x: &mut Vec<T>, rows: usize, relu: bool) -> CResult<Vec<T>> {
-    let mut y = matmul(x, rows, &lin.w)?;
+fn linear<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, relu: bool) -> CResult<Vec<T>> {
+    let inp = x.len() / rows;
+    let mut y = matmul((x, inp, 1), rows, &lin.w)?;
     let out = y.len() / rows;
     match &lin.b {
         Some(b) => fused::add_rows(&mut y, &b.to_vec1::<T>()?, out, relu),
@@ -260,27 +306,22 @@ fn linear<T: Elem>(lin: &StepLinear, x: &mut Vec<T>, rows: usize, relu: bool) ->
 
 /// The input gradient `dy w^T` as `fused::TapedMatMul` forms it (for a large weight as
 /// `(w dy^T)^T`).
-fn input_grad<T: Elem>(dy: &mut Vec<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
+fn input_grad<T: Elem>(dy: &[T], rows: usize, w: &Tensor) -> CResult<Vec<T>> {
     let (inp, out) = w.dims2()?;
-    let dys = T::to_cpu_storage_owned(std::mem::take(dy));
-    let (guard, wl) = w.storage_and_layout();
-    let ws = cpu(&guard)?;
-    let dx = if w.elem_count() >= fused::TRANSPOSED_DX_MIN {
-        let dyt = Layout::new(Shape::from((out, rows)), vec![1, out], 0);
-        let t = T::cpu_storage_data(ws.matmul(&dys, (1, inp, rows, out), wl, &dyt)?)?;
-        let mut dx = vec![T::zero(); rows * inp];
-        for (i, col) in t.chunks_exact(rows).enumerate() {
-            for (r, &v) in col.iter().enumerate() {
-                dx[r * inp + i] = v;
+    with_matrix(w, |(wv, w_rs, w_cs)| {
+        if w.elem_count() >= fused::TRANSPOSED_DX_MIN {
+            let t = gemm_product(inp, rows, out, (wv, w_rs, w_cs), (dy, 1, out));
+            let mut dx = vec![T::zero(); rows * inp];
+            for (i, col) in t.chunks_exact(rows).enumerate() {
+                for (r, &v) in col.iter().enumerate() {
+                    dx[r * inp + i] = v;
+                }
             }
+            dx
+        } else {
+            gemm_product(rows, inp, out, (dy, out, 1), (wv, w_cs, w_rs))
         }
-        dx
-    } else {
-        let dl = Layout::contiguous((rows, out));
-        T::cpu_storage_data(dys.matmul(ws, (1, rows, inp, out), &dl, &wl.transpose(0, 1)?)?)?
-    };
-    *dy = T::cpu_storage_data(dys)?;
-    Ok(dx)
+    })
 }
 
 /// Sum over the rows of `[rows, f]`, as `fused::ColumnSum`.
@@ -345,7 +386,7 @@ impl NetStep {
             let c = m.len() / rows;
             // The DRU's sigmoid sits at the receiver.
             let sig = fused::sigmoid_exact(m);
-            let (mut u, stats) = match &path.bn {
+            let (u, stats) = match &path.bn {
                 Some((gamma, beta, eps)) => {
                     let gb = Tensor::cat(&[gamma, beta], 0)?.to_vec1::<T>()?;
                     let st = fused::group_stats(&sig, c, g, *eps);
@@ -355,7 +396,7 @@ impl NetStep {
                 }
                 None => (sig.clone(), None),
             };
-            let r = linear(&path.linear, &mut u, rows, true)?;
+            let r = linear(&path.linear, &u, rows, true)?;
             for (xv, &rv) in x.iter_mut().zip(&r) {
                 *xv += rv;
             }
@@ -370,9 +411,8 @@ impl NetStep {
                 apply_mask(&mut input, mask);
             }
             let (hc, cc) = (2 * h * l, 2 * h * l + h);
-            let a = linear(&layer.ih, &mut input, rows, false)?;
-            let b = storage_matmul(state.0, &state.1.narrow(1, hc, h)?, &layer.hh.w)?;
-            let b = T::cpu_storage_data(b)?;
+            let a = linear(&layer.ih, &input, rows, false)?;
+            let b = matmul((&st[hc..], sw, 1), rows, &layer.hh.w)?;
             let mut c_prev = Vec::with_capacity(rows * h);
             for row in st.chunks_exact(sw) {
                 c_prev.extend_from_slice(&row[cc..cc + h]);
@@ -405,8 +445,8 @@ impl NetStep {
         if let Some(mask) = &self.masks.head {
             apply_mask(&mut y, mask);
         }
-        let mut z = linear(&net.head[0], &mut y, rows, true)?;
-        let q = linear(&net.head[1], &mut z, rows, false)?;
+        let z = linear(&net.head[0], &y, rows, true)?;
+        let q = linear(&net.head[1], &z, rows, false)?;
         let s0 = net.state_width();
         for (o, qr) in out
             .chunks_exact_mut(width)
@@ -457,11 +497,11 @@ impl NetStep {
             d2.extend_from_slice(&row[s0..]);
         }
         let db2 = column_sum(&d2, out_w);
-        let mut dz = input_grad(&mut d2, rows, &net.head[1].w)?;
+        let mut dz = input_grad(&d2, rows, &net.head[1].w)?;
         relu_mask(&mut dz, &z);
         record(&net.head[1], host_tensor(z, rows)?, d2, rows)?;
         let db1 = column_sum(&dz, h);
-        let mut dy = input_grad(&mut dz, rows, &net.head[0].w)?;
+        let mut dy = input_grad(&dz, rows, &net.head[0].w)?;
         record(&net.head[0], host_tensor(y, rows)?, dz, rows)?;
         if let Some(mask) = &self.masks.head {
             apply_mask(&mut dy, mask);
@@ -496,14 +536,14 @@ impl NetStep {
                 &la.step,
             );
             let n = rows * 4 * h;
-            let mut da = packed[..n].to_vec();
-            let mut db = packed[n..2 * n].to_vec();
+            let da = packed[..n].to_vec();
+            let db = packed[n..2 * n].to_vec();
             let dcp = &packed[2 * n..2 * n + rows * h];
             let dgb = packed[2 * n + rows * h..].to_vec();
             let db_ih = column_sum(&da, 4 * h);
-            let mut dx = input_grad(&mut da, rows, &layer.ih.w)?;
+            let mut dx = input_grad(&da, rows, &layer.ih.w)?;
             record(&layer.ih, host_tensor(la.input, rows)?, da, rows)?;
-            let dh_prev = input_grad(&mut db, rows, &layer.hh.w)?;
+            let dh_prev = input_grad(&db, rows, &layer.hh.w)?;
             record(&layer.hh, state.narrow(1, hc, h)?.detach(), db, rows)?;
             for ((ds, dh), dc) in dstate
                 .chunks_exact_mut(sw)
@@ -529,7 +569,7 @@ impl NetStep {
             let mut dr = d_above;
             relu_mask(&mut dr, &ma.r);
             let dbm = column_sum(&dr, h);
-            let du = input_grad(&mut dr, rows, &path.linear.w)?;
+            let du = input_grad(&dr, rows, &path.linear.w)?;
             record(&path.linear, host_tensor(ma.u, rows)?, dr, rows)?;
             let mut dm = vec![T::zero(); rows * c];
             match (&path.bn, &ma.stats) {
