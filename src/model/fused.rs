@@ -1145,18 +1145,31 @@ pub(crate) fn lstm_pre<T: Elem>(
         return a.iter().zip(b).map(|(&x, &y)| x + y).collect();
     };
     let (groups, eps) = (op.cell.groups, op.cell.eps);
-    let mut pa = vec![T::zero(); a.len()];
-    let mut pb = vec![T::zero(); b.len()];
+    let n = a.len() / f / groups;
     let (ma, ia) = group_stats(a, f, groups, eps);
-    bn_forward(a, &gb[..2 * f], (&ma, &ia), f, groups, &mut pa);
-    op.ih_stats.put((ma, ia));
     let (mb, ib) = group_stats(b, f, groups, eps);
-    bn_forward(b, &gb[2 * f..4 * f], (&mb, &ib), f, groups, &mut pb);
-    op.hh_stats.put((mb, ib));
-    for (x, &y) in pa.iter_mut().zip(&pb) {
-        *x += y;
+    let (ga, ba) = gb[..2 * f].split_at(f);
+    let (gh, bh) = gb[2 * f..4 * f].split_at(f);
+    // Both batch norms and their sum in one pass, each term as `bn_forward` computes it (so
+    // the bits of normalising into two buffers and adding them). Slice loops, not `extend`:
+    // `extend` is not inlined into the multiversioned function and stays scalar.
+    let mut out = vec![T::zero(); a.len()];
+    let rows = out.chunks_exact_mut(f).zip(a.chunks_exact(f).zip(b.chunks_exact(f)));
+    for (r, (o, (ra, rb))) in rows.enumerate() {
+        let span = (r / n) * f..(r / n + 1) * f;
+        let sa = ra.iter().zip(&ma[span.clone()]).zip(&ia[span.clone()]);
+        let sb = rb.iter().zip(&mb[span.clone()]).zip(&ib[span]);
+        let pa = ga.iter().zip(ba);
+        let pb = gh.iter().zip(bh);
+        for ((oj, (((&xa, &m1), &s1), (&g1, &b1))), (((&xb, &m2), &s2), (&g2, &b2))) in
+            o.iter_mut().zip(sa.zip(pa)).zip(sb.zip(pb))
+        {
+            *oj = (g1 * (xa - m1) * s1 + b1) + (g2 * (xb - m2) * s2 + b2);
+        }
     }
-    pa
+    op.ih_stats.put((ma, ia));
+    op.hh_stats.put((mb, ib));
+    out
 }
 
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
