@@ -1154,7 +1154,9 @@ pub(crate) fn lstm_pre<T: Elem>(
     // the bits of normalising into two buffers and adding them). Slice loops, not `extend`:
     // `extend` is not inlined into the multiversioned function and stays scalar.
     let mut out = vec![T::zero(); a.len()];
-    let rows = out.chunks_exact_mut(f).zip(a.chunks_exact(f).zip(b.chunks_exact(f)));
+    let rows = out
+        .chunks_exact_mut(f)
+        .zip(a.chunks_exact(f).zip(b.chunks_exact(f)));
     for (r, (o, (ra, rb))) in rows.enumerate() {
         let span = (r / n) * f..(r / n + 1) * f;
         let sa = ra.iter().zip(&ma[span.clone()]).zip(&ia[span.clone()]);
