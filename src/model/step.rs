@@ -166,9 +166,14 @@ pub fn step(
             t.check_collected()?;
         }
     }
+    let ids = ids.flatten_all()?.to_vec1::<u32>()?;
+    let rows = table.dim(0)?;
+    if let Some(&bad) = ids.iter().find(|&&i| i as usize >= rows) {
+        candle_core::bail!("network step: id {bad} out of range for {rows} embedding rows")
+    }
     let op = NetStep {
         net: net.clone(),
-        ids: ids.flatten_all()?.to_vec1::<u32>()?,
+        ids,
         masks,
         acts: Mutex::new(None),
     };
@@ -353,10 +358,13 @@ fn relu_mask<T: Elem>(g: &mut [T], y: &[T]) {
 
 /// Record `(x, dy)` on a weight's tape (nothing for a frozen weight).
 fn record<T: Elem>(lin: &StepLinear, x: Tensor, dy: Vec<T>, rows: usize) -> CResult<()> {
+    record_tensor(lin, x, || host_tensor(dy, rows))
+}
+
+/// [`record`] with `dy` already a tensor (made only for a trainable weight).
+fn record_tensor(lin: &StepLinear, x: Tensor, dy: impl FnOnce() -> CResult<Tensor>) -> CResult<()> {
     if let Some(tape) = &lin.tape {
-        let out = dy.len() / rows;
-        let dy = Tensor::from_vec(dy, (rows, out), x.device())?;
-        tape.entries().push((x, dy));
+        tape.entries().push((x, dy()?));
     }
     Ok(())
 }
@@ -536,15 +544,12 @@ impl NetStep {
                 &la.step,
             );
             let n = rows * 4 * h;
-            let da = packed[..n].to_vec();
-            let db = packed[n..2 * n].to_vec();
+            let (da, db) = (&packed[..n], &packed[n..2 * n]);
             let dcp = &packed[2 * n..2 * n + rows * h];
             let dgb = packed[2 * n + rows * h..].to_vec();
-            let db_ih = column_sum(&da, 4 * h);
-            let mut dx = input_grad(&da, rows, &layer.ih.w)?;
-            record(&layer.ih, host_tensor(la.input, rows)?, da, rows)?;
-            let dh_prev = input_grad(&db, rows, &layer.hh.w)?;
-            record(&layer.hh, state.narrow(1, hc, h)?.detach(), db, rows)?;
+            let db_ih = column_sum(da, 4 * h);
+            let mut dx = input_grad(da, rows, &layer.ih.w)?;
+            let dh_prev = input_grad(db, rows, &layer.hh.w)?;
             for ((ds, dh), dc) in dstate
                 .chunks_exact_mut(sw)
                 .zip(dh_prev.chunks_exact(h))
@@ -553,6 +558,12 @@ impl NetStep {
                 ds[hc..hc + h].copy_from_slice(dh);
                 ds[cc..cc + h].copy_from_slice(dc);
             }
+            // The products' records are views of the kernel's output, not copies.
+            let len = packed.len();
+            let packed = Tensor::from_vec(packed, len, state.device())?;
+            let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
+            record_tensor(&layer.ih, host_tensor(la.input, rows)?, || part(0))?;
+            record_tensor(&layer.hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
             layer_vectors.push((db_ih, dgb));
             if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
                 apply_mask(&mut dx, mask);
