@@ -350,3 +350,26 @@ fn uncollected_network_step_gradients_are_an_error() {
         }
     }
 }
+
+/// An input id outside the embedding table is an error naming it, in the fused (whole-step)
+/// and the tensor-op network alike, not a panic.
+#[test]
+fn an_id_outside_the_embedding_table_is_an_error() {
+    let dev = Device::Cpu;
+    for fused in [true, false] {
+        let cfg = qnet_config(RnnKind::Lstm, 1, true, fused);
+        let mut params = ParamSet::new(rng_for(11, 0), &dev, DType::F32);
+        let net = QNet::new(&cfg, &mut params).unwrap();
+        let rows = 4;
+        // Table rows: 5 + 5 (state) + 2 (agents) + 4 (previous action) = 16.
+        let ids = Tensor::from_vec(vec![99u32; rows * 4], (rows, 4), &dev).unwrap();
+        let msg = random(3, &[rows, 2], DType::F32);
+        let state = net.zero_state(rows, &dev).unwrap();
+        let err = net
+            .forward(&ids, Some(&msg), &state, None)
+            .err()
+            .unwrap_or_else(|| panic!("fused {fused}: id 99 accepted"))
+            .to_string();
+        assert!(err.contains("99"), "fused {fused}: {err}");
+    }
+}
