@@ -453,11 +453,7 @@ impl CustomOp2 for BiasAdd {
         let f = l2.shape().elem_count();
         dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |y, b| {
             let mut out = y.to_vec();
-            for row in out.chunks_exact_mut(f) {
-                for (o, &bj) in row.iter_mut().zip(b) {
-                    *o += bj;
-                }
-            }
+            add_rows(&mut out, b, f, false);
             out
         })
     }
@@ -485,25 +481,30 @@ impl CustomOp1 for ColumnSum {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
         let f = l.dims()[1];
-        fn sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
-            let mut out = vec![T::zero(); f];
-            for row in x.chunks_exact(f) {
-                for (o, &v) in out.iter_mut().zip(row) {
-                    *o += v;
-                }
-            }
-            out
-        }
         match s {
-            CpuStorage::F32(x) => {
-                Ok((CpuStorage::F32(sum(view(x, l, "column-sum")?, f)), f.into()))
-            }
-            CpuStorage::F64(x) => {
-                Ok((CpuStorage::F64(sum(view(x, l, "column-sum")?, f)), f.into()))
-            }
+            CpuStorage::F32(x) => Ok((
+                CpuStorage::F32(column_sum(view(x, l, "column-sum")?, f)),
+                f.into(),
+            )),
+            CpuStorage::F64(x) => Ok((
+                CpuStorage::F64(column_sum(view(x, l, "column-sum")?, f)),
+                f.into(),
+            )),
             _ => candle_core::bail!("column-sum: f32 or f64 only"),
         }
     }
+}
+
+/// The sum over the rows of `x` `[rows, f]`, row after row from zero.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+pub(crate) fn column_sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); f];
+    for row in x.chunks_exact(f) {
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+    out
 }
 
 /// `y + b` through the fused kernel.
@@ -689,6 +690,7 @@ impl CustomOp3 for TapedLinear {
 }
 
 /// `y += b` on every row of `y` `[rows, f]`, then (`relu`) candle's ReLU, `max(y, 0)`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize, relu: bool) {
     for row in y.chunks_exact_mut(f) {
         for (o, &bj) in row.iter_mut().zip(b) {
@@ -1257,19 +1259,7 @@ impl CustomOp3 for GruGates {
     ) -> CResult<(CpuStorage, Shape)> {
         let (rows, h) = (l3.dims()[0], l3.dims()[1]);
         dispatch!(self.name(), Shape::from((rows, 4 * h)), [s1: l1, s2: l2, s3: l3], |xw, hzr, hp| {
-            let mut out = vec![num_traits::zero(); rows * 4 * h];
-            for r in 0..rows {
-                let (x, a, hr) = (&xw[r * 3 * h..], &hzr[r * 2 * h..], &hp[r * h..]);
-                let o = &mut out[r * 4 * h..(r + 1) * 4 * h];
-                for k in 0..2 * h {
-                    o[k] = Elem::sigmoid(x[k] + a[k]);
-                }
-                for k in 0..h {
-                    o[2 * h + k] = o[h + k] * hr[k];
-                    o[3 * h + k] = hr[k];
-                }
-            }
-            out
+            gru_gates(xw, hzr, hp, h)
         })
     }
 
@@ -1333,18 +1323,7 @@ impl CustomOp3 for GruOut {
     ) -> CResult<(CpuStorage, Shape)> {
         let (rows, h) = (l2.dims()[0], l2.dims()[1]);
         dispatch!(self.name(), Shape::from((rows, 2 * h)), [s1: l1, s2: l2, s3: l3], |xw, hn, gates| {
-            let mut out = vec![num_traits::zero(); rows * 2 * h];
-            for r in 0..rows {
-                let (x, a, gt) = (&xw[r * 3 * h..], &hn[r * h..], &gates[r * 4 * h..]);
-                let o = &mut out[r * 2 * h..(r + 1) * 2 * h];
-                for k in 0..h {
-                    let n = Elem::tanh_fast(x[2 * h + k] + a[k]);
-                    let (z, hp) = (gt[k], gt[3 * h + k]);
-                    o[k] = hp + z * (n - hp);
-                    o[h + k] = n;
-                }
-            }
-            out
+            gru_out(xw, hn, gates, h)
         })
     }
 
@@ -1408,21 +1387,77 @@ pub fn gru_cell(
     out.narrow(1, 0, h)
 }
 
+// The GRU kernels: zipped loops, one output slice per loop (indexed loops kept their bounds
+// checks and stayed scalar), each compiled for AVX-512 / AVX2 / baseline.
+
+/// [`GruGates`]: per row `[sigmoid(x_zr + a) (2h) | r h (h) | h (h)]`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); hp.len() * 4];
+    let rows = out
+        .chunks_exact_mut(4 * h)
+        .zip(xw.chunks_exact(3 * h))
+        .zip(hzr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
+    for ((o, x), (a, hr)) in rows {
+        let (zr, rest) = o.split_at_mut(2 * h);
+        let (rh, h_copy) = rest.split_at_mut(h);
+        for ((ov, &xv), &av) in zr.iter_mut().zip(&x[..2 * h]).zip(a) {
+            *ov = T::sigmoid(xv + av);
+        }
+        for ((ov, &rv), &hv) in rh.iter_mut().zip(&zr[h..]).zip(hr) {
+            *ov = rv * hv;
+        }
+        h_copy.copy_from_slice(hr);
+    }
+    out
+}
+
+/// [`GruOut`]: per row `[h + z (n - h) (h) | n (h)]`, `n = tanh(x_n + hn)`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn gru_out<T: Elem>(xw: &[T], hn: &[T], gates: &[T], h: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); hn.len() * 2];
+    let rows = out
+        .chunks_exact_mut(2 * h)
+        .zip(xw.chunks_exact(3 * h))
+        .zip(hn.chunks_exact(h).zip(gates.chunks_exact(4 * h)));
+    for ((o, x), (a, gt)) in rows {
+        let (h_out, n_out) = o.split_at_mut(h);
+        for ((nv, &xv), &av) in n_out.iter_mut().zip(&x[2 * h..]).zip(a) {
+            *nv = T::tanh_fast(xv + av);
+        }
+        let (z, hp) = (&gt[..h], &gt[3 * h..]);
+        for (((hv, &nv), &zv), &hpv) in h_out.iter_mut().zip(&*n_out).zip(z).zip(hp) {
+            *hv = hpv + zv * (nv - hpv);
+        }
+    }
+    out
+}
+
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); rows * 3 * h];
-    for r in 0..rows {
-        let (g, o) = (
-            &g[r * 4 * h..(r + 1) * 4 * h],
-            &o[r * 4 * h..(r + 1) * 4 * h],
-        );
-        let d = &mut out[r * 3 * h..(r + 1) * 3 * h];
-        for k in 0..h {
-            let (z, rg, hp) = (o[k], o[h + k], o[3 * h + k]);
-            d[k] = g[k] * z * (T::one() - z);
-            let dr = g[h + k] + g[2 * h + k] * hp;
-            d[h + k] = dr * rg * (T::one() - rg);
-            d[2 * h + k] = g[2 * h + k] * rg + g[3 * h + k];
+    let one = T::one();
+    let per_row = out
+        .chunks_exact_mut(3 * h)
+        .zip(g.chunks_exact(4 * h).zip(o.chunks_exact(4 * h)));
+    for (d, (g, o)) in per_row {
+        let (z, rg, hp) = (&o[..h], &o[h..2 * h], &o[3 * h..]);
+        let (dz, rest) = d.split_at_mut(h);
+        let (dr_out, dn) = rest.split_at_mut(h);
+        for ((dv, &gv), &zv) in dz.iter_mut().zip(&g[..h]).zip(z) {
+            *dv = gv * zv * (one - zv);
+        }
+        let terms = g[h..2 * h]
+            .iter()
+            .zip(&g[2 * h..3 * h])
+            .zip(hp.iter().zip(rg));
+        for (dv, ((&g1, &g2), (&hpv, &rv))) in dr_out.iter_mut().zip(terms) {
+            let dr = g1 + g2 * hpv;
+            *dv = dr * rv * (one - rv);
+        }
+        let terms = g[2 * h..3 * h].iter().zip(&g[3 * h..]).zip(rg);
+        for (dv, ((&g2, &g3), &rv)) in dn.iter_mut().zip(terms) {
+            *dv = g2 * rv + g3;
         }
     }
     out
@@ -1431,15 +1466,23 @@ fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn gru_out_backward<T: Elem>(g: &[T], o: &[T], gt: &[T], rows: usize, h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); rows * 7 * h];
-    for r in 0..rows {
-        let (g, o, gt) = (&g[r * 2 * h..], &o[r * 2 * h..], &gt[r * 4 * h..]);
-        let d = &mut out[r * 7 * h..(r + 1) * 7 * h];
-        for k in 0..h {
-            let (n, z, hp) = (o[h + k], gt[k], gt[3 * h + k]);
-            let dh = g[k];
-            d[2 * h + k] = dh * z * (T::one() - n * n); // d pre_n
-            d[3 * h + k] = dh * (n - hp); // dz
-            d[6 * h + k] = dh * (T::one() - z); // d h_prev
+    let one = T::one();
+    let per_row = out
+        .chunks_exact_mut(7 * h)
+        .zip(g.chunks_exact(2 * h))
+        .zip(o.chunks_exact(2 * h).zip(gt.chunks_exact(4 * h)));
+    for ((d, g), (o, gt)) in per_row {
+        let (dh, n, z, hp) = (&g[..h], &o[h..], &gt[..h], &gt[3 * h..]);
+        let cols = dh.iter().zip(n).zip(z);
+        for (dv, ((&dhv, &nv), &zv)) in d[2 * h..3 * h].iter_mut().zip(cols) {
+            *dv = dhv * zv * (one - nv * nv); // d pre_n
+        }
+        let cols = dh.iter().zip(n).zip(hp);
+        for (dv, ((&dhv, &nv), &hpv)) in d[3 * h..4 * h].iter_mut().zip(cols) {
+            *dv = dhv * (nv - hpv); // dz
+        }
+        for (dv, (&dhv, &zv)) in d[6 * h..].iter_mut().zip(dh.iter().zip(z)) {
+            *dv = dhv * (one - zv); // d h_prev
         }
     }
     out

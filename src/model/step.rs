@@ -329,17 +329,6 @@ fn input_grad<T: Elem>(dy: &[T], rows: usize, w: &Tensor) -> CResult<Vec<T>> {
     })
 }
 
-/// Sum over the rows of `[rows, f]`, as `fused::ColumnSum`.
-fn column_sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
-    let mut out = vec![T::zero(); f];
-    for row in x.chunks_exact(f) {
-        for (o, &v) in out.iter_mut().zip(row) {
-            *o += v;
-        }
-    }
-    out
-}
-
 /// `x * mask` elementwise (dropout forward, and its backward on the gradient).
 fn apply_mask<T: Elem>(x: &mut [T], mask: &[f32]) {
     for (v, &m) in x.iter_mut().zip(mask) {
@@ -504,11 +493,11 @@ impl NetStep {
         for row in grad.chunks_exact(width) {
             d2.extend_from_slice(&row[s0..]);
         }
-        let db2 = column_sum(&d2, out_w);
+        let db2 = fused::column_sum(&d2, out_w);
         let mut dz = input_grad(&d2, rows, &net.head[1].w)?;
         relu_mask(&mut dz, &z);
         record(&net.head[1], host_tensor(z, rows)?, d2, rows)?;
-        let db1 = column_sum(&dz, h);
+        let db1 = fused::column_sum(&dz, h);
         let mut dy = input_grad(&dz, rows, &net.head[0].w)?;
         record(&net.head[0], host_tensor(y, rows)?, dz, rows)?;
         if let Some(mask) = &self.masks.head {
@@ -547,7 +536,7 @@ impl NetStep {
             let (da, db) = (&packed[..n], &packed[n..2 * n]);
             let dcp = &packed[2 * n..2 * n + rows * h];
             let dgb = packed[2 * n + rows * h..].to_vec();
-            let db_ih = column_sum(da, 4 * h);
+            let db_ih = fused::column_sum(da, 4 * h);
             let mut dx = input_grad(da, rows, &layer.ih.w)?;
             let dh_prev = input_grad(db, rows, &layer.hh.w)?;
             for ((ds, dh), dc) in dstate
@@ -579,7 +568,7 @@ impl NetStep {
             let c = ma.sig.len() / rows;
             let mut dr = d_above;
             relu_mask(&mut dr, &ma.r);
-            let dbm = column_sum(&dr, h);
+            let dbm = fused::column_sum(&dr, h);
             let du = input_grad(&dr, rows, &path.linear.w)?;
             record(&path.linear, host_tensor(ma.u, rows)?, dr, rows)?;
             let mut dm = vec![T::zero(); rows * c];
