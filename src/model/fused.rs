@@ -207,6 +207,22 @@ pub(crate) fn bn_forward<T: Elem>(
     }
 }
 
+/// Per-group batch norm of `x` `[rows, f]` into a new vector, with `gb = [gamma; beta]`:
+/// [`group_stats`], then [`bn_forward`]. Returns the output and the statistics (which the
+/// backward reads).
+pub(crate) fn batch_norm_forward<T: Elem>(
+    x: &[T],
+    gb: &[T],
+    f: usize,
+    groups: usize,
+    eps: f64,
+) -> (Vec<T>, (Vec<T>, Vec<T>)) {
+    let mut out = vec![T::zero(); x.len()];
+    let stats = group_stats(x, f, groups, eps);
+    bn_forward(x, gb, (&stats.0, &stats.1), f, groups, &mut out);
+    (out, stats)
+}
+
 /// Backward of [`bn_forward`]: from `dy` (`[rows, f]`) the input gradient into `dx` and
 /// `[dgamma; dbeta]` added into `dgb` (`2 f`).
 #[allow(clippy::too_many_arguments)]
@@ -347,10 +363,8 @@ impl CustomOp2 for BatchNormOp {
             } else {
                 x
             };
-            let mut out = vec![num_traits::zero(); x.len()];
-            let (mean, inv) = group_stats(x, f, groups, eps);
-            bn_forward(x, gb, (&mean, &inv), f, groups, &mut out);
-            self.stats.put((mean, inv));
+            let (out, stats) = batch_norm_forward(x, gb, f, groups, eps);
+            self.stats.put(stats);
             out
         })
     }
@@ -736,11 +750,20 @@ impl CustomOp2 for ReluMask {
         l2: &Layout,
     ) -> CResult<(CpuStorage, Shape)> {
         dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |g, y| {
-            g.iter()
-                .zip(y)
-                .map(|(&gv, &yv)| if yv > num_traits::zero() { gv } else { num_traits::zero() })
-                .collect()
+            let mut out = g.to_vec();
+            relu_mask(&mut out, y);
+            out
         })
+    }
+}
+
+/// `g <- g * (y > 0)` in place: [`ReluMask`]'s kernel (also `model::step`'s).
+pub(crate) fn relu_mask<T: Elem>(g: &mut [T], y: &[T]) {
+    for (gv, &yv) in g.iter_mut().zip(y) {
+        // Zero also where y is NaN, as ReluMask always did.
+        if yv.partial_cmp(&T::zero()) != Some(std::cmp::Ordering::Greater) {
+            *gv = T::zero();
+        }
     }
 }
 
@@ -940,10 +963,8 @@ pub(crate) fn lstm_forward<T: Elem>(
         }
     }
     let cn = if cell.bn {
-        let mut y = vec![T::zero(); c.len()];
-        let (mean, inv) = group_stats(&c, h, cell.groups, cell.eps);
-        bn_forward(&c, gb, (&mean, &inv), h, cell.groups, &mut y);
-        cell.stats.put((mean, inv));
+        let (y, stats) = batch_norm_forward(&c, gb, h, cell.groups, cell.eps);
+        cell.stats.put(stats);
         y
     } else {
         c.clone()

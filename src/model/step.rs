@@ -193,9 +193,12 @@ struct NetStep {
     acts: Mutex<Option<Box<dyn Any + Send + Sync>>>,
 }
 
+/// A batch norm's `[gamma; beta]` as the forward read them, and its `(mean, inv_std)`.
+type BnValues<T> = (Vec<T>, (Vec<T>, Vec<T>));
+
 struct MessageActs<T> {
     sig: Vec<T>,
-    stats: Option<(Vec<T>, Vec<T>)>,
+    bn: Option<BnValues<T>>,
     /// The linear map's input (the batch norm's output).
     u: Vec<T>,
     /// Its output after the ReLU.
@@ -336,15 +339,6 @@ fn apply_mask<T: Elem>(x: &mut [T], mask: &[f32]) {
     }
 }
 
-/// `g <- g * (y > 0)`: the gradient through a ReLU from its output.
-fn relu_mask<T: Elem>(g: &mut [T], y: &[T]) {
-    for (gv, &yv) in g.iter_mut().zip(y) {
-        if yv <= T::zero() {
-            *gv = T::zero();
-        }
-    }
-}
-
 /// Record `(x, dy)` on a weight's tape (nothing for a frozen weight).
 fn record<T: Elem>(lin: &StepLinear, x: Tensor, dy: Vec<T>, rows: usize) -> CResult<()> {
     record_tensor(lin, x, || host_tensor(dy, rows))
@@ -383,13 +377,11 @@ impl NetStep {
             let c = m.len() / rows;
             // The DRU's sigmoid sits at the receiver.
             let sig = fused::sigmoid_exact(m);
-            let (u, stats) = match &path.bn {
+            let (u, bn) = match &path.bn {
                 Some((gamma, beta, eps)) => {
                     let gb = Tensor::cat(&[gamma, beta], 0)?.to_vec1::<T>()?;
-                    let st = fused::group_stats(&sig, c, g, *eps);
-                    let mut u = vec![T::zero(); sig.len()];
-                    fused::bn_forward(&sig, &gb, (&st.0, &st.1), c, g, &mut u);
-                    (u, Some(st))
+                    let (u, stats) = fused::batch_norm_forward(&sig, &gb, c, g, *eps);
+                    (u, Some((gb, stats)))
                 }
                 None => (sig.clone(), None),
             };
@@ -397,7 +389,7 @@ impl NetStep {
             for (xv, &rv) in x.iter_mut().zip(&r) {
                 *xv += rv;
             }
-            msg_acts = Some(MessageActs { sig, stats, u, r });
+            msg_acts = Some(MessageActs { sig, bn, u, r });
         }
         let st = fused::view(T::cpu_storage_as_slice(state.0)?, state.1, "network step")?;
         let mut out = vec![T::zero(); rows * width];
@@ -495,7 +487,7 @@ impl NetStep {
         }
         let db2 = fused::column_sum(&d2, out_w);
         let mut dz = input_grad(&d2, rows, &net.head[1].w)?;
-        relu_mask(&mut dz, &z);
+        fused::relu_mask(&mut dz, &z);
         record(&net.head[1], host_tensor(z, rows)?, d2, rows)?;
         let db1 = fused::column_sum(&dz, h);
         let mut dy = input_grad(&dz, rows, &net.head[0].w)?;
@@ -567,20 +559,19 @@ impl NetStep {
         if let (Some(ma), Some(path)) = (message, &net.message) {
             let c = ma.sig.len() / rows;
             let mut dr = d_above;
-            relu_mask(&mut dr, &ma.r);
+            fused::relu_mask(&mut dr, &ma.r);
             let dbm = fused::column_sum(&dr, h);
             let du = input_grad(&dr, rows, &path.linear.w)?;
             record(&path.linear, host_tensor(ma.u, rows)?, dr, rows)?;
             let mut dm = vec![T::zero(); rows * c];
-            match (&path.bn, &ma.stats) {
-                (Some((gamma, beta, _)), Some(st)) => {
-                    let gb = Tensor::cat(&[gamma, beta], 0)?.to_vec1::<T>()?;
+            match &ma.bn {
+                Some((gb, st)) => {
                     let mut dgb = vec![T::zero(); 2 * c];
                     let stats = (&st.0[..], &st.1[..]);
-                    fused::bn_backward(&du, &ma.sig, &gb, stats, c, g, &mut dm, &mut dgb);
+                    fused::bn_backward(&du, &ma.sig, gb, stats, c, g, &mut dm, &mut dgb);
                     vectors.extend(dgb);
                 }
-                _ => dm.copy_from_slice(&du),
+                None => dm.copy_from_slice(&du),
             }
             fused::through_sigmoid(&mut dm, &ma.sig);
             if path.linear.b.is_some() {
