@@ -177,12 +177,13 @@ impl QNet {
     }
 
     pub fn zero_state(&self, rows: usize, device: &Device) -> Result<RnnState> {
-        let mut state = self.rnn.zero_state(rows, self.dtype(), device)?;
-        if let Some(step) = &self.step {
-            let width = step.state_width();
-            state.packed = Some(Tensor::zeros((rows, width), self.dtype(), device)?);
+        match &self.step {
+            Some(step) => {
+                let width = step.state_width();
+                self.packed_state(Tensor::zeros((rows, width), self.dtype(), device)?)
+            }
+            None => self.rnn.zero_state(rows, self.dtype(), device),
         }
-        Ok(state)
     }
 
     /// The floating-point type of the parameters.
@@ -256,16 +257,23 @@ impl QNet {
         })?;
         let message = message.filter(|_| self.message.is_some());
         let out = super::step::step(step, &self.embed.table, ids, message, packed, masks)?;
-        let next = RnnState {
-            h: (0..layers)
-                .map(|l| out.narrow(1, 2 * h * l, h))
-                .collect::<candle_core::Result<_>>()?,
-            c: (0..layers)
-                .map(|l| out.narrow(1, 2 * h * l + h, h))
-                .collect::<candle_core::Result<_>>()?,
-            packed: Some(out.clone()),
-        };
         let head = out.narrow(1, step.state_width(), step.out_width())?;
-        Ok((next, head))
+        Ok((self.packed_state(out)?, head))
+    }
+
+    /// The state held in a packed step tensor (`model::step`): `h` and `c` of every layer as
+    /// views of its first columns, and the tensor itself for the next step.
+    fn packed_state(&self, packed: Tensor) -> Result<RnnState> {
+        let h = self.cfg.hidden;
+        let view = |offset| -> Result<Vec<Tensor>> {
+            Ok((0..self.cfg.layers)
+                .map(|l| packed.narrow(1, 2 * h * l + offset, h))
+                .collect::<candle_core::Result<_>>()?)
+        };
+        Ok(RnnState {
+            h: view(0)?,
+            c: view(h)?,
+            packed: Some(packed.clone()),
+        })
     }
 }
