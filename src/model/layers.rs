@@ -242,14 +242,70 @@ pub fn dropout(x: &Tensor, p: f32, rng: &mut Rng) -> Result<Tensor> {
 
 /// The mask of [`dropout`] for `n` elements: 0 with probability `p`, else `1 / (1 - p)`; None
 /// (and nothing drawn) for `p <= 0`.
+///
+/// The draws are those of `n` calls of `rng.random::<f32>()` (rand's `[0, 1)` value from the
+/// top 24 bits of a `u32`), taken as one block, and the mask is formed without a branch: at
+/// the paper's `p` a branch per element mispredicted about every other time, and the mask of
+/// one step cost as much as a layer's batch norms (benches/NOTES.md entry 8).
 pub fn dropout_mask(n: usize, p: f32, rng: &mut Rng) -> Option<Vec<f32>> {
     if p <= 0.0 {
         return None;
     }
     let keep = 1.0 / (1.0 - p);
+    const SCALE: f32 = 1.0 / (1u32 << 24) as f32;
+    let mut bits = vec![0u32; n];
+    rng.fill(&mut bits[..]);
     Some(
-        (0..n)
-            .map(|_| if rng.random::<f32>() < p { 0.0 } else { keep })
+        bits.iter()
+            .map(|&b| {
+                if (b >> 8) as f32 * SCALE < p {
+                    0.0
+                } else {
+                    keep
+                }
+            })
             .collect(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The mask is the one of `n` single draws, and leaves the generator where they would.
+    #[test]
+    fn dropout_mask_matches_one_draw_per_element() {
+        for (n, p, skip) in [
+            (1, 0.5, 0),
+            (63, 0.6, 5),
+            (64, 0.1, 64),
+            (8192, 0.6, 17),
+            (1000, 0.99, 3),
+        ] {
+            let (mut a, mut b) = (crate::rng::rng_for(7, 1), crate::rng::rng_for(7, 1));
+            for _ in 0..skip {
+                // Start inside a block of the generator's buffer.
+                a.random::<u32>();
+                b.random::<u32>();
+            }
+            let keep = 1.0 / (1.0 - p);
+            let reference: Vec<f32> = (0..n)
+                .map(|_| if b.random::<f32>() < p { 0.0 } else { keep })
+                .collect();
+            assert_eq!(
+                dropout_mask(n, p, &mut a).unwrap(),
+                reference,
+                "n {n}, p {p}"
+            );
+            assert_eq!(
+                a.random::<u64>(),
+                b.random::<u64>(),
+                "generator state after n {n}"
+            );
+        }
+        let mut r = crate::rng::rng_for(7, 1);
+        let before = r.clone();
+        assert!(dropout_mask(10, 0.0, &mut r).is_none());
+        assert_eq!(r, before, "nothing drawn without dropout");
+    }
 }
