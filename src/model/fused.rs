@@ -757,13 +757,13 @@ impl CustomOp2 for ReluMask {
     }
 }
 
-/// `g <- g * (y > 0)` in place: [`ReluMask`]'s kernel (also `model::step`'s).
+/// `g <- g * (y > 0)` in place: [`ReluMask`]'s kernel (also `model::step`'s). A select, not
+/// a branch: the sign of a ReLU's output is a coin flip to the branch predictor.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn relu_mask<T: Elem>(g: &mut [T], y: &[T]) {
     for (gv, &yv) in g.iter_mut().zip(y) {
         // Zero also where y is NaN, as ReluMask always did.
-        if yv.partial_cmp(&T::zero()) != Some(std::cmp::Ordering::Greater) {
-            *gv = T::zero();
-        }
+        *gv = if yv > T::zero() { *gv } else { T::zero() };
     }
 }
 

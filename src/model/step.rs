@@ -333,6 +333,7 @@ fn input_grad<T: Elem>(dy: &[T], rows: usize, w: &Tensor) -> CResult<Vec<T>> {
 }
 
 /// `x * mask` elementwise (dropout forward, and its backward on the gradient).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn apply_mask<T: Elem>(x: &mut [T], mask: &[f32]) {
     for (v, &m) in x.iter_mut().zip(mask) {
         *v *= T::from(m).expect("mask value");
