@@ -402,7 +402,16 @@ impl NetStep {
             }
             let (hc, cc) = (2 * h * l, 2 * h * l + h);
             let a = linear(&layer.ih, &input, rows, false)?;
-            let b = matmul((&st[hc..], sw, 1), rows, &layer.hh.w)?;
+            // The first step's state is zeros, and so is its product (gemm's would be +0
+            // everywhere: it sums from +0, and +0 + -0 = +0).
+            let h_prev_zero = st
+                .chunks_exact(sw)
+                .all(|r| r[hc..hc + h].iter().all(|&v| v == T::zero()));
+            let b = if h_prev_zero {
+                vec![T::zero(); rows * 4 * h]
+            } else {
+                matmul((&st[hc..], sw, 1), rows, &layer.hh.w)?
+            };
             let mut c_prev = Vec::with_capacity(rows * h);
             for row in st.chunks_exact(sw) {
                 c_prev.extend_from_slice(&row[cc..cc + h]);
@@ -531,14 +540,17 @@ impl NetStep {
             let dgb = packed[2 * n + rows * h..].to_vec();
             let db_ih = fused::column_sum(da, 4 * h);
             let mut dx = input_grad(da, rows, &layer.ih.w)?;
-            let dh_prev = input_grad(db, rows, &layer.hh.w)?;
-            for ((ds, dh), dc) in dstate
-                .chunks_exact_mut(sw)
-                .zip(dh_prev.chunks_exact(h))
-                .zip(dcp.chunks_exact(h))
-            {
-                ds[hc..hc + h].copy_from_slice(dh);
-                ds[cc..cc + h].copy_from_slice(dc);
+            // A state that is not on the graph (the first step's zeros) needs no gradient.
+            if state.track_op() {
+                let dh_prev = input_grad(db, rows, &layer.hh.w)?;
+                for ((ds, dh), dc) in dstate
+                    .chunks_exact_mut(sw)
+                    .zip(dh_prev.chunks_exact(h))
+                    .zip(dcp.chunks_exact(h))
+                {
+                    ds[hc..hc + h].copy_from_slice(dh);
+                    ds[cc..cc + h].copy_from_slice(dc);
+                }
             }
             // The products' records are views of the kernel's output, not copies.
             let len = packed.len();
