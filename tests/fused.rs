@@ -242,6 +242,58 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
     }
 }
 
+/// The gradient at the initial state, which the fused step leaves out only for a state that
+/// is off the graph: a `Var` state gets the tensor-op network's gradient, both of zeros
+/// (where the fused forward also skips the state's product) and of random values.
+#[test]
+fn fused_step_gives_an_initial_state_on_the_graph_its_gradient() {
+    let dev = Device::Cpu;
+    let (rows, layers) = (32, 2);
+    let run = |fused: bool, zeros: bool| -> Vec<f64> {
+        let cfg = qnet_config(RnnKind::Lstm, layers, true, fused);
+        let mut params = ParamSet::new(rng_for(11, 0), &dev, DType::F64);
+        let net = QNet::new(&cfg, &mut params).unwrap();
+        let h = cfg.hidden;
+        let width = 2 * h * layers;
+        let init = if zeros {
+            Tensor::zeros((rows, width), DType::F64, &dev).unwrap()
+        } else {
+            random(50, &[rows, width], DType::F64)
+        };
+        let var = Var::from_tensor(&init).unwrap();
+        let view = |offset| -> Vec<Tensor> {
+            (0..layers)
+                .map(|l| var.narrow(1, 2 * h * l + offset, h).unwrap())
+                .collect()
+        };
+        let mut state = dlg_analyze::model::RnnState {
+            h: view(0),
+            c: view(h),
+            packed: fused.then(|| var.as_tensor().clone()),
+        };
+        let mut rng = rng_for(12, 0);
+        let mut loss = Tensor::zeros((), DType::F64, &dev).unwrap();
+        for step in 0..3 {
+            let raw: Vec<u32> = (0..rows)
+                .flat_map(|r| [rng.random_range(0..5), 1, (r / 16) as u32, 2])
+                .collect();
+            let ids = net.input_ids(&raw, &dev).unwrap();
+            let msg = random(20 + step, &[rows, 2], DType::F64);
+            let (s, out) = net.forward(&ids, Some(&msg), &state, None).unwrap();
+            state = s;
+            loss = (loss + weighted_sum(&out, 30 + step)).unwrap();
+        }
+        let g = net.backward(&loss).unwrap();
+        host(&grad(&g, &var))
+    };
+    for zeros in [true, false] {
+        let (a, b) = (run(true, zeros), run(false, zeros));
+        assert!(b.iter().any(|v| v.abs() > 1e-6), "the state has a gradient");
+        let e = rel_err(&a, &b);
+        assert!(e <= TOL, "zeros {zeros}: relative error {e:e}");
+    }
+}
+
 /// The fused optimiser pass against the tensor-op rules: every rule, with and without the
 /// scale-and-clamp preparation and momentum, over several steps, f32 and f64. They perform
 /// the same operations in the same order, so the parameters must agree bit for bit.
