@@ -991,8 +991,9 @@ pub(crate) fn lstm_forward<T: Elem>(
     out
 }
 
-/// Backward of [`lstm_forward`]: `dout` is the gradient of the packed output (only its `h`
-/// and `c` parts are used: the rest are internal values). Returns `[dpre; dc_prev; dgb]`.
+/// Backward of [`lstm_forward`]: `dout` `[rows, 2h]` is the gradient of the packed output's
+/// `h` and `c` parts (the rest are internal values, which get none). Returns
+/// `[dpre; dc_prev; dgb]`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn lstm_backward<T: Elem>(
     dout: &[T],
@@ -1010,7 +1011,7 @@ fn lstm_backward<T: Elem>(
     // d tanh(BN(c)) -> d BN(c)
     let mut dc = vec![T::zero(); rows * h];
     for ((g, o), d) in dout
-        .chunks_exact(w)
+        .chunks_exact(2 * h)
         .zip(res.chunks_exact(w))
         .zip(dc.chunks_exact_mut(h))
     {
@@ -1034,7 +1035,7 @@ fn lstm_backward<T: Elem>(
         dc = dx;
     }
     for r in 0..rows {
-        let (g, o) = (&dout[r * w..(r + 1) * w], &res[r * w..(r + 1) * w]);
+        let (g, o) = (&dout[r * 2 * h..(r + 1) * 2 * h], &res[r * w..(r + 1) * w]);
         let (i, f, og, gg) = (
             &o[2 * h..3 * h],
             &o[3 * h..4 * h],
@@ -1197,6 +1198,9 @@ pub(crate) fn lstm_pre<T: Elem>(
     out
 }
 
+/// Backward of one [`LstmStep`] from the gradient `dout` `[rows, 2h]` of its `h` and `c`:
+/// `[da; db; dc_prev; dgb]` (`dgb` of the packed batch-norm parameters, without batch norm
+/// empty).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn lstm_step_backward<T: Elem>(
     dout: &[T],

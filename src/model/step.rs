@@ -512,10 +512,11 @@ impl NetStep {
         for (l, layer) in net.layers.iter().enumerate().rev() {
             let la = layers.pop().expect("one record per layer");
             let (hc, cc) = (2 * h * l, 2 * h * l + h);
-            let w7 = LSTM_OUT * h;
-            let mut dout = vec![T::zero(); rows * w7];
+            // The gradient of the layer's `h` and `c` (the cell kernel's other outputs are
+            // internal values).
+            let mut dout = vec![T::zero(); rows * 2 * h];
             for ((d, gr), da) in dout
-                .chunks_exact_mut(w7)
+                .chunks_exact_mut(2 * h)
                 .zip(grad.chunks_exact(width))
                 .zip(d_above.chunks_exact(h))
             {
