@@ -215,6 +215,8 @@ struct LayerActs<T> {
     res: Vec<T>,
     step: LstmStep,
     gb: Option<Vec<T>>,
+    /// Whether the layer's previous `h` was zeros (its product skipped).
+    h_prev_zero: bool,
 }
 
 struct Acts<T> {
@@ -438,6 +440,7 @@ impl NetStep {
                 res,
                 step,
                 gb,
+                h_prev_zero,
             });
         }
         let mut y = input;
@@ -558,7 +561,12 @@ impl NetStep {
             let packed = Tensor::from_vec(packed, len, state.device())?;
             let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
             record_tensor(&layer.ih, host_tensor(la.input, rows)?, || part(0))?;
-            record_tensor(&layer.hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
+            // A zero state's record adds only zeros, at the end of the weight gradient's sum
+            // (records are summed in the order the backward makes them, so the first step's
+            // comes last): leaving it out keeps the bits.
+            if !la.h_prev_zero {
+                record_tensor(&layer.hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
+            }
             layer_vectors.push((db_ih, dgb));
             if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
                 apply_mask(&mut dx, mask);
