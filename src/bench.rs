@@ -87,51 +87,90 @@ pub fn step_flops(cfg: &Config, rows: usize, n_actions: usize, comm_bits: usize)
     rnn + head + msg
 }
 
-/// GFLOP/s of a plain `[rows, h] x [h, gates*h]` matmul, the model's dominant product: per
-/// wall-clock second and per CPU second of the thread.
-pub fn matmul_rate(rows: usize, h: usize, out: usize, min_seconds: f64) -> Result<(f64, f64)> {
-    let dev = Device::Cpu;
-    let a = Tensor::ones((rows, h), DType::F32, &dev)?;
-    let b = Tensor::ones((h, out), DType::F32, &dev)?;
-    for _ in 0..3 {
-        a.matmul(&b)?;
-    }
-    let clock = Stopwatch::start();
-    let mut reps = 0u64;
-    while clock.wall.elapsed().as_secs_f64() < min_seconds {
-        a.matmul(&b)?;
-        reps += 1;
-    }
-    let (wall, cpu) = clock.elapsed();
-    let gflop = 2.0 * rows as f64 * h as f64 * out as f64 * reps as f64 / 1e9;
-    Ok((gflop / wall, gflop / cpu))
+/// Plain `[rows, h] x [h, out]` matmuls, the model's dominant product, timed in slices
+/// between the epochs so that the floor sees the machine state the epochs saw.
+struct Floor {
+    a: Tensor,
+    b: Tensor,
+    gflop: f64,
+    wall: f64,
+    cpu: f64,
 }
 
-/// Time `epochs` training epochs of `cfg` after `warmup` epochs.
+impl Floor {
+    fn new(rows: usize, h: usize, out: usize) -> Result<Self> {
+        let dev = Device::Cpu;
+        let a = Tensor::ones((rows, h), DType::F32, &dev)?;
+        let b = Tensor::ones((h, out), DType::F32, &dev)?;
+        for _ in 0..3 {
+            a.matmul(&b)?;
+        }
+        Ok(Self {
+            a,
+            b,
+            gflop: 0.0,
+            wall: 0.0,
+            cpu: 0.0,
+        })
+    }
+
+    /// Multiply for at least `seconds` more.
+    fn measure(&mut self, seconds: f64) -> Result<()> {
+        let (rows, h) = self.a.dims2()?;
+        let out = self.b.dim(1)?;
+        let clock = Stopwatch::start();
+        let mut reps = 0u64;
+        while clock.wall.elapsed().as_secs_f64() < seconds {
+            self.a.matmul(&self.b)?;
+            reps += 1;
+        }
+        let (wall, cpu) = clock.elapsed();
+        self.gflop += 2.0 * rows as f64 * h as f64 * out as f64 * reps as f64 / 1e9;
+        self.wall += wall;
+        self.cpu += cpu;
+        Ok(())
+    }
+
+    /// GFLOP/s per wall-clock second and per CPU second of the thread.
+    fn rates(&self) -> (f64, f64) {
+        (self.gflop / self.wall, self.gflop / self.cpu)
+    }
+}
+
+/// Time `epochs` training epochs of `cfg` after `warmup` epochs. The epochs run in five
+/// slices with a tenth of a second of the floor's matmuls after each (a machine whose speed
+/// drifts then gives the epochs and the floor the same mix of its states).
 pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRow> {
     let mut trainer = Trainer::new(cfg)?;
     for _ in 0..warmup {
         trainer.train_epoch()?;
     }
-    let mut steps = 0usize;
-    let clock = Stopwatch::start();
-    for _ in 0..epochs {
-        let s = trainer.train_epoch()?;
-        steps += s.steps;
-    }
-    let (wall, cpu) = clock.elapsed();
-    let ms = wall * 1e3 / epochs as f64;
-    let cpu_ms = cpu * 1e3 / epochs as f64;
     let q = &trainer.qnet_cfg;
     let rows = q.n_agents * cfg.batch;
-    let mean_steps = steps as f64 / epochs as f64;
-    // online forward + target forward + backward (twice the forward's products)
-    let flops = 4.0 * mean_steps * step_flops(cfg, rows, q.n_actions, q.comm_bits);
+    let (n_actions, comm_bits) = (q.n_actions, q.comm_bits);
     let gates = match cfg.model.rnn {
         RnnKind::Lstm => 4,
         RnnKind::Gru => 3,
     };
-    let (rate, cpu_rate) = matmul_rate(rows, cfg.model.hidden, gates * cfg.model.hidden, 0.5)?;
+    let mut floor = Floor::new(rows, cfg.model.hidden, gates * cfg.model.hidden)?;
+    const SLICES: usize = 5;
+    let (mut steps, mut wall, mut cpu) = (0usize, 0.0, 0.0);
+    for slice in 0..SLICES {
+        let n = epochs * (slice + 1) / SLICES - epochs * slice / SLICES;
+        let clock = Stopwatch::start();
+        for _ in 0..n {
+            steps += trainer.train_epoch()?.steps;
+        }
+        let (w, c) = clock.elapsed();
+        (wall, cpu) = (wall + w, cpu + c);
+        floor.measure(0.1)?;
+    }
+    let ms = wall * 1e3 / epochs as f64;
+    let cpu_ms = cpu * 1e3 / epochs as f64;
+    let mean_steps = steps as f64 / epochs as f64;
+    // online forward + target forward + backward (twice the forward's products)
+    let flops = 4.0 * mean_steps * step_flops(cfg, rows, n_actions, comm_bits);
+    let (rate, cpu_rate) = floor.rates();
     let floor_ms = flops / (rate * 1e9) * 1e3;
     let cpu_floor_ms = flops / (cpu_rate * 1e9) * 1e3;
     Ok(BenchRow {
@@ -202,8 +241,8 @@ pub fn bench_table(
 }
 
 /// Throughput of independent runs on `workers` threads at once (each run single-threaded, as
-/// seeds run in a sweep) relative to one run alone: epochs/s with `workers` runs divided by
-/// epochs/s of one. Perfect scaling gives `workers`.
+/// seeds run in a sweep) and of one run alone, in epochs/s (the mean of two timings each).
+/// Perfect scaling gives `workers` times the one run's.
 pub fn scaling(cfg: &Config, workers: usize, epochs: usize) -> Result<(f64, f64)> {
     let run = |n: usize| -> Result<f64> {
         let start = Instant::now();
@@ -227,8 +266,12 @@ pub fn scaling(cfg: &Config, workers: usize, epochs: usize) -> Result<(f64, f64)
         })?;
         Ok((n * epochs) as f64 / start.elapsed().as_secs_f64())
     };
-    let one = run(1)?;
-    let many = run(workers)?;
+    // Alternated, twice each, so that a drift of the machine's speed falls on both.
+    let (mut one, mut many) = (0.0, 0.0);
+    for _ in 0..2 {
+        one += run(1)? / 2.0;
+        many += run(workers)? / 2.0;
+    }
     Ok((one, many))
 }
 

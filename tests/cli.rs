@@ -271,3 +271,48 @@ fn hypothesis4_rejects_bad_input_before_training() {
         "error must name the path: {err}"
     );
 }
+
+/// `bench` prints one table row per cell: the epoch's time, its FLOPs and the floor's time
+/// for them, and the ratio of the two (a functional check; speed itself is the bench's job).
+#[test]
+fn bench_prints_epoch_time_floor_and_their_ratio() {
+    let out = bin()
+        .args([
+            "bench",
+            "--games",
+            "waiting",
+            "--kernels",
+            "fused",
+            "--epochs",
+            "5",
+        ])
+        .args(["--hidden", "8,16"])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .filter(|l| l.starts_with("| waiting"))
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    for (r, hidden) in rows.iter().zip(["8", "16"]) {
+        // | game | kernels | rnn | hidden | batch | steps | ms | GFLOP | floor ms | ratio | ...
+        assert_eq!(r[4], hidden);
+        let num = |i: usize| -> f64 { r[i].parse().unwrap() };
+        let (ms, gflop, floor, ratio) = (num(7), num(8), num(9), num(10));
+        assert!(ms > 0.0 && gflop > 0.0 && floor > 0.0, "{r:?}");
+        // The ratio of the unrounded times, within the table's rounding to 0.01.
+        let (lo, hi) = (
+            (ms - 0.005) / (floor + 0.005),
+            (ms + 0.005) / (floor - 0.005),
+        );
+        assert!(ratio >= lo - 0.005 && ratio <= hi + 0.005, "{r:?}");
+    }
+}
