@@ -561,10 +561,10 @@ impl NetStep {
             let packed = Tensor::from_vec(packed, len, state.device())?;
             let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
             record_tensor(&layer.ih, host_tensor(la.input, rows)?, || part(0))?;
-            // A zero state's record adds only zeros, at the end of the weight gradient's sum
-            // (records are summed in the order the backward makes them, so the first step's
-            // comes last): leaving it out keeps the bits. Kept where it is the weight's only
-            // use, which then gets its zero gradient as before.
+            // A zero state's record adds only zeros: leaving it out gives the same gradient,
+            // and the same bits where the record would come last in the sum, as the first
+            // step's does (records are summed in the order the backward makes them). Kept
+            // where it is the weight's only use, which then gets its zero gradient as before.
             let only_use = layer.hh.tape.as_ref().is_some_and(|t| t.is_empty());
             if !la.h_prev_zero || only_use {
                 record_tensor(&layer.hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
