@@ -199,7 +199,9 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
         (RnnKind::Lstm, 1, true),
         (RnnKind::Lstm, 2, true),
         (RnnKind::Lstm, 1, false),
+        (RnnKind::Gru, 1, true),
         (RnnKind::Gru, 2, true),
+        (RnnKind::Gru, 1, false),
     ];
     // (dropout, messages): plain; dropout between the layers and before the head; no message.
     let variants = [(0.0, true), (0.5, true), (0.0, false)];
@@ -249,26 +251,31 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
 fn fused_step_gives_an_initial_state_on_the_graph_its_gradient() {
     let dev = Device::Cpu;
     let (rows, layers) = (32, 2);
-    let run = |fused: bool, zeros: bool| -> Vec<f64> {
-        let cfg = qnet_config(RnnKind::Lstm, layers, true, fused);
+    let run = |rnn: RnnKind, fused: bool, zeros: bool| -> Vec<f64> {
+        let cfg = qnet_config(rnn, layers, true, fused);
         let mut params = ParamSet::new(rng_for(11, 0), &dev, DType::F64);
         let net = QNet::new(&cfg, &mut params).unwrap();
         let h = cfg.hidden;
-        let width = 2 * h * layers;
+        // Per layer `h`, and for an LSTM `c`.
+        let lw = if rnn == RnnKind::Lstm { 2 * h } else { h };
         let init = if zeros {
-            Tensor::zeros((rows, width), DType::F64, &dev).unwrap()
+            Tensor::zeros((rows, lw * layers), DType::F64, &dev).unwrap()
         } else {
-            random(50, &[rows, width], DType::F64)
+            random(50, &[rows, lw * layers], DType::F64)
         };
         let var = Var::from_tensor(&init).unwrap();
         let view = |offset| -> Vec<Tensor> {
             (0..layers)
-                .map(|l| var.narrow(1, 2 * h * l + offset, h).unwrap())
+                .map(|l| var.narrow(1, lw * l + offset, h).unwrap())
                 .collect()
         };
         let mut state = dlg_analyze::model::RnnState {
             h: view(0),
-            c: view(h),
+            c: if rnn == RnnKind::Lstm {
+                view(h)
+            } else {
+                Vec::new()
+            },
             packed: fused.then(|| var.as_tensor().clone()),
         };
         let mut rng = rng_for(12, 0);
@@ -286,11 +293,13 @@ fn fused_step_gives_an_initial_state_on_the_graph_its_gradient() {
         let g = net.backward(&loss).unwrap();
         host(&grad(&g, &var))
     };
-    for zeros in [true, false] {
-        let (a, b) = (run(true, zeros), run(false, zeros));
-        assert!(b.iter().any(|v| v.abs() > 1e-6), "the state has a gradient");
-        let e = rel_err(&a, &b);
-        assert!(e <= TOL, "zeros {zeros}: relative error {e:e}");
+    for rnn in [RnnKind::Lstm, RnnKind::Gru] {
+        for zeros in [true, false] {
+            let (a, b) = (run(rnn, true, zeros), run(rnn, false, zeros));
+            assert!(b.iter().any(|v| v.abs() > 1e-6), "the state has a gradient");
+            let e = rel_err(&a, &b);
+            assert!(e <= TOL, "{rnn:?} zeros {zeros}: relative error {e:e}");
+        }
     }
 }
 
@@ -365,13 +374,19 @@ fn uncollected_weight_gradients_are_an_error() {
     lin.forward(&x).unwrap();
 }
 
-/// The same for the whole-network step of a fused LSTM network (`model::step`): its vector
+/// The same for the whole-network step of a fused network (`model::step`): its vector
 /// parameters' and weights' records must be collected by `QNet::backward`, which gives every
 /// parameter its gradient.
 #[test]
 fn uncollected_network_step_gradients_are_an_error() {
+    for rnn in [RnnKind::Lstm, RnnKind::Gru] {
+        uncollected_step_gradients_are_an_error(rnn);
+    }
+}
+
+fn uncollected_step_gradients_are_an_error(rnn: RnnKind) {
     let dev = Device::Cpu;
-    let cfg = qnet_config(RnnKind::Lstm, 2, true, true);
+    let cfg = qnet_config(rnn, 2, true, true);
     let rows = 8;
     let raw: Vec<u32> = (0..rows).flat_map(|r| [1, 2, (r / 4) as u32, 0]).collect();
     let msg = random(3, &[rows, 2], DType::F32);
@@ -387,7 +402,7 @@ fn uncollected_network_step_gradients_are_an_error() {
             for (i, v) in params.vars.iter().enumerate() {
                 assert!(
                     g.get(v.as_tensor()).is_some(),
-                    "parameter {i} has no gradient"
+                    "{rnn:?}: parameter {i} has no gradient"
                 );
             }
             net.forward(&ids, Some(&msg), &state, None).unwrap();

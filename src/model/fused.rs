@@ -1,7 +1,7 @@
 //! Fused CPU kernels for the hot parts of the Q-network step (issue: performance): per-agent
-//! batch normalisation, the bias add, the summed embeddings, the GRU cell, and the kernels of
-//! the LSTM layer step (both batch norms, their sum, the gates and the cell batch norm:
-//! [`LstmStep`]), which `model::step` runs inside its one op per network step. The others are
+//! batch normalisation, the bias add, the summed embeddings, and the kernels of the LSTM layer
+//! step (both batch norms, their sum, the gates and the cell batch norm: [`LstmStep`]) and of
+//! the GRU cell, which `model::step` runs inside its one op per network step. The others are
 //! each one candle `CustomOp` with a hand-written backward, replacing a dozen small tensor ops
 //! (and the block-averaging matrix products that made batch norm cost more FLOPs than the
 //! cell). `tests/fused.rs` checks every kernel against the tensor-op version of the same
@@ -1256,168 +1256,18 @@ pub(crate) fn lstm_step_backward<T: Elem>(
 }
 
 // ---------------------------------------------------------------------------------------------
-// GRU cell (the reference GRU: h' = h + z (n - h), n = tanh(x_n + W_n (r h) + b_n))
-
-/// First half of a GRU step: from the input projection `xw` `[rows, 3h]` (z, r, n parts), the
-/// state projection `hzr` `[rows, 2h]` and the state `h` `[rows, h]`, the packed
-/// `[z | r | r h | h]` `[rows, 4h]`. `r h` goes through the candidate's linear map; the
-/// whole tensor is the third input of [`GruOut`].
-pub struct GruGates;
-
-/// Second half: from `xw`, the candidate's state term `hn = W_n (r h) + b_n` `[rows, h]` and
-/// the packed gates, `[h' | n]` `[rows, 2h]`.
-pub struct GruOut;
-
-impl CustomOp3 for GruGates {
-    fn name(&self) -> &'static str {
-        "fused-gru-gates"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l3.dims()[0], l3.dims()[1]);
-        dispatch!(self.name(), Shape::from((rows, 4 * h)), [s1: l1, s2: l2, s3: l3], |xw, hzr, hp| {
-            gru_gates(xw, hzr, hp, h)
-        })
-    }
-
-    fn bwd(
-        &self,
-        xw: &Tensor,
-        _hzr: &Tensor,
-        _hp: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (rows, h) = (xw.dim(0)?, xw.dim(1)? / 3);
-        let grad = grad.contiguous()?;
-        let packed = grad.apply_op2_no_bwd(res, &GruGatesBackward)?;
-        // packed: [d pre_zr (2h) | d h (h)] per row
-        let dpre = packed.narrow(1, 0, 2 * h)?;
-        let dxw = Tensor::cat(
-            &[&dpre, &Tensor::zeros((rows, h), xw.dtype(), xw.device())?],
-            1,
-        )?;
-        let dh = packed.narrow(1, 2 * h, h)?;
-        Ok((Some(dxw), Some(dpre), Some(dh)))
-    }
-}
-
-/// `(grad [rows, 4h], res [rows, 4h]) -> [d pre_zr | d h] [rows, 3h]`.
-struct GruGatesBackward;
-
-impl CustomOp2 for GruGatesBackward {
-    fn name(&self) -> &'static str {
-        "fused-gru-gates-backward"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l1.dims()[0], l1.dims()[1] / 4);
-        dispatch!(self.name(), Shape::from((rows, 3 * h)), [s1: l1, s2: l2], |g, o| {
-            gru_gates_backward(g, o, rows, h)
-        })
-    }
-}
-
-impl CustomOp3 for GruOut {
-    fn name(&self) -> &'static str {
-        "fused-gru-out"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l2.dims()[0], l2.dims()[1]);
-        dispatch!(self.name(), Shape::from((rows, 2 * h)), [s1: l1, s2: l2, s3: l3], |xw, hn, gates| {
-            gru_out(xw, hn, gates, h)
-        })
-    }
-
-    fn bwd(
-        &self,
-        _xw: &Tensor,
-        _hn: &Tensor,
-        gates: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let h = res.dim(1)? / 2;
-        // packed: [dxw (3h) | dgates (4h)] per row; d hn = the n part of dxw.
-        let packed = grad.apply_op3_no_bwd(res, gates, &GruOutBackward)?;
-        let dxw = packed.narrow(1, 0, 3 * h)?;
-        let dhn = packed.narrow(1, 2 * h, h)?;
-        let dgates = packed.narrow(1, 3 * h, 4 * h)?;
-        Ok((Some(dxw), Some(dhn), Some(dgates)))
-    }
-}
-
-/// `(grad [rows, 2h], res [rows, 2h], gates [rows, 4h]) -> [dxw (3h) | dgates (4h)]`.
-struct GruOutBackward;
-
-impl CustomOp3 for GruOutBackward {
-    fn name(&self) -> &'static str {
-        "fused-gru-out-backward"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l1.dims()[0], l1.dims()[1] / 2);
-        dispatch!(self.name(), Shape::from((rows, 7 * h)), [s1: l1, s2: l2, s3: l3], |g, o, gt| {
-            gru_out_backward(g, o, gt, rows, h)
-        })
-    }
-}
-
-/// One GRU layer step through the fused kernels. `xw` = input projection with bias
-/// `[rows, 3h]`, `hzr` = state projection of z and r with bias `[rows, 2h]`; `h_n` maps `r h`
-/// to the candidate's state term (a closure so the caller's linear layer stays in charge).
-pub fn gru_cell(
-    xw: &Tensor,
-    hzr: &Tensor,
-    h_prev: &Tensor,
-    h_n: impl FnOnce(&Tensor) -> CResult<Tensor>,
-) -> CResult<Tensor> {
-    let h = h_prev.dim(1)?;
-    let (xw, hzr, hp) = (xw.contiguous()?, hzr.contiguous()?, h_prev.contiguous()?);
-    let gates = xw.apply_op3(&hzr, &hp, GruGates)?;
-    let hn = h_n(&gates.narrow(1, 2 * h, h)?.contiguous()?)?.contiguous()?;
-    let out = xw.apply_op3(&hn, &gates, GruOut)?;
-    out.narrow(1, 0, h)
-}
+// GRU cell (the reference GRU: h' = h + z (n - h), n = tanh(x_n + W_n (r h) + b_n)), in two
+// halves around the candidate's product, as `model::step` runs them.
 
 // The GRU kernels: zipped loops, one output slice per loop (indexed loops kept their bounds
 // checks and stayed scalar), each compiled for AVX-512 / AVX2 / baseline.
 
-/// [`GruGates`]: per row `[sigmoid(x_zr + a) (2h) | r h (h) | h (h)]`.
+/// The first half: from the input projection `xw` `[rows, 3h]` (z, r, n parts), the state
+/// projection `hzr` `[rows, 2h]` and the state `hp` `[rows, h]`, per row
+/// `[z | r | r h | h]` = `[sigmoid(x_zr + hzr) (2h) | r h (h) | h (h)]`; `r h` goes through
+/// the candidate's linear map.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> Vec<T> {
+pub(crate) fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); hp.len() * 4];
     let rows = out
         .chunks_exact_mut(4 * h)
@@ -1437,9 +1287,11 @@ fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> Vec<T> {
     out
 }
 
-/// [`GruOut`]: per row `[h + z (n - h) (h) | n (h)]`, `n = tanh(x_n + hn)`.
+/// The second half: from `xw`, the candidate's state term `hn = W_n (r h) + b_n` `[rows, h]`
+/// and the gates of [`gru_gates`], per row `[h + z (n - h) (h) | n (h)]`,
+/// `n = tanh(x_n + hn)`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn gru_out<T: Elem>(xw: &[T], hn: &[T], gates: &[T], h: usize) -> Vec<T> {
+pub(crate) fn gru_out<T: Elem>(xw: &[T], hn: &[T], gates: &[T], h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); hn.len() * 2];
     let rows = out
         .chunks_exact_mut(2 * h)
@@ -1458,8 +1310,10 @@ fn gru_out<T: Elem>(xw: &[T], hn: &[T], gates: &[T], h: usize) -> Vec<T> {
     out
 }
 
+/// Backward of [`gru_gates`]: from the gradient `g` of its output and the output `o`, per row
+/// `[d pre_zr (2h) | d h (h)]` (`pre_zr = x_zr + hzr`).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T> {
+pub(crate) fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); rows * 3 * h];
     let one = T::one();
     let per_row = out
@@ -1488,8 +1342,17 @@ fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T
     out
 }
 
+/// Backward of [`gru_out`]: from the gradient `g` `[rows, 2h]` of its output, the output `o`
+/// and the gates `gt`, per row `[d xw (3h) | d gates (4h)]`: `d xw` is zero but for the
+/// candidate's part (which is also `d hn`), `d gates` zero but for `z` and `h`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn gru_out_backward<T: Elem>(g: &[T], o: &[T], gt: &[T], rows: usize, h: usize) -> Vec<T> {
+pub(crate) fn gru_out_backward<T: Elem>(
+    g: &[T],
+    o: &[T],
+    gt: &[T],
+    rows: usize,
+    h: usize,
+) -> Vec<T> {
     let mut out = vec![T::zero(); rows * 7 * h];
     let one = T::one();
     let per_row = out

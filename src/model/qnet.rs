@@ -55,7 +55,7 @@ pub struct QNet {
     rnn: Rnn,
     head1: Linear,
     head2: Linear,
-    /// The whole step as one op (`model::step`): fused LSTM networks.
+    /// The whole step as one op (`model::step`): fused networks.
     step: Option<Arc<StepNet>>,
 }
 
@@ -115,12 +115,12 @@ impl QNet {
         Ok(net)
     }
 
-    /// The parameters as the whole-network step reads them, for a fused LSTM network.
+    /// The parameters as the whole-network step reads them, for a fused network.
     fn step_net(&self) -> Option<StepNet> {
         if !self.cfg.fused {
             return None;
         }
-        let (layers, lstm_eps) = self.rnn.step_layers()?;
+        let (layers, lstm_eps) = self.rnn.step_layers();
         let message = self.message.as_ref().map(|m| StepMessage {
             bn: m
                 .bn
@@ -252,7 +252,7 @@ impl QNet {
         }
         let packed = state.packed.as_ref().ok_or_else(|| {
             crate::error::Error::Other(
-                "a fused LSTM network needs its packed state (QNet::zero_state)".into(),
+                "a fused network needs its packed state (QNet::zero_state)".into(),
             )
         })?;
         let message = message.filter(|_| self.message.is_some());
@@ -261,18 +261,19 @@ impl QNet {
         Ok((self.packed_state(out)?, head))
     }
 
-    /// The state held in a packed step tensor (`model::step`): `h` and `c` of every layer as
-    /// views of its first columns, and the tensor itself for the next step.
+    /// The state held in a packed step tensor (`model::step`): `h` (and for an LSTM `c`) of
+    /// every layer as views of its first columns, and the tensor itself for the next step.
     fn packed_state(&self, packed: Tensor) -> Result<RnnState> {
         let h = self.cfg.hidden;
+        let lw = self.step.as_ref().map_or(2 * h, |s| s.layer_width());
         let view = |offset| -> Result<Vec<Tensor>> {
             Ok((0..self.cfg.layers)
-                .map(|l| packed.narrow(1, 2 * h * l + offset, h))
+                .map(|l| packed.narrow(1, lw * l + offset, h))
                 .collect::<candle_core::Result<_>>()?)
         };
         Ok(RnnState {
             h: view(0)?,
-            c: view(h)?,
+            c: if lw == 2 * h { view(h)? } else { Vec::new() },
             packed: Some(packed.clone()),
         })
     }

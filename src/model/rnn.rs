@@ -89,8 +89,6 @@ pub struct Rnn {
     hidden: usize,
     cells: Vec<Cell>,
     dropout: f32,
-    /// LSTM cells through the fused kernel (`model::fused`); false: the tensor-op version.
-    fused: bool,
 }
 
 impl Rnn {
@@ -136,13 +134,11 @@ impl Rnn {
             hidden,
             cells,
             dropout,
-            fused: true,
         })
     }
 
     /// Switch every layer between the fused kernels and the tensor-op version.
     pub fn set_fused(&mut self, on: bool) {
-        self.fused = on;
         for cell in &mut self.cells {
             match cell {
                 Cell::Lstm { ih, hh, bn } => {
@@ -174,25 +170,31 @@ impl Rnn {
             .collect()
     }
 
-    /// The LSTM layers as the whole-network step reads them (None for a GRU), and the
-    /// batch norms' epsilon.
-    pub(crate) fn step_layers(&self) -> Option<(Vec<super::step::StepLayer>, f64)> {
+    /// The layers as the whole-network step reads them, and the batch norms' epsilon.
+    pub(crate) fn step_layers(&self) -> (Vec<super::step::StepLayer>, f64) {
         let mut eps = 1e-5;
-        let mut layers = Vec::with_capacity(self.cells.len());
-        for cell in &self.cells {
-            let Cell::Lstm { ih, hh, bn } = cell else {
-                return None;
-            };
-            if let Some(bn) = bn {
-                eps = bn.cell.eps;
-            }
-            layers.push(super::step::StepLayer {
-                ih: ih.step_linear(),
-                hh: hh.step_linear(),
-                bn: bn.as_ref().map(|bn| bn.fused.clone()),
-            });
-        }
-        Some((layers, eps))
+        let layers = self
+            .cells
+            .iter()
+            .map(|cell| match cell {
+                Cell::Lstm { ih, hh, bn } => {
+                    if let Some(bn) = bn {
+                        eps = bn.cell.eps;
+                    }
+                    super::step::StepLayer::Lstm {
+                        ih: ih.step_linear(),
+                        hh: hh.step_linear(),
+                        bn: bn.as_ref().map(|bn| bn.fused.clone()),
+                    }
+                }
+                Cell::Gru { x, h_zr, h_n } => super::step::StepLayer::Gru {
+                    x: x.step_linear(),
+                    h_zr: h_zr.step_linear(),
+                    h_n: h_n.step_linear(),
+                },
+            })
+            .collect();
+        (layers, eps)
     }
 
     pub fn zero_state(
@@ -213,7 +215,8 @@ impl Rnn {
         })
     }
 
-    /// One time step for all rows. `groups` = number of agents (batch-norm statistics are per
+    /// One time step for all rows, as plain tensor ops (a fused network runs `model::step`
+    /// instead). `groups` = number of agents (batch-norm statistics are per
     /// agent); `rng` = Some for training-mode dropout between layers.
     pub fn step(
         &self,
@@ -238,7 +241,6 @@ impl Rnn {
             let h_prev = &state.h[l];
             let h_new = match cell {
                 Cell::Lstm { ih, hh, bn } => {
-                    // The tensor-op version; a fused LSTM network runs `model::step` instead.
                     let (mut a, mut b) = (ih.forward(&input)?, hh.forward(h_prev)?);
                     if let Some(bn) = bn {
                         a = bn.ih.forward(&a, groups)?;
@@ -259,12 +261,6 @@ impl Rnn {
                     };
                     out.c.push(c);
                     (o * c_out.tanh()?)?
-                }
-                Cell::Gru { x, h_zr, h_n } if self.fused => {
-                    fused::gru_cell(&x.forward(&input)?, &h_zr.forward(h_prev)?, h_prev, |rh| {
-                        h_n.forward(rh)
-                            .map_err(|e| candle_core::Error::Msg(e.to_string()))
-                    })?
                 }
                 Cell::Gru { x, h_zr, h_n } => {
                     let xw = x.forward(&input)?;

@@ -1,6 +1,6 @@
-//! The whole step of an LSTM Q-network as one candle op (issue 6, performance): the summed
-//! embeddings, the received message's path, every LSTM layer with its batch norms and
-//! dropout, and the head, forward and backward, over host buffers with candle's CPU GEMM
+//! The whole step of a Q-network as one candle op (issue 6, performance): the summed
+//! embeddings, the received message's path, every LSTM layer with its batch norms (or GRU
+//! layer) and dropout, and the head, forward and backward, over host buffers with candle's CPU GEMM
 //! called directly. In candle's graph a step is then one node instead of about fifteen, and
 //! candle's costs per node (a zero-filled gradient buffer and a sum for every input, an
 //! allocation for every output) are paid once per step.
@@ -13,9 +13,9 @@
 //! so that candle records the op whenever the network is trainable, and returns the table's
 //! gradient as usual.
 //!
-//! Output `[rows, 2 h L + out]`: per layer `h`, then `c` (before the cell batch norm), then
-//! the head's output (Q-values, message logits). The next step reads its state from the first
-//! `2 h L` columns of this tensor.
+//! Output `[rows, S + out]`: per layer `h`, then for an LSTM `c` (before the cell batch norm),
+//! then the head's output (Q-values, message logits). The next step reads its state from the
+//! first `S` columns of this tensor (`S = 2 h L` for an LSTM, `h L` for a GRU).
 
 use std::any::Any;
 use std::sync::{Arc, Mutex};
@@ -34,11 +34,22 @@ pub struct StepLinear {
     pub tape: Option<Arc<WeightTape>>,
 }
 
-/// One LSTM layer: `ih` (with bias) and `hh` (without), the batch-norm parameters if any.
-pub struct StepLayer {
-    pub ih: StepLinear,
-    pub hh: StepLinear,
-    pub bn: Option<Arc<LstmBnParams>>,
+/// One recurrent layer.
+pub enum StepLayer {
+    /// `ih` (with bias) and `hh` (without), the batch-norm parameters if any.
+    Lstm {
+        ih: StepLinear,
+        hh: StepLinear,
+        bn: Option<Arc<LstmBnParams>>,
+    },
+    /// The input's map `x` to `[z | r | n]`, the state's `h_zr` to `[z | r]` and the
+    /// candidate's `h_n` of `r h` (all with biases), as `fused::gru_gates` and
+    /// `fused::gru_out` combine them.
+    Gru {
+        x: StepLinear,
+        h_zr: StepLinear,
+        h_n: StepLinear,
+    },
 }
 
 /// The received message's path: `relu(linear(BN(sigmoid(m))))` (without BN: of `sigmoid(m)`).
@@ -86,9 +97,16 @@ impl StepNet {
             vectors.extend(m.linear.b.clone());
         }
         for l in &layers {
-            vectors.extend(l.ih.b.clone());
-            if let Some(bn) = &l.bn {
-                vectors.extend(bn.params.iter().cloned());
+            match l {
+                StepLayer::Lstm { ih, bn, .. } => {
+                    vectors.extend(ih.b.clone());
+                    if let Some(bn) = bn {
+                        vectors.extend(bn.params.iter().cloned());
+                    }
+                }
+                StepLayer::Gru { x, h_zr, h_n } => {
+                    vectors.extend([x, h_zr, h_n].into_iter().filter_map(|l| l.b.clone()));
+                }
             }
         }
         for lin in &head {
@@ -108,9 +126,17 @@ impl StepNet {
         }
     }
 
-    /// Width of the packed state: `h` and `c` of every layer.
+    /// Width of one layer's part of the packed state: `h` and `c` (LSTM) or `h` (GRU).
+    pub fn layer_width(&self) -> usize {
+        match self.layers.first() {
+            Some(StepLayer::Gru { .. }) => self.hidden,
+            _ => 2 * self.hidden,
+        }
+    }
+
+    /// Width of the packed state.
     pub fn state_width(&self) -> usize {
-        2 * self.hidden * self.layers.len()
+        self.layer_width() * self.layers.len()
     }
 
     /// Width of the head's output.
@@ -135,7 +161,10 @@ impl StepNet {
 
     fn linears(&self) -> impl Iterator<Item = &StepLinear> {
         let msg = self.message.iter().map(|m| &m.linear);
-        let rnn = self.layers.iter().flat_map(|l| [&l.ih, &l.hh]);
+        let rnn = self.layers.iter().flat_map(|l| match l {
+            StepLayer::Lstm { ih, hh, .. } => vec![ih, hh],
+            StepLayer::Gru { x, h_zr, h_n } => vec![x, h_zr, h_n],
+        });
         msg.chain(rnn).chain(&self.head)
     }
 }
@@ -208,15 +237,30 @@ struct MessageActs<T> {
 struct LayerActs<T> {
     /// The layer's input (after dropout).
     input: Vec<T>,
-    a: Vec<T>,
-    b: Vec<T>,
-    c_prev: Vec<T>,
-    /// The cell kernel's packed output `[rows, 7h]`.
-    res: Vec<T>,
-    step: LstmStep,
-    gb: Option<Vec<T>>,
-    /// Whether the layer's previous `h` was zeros (its product skipped).
+    /// Whether the layer's previous `h` was zeros (its products skipped).
     h_prev_zero: bool,
+    cell: CellActs<T>,
+}
+
+enum CellActs<T> {
+    Lstm {
+        a: Vec<T>,
+        b: Vec<T>,
+        c_prev: Vec<T>,
+        /// The cell kernel's packed output `[rows, 7h]`.
+        res: Vec<T>,
+        step: LstmStep,
+        gb: Option<Vec<T>>,
+    },
+    Gru {
+        /// The previous `h`.
+        hp: Vec<T>,
+        /// `fused::gru_gates`' output `[rows, 4h]` and `r h`, the candidate map's input.
+        gates: Vec<T>,
+        rh: Vec<T>,
+        /// `fused::gru_out`'s output `[h' | n]`.
+        res: Vec<T>,
+    },
 }
 
 struct Acts<T> {
@@ -314,6 +358,20 @@ fn linear<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, relu: bool) -> CResul
     Ok(y)
 }
 
+/// [`linear`], or for an input of zeros (`zero`) the bias alone, which is what the product
+/// of zeros plus the bias gives.
+fn linear_or_bias<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, zero: bool) -> CResult<Vec<T>> {
+    if !zero {
+        return linear(lin, x, rows, false);
+    }
+    let out = lin.w.dim(1)?;
+    let mut y = vec![T::zero(); rows * out];
+    if let Some(b) = &lin.b {
+        fused::add_rows(&mut y, &b.to_vec1::<T>()?, out, false);
+    }
+    Ok(y)
+}
+
 /// The input gradient `dy w^T` as `fused::TapedMatMul` forms it (for a large weight as
 /// `(w dy^T)^T`).
 fn input_grad<T: Elem>(dy: &[T], rows: usize, w: &Tensor) -> CResult<Vec<T>> {
@@ -398,49 +456,79 @@ impl NetStep {
         let mut out = vec![T::zero(); rows * width];
         let mut layers = Vec::with_capacity(net.layers.len());
         let mut input = x;
+        let lw = net.layer_width();
         for (l, layer) in net.layers.iter().enumerate() {
             if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
                 apply_mask(&mut input, mask);
             }
-            let (hc, cc) = (2 * h * l, 2 * h * l + h);
-            let a = linear(&layer.ih, &input, rows, false)?;
-            // The first step's state is zeros, and so is its product (gemm's would be +0
+            let hc = lw * l;
+            // The first step's state is zeros, and so are its products (gemm's would be +0
             // everywhere: it sums from +0, and +0 + -0 = +0).
             let h_prev_zero = st
                 .chunks_exact(sw)
                 .all(|r| r[hc..hc + h].iter().all(|&v| v == T::zero()));
-            let b = if h_prev_zero {
-                vec![T::zero(); rows * 4 * h]
-            } else {
-                matmul((&st[hc..], sw, 1), rows, &layer.hh.w)?
-            };
-            let mut c_prev = Vec::with_capacity(rows * h);
-            for row in st.chunks_exact(sw) {
-                c_prev.extend_from_slice(&row[cc..cc + h]);
-            }
-            let step = LstmStep::new(g, net.lstm_eps, layer.bn.is_some());
-            let gb = layer.bn.as_ref().map(|bn| bn.packed::<T>()).transpose()?;
-            let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
-            let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
-            let gb_c = gb.as_ref().map_or(&[][..], |g| &g[16 * h..]);
-            let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, step.cell());
             let mut h_new = Vec::with_capacity(rows * h);
-            for (o, r) in out
-                .chunks_exact_mut(width)
-                .zip(res.chunks_exact(LSTM_OUT * h))
-            {
-                o[hc..hc + 2 * h].copy_from_slice(&r[..2 * h]);
-                h_new.extend_from_slice(&r[..h]);
-            }
+            let cell = match layer {
+                StepLayer::Lstm { ih, hh, bn } => {
+                    let cc = hc + h;
+                    let a = linear(ih, &input, rows, false)?;
+                    let b = if h_prev_zero {
+                        vec![T::zero(); rows * 4 * h]
+                    } else {
+                        matmul((&st[hc..], sw, 1), rows, &hh.w)?
+                    };
+                    let mut c_prev = Vec::with_capacity(rows * h);
+                    for row in st.chunks_exact(sw) {
+                        c_prev.extend_from_slice(&row[cc..cc + h]);
+                    }
+                    let step = LstmStep::new(g, net.lstm_eps, bn.is_some());
+                    let gb = bn.as_ref().map(|bn| bn.packed::<T>()).transpose()?;
+                    let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
+                    let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
+                    let gb_c = gb.as_ref().map_or(&[][..], |g| &g[16 * h..]);
+                    let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, step.cell());
+                    for (o, r) in out
+                        .chunks_exact_mut(width)
+                        .zip(res.chunks_exact(LSTM_OUT * h))
+                    {
+                        o[hc..hc + 2 * h].copy_from_slice(&r[..2 * h]);
+                        h_new.extend_from_slice(&r[..h]);
+                    }
+                    CellActs::Lstm {
+                        a,
+                        b,
+                        c_prev,
+                        res,
+                        step,
+                        gb,
+                    }
+                }
+                StepLayer::Gru { x: xl, h_zr, h_n } => {
+                    let xw = linear(xl, &input, rows, false)?;
+                    let mut hp = Vec::with_capacity(rows * h);
+                    for row in st.chunks_exact(sw) {
+                        hp.extend_from_slice(&row[hc..hc + h]);
+                    }
+                    // With a zero state `r h` is zeros too.
+                    let hzr = linear_or_bias(h_zr, &hp, rows, h_prev_zero)?;
+                    let gates = fused::gru_gates(&xw, &hzr, &hp, h);
+                    let mut rh = Vec::with_capacity(rows * h);
+                    for row in gates.chunks_exact(4 * h) {
+                        rh.extend_from_slice(&row[2 * h..3 * h]);
+                    }
+                    let hn = linear_or_bias(h_n, &rh, rows, h_prev_zero)?;
+                    let res = fused::gru_out(&xw, &hn, &gates, h);
+                    for (o, r) in out.chunks_exact_mut(width).zip(res.chunks_exact(2 * h)) {
+                        o[hc..hc + h].copy_from_slice(&r[..h]);
+                        h_new.extend_from_slice(&r[..h]);
+                    }
+                    CellActs::Gru { hp, gates, rh, res }
+                }
+            };
             layers.push(LayerActs {
                 input: std::mem::replace(&mut input, h_new),
-                a,
-                b,
-                c_prev,
-                res,
-                step,
-                gb,
                 h_prev_zero,
+                cell,
             });
         }
         let mut y = input;
@@ -512,64 +600,154 @@ impl NetStep {
         let mut d_above = dy;
         let mut dstate = vec![T::zero(); rows * sw];
         let mut layer_vectors = Vec::with_capacity(net.layers.len());
+        let lw = net.layer_width();
         for (l, layer) in net.layers.iter().enumerate().rev() {
             let la = layers.pop().expect("one record per layer");
-            let (hc, cc) = (2 * h * l, 2 * h * l + h);
-            // The gradient of the layer's `h` and `c` (the cell kernel's other outputs are
-            // internal values).
-            let mut dout = vec![T::zero(); rows * 2 * h];
-            for ((d, gr), da) in dout
-                .chunks_exact_mut(2 * h)
-                .zip(grad.chunks_exact(width))
-                .zip(d_above.chunks_exact(h))
-            {
-                for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
-                    *dv = a + b;
+            let hc = lw * l;
+            // The previous step's state gets a gradient only where it is on the graph (not
+            // the first step's zeros).
+            let tracked = state.track_op();
+            let mut vectors = Vec::new();
+            let mut dx = match (layer, la.cell) {
+                (
+                    StepLayer::Lstm { ih, hh, bn },
+                    CellActs::Lstm {
+                        a,
+                        b,
+                        c_prev,
+                        res,
+                        step,
+                        gb,
+                    },
+                ) => {
+                    let cc = hc + h;
+                    // The gradient of the layer's `h` and `c` (the cell kernel's other
+                    // outputs are internal values).
+                    let mut dout = vec![T::zero(); rows * 2 * h];
+                    for ((d, gr), da) in dout
+                        .chunks_exact_mut(2 * h)
+                        .zip(grad.chunks_exact(width))
+                        .zip(d_above.chunks_exact(h))
+                    {
+                        for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
+                            *dv = a + b;
+                        }
+                        d[h..2 * h].copy_from_slice(&gr[cc..cc + h]);
+                    }
+                    let packed = fused::lstm_step_backward(
+                        &dout,
+                        &res,
+                        (&a, &b),
+                        &c_prev,
+                        gb.as_deref(),
+                        h,
+                        &step,
+                    );
+                    let n = rows * 4 * h;
+                    let (da, db) = (&packed[..n], &packed[n..2 * n]);
+                    let dcp = &packed[2 * n..2 * n + rows * h];
+                    if ih.b.is_some() {
+                        vectors.extend(fused::column_sum(da, 4 * h));
+                    }
+                    if bn.is_some() {
+                        vectors.extend_from_slice(&packed[2 * n + rows * h..]);
+                    }
+                    let dx = input_grad(da, rows, &ih.w)?;
+                    if tracked {
+                        let dh_prev = input_grad(db, rows, &hh.w)?;
+                        for ((ds, dh), dc) in dstate
+                            .chunks_exact_mut(sw)
+                            .zip(dh_prev.chunks_exact(h))
+                            .zip(dcp.chunks_exact(h))
+                        {
+                            ds[hc..hc + h].copy_from_slice(dh);
+                            ds[cc..cc + h].copy_from_slice(dc);
+                        }
+                    }
+                    // The products' records are views of the kernel's output, not copies.
+                    let len = packed.len();
+                    let packed = Tensor::from_vec(packed, len, state.device())?;
+                    let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
+                    record_tensor(ih, host_tensor(la.input, rows)?, || part(0))?;
+                    // A zero state's record adds only zeros: leaving it out gives the same
+                    // gradient (its bits can differ where the shorter sum changes gemm's
+                    // blocking of it). Kept where it is the weight's only use, which then
+                    // gets its zero gradient as before.
+                    let only_use = hh.tape.as_ref().is_some_and(|t| t.is_empty());
+                    if !la.h_prev_zero || only_use {
+                        record_tensor(hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
+                    }
+                    dx
                 }
-                d[h..2 * h].copy_from_slice(&gr[cc..cc + h]);
-            }
-            let gb = la.gb.as_deref();
-            let packed = fused::lstm_step_backward(
-                &dout,
-                &la.res,
-                (&la.a, &la.b),
-                &la.c_prev,
-                gb,
-                h,
-                &la.step,
-            );
-            let n = rows * 4 * h;
-            let (da, db) = (&packed[..n], &packed[n..2 * n]);
-            let dcp = &packed[2 * n..2 * n + rows * h];
-            let dgb = packed[2 * n + rows * h..].to_vec();
-            let db_ih = fused::column_sum(da, 4 * h);
-            let mut dx = input_grad(da, rows, &layer.ih.w)?;
-            // A state that is not on the graph (the first step's zeros) needs no gradient.
-            if state.track_op() {
-                let dh_prev = input_grad(db, rows, &layer.hh.w)?;
-                for ((ds, dh), dc) in dstate
-                    .chunks_exact_mut(sw)
-                    .zip(dh_prev.chunks_exact(h))
-                    .zip(dcp.chunks_exact(h))
-                {
-                    ds[hc..hc + h].copy_from_slice(dh);
-                    ds[cc..cc + h].copy_from_slice(dc);
+                (StepLayer::Gru { x: xl, h_zr, h_n }, CellActs::Gru { hp, gates, rh, res }) => {
+                    // The gradient of `h'` (the candidate `n` is an internal value).
+                    let mut dres = vec![T::zero(); rows * 2 * h];
+                    for ((d, gr), da) in dres
+                        .chunks_exact_mut(2 * h)
+                        .zip(grad.chunks_exact(width))
+                        .zip(d_above.chunks_exact(h))
+                    {
+                        for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
+                            *dv = a + b;
+                        }
+                    }
+                    // `[dxw (3h) | d gates (4h)]`; its `dxw` is zero but for the candidate.
+                    let p7 = fused::gru_out_backward(&dres, &res, &gates, rows, h);
+                    // Gradients that candle would sum from +0 get that sum (for the bits of -0).
+                    let mut dhn = Vec::with_capacity(rows * h);
+                    for row in p7.chunks_exact(7 * h) {
+                        dhn.extend(row[2 * h..3 * h].iter().map(|&v| T::zero() + v));
+                    }
+                    let drh = input_grad(&dhn, rows, &h_n.w)?;
+                    // The gates' gradient: `gru_out`'s plus that of `r h` through the
+                    // candidate's map.
+                    let mut dgates = Vec::with_capacity(rows * 4 * h);
+                    for (row, dr) in p7.chunks_exact(7 * h).zip(drh.chunks_exact(h)) {
+                        let dg = &row[3 * h..];
+                        dgates.extend_from_slice(&dg[..2 * h]);
+                        dgates.extend(dg[2 * h..3 * h].iter().zip(dr).map(|(&a, &b)| a + b));
+                        dgates.extend_from_slice(&dg[3 * h..]);
+                    }
+                    // `[d pre_zr (2h) | d h (h)]`.
+                    let p3 = fused::gru_gates_backward(&dgates, &gates, rows, h);
+                    let mut dzr = Vec::with_capacity(rows * 2 * h);
+                    let mut dxw = Vec::with_capacity(rows * 3 * h);
+                    for (r3, r7) in p3.chunks_exact(3 * h).zip(p7.chunks_exact(7 * h)) {
+                        dzr.extend(r3[..2 * h].iter().map(|&v| T::zero() + v));
+                        // Both kernels' `dxw`: each part is one kernel's, the other's is +0.
+                        let both = r3[..2 * h].iter().chain(&r7[2 * h..3 * h]);
+                        dxw.extend(both.map(|&v| T::zero() + v));
+                    }
+                    for (lin, d, f) in [(xl, &dxw, 3 * h), (h_zr, &dzr, 2 * h), (h_n, &dhn, h)] {
+                        if lin.b.is_some() {
+                            vectors.extend(fused::column_sum(d, f));
+                        }
+                    }
+                    let dx = input_grad(&dxw, rows, &xl.w)?;
+                    if tracked {
+                        let dh_zr = input_grad(&dzr, rows, &h_zr.w)?;
+                        for ((ds, a), r3) in dstate
+                            .chunks_exact_mut(sw)
+                            .zip(dh_zr.chunks_exact(h))
+                            .zip(p3.chunks_exact(3 * h))
+                        {
+                            let d = ds[hc..hc + h].iter_mut().zip(a).zip(&r3[2 * h..]);
+                            for ((dv, &a), &b) in d {
+                                *dv = a + b;
+                            }
+                        }
+                    }
+                    // A zero state's records are kept, unlike the LSTM's: leaving them out
+                    // shortens the collection's sum, which can change gemm's blocking of it
+                    // and so the bits of the per-op GRU this replaced (switch: 96 rows).
+                    record(xl, host_tensor(la.input, rows)?, dxw, rows)?;
+                    record(h_zr, host_tensor(hp, rows)?, dzr, rows)?;
+                    record(h_n, host_tensor(rh, rows)?, dhn, rows)?;
+                    dx
                 }
-            }
-            // The products' records are views of the kernel's output, not copies.
-            let len = packed.len();
-            let packed = Tensor::from_vec(packed, len, state.device())?;
-            let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
-            record_tensor(&layer.ih, host_tensor(la.input, rows)?, || part(0))?;
-            // A zero state's record adds only zeros: leaving it out gives the same gradient,
-            // and the same bits where the record would come last in the sum, as the first
-            // step's does (records are summed in the order the backward makes them). Kept
-            // where it is the weight's only use, which then gets its zero gradient as before.
-            let only_use = layer.hh.tape.as_ref().is_some_and(|t| t.is_empty());
-            if !la.h_prev_zero || only_use {
-                record_tensor(&layer.hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
-            }
-            layer_vectors.push((db_ih, dgb));
+                _ => candle_core::bail!("network step: layer and activations of two kinds"),
+            };
+            layer_vectors.push(vectors);
             if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
                 apply_mask(&mut dx, mask);
             }
@@ -610,13 +788,8 @@ impl NetStep {
                 2 * c * usize::from(path.bn.is_some()) + h * usize::from(path.linear.b.is_some());
             vectors.resize(n, T::zero());
         }
-        for (layer, (db_ih, dgb)) in net.layers.iter().zip(layer_vectors) {
-            if layer.ih.b.is_some() {
-                vectors.extend(db_ih);
-            }
-            if layer.bn.is_some() {
-                vectors.extend(dgb);
-            }
+        for v in layer_vectors {
+            vectors.extend(v);
         }
         for (lin, db) in net.head.iter().zip([db1, db2]) {
             if lin.b.is_some() {
