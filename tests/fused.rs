@@ -1,12 +1,12 @@
-//! Every fused kernel (`model::fused`) against the plain tensor-op version of the same
-//! computation, forward values and gradients, to 1e-5 relative error: each kernel alone, and
-//! the whole Q-network unrolled over several steps (LSTM with and without batch norm, two
-//! layers, GRU) in f32 and f64.
+//! The fused network step (`model::step` over the kernels of `model::fused`) against the
+//! plain tensor-op version of the same computation, forward values and gradients, to 1e-5
+//! relative error: the whole Q-network unrolled over several steps (LSTM and GRU, one and two
+//! layers, with and without batch norm, dropout and messages, two and three agents) in f32
+//! and f64; and the fused optimiser pass against the tensor-op rules.
 
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
-use dlg_analyze::model::layers::{BatchNorm, Linear};
-use dlg_analyze::model::{Init, ParamSet, QNet, QNetConfig, RnnKind};
+use dlg_analyze::model::{ParamSet, QNet, QNetConfig, RnnKind};
 use dlg_analyze::rng::rng_for;
 use rand::Rng as _;
 
@@ -55,85 +55,6 @@ fn grad(g: &GradStore, v: &Var) -> Tensor {
         .unwrap_or_else(|| v.as_tensor().zeros_like().unwrap())
 }
 
-#[test]
-fn fused_batch_norm_matches_tensor_ops() {
-    for dtype in [DType::F32, DType::F64] {
-        for (rows, f, groups) in [(64, 8, 2), (10, 3, 1), (96, 33, 3)] {
-            let x = Var::from_tensor(&random(1, &[rows, f], dtype)).unwrap();
-            let mut p = ParamSet::new(rng_for(2, 0), &Device::Cpu, dtype);
-            let mut bn = BatchNorm::new(
-                &mut p,
-                "bn",
-                f,
-                Init::Uniform(0.5, 1.5),
-                Init::Uniform(-1.0, 1.0),
-            )
-            .unwrap();
-            // Plain, and with the sigmoid in front (the message path's fused op).
-            for sigmoid in [false, true] {
-                let run = |bn: &BatchNorm| {
-                    let y = if sigmoid {
-                        bn.forward_sigmoid(x.as_tensor(), groups).unwrap()
-                    } else {
-                        bn.forward(x.as_tensor(), groups).unwrap()
-                    };
-                    let g = weighted_sum(&y, 3).backward().unwrap();
-                    (y, grad(&g, &x), grad(&g, &p.vars[0]), grad(&g, &p.vars[1]))
-                };
-                bn.fused = true;
-                let a = run(&bn);
-                bn.fused = false;
-                let b = run(&bn);
-                let case = format!("{dtype:?} rows {rows} f {f} groups {groups} sigmoid {sigmoid}");
-                assert_close(&format!("{case} y"), &a.0, &b.0);
-                assert_close(&format!("{case} dx"), &a.1, &b.1);
-                assert_close(&format!("{case} dgamma"), &a.2, &b.2);
-                assert_close(&format!("{case} dbeta"), &a.3, &b.3);
-            }
-        }
-    }
-}
-
-#[test]
-fn fused_linear_matches_tensor_ops() {
-    for dtype in [DType::F32, DType::F64] {
-        let x = Var::from_tensor(&random(4, &[40, 7], dtype)).unwrap();
-        let mut p = ParamSet::new(rng_for(5, 0), &Device::Cpu, dtype);
-        let mut lin = Linear::new(&mut p, "l", 7, 5, true, Init::Uniform(-1.0, 1.0)).unwrap();
-        // Used three times (as at three steps): the deferred weight gradient is one product
-        // of the stacked records, the tensor-op one a sum of three products.
-        // Plain, and with the ReLU in the same op.
-        let mut run = |fused, relu| {
-            lin.fused = fused;
-            let mut loss = Tensor::zeros((), dtype, &Device::Cpu).unwrap();
-            let mut ys = Vec::new();
-            for step in 0..3 {
-                let xs = (x.as_tensor() * (1.0 + step as f64)).unwrap();
-                let y = if relu {
-                    lin.forward_relu(&xs).unwrap()
-                } else {
-                    lin.forward(&xs).unwrap()
-                };
-                loss = (loss + weighted_sum(&y, 6 + step)).unwrap();
-                ys.push(y);
-            }
-            let mut g = loss.backward().unwrap();
-            lin.collect_weight_grad(&mut g, true).unwrap();
-            let y = Tensor::cat(&ys, 0).unwrap();
-            (y, grad(&g, &x), grad(&g, &p.vars[0]), grad(&g, &p.vars[1]))
-        };
-        for relu in [false, true] {
-            let a = run(true, relu);
-            let b = run(false, relu);
-            let case = format!("{dtype:?} relu {relu}");
-            assert_close(&format!("{case} y"), &a.0, &b.0);
-            assert_close(&format!("{case} dx"), &a.1, &b.1);
-            assert_close(&format!("{case} dw"), &a.2, &b.2);
-            assert_close(&format!("{case} db"), &a.3, &b.3);
-        }
-    }
-}
-
 fn qnet_config(rnn: RnnKind, layers: usize, batch_norm: bool, fused: bool) -> QNetConfig {
     QNetConfig {
         n_agents: 2,
@@ -150,7 +71,7 @@ fn qnet_config(rnn: RnnKind, layers: usize, batch_norm: bool, fused: bool) -> QN
     }
 }
 
-/// Unroll the network 4 steps over 2 agents x 16 trials with random inputs and messages and
+/// Unroll the network 4 steps over the agents x 16 trials with random inputs and messages and
 /// return the outputs of every step, the final state and the gradient of every parameter.
 /// `messages = false`: no message arrives; with `cfg.dropout > 0` in training
 /// mode (dropout masks from a seeded RNG, the same for both versions).
@@ -158,7 +79,7 @@ fn unroll(cfg: &QNetConfig, dtype: DType, messages: bool) -> (Vec<Tensor>, Vec<T
     let dev = Device::Cpu;
     let mut params = ParamSet::new(rng_for(11, 0), &dev, dtype);
     let net = QNet::new(cfg, &mut params).unwrap();
-    let rows = 32;
+    let rows = 16 * cfg.n_agents;
     let mut state = net.zero_state(rows, &dev).unwrap();
     let mut rng = rng_for(12, 0);
     let mut outs = Vec::new();
@@ -205,18 +126,26 @@ fn fused_qnet_matches_tensor_ops_over_an_unrolled_episode() {
     ];
     // (dropout, messages): plain; dropout between the layers and before the head; no message.
     let variants = [(0.0, true), (0.5, true), (0.0, false)];
+    // Also three agents (batch-norm groups) and a hidden size that is no multiple of a
+    // vector's width.
+    let three = [RnnKind::Lstm, RnnKind::Gru].map(|rnn| ((rnn, 2, true), (0.5, true), 3, 33));
+    let all = cases
+        .into_iter()
+        .flat_map(|c| variants.map(|v| (c, v, 2, 24)))
+        .chain(three);
     for dtype in [DType::F64, DType::F32] {
-        for ((rnn, layers, bn), (dropout, messages)) in
-            cases.into_iter().flat_map(|c| variants.map(|v| (c, v)))
-        {
+        for ((rnn, layers, bn), (dropout, messages), n_agents, hidden) in all.clone() {
             let cfg = |fused| QNetConfig {
                 dropout,
+                n_agents,
+                hidden,
                 ..qnet_config(rnn, layers, bn, fused)
             };
             let (a_out, a_grad) = unroll(&cfg(true), dtype, messages);
             let (b_out, b_grad) = unroll(&cfg(false), dtype, messages);
             let case = format!(
-                "{dtype:?} {rnn:?} x{layers} bn {bn} dropout {dropout} messages {messages}"
+                "{dtype:?} {rnn:?} x{layers} bn {bn} dropout {dropout} messages {messages} \
+                 agents {n_agents} hidden {hidden}"
             );
             for (i, (a, b)) in a_out.iter().zip(&b_out).enumerate() {
                 assert_close(&format!("{case} output {i}"), a, b);
@@ -354,27 +283,8 @@ fn fused_optimizer_step_matches_tensor_ops_exactly() {
     }
 }
 
-/// A backward pass whose deferred weight gradients were never collected is an error at the
-/// next forward, not a silently missing gradient.
-#[test]
-fn uncollected_weight_gradients_are_an_error() {
-    let x = random(4, &[6, 7], DType::F32);
-    let mut p = ParamSet::new(rng_for(5, 0), &Device::Cpu, DType::F32);
-    let lin = Linear::new(&mut p, "l", 7, 5, true, Init::Uniform(-1.0, 1.0)).unwrap();
-    let y = lin.forward(&x).unwrap();
-    let mut g = y.sum_all().unwrap().backward().unwrap();
-    assert!(
-        g.get(p.vars[0].as_tensor()).is_none(),
-        "deferred, not yet formed"
-    );
-    let err = lin.forward(&x).expect_err("stale tape").to_string();
-    assert!(err.contains("QNet::backward"), "{err}");
-    lin.collect_weight_grad(&mut g, true).unwrap();
-    assert!(g.get(p.vars[0].as_tensor()).is_some());
-    lin.forward(&x).unwrap();
-}
-
-/// The same for the whole-network step of a fused network (`model::step`): its vector
+/// A backward pass whose deferred gradients were never collected is an error at the next
+/// forward, not a silently missing gradient: the whole-network step's vector
 /// parameters' and weights' records must be collected by `QNet::backward`, which gives every
 /// parameter its gradient.
 #[test]

@@ -1,25 +1,27 @@
-//! Fused CPU kernels for the hot parts of the Q-network step (issue: performance): per-agent
-//! batch normalisation, the bias add, the summed embeddings, and the kernels of the LSTM layer
-//! step (both batch norms, their sum, the gates and the cell batch norm: [`LstmStep`]) and of
-//! the GRU cell, which `model::step` runs inside its one op per network step. The others are
-//! each one candle `CustomOp` with a hand-written backward, replacing a dozen small tensor ops
-//! (and the block-averaging matrix products that made batch norm cost more FLOPs than the
-//! cell). `tests/fused.rs` checks every kernel against the tensor-op version of the same
-//! computation, forward and gradient.
+//! The CPU kernels of the whole-network step (`model::step`, issue: performance): per-agent
+//! batch normalisation, the bias add and ReLU, the summed embeddings, the LSTM layer step
+//! (both batch norms, their sum, the gates and the cell batch norm: [`LstmStep`]) and the GRU
+//! cell, each with its hand-written backward, over contiguous host buffers. They replace a
+//! dozen small tensor ops per layer (and the block-averaging matrix products that made batch
+//! norm cost more FLOPs than the cell). `tests/fused.rs` checks the step over these kernels
+//! against the tensor-op version of the same network, outputs and every gradient.
 //!
-//! The matrix products of the linear maps keep candle's GEMM but defer their weight gradient
-//! ([`TapedMatMul`]): per step, candle would form `x^T dy`, a zero-filled gradient buffer and a
-//! sum for every weight; instead each backward step records `(x, dy)` and the weight gradient
-//! of the whole episode is one product of the stacked records (`[in, T rows] x [T rows, out]`).
+//! The kernels' loops are compiled several times (`multiversion`): for AVX-512, for AVX2 and
+//! for the baseline, and the widest the machine has runs. Rust neither reassociates nor
+//! contracts floating-point operations, so every version gives the same bits.
+//!
+//! Weight gradients are deferred ([`WeightTape`]): per step, candle would form `x^T dy`, a
+//! zero-filled gradient buffer and a sum for every weight; instead each backward step records
+//! `(x, dy)` and the weight gradient of the whole episode is one product of the stacked
+//! records (`[in, T rows] x [T rows, out]`).
 //!
 //! Layout: rows are agent-major, `[groups * trials, features]`, contiguous; statistics of
 //! batch norm are per group (agent), as in `layers::BatchNorm`.
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::backend::BackendStorage;
 use candle_core::backprop::GradStore;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor, WithDType};
+use candle_core::{Layout, Tensor, WithDType};
 use num_traits::Float;
 
 type CResult<T> = candle_core::Result<T>;
@@ -290,41 +292,8 @@ pub(crate) fn bn_backward<T: Elem>(
     }
 }
 
-/// Dispatch a kernel on the dtype of its inputs; inputs must be contiguous.
-///
-/// The kernels' loops are compiled several times (`multiversion`): for AVX-512, for AVX2 and
-/// for the baseline, and the widest the machine has runs. Rust neither reassociates nor
-/// contracts floating-point operations, so every version gives the same bits.
-macro_rules! dispatch {
-    ($op:expr, $shape:expr, [$($s:ident : $l:ident),+], |$($v:ident),+| $body:expr) => {{
-        let name = $op;
-        match ($($s),+) {
-            ($(CpuStorage::F32($v)),+) => {
-                $(let $v = view($v, $l, name)?;)+
-                let out: Vec<f32> = $body;
-                Ok((CpuStorage::F32(out), $shape))
-            }
-            ($(CpuStorage::F64($v)),+) => {
-                $(let $v = view($v, $l, name)?;)+
-                let out: Vec<f64> = $body;
-                Ok((CpuStorage::F64(out), $shape))
-            }
-            _ => candle_core::bail!("{name}: f32 or f64 inputs of one dtype only"),
-        }
-    }};
-}
-
 // ---------------------------------------------------------------------------------------------
 // Batch normalisation
-
-/// Per-group batch norm of `x` `[rows, f]` with `gb = [gamma; beta]` (`[2 f]`); with
-/// `sigmoid`, of `sigmoid(x)` (the received message's path: the DRU's sigmoid, then BN).
-pub struct BatchNormOp {
-    pub groups: usize,
-    pub eps: f64,
-    pub sigmoid: bool,
-    stats: StatsCache,
-}
 
 /// `d <- d * ((1 - s) * s)`: candle-nn's sigmoid backward from its output `s`.
 pub(crate) fn through_sigmoid<T: Elem>(d: &mut [T], s: &[T]) {
@@ -341,174 +310,6 @@ pub(crate) fn sigmoid_exact<T: Elem>(x: &[T]) -> Vec<T> {
         .collect()
 }
 
-impl CustomOp2 for BatchNormOp {
-    fn name(&self) -> &'static str {
-        "fused-batch-norm"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let f = l1.dims()[1];
-        let (groups, eps) = (self.groups, self.eps);
-        dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |x, gb| {
-            let sig;
-            let x = if self.sigmoid {
-                sig = sigmoid_exact(x);
-                &sig[..]
-            } else {
-                x
-            };
-            let (out, stats) = batch_norm_forward(x, gb, f, groups, eps);
-            self.stats.put(stats);
-            out
-        })
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        gb: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let op = BatchNormBackward(self.groups, self.eps, self.stats.get(), self.sigmoid);
-        let packed = grad.apply_op3_no_bwd(x, gb, &op)?;
-        let (rows, f) = x.dims2()?;
-        let dx = packed.narrow(0, 0, rows * f)?.reshape((rows, f))?;
-        let dgb = packed.narrow(0, rows * f, 2 * f)?;
-        Ok((Some(dx), Some(dgb)))
-    }
-}
-
-/// `(dy, x, gb) -> [dx (rows*f); dgamma (f); dbeta (f)]`, one flat vector; with the forward
-/// pass's statistics when it kept them.
-struct BatchNormBackward(usize, f64, Option<Arc<CachedStats>>, bool);
-
-impl CustomOp3 for BatchNormBackward {
-    fn name(&self) -> &'static str {
-        "fused-batch-norm-backward"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let f = l2.dims()[1];
-        let len = l2.shape().elem_count() + 2 * f;
-        let (groups, eps) = (self.0, self.1);
-        dispatch!(self.name(), Shape::from(len), [s1: l1, s2: l2, s3: l3], |dy, x, gb| {
-            let mut out = vec![num_traits::zero(); len];
-            let (dx, dgb) = out.split_at_mut(x.len());
-            if self.3 {
-                // Through the sigmoid as candle-nn does it: dx = g * ((1 - s) * s).
-                let sig = sigmoid_exact(x);
-                let st = stats_for(self.2.as_deref(), &sig, f, groups, eps);
-                bn_backward(dy, &sig, gb, (&st.0, &st.1), f, groups, dx, dgb);
-                through_sigmoid(dx, &sig);
-            } else {
-                let st = stats_for(self.2.as_deref(), x, f, groups, eps);
-                bn_backward(dy, x, gb, (&st.0, &st.1), f, groups, dx, dgb);
-            }
-            out
-        })
-    }
-}
-
-/// Batch norm of `x` (`sigmoid`: of `sigmoid(x)`, the message path) through the fused kernel;
-/// `gamma`, `beta` are `[f]` parameters.
-pub fn batch_norm(
-    x: &Tensor,
-    gamma: &Tensor,
-    beta: &Tensor,
-    groups: usize,
-    eps: f64,
-    sigmoid: bool,
-) -> CResult<Tensor> {
-    let gb = Tensor::cat(&[gamma, beta], 0)?;
-    let op = BatchNormOp {
-        groups,
-        eps,
-        sigmoid,
-        stats: StatsCache::default(),
-    };
-    x.contiguous()?.apply_op2(&gb, op)
-}
-
-// ---------------------------------------------------------------------------------------------
-// Bias add
-
-/// `y + b` with `b` `[f]` added to every row of `y` `[rows, f]`. Its backward sums the rows
-/// of the gradient in one pass (candle's broadcast backward reduces over rows slowly).
-pub struct BiasAdd;
-
-impl CustomOp2 for BiasAdd {
-    fn name(&self) -> &'static str {
-        "fused-bias-add"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let f = l2.shape().elem_count();
-        dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |y, b| {
-            let mut out = y.to_vec();
-            add_rows(&mut out, b, f, false);
-            out
-        })
-    }
-
-    fn bwd(
-        &self,
-        _y: &Tensor,
-        _b: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let db = grad.apply_op1_no_bwd(&ColumnSum)?;
-        Ok((Some(grad), Some(db)))
-    }
-}
-
-/// Sum over the rows of `[rows, f]`, giving `[f]`.
-struct ColumnSum;
-
-impl CustomOp1 for ColumnSum {
-    fn name(&self) -> &'static str {
-        "column-sum"
-    }
-
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
-        let f = l.dims()[1];
-        match s {
-            CpuStorage::F32(x) => Ok((
-                CpuStorage::F32(column_sum(view(x, l, "column-sum")?, f)),
-                f.into(),
-            )),
-            CpuStorage::F64(x) => Ok((
-                CpuStorage::F64(column_sum(view(x, l, "column-sum")?, f)),
-                f.into(),
-            )),
-            _ => candle_core::bail!("column-sum: f32 or f64 only"),
-        }
-    }
-}
-
 /// The sum over the rows of `x` `[rows, f]`, row after row from zero.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn column_sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
@@ -519,11 +320,6 @@ pub(crate) fn column_sum<T: Elem>(x: &[T], f: usize) -> Vec<T> {
         }
     }
     out
-}
-
-/// `y + b` through the fused kernel.
-pub fn bias_add(y: &Tensor, b: &Tensor) -> CResult<Tensor> {
-    y.contiguous()?.apply_op2(b, BiasAdd)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -596,112 +392,12 @@ impl WeightTape {
     }
 }
 
-/// Weights of at least this many elements get their input gradient as `(w dy^T)^T`.
+/// Weights of at least this many elements get their input gradient as `(w dy^T)^T`: candle's
+/// GEMM multiplies by the transposed view `w^T` at about half its rate, and `w` itself is
+/// contiguous. For a small one the copy of the transposed result costs more than that saves
+/// (benches/NOTES.md entry 6: 3.08 -> 1.73 ms at [512, 2048], 135 -> 123 us at [128, 512],
+/// but 27 -> 51 us at [128, 128]).
 pub(crate) const TRANSPOSED_DX_MIN: usize = 128 * 512;
-
-/// `x w` (`[rows, in] x [in, out]`) through candle's own CPU GEMM; the backward returns the
-/// input gradient `dy w^T` and records `(x, dy)` on the tape instead of a weight gradient.
-pub struct TapedMatMul(pub Arc<WeightTape>);
-
-impl CustomOp2 for TapedMatMul {
-    fn name(&self) -> &'static str {
-        "taped-matmul"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let ((m, k), (k2, n)) = (l1.shape().dims2()?, l2.shape().dims2()?);
-        if k != k2 {
-            candle_core::bail!("{}: [{m}, {k}] x [{k2}, {n}]", self.name())
-        }
-        Ok((s1.matmul(s2, (1, m, n, k), l1, l2)?, Shape::from((m, n))))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
-        // dx = dy w^T. For a large weight as (w dy^T)^T: candle's GEMM multiplies by the
-        // transposed view `w^T` at about half its rate, and `w` itself is contiguous. For a
-        // small one the copy of the transposed result costs more than that saves
-        // (benches/NOTES.md entry 6: 3.08 -> 1.73 ms at [512, 2048], 135 -> 123 us at
-        // [128, 512], but 27 -> 51 us at [128, 128]).
-        let w = w.detach();
-        let dx = if w.elem_count() >= TRANSPOSED_DX_MIN {
-            w.matmul(&grad.t()?)?.t()?.contiguous()?
-        } else {
-            grad.matmul(&w.t()?)?
-        };
-        self.0.entries().push((x.detach(), grad.detach()));
-        Ok((Some(dx), None))
-    }
-}
-
-/// `x w + b` in one op: [`TapedMatMul`] with the bias added to the product's rows, the
-/// operations of [`BiasAdd`] after it (so the same values), one graph node instead of two.
-/// The bias gradient is returned per use, as [`BiasAdd`] does.
-pub struct TapedLinear {
-    pub tape: Arc<WeightTape>,
-    /// `relu(x w + b)`: the ReLU in the same op (its backward masks the gradient by `y > 0`).
-    pub relu: bool,
-}
-
-impl CustomOp3 for TapedLinear {
-    fn name(&self) -> &'static str {
-        "taped-linear"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (mut y, shape) = TapedMatMul(self.tape.clone()).cpu_fwd(s1, l1, s2, l2)?;
-        let f = shape.dims()[1];
-        let relu = self.relu;
-        match (&mut y, s3) {
-            (CpuStorage::F32(y), CpuStorage::F32(b)) => {
-                add_rows(y, view(b, l3, self.name())?, f, relu)
-            }
-            (CpuStorage::F64(y), CpuStorage::F64(b)) => {
-                add_rows(y, view(b, l3, self.name())?, f, relu)
-            }
-            _ => candle_core::bail!("{}: f32 or f64 of one dtype only", self.name()),
-        }
-        Ok((y, shape))
-    }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        _b: &Tensor,
-        res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let grad = if self.relu {
-            grad.apply_op2_no_bwd(&res.contiguous()?, &ReluMask)?
-        } else {
-            grad
-        };
-        let db = grad.apply_op1_no_bwd(&ColumnSum)?;
-        let (dx, _) = TapedMatMul(self.tape.clone()).bwd(x, w, res, &grad)?;
-        Ok((dx, None, Some(db)))
-    }
-}
 
 /// `y += b` on every row of `y` `[rows, f]`, then (`relu`) candle's ReLU, `max(y, 0)`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
@@ -716,71 +412,22 @@ pub(crate) fn add_rows<T: Elem>(y: &mut [T], b: &[T], f: usize, relu: bool) {
     }
 }
 
-/// `x w + b` (`relu`: `relu(x w + b)`) with the weight gradient deferred to `tape` (see
-/// [`TapedLinear`]).
-pub fn taped_linear(
-    x: &Tensor,
-    w: &Tensor,
-    b: &Tensor,
-    tape: &Arc<WeightTape>,
-    relu: bool,
-) -> CResult<Tensor> {
-    tape.check_collected()?;
-    let op = TapedLinear {
-        tape: tape.clone(),
-        relu,
-    };
-    x.apply_op3(w, b, op)
-}
-
-/// `(g, y) -> g * (y > 0)`: the gradient through a ReLU from its output (zero where the
-/// input was negative; the input is exactly 0 only on a measure-zero set).
-struct ReluMask;
-
-impl CustomOp2 for ReluMask {
-    fn name(&self) -> &'static str {
-        "relu-mask"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        dispatch!(self.name(), l1.shape().clone(), [s1: l1, s2: l2], |g, y| {
-            let mut out = g.to_vec();
-            relu_mask(&mut out, y);
-            out
-        })
-    }
-}
-
-/// `g <- g * (y > 0)` in place: [`ReluMask`]'s kernel (also `model::step`'s). A select, not
-/// a branch: the sign of a ReLU's output is a coin flip to the branch predictor.
+/// `g <- g * (y > 0)` in place: the gradient through a ReLU from its output `y` (zero where
+/// the input was negative). A select, not a branch: the sign of a ReLU's output is a coin
+/// flip to the branch predictor.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn relu_mask<T: Elem>(g: &mut [T], y: &[T]) {
     for (gv, &yv) in g.iter_mut().zip(y) {
-        // Zero also where y is NaN, as ReluMask always did.
+        // Zero also where y is NaN.
         *gv = if yv > T::zero() { *gv } else { T::zero() };
     }
-}
-
-/// `x w` with the weight gradient deferred to `tape` (see [`TapedMatMul`]).
-pub fn taped_matmul(x: &Tensor, w: &Tensor, tape: &Arc<WeightTape>) -> CResult<Tensor> {
-    tape.check_collected()?;
-    x.apply_op2(w, TapedMatMul(tape.clone()))
 }
 
 // ---------------------------------------------------------------------------------------------
 // Summed embeddings
 
 /// `out[r] = sum_j table[ids[r, j]]`: the rows of `table` `[rows, h]` named by the `[n, k]`
-/// u32 `ids`, summed per input row (the reference code's CAddTable of lookups). Backward adds
-/// each output row's gradient into the table rows it was looked up from.
-pub struct EmbeddingSum;
-
+/// `ids`, summed per input row (the reference code's CAddTable of lookups).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) -> Vec<T> {
     let n = ids.len() / k;
@@ -796,6 +443,8 @@ pub(crate) fn gather_sum<T: Elem>(table: &[T], ids: &[u32], h: usize, k: usize) 
     out
 }
 
+/// Backward of [`gather_sum`]: each row of `grad` `[n, h]` added into the table rows it was
+/// looked up from, giving `[table_rows, h]`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn scatter_add<T: Elem>(
     grad: &[T],
@@ -814,98 +463,6 @@ pub(crate) fn scatter_add<T: Elem>(
         }
     }
     out
-}
-
-impl CustomOp2 for EmbeddingSum {
-    fn name(&self) -> &'static str {
-        "fused-embedding-sum"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let (rows, h) = (l1.dims()[0], l1.dims()[1]);
-        let (n, k) = (l2.dims()[0], l2.dims()[1]);
-        let CpuStorage::U32(ids) = s2 else {
-            candle_core::bail!("{}: ids must be u32", self.name())
-        };
-        let ids = view(ids, l2, self.name())?;
-        if let Some(&bad) = ids.iter().find(|&&i| i as usize >= rows) {
-            candle_core::bail!("{}: id {bad} out of range for {rows} rows", self.name())
-        }
-        let shape = Shape::from((n, h));
-        match s1 {
-            CpuStorage::F32(t) => Ok((
-                CpuStorage::F32(gather_sum(view(t, l1, self.name())?, ids, h, k)),
-                shape,
-            )),
-            CpuStorage::F64(t) => Ok((
-                CpuStorage::F64(gather_sum(view(t, l1, self.name())?, ids, h, k)),
-                shape,
-            )),
-            _ => candle_core::bail!("{}: f32 or f64 table only", self.name()),
-        }
-    }
-
-    fn bwd(
-        &self,
-        table: &Tensor,
-        ids: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> CResult<(Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let rows = table.dim(0)?;
-        let dtable = grad.apply_op2_no_bwd(ids, &EmbeddingScatter(rows))?;
-        Ok((Some(dtable), None))
-    }
-}
-
-/// `(grad [n, h], ids [n, k]) -> [table_rows, h]`.
-struct EmbeddingScatter(usize);
-
-impl CustomOp2 for EmbeddingScatter {
-    fn name(&self) -> &'static str {
-        "fused-embedding-scatter"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> CResult<(CpuStorage, Shape)> {
-        let h = l1.dims()[1];
-        let k = l2.dims()[1];
-        let CpuStorage::U32(ids) = s2 else {
-            candle_core::bail!("{}: ids must be u32", self.name())
-        };
-        let ids = view(ids, l2, self.name())?;
-        let shape = Shape::from((self.0, h));
-        match s1 {
-            CpuStorage::F32(g) => Ok((
-                CpuStorage::F32(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)),
-                shape,
-            )),
-            CpuStorage::F64(g) => Ok((
-                CpuStorage::F64(scatter_add(view(g, l1, self.name())?, ids, h, k, self.0)),
-                shape,
-            )),
-            _ => candle_core::bail!("{}: f32 or f64 only", self.name()),
-        }
-    }
-}
-
-/// Summed embedding lookup through the fused kernel.
-pub fn embedding_sum(table: &Tensor, ids: &Tensor) -> CResult<Tensor> {
-    table
-        .contiguous()?
-        .apply_op2(&ids.contiguous()?, EmbeddingSum)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ use candle_core::backprop::GradStore;
 use candle_core::Tensor;
 use rand::Rng as _;
 
-use super::fused::{self, WeightTape};
+use super::fused::WeightTape;
 use super::params::{Init, ParamSource};
 use crate::error::Result;
 use crate::rng::Rng;
@@ -18,13 +18,12 @@ pub fn torch_linear_init(fan_in: usize) -> Init {
     Init::Uniform(-k, k)
 }
 
-/// `y = x W + b`, with `W` stored as `[in, out]` so the product needs no transpose.
+/// `y = x W + b`, with `W` stored as `[in, out]` so the product needs no transpose. Its
+/// `forward` is the tensor-op version; a fused network reads the map in its whole-network
+/// step (`model::step`), which defers the weight's gradient to the map's tape.
 pub struct Linear {
     pub w: Tensor,
     pub b: Option<Tensor>,
-    /// Bias add and deferred weight gradient through the fused kernels (`model::fused`);
-    /// false: the tensor-op version.
-    pub fused: bool,
     /// Records of the weight's uses for its deferred gradient; only for a trainable weight.
     tape: Option<Arc<WeightTape>>,
 }
@@ -45,36 +44,19 @@ impl Linear {
             None
         };
         let tape = w.is_variable().then(Default::default);
-        Ok(Self {
-            w,
-            b,
-            fused: true,
-            tape,
-        })
+        Ok(Self { w, b, tape })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        if let (Some(tape), true) = (&self.tape, self.fused) {
-            return Ok(match &self.b {
-                Some(b) => fused::taped_linear(x, &self.w, b, tape, false)?,
-                None => fused::taped_matmul(x, &self.w, tape)?,
-            });
-        }
         let y = x.matmul(&self.w)?;
         Ok(match &self.b {
-            Some(b) if self.fused => fused::bias_add(&y, b)?,
             Some(b) => (y + repeat_rows(b, x.dim(0)?)?)?,
             None => y,
         })
     }
-}
 
-impl Linear {
-    /// `relu(x W + b)`; fused into the product's op where it can be.
+    /// `relu(x W + b)`.
     pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
-        if let (Some(tape), true, Some(b)) = (&self.tape, self.fused, &self.b) {
-            return Ok(fused::taped_linear(x, &self.w, b, tape, true)?);
-        }
         Ok(self.forward(x)?.relu()?)
     }
 
@@ -108,8 +90,6 @@ pub struct BatchNorm {
     pub gamma: Tensor,
     pub beta: Tensor,
     pub eps: f64,
-    /// One fused kernel (`model::fused`); false: the tensor-op version below.
-    pub fused: bool,
 }
 
 impl BatchNorm {
@@ -124,7 +104,6 @@ impl BatchNorm {
             gamma: src.get(&format!("{name}.gamma"), &[features], gamma)?,
             beta: src.get(&format!("{name}.beta"), &[features], beta)?,
             eps: 1e-5,
-            fused: true,
         })
     }
 
@@ -132,22 +111,12 @@ impl BatchNorm {
         self.forward_with(x, groups, false)
     }
 
-    /// `BN(sigmoid(x))`; one fused op where it can be.
+    /// `BN(sigmoid(x))`.
     pub fn forward_sigmoid(&self, x: &Tensor, groups: usize) -> Result<Tensor> {
         self.forward_with(x, groups, true)
     }
 
     fn forward_with(&self, x: &Tensor, groups: usize, sigmoid: bool) -> Result<Tensor> {
-        if self.fused {
-            return Ok(fused::batch_norm(
-                x,
-                &self.gamma,
-                &self.beta,
-                groups,
-                self.eps,
-                sigmoid,
-            )?);
-        }
         let x = &if sigmoid {
             candle_nn::ops::sigmoid(x)?
         } else {
@@ -194,8 +163,6 @@ pub struct SummedEmbedding {
     pub table: Tensor, // [total rows, hidden]
     pub offsets: Vec<u32>,
     pub hidden: usize,
-    /// Gather and sum in one fused kernel; false: index_select, reshape, sum.
-    pub fused: bool,
 }
 
 impl SummedEmbedding {
@@ -216,15 +183,11 @@ impl SummedEmbedding {
             table,
             offsets,
             hidden,
-            fused: true,
         })
     }
 
     /// `ids`: `[n, k]` raw values (already offset by [`Self::offsets`]), u32. Returns `[n, hidden]`.
     pub fn forward(&self, ids: &Tensor) -> Result<Tensor> {
-        if self.fused {
-            return Ok(fused::embedding_sum(&self.table, ids)?);
-        }
         let (n, k) = ids.dims2()?;
         let rows = self.table.index_select(&ids.flatten_all()?, 0)?;
         Ok(rows.reshape((n, k, self.hidden))?.sum(1)?)

@@ -30,9 +30,9 @@ pub struct QNetConfig {
     pub layers: usize,
     pub dropout: f32,
     pub batch_norm: bool,
-    /// Fused kernels for batch norm, bias adds and LSTM cells (`model::fused`); false: the
-    /// plain tensor-op version of the same computation (the reference the kernels are tested
-    /// against).
+    /// The whole network step as one op over the fused kernels (`model::step`,
+    /// `model::fused`); false: the plain tensor-op version of the same computation (the
+    /// reference the fused step is tested against).
     pub fused: bool,
 }
 
@@ -68,8 +68,7 @@ impl QNet {
         if cfg.action_aware {
             rows.push(cfg.n_actions + 1); // 0 = no previous action (step 1)
         }
-        let mut embed = SummedEmbedding::new(src, "embed", &rows, h)?;
-        embed.fused = cfg.fused;
+        let embed = SummedEmbedding::new(src, "embed", &rows, h)?;
         let message = if cfg.comm_bits > 0 {
             let c = cfg.comm_bits;
             let bn = if cfg.batch_norm {
@@ -88,20 +87,10 @@ impl QNet {
         } else {
             None
         };
-        let mut rnn = Rnn::new(src, cfg.rnn, h, cfg.layers, cfg.batch_norm, cfg.dropout)?;
-        let mut head1 = Linear::new(src, "head.1", h, h, true, torch_linear_init(h))?;
+        let rnn = Rnn::new(src, cfg.rnn, h, cfg.layers, cfg.batch_norm, cfg.dropout)?;
+        let head1 = Linear::new(src, "head.1", h, h, true, torch_linear_init(h))?;
         let out = cfg.n_actions + cfg.comm_bits;
-        let mut head2 = Linear::new(src, "head.2", h, out, true, torch_linear_init(h))?;
-        let mut message = message;
-        if let Some(m) = &mut message {
-            m.linear.fused = cfg.fused;
-            if let Some(bn) = &mut m.bn {
-                bn.fused = cfg.fused;
-            }
-        }
-        rnn.set_fused(cfg.fused);
-        head1.fused = cfg.fused;
-        head2.fused = cfg.fused;
+        let head2 = Linear::new(src, "head.2", h, out, true, torch_linear_init(h))?;
         let mut net = Self {
             cfg: cfg.clone(),
             embed,

@@ -137,28 +137,6 @@ impl Rnn {
         })
     }
 
-    /// Switch every layer between the fused kernels and the tensor-op version.
-    pub fn set_fused(&mut self, on: bool) {
-        for cell in &mut self.cells {
-            match cell {
-                Cell::Lstm { ih, hh, bn } => {
-                    ih.fused = on;
-                    hh.fused = on;
-                    if let Some(bn) = bn {
-                        bn.ih.fused = on;
-                        bn.hh.fused = on;
-                        bn.cell.fused = on;
-                    }
-                }
-                Cell::Gru { x, h_zr, h_n } => {
-                    x.fused = on;
-                    h_zr.fused = on;
-                    h_n.fused = on;
-                }
-            }
-        }
-    }
-
     /// Every linear map of every layer.
     pub fn linears(&self) -> Vec<&Linear> {
         self.cells

@@ -5,10 +5,11 @@
 //! candle's costs per node (a zero-filled gradient buffer and a sum for every input, an
 //! allocation for every output) are paid once per step.
 //!
-//! The op computes what the per-op kernels of `model::fused` compute, with the same kernels
-//! and the same products in the same order, so runs keep their bits. Parameters are read
-//! outside the graph and their gradients deferred to tapes, as [`fused::TapedMatMul`] does:
-//! the weight matrices' `(x, dy)` records go on each `Linear`'s tape, every vector parameter's
+//! The op computes what the per-op kernels it replaced computed (benches/NOTES.md entries 7
+//! and 9), with the same kernels, the same products (gemm with the arguments of candle's
+//! matmul) and gradients summed as candle summed them, so runs keep their bits. Parameters
+//! are read outside the graph and their gradients deferred to tapes ([`WeightTape`]): the
+//! weight matrices' `(x, dy)` records go on each `Linear`'s tape, every vector parameter's
 //! gradient on one [`ParamTape`] record per step. The embedding table is the op's first input,
 //! so that candle records the op whenever the network is trainable, and returns the table's
 //! gradient as usual.
@@ -345,7 +346,7 @@ fn matmul<T: Elem>(x: Operand<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
     with_matrix(w, |w| gemm_product(rows, out, inp, x, w))
 }
 
-/// `x w + b`, then (`relu`) the ReLU, as `fused::TapedLinear` computes it.
+/// `x w + b`, then (`relu`) the ReLU.
 fn linear<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, relu: bool) -> CResult<Vec<T>> {
     let inp = x.len() / rows;
     let mut y = matmul((x, inp, 1), rows, &lin.w)?;
@@ -372,8 +373,8 @@ fn linear_or_bias<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, zero: bool) -
     Ok(y)
 }
 
-/// The input gradient `dy w^T` as `fused::TapedMatMul` forms it (for a large weight as
-/// `(w dy^T)^T`).
+/// The input gradient `dy w^T` (for a large weight as `(w dy^T)^T`, see
+/// [`fused::TRANSPOSED_DX_MIN`]).
 fn input_grad<T: Elem>(dy: &[T], rows: usize, w: &Tensor) -> CResult<Vec<T>> {
     let (inp, out) = w.dims2()?;
     with_matrix(w, |(wv, w_rs, w_cs)| {
