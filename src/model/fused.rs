@@ -468,7 +468,8 @@ pub(crate) fn scatter_add<T: Elem>(
 // ---------------------------------------------------------------------------------------------
 // LSTM cell
 
-/// The pointwise part of an LSTM step inside [`LstmStep`] (gates in the order input, forget, output, candidate):
+/// The pointwise part of an LSTM step inside [`LstmStep`] (gates in the order input, forget,
+/// output, candidate):
 /// from the gate pre-activations `pre` `[rows, 4h]` and the previous cell `c_prev` `[rows, h]`,
 /// `c = f c_prev + i g`, `h = o tanh(BN(c))` (BN with `gb_c = [gamma; beta]` when `bn`, else
 /// the identity and `gb_c` is ignored).

@@ -186,7 +186,8 @@ impl SummedEmbedding {
         })
     }
 
-    /// `ids`: `[n, k]` raw values (already offset by [`Self::offsets`]), u32. Returns `[n, hidden]`.
+    /// `ids`: `[n, k]` raw values (already offset by [`Self::offsets`]), u32. Returns
+    /// `[n, hidden]`.
     pub fn forward(&self, ids: &Tensor) -> Result<Tensor> {
         let (n, k) = ids.dims2()?;
         let rows = self.table.index_select(&ids.flatten_all()?, 0)?;

@@ -1,8 +1,8 @@
 //! The whole step of a Q-network as one candle op (issue 6, performance): the summed
-//! embeddings, the received message's path, every LSTM layer with its batch norms (or GRU
-//! layer) and dropout, and the head, forward and backward, over host buffers with candle's CPU GEMM
-//! called directly. In candle's graph a step is then one node instead of about fifteen, and
-//! candle's costs per node (a zero-filled gradient buffer and a sum for every input, an
+//! embeddings, the received message's path, every layer (LSTM with its batch norms, or GRU)
+//! with its dropout, and the head, forward and backward, over host buffers with candle's CPU
+//! GEMM called directly. In candle's graph a step is then one node instead of fifteen or more,
+//! and candle's costs per node (a zero-filled gradient buffer and a sum for every input, an
 //! allocation for every output) are paid once per step.
 //!
 //! The op computes what the per-op kernels it replaced computed (benches/NOTES.md entries 7
