@@ -244,24 +244,29 @@ struct LayerActs<T> {
 }
 
 enum CellActs<T> {
-    Lstm {
-        a: Vec<T>,
-        b: Vec<T>,
-        c_prev: Vec<T>,
-        /// The cell kernel's packed output `[rows, 7h]`.
-        res: Vec<T>,
-        step: LstmStep,
-        gb: Option<Vec<T>>,
-    },
-    Gru {
-        /// The previous `h`.
-        hp: Vec<T>,
-        /// `fused::gru_gates`' output `[rows, 4h]` and `r h`, the candidate map's input.
-        gates: Vec<T>,
-        rh: Vec<T>,
-        /// `fused::gru_out`'s output `[h' | n]`.
-        res: Vec<T>,
-    },
+    Lstm(LstmActs<T>),
+    Gru(GruActs<T>),
+}
+
+struct LstmActs<T> {
+    /// The two products (before their batch norms) and the previous `c`.
+    a: Vec<T>,
+    b: Vec<T>,
+    c_prev: Vec<T>,
+    /// The cell kernel's packed output `[rows, 7h]`.
+    res: Vec<T>,
+    step: LstmStep,
+    gb: Option<Vec<T>>,
+}
+
+struct GruActs<T> {
+    /// The previous `h`.
+    hp: Vec<T>,
+    /// `fused::gru_gates`' output `[rows, 4h]` and `r h`, the candidate map's input.
+    gates: Vec<T>,
+    rh: Vec<T>,
+    /// `fused::gru_out`'s output `[h' | n]`.
+    res: Vec<T>,
 }
 
 struct Acts<T> {
@@ -419,6 +424,173 @@ fn host_tensor<T: Elem>(v: Vec<T>, rows: usize) -> CResult<Tensor> {
     Tensor::from_vec(v, (rows, cols), &candle_core::Device::Cpu)
 }
 
+/// What one layer's backward reads and writes besides its own activations.
+struct LayerGrad<'a, T> {
+    rows: usize,
+    h: usize,
+    /// The layer's first column in the packed state.
+    hc: usize,
+    /// The gradient of the packed output, rows of `width`.
+    grad: &'a [T],
+    width: usize,
+    /// The gradient of the layer's output `h` from above (the next layer or the head).
+    d_above: &'a [T],
+    /// The state input, and its gradient (rows of `sw`), written where it is on the graph.
+    state: &'a Tensor,
+    dstate: &'a mut [T],
+    sw: usize,
+    /// The layer's vector parameters' gradients, in the order of `StepNet::vectors`.
+    vectors: Vec<T>,
+}
+
+impl<T: Elem> LayerGrad<'_, T> {
+    /// `[rows, 2h]`: per row the gradient of the layer's `h` (from above and from the next
+    /// step), then (`c`) of its `c` from the next step, else zeros.
+    fn d_out(&self, c: bool) -> Vec<T> {
+        let (h, hc) = (self.h, self.hc);
+        let mut d = vec![T::zero(); self.rows * 2 * h];
+        let rows = d
+            .chunks_exact_mut(2 * h)
+            .zip(self.grad.chunks_exact(self.width))
+            .zip(self.d_above.chunks_exact(h));
+        for ((d, gr), da) in rows {
+            for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
+                *dv = a + b;
+            }
+            if c {
+                d[h..].copy_from_slice(&gr[hc + h..hc + 2 * h]);
+            }
+        }
+        d
+    }
+
+    /// An LSTM layer (`ih`, `hh`, with batch norm or not): the input's gradient.
+    fn lstm(
+        &mut self,
+        (ih, hh, bn): (&StepLinear, &StepLinear, bool),
+        acts: LstmActs<T>,
+        input: Vec<T>,
+        h_prev_zero: bool,
+    ) -> CResult<Vec<T>> {
+        let LstmActs {
+            a,
+            b,
+            c_prev,
+            res,
+            step,
+            gb,
+        } = acts;
+        let (rows, h, hc) = (self.rows, self.h, self.hc);
+        // The gradient of the layer's `h` and `c` (the cell kernel's other outputs are
+        // internal values).
+        let dout = self.d_out(true);
+        let packed =
+            fused::lstm_step_backward(&dout, &res, (&a, &b), &c_prev, gb.as_deref(), h, &step);
+        let n = rows * 4 * h;
+        let (da, db) = (&packed[..n], &packed[n..2 * n]);
+        let dcp = &packed[2 * n..2 * n + rows * h];
+        if ih.b.is_some() {
+            self.vectors.extend(fused::column_sum(da, 4 * h));
+        }
+        if bn {
+            self.vectors.extend_from_slice(&packed[2 * n + rows * h..]);
+        }
+        let dx = input_grad(da, rows, &ih.w)?;
+        // A state that is not on the graph (the first step's zeros) needs no gradient.
+        if self.state.track_op() {
+            let dh_prev = input_grad(db, rows, &hh.w)?;
+            for ((ds, dh), dc) in self
+                .dstate
+                .chunks_exact_mut(self.sw)
+                .zip(dh_prev.chunks_exact(h))
+                .zip(dcp.chunks_exact(h))
+            {
+                ds[hc..hc + h].copy_from_slice(dh);
+                ds[hc + h..hc + 2 * h].copy_from_slice(dc);
+            }
+        }
+        // The products' records are views of the kernel's output, not copies.
+        let len = packed.len();
+        let packed = Tensor::from_vec(packed, len, self.state.device())?;
+        let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
+        record_tensor(ih, host_tensor(input, rows)?, || part(0))?;
+        // A zero state's record adds only zeros: leaving it out gives the same gradient (its
+        // bits can differ where the shorter sum changes gemm's blocking of it). Kept where it
+        // is the weight's only use, which then gets its zero gradient as before.
+        let only_use = hh.tape.as_ref().is_some_and(|t| t.is_empty());
+        if !h_prev_zero || only_use {
+            record_tensor(hh, self.state.narrow(1, hc, h)?.detach(), || part(n))?;
+        }
+        Ok(dx)
+    }
+
+    /// A GRU layer (`x`, `h_zr`, `h_n`): the input's gradient.
+    fn gru(
+        &mut self,
+        (xl, h_zr, h_n): (&StepLinear, &StepLinear, &StepLinear),
+        acts: GruActs<T>,
+        input: Vec<T>,
+    ) -> CResult<Vec<T>> {
+        let GruActs { hp, gates, rh, res } = acts;
+        let (rows, h, hc) = (self.rows, self.h, self.hc);
+        // The gradient of `h'` (the candidate `n` is an internal value).
+        let dres = self.d_out(false);
+        // `[dxw (3h) | d gates (4h)]`; its `dxw` is zero but for the candidate.
+        let p7 = fused::gru_out_backward(&dres, &res, &gates, rows, h);
+        // Gradients that candle would sum from +0 get that sum (for the bits of -0).
+        let mut dhn = Vec::with_capacity(rows * h);
+        for row in p7.chunks_exact(7 * h) {
+            dhn.extend(row[2 * h..3 * h].iter().map(|&v| T::zero() + v));
+        }
+        let drh = input_grad(&dhn, rows, &h_n.w)?;
+        // The gates' gradient: `gru_out`'s plus that of `r h` through the candidate's map.
+        let mut dgates = Vec::with_capacity(rows * 4 * h);
+        for (row, dr) in p7.chunks_exact(7 * h).zip(drh.chunks_exact(h)) {
+            let dg = &row[3 * h..];
+            dgates.extend_from_slice(&dg[..2 * h]);
+            dgates.extend(dg[2 * h..3 * h].iter().zip(dr).map(|(&a, &b)| a + b));
+            dgates.extend_from_slice(&dg[3 * h..]);
+        }
+        // `[d pre_zr (2h) | d h (h)]`.
+        let p3 = fused::gru_gates_backward(&dgates, &gates, rows, h);
+        let mut dzr = Vec::with_capacity(rows * 2 * h);
+        let mut dxw = Vec::with_capacity(rows * 3 * h);
+        for (r3, r7) in p3.chunks_exact(3 * h).zip(p7.chunks_exact(7 * h)) {
+            dzr.extend(r3[..2 * h].iter().map(|&v| T::zero() + v));
+            // Both kernels' `dxw`: each part is one kernel's, the other's is +0.
+            let both = r3[..2 * h].iter().chain(&r7[2 * h..3 * h]);
+            dxw.extend(both.map(|&v| T::zero() + v));
+        }
+        for (lin, d, f) in [(xl, &dxw, 3 * h), (h_zr, &dzr, 2 * h), (h_n, &dhn, h)] {
+            if lin.b.is_some() {
+                self.vectors.extend(fused::column_sum(d, f));
+            }
+        }
+        let dx = input_grad(&dxw, rows, &xl.w)?;
+        if self.state.track_op() {
+            let dh_zr = input_grad(&dzr, rows, &h_zr.w)?;
+            for ((ds, a), r3) in self
+                .dstate
+                .chunks_exact_mut(self.sw)
+                .zip(dh_zr.chunks_exact(h))
+                .zip(p3.chunks_exact(3 * h))
+            {
+                let d = ds[hc..hc + h].iter_mut().zip(a).zip(&r3[2 * h..]);
+                for ((dv, &a), &b) in d {
+                    *dv = a + b;
+                }
+            }
+        }
+        // A zero state's records are kept, unlike the LSTM's: leaving them out shortens the
+        // collection's sum, which can change gemm's blocking of it and so the bits of the
+        // per-op GRU this replaced (switch: 96 rows).
+        record(xl, host_tensor(input, rows)?, dxw, rows)?;
+        record(h_zr, host_tensor(hp, rows)?, dzr, rows)?;
+        record(h_n, host_tensor(rh, rows)?, dhn, rows)?;
+        Ok(dx)
+    }
+}
+
 impl NetStep {
     fn rows(&self) -> usize {
         self.ids.len() / self.net.n_inputs
@@ -495,14 +667,14 @@ impl NetStep {
                         o[hc..hc + 2 * h].copy_from_slice(&r[..2 * h]);
                         h_new.extend_from_slice(&r[..h]);
                     }
-                    CellActs::Lstm {
+                    CellActs::Lstm(LstmActs {
                         a,
                         b,
                         c_prev,
                         res,
                         step,
                         gb,
-                    }
+                    })
                 }
                 StepLayer::Gru { x: xl, h_zr, h_n } => {
                     let xw = linear(xl, &input, rows, false)?;
@@ -523,7 +695,7 @@ impl NetStep {
                         o[hc..hc + h].copy_from_slice(&r[..h]);
                         h_new.extend_from_slice(&r[..h]);
                     }
-                    CellActs::Gru { hp, gates, rh, res }
+                    CellActs::Gru(GruActs { hp, gates, rh, res })
                 }
             };
             layers.push(LayerActs {
@@ -604,151 +776,28 @@ impl NetStep {
         let lw = net.layer_width();
         for (l, layer) in net.layers.iter().enumerate().rev() {
             let la = layers.pop().expect("one record per layer");
-            let hc = lw * l;
-            // The previous step's state gets a gradient only where it is on the graph (not
-            // the first step's zeros).
-            let tracked = state.track_op();
-            let mut vectors = Vec::new();
+            let mut lg = LayerGrad {
+                rows,
+                h,
+                hc: lw * l,
+                grad,
+                width,
+                d_above: &d_above,
+                state,
+                dstate: &mut dstate,
+                sw,
+                vectors: Vec::new(),
+            };
             let mut dx = match (layer, la.cell) {
-                (
-                    StepLayer::Lstm { ih, hh, bn },
-                    CellActs::Lstm {
-                        a,
-                        b,
-                        c_prev,
-                        res,
-                        step,
-                        gb,
-                    },
-                ) => {
-                    let cc = hc + h;
-                    // The gradient of the layer's `h` and `c` (the cell kernel's other
-                    // outputs are internal values).
-                    let mut dout = vec![T::zero(); rows * 2 * h];
-                    for ((d, gr), da) in dout
-                        .chunks_exact_mut(2 * h)
-                        .zip(grad.chunks_exact(width))
-                        .zip(d_above.chunks_exact(h))
-                    {
-                        for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
-                            *dv = a + b;
-                        }
-                        d[h..2 * h].copy_from_slice(&gr[cc..cc + h]);
-                    }
-                    let packed = fused::lstm_step_backward(
-                        &dout,
-                        &res,
-                        (&a, &b),
-                        &c_prev,
-                        gb.as_deref(),
-                        h,
-                        &step,
-                    );
-                    let n = rows * 4 * h;
-                    let (da, db) = (&packed[..n], &packed[n..2 * n]);
-                    let dcp = &packed[2 * n..2 * n + rows * h];
-                    if ih.b.is_some() {
-                        vectors.extend(fused::column_sum(da, 4 * h));
-                    }
-                    if bn.is_some() {
-                        vectors.extend_from_slice(&packed[2 * n + rows * h..]);
-                    }
-                    let dx = input_grad(da, rows, &ih.w)?;
-                    if tracked {
-                        let dh_prev = input_grad(db, rows, &hh.w)?;
-                        for ((ds, dh), dc) in dstate
-                            .chunks_exact_mut(sw)
-                            .zip(dh_prev.chunks_exact(h))
-                            .zip(dcp.chunks_exact(h))
-                        {
-                            ds[hc..hc + h].copy_from_slice(dh);
-                            ds[cc..cc + h].copy_from_slice(dc);
-                        }
-                    }
-                    // The products' records are views of the kernel's output, not copies.
-                    let len = packed.len();
-                    let packed = Tensor::from_vec(packed, len, state.device())?;
-                    let part = |start| packed.narrow(0, start, n)?.reshape((rows, 4 * h));
-                    record_tensor(ih, host_tensor(la.input, rows)?, || part(0))?;
-                    // A zero state's record adds only zeros: leaving it out gives the same
-                    // gradient (its bits can differ where the shorter sum changes gemm's
-                    // blocking of it). Kept where it is the weight's only use, which then
-                    // gets its zero gradient as before.
-                    let only_use = hh.tape.as_ref().is_some_and(|t| t.is_empty());
-                    if !la.h_prev_zero || only_use {
-                        record_tensor(hh, state.narrow(1, hc, h)?.detach(), || part(n))?;
-                    }
-                    dx
+                (StepLayer::Lstm { ih, hh, bn }, CellActs::Lstm(acts)) => {
+                    lg.lstm((ih, hh, bn.is_some()), acts, la.input, la.h_prev_zero)?
                 }
-                (StepLayer::Gru { x: xl, h_zr, h_n }, CellActs::Gru { hp, gates, rh, res }) => {
-                    // The gradient of `h'` (the candidate `n` is an internal value).
-                    let mut dres = vec![T::zero(); rows * 2 * h];
-                    for ((d, gr), da) in dres
-                        .chunks_exact_mut(2 * h)
-                        .zip(grad.chunks_exact(width))
-                        .zip(d_above.chunks_exact(h))
-                    {
-                        for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
-                            *dv = a + b;
-                        }
-                    }
-                    // `[dxw (3h) | d gates (4h)]`; its `dxw` is zero but for the candidate.
-                    let p7 = fused::gru_out_backward(&dres, &res, &gates, rows, h);
-                    // Gradients that candle would sum from +0 get that sum (for the bits of -0).
-                    let mut dhn = Vec::with_capacity(rows * h);
-                    for row in p7.chunks_exact(7 * h) {
-                        dhn.extend(row[2 * h..3 * h].iter().map(|&v| T::zero() + v));
-                    }
-                    let drh = input_grad(&dhn, rows, &h_n.w)?;
-                    // The gates' gradient: `gru_out`'s plus that of `r h` through the
-                    // candidate's map.
-                    let mut dgates = Vec::with_capacity(rows * 4 * h);
-                    for (row, dr) in p7.chunks_exact(7 * h).zip(drh.chunks_exact(h)) {
-                        let dg = &row[3 * h..];
-                        dgates.extend_from_slice(&dg[..2 * h]);
-                        dgates.extend(dg[2 * h..3 * h].iter().zip(dr).map(|(&a, &b)| a + b));
-                        dgates.extend_from_slice(&dg[3 * h..]);
-                    }
-                    // `[d pre_zr (2h) | d h (h)]`.
-                    let p3 = fused::gru_gates_backward(&dgates, &gates, rows, h);
-                    let mut dzr = Vec::with_capacity(rows * 2 * h);
-                    let mut dxw = Vec::with_capacity(rows * 3 * h);
-                    for (r3, r7) in p3.chunks_exact(3 * h).zip(p7.chunks_exact(7 * h)) {
-                        dzr.extend(r3[..2 * h].iter().map(|&v| T::zero() + v));
-                        // Both kernels' `dxw`: each part is one kernel's, the other's is +0.
-                        let both = r3[..2 * h].iter().chain(&r7[2 * h..3 * h]);
-                        dxw.extend(both.map(|&v| T::zero() + v));
-                    }
-                    for (lin, d, f) in [(xl, &dxw, 3 * h), (h_zr, &dzr, 2 * h), (h_n, &dhn, h)] {
-                        if lin.b.is_some() {
-                            vectors.extend(fused::column_sum(d, f));
-                        }
-                    }
-                    let dx = input_grad(&dxw, rows, &xl.w)?;
-                    if tracked {
-                        let dh_zr = input_grad(&dzr, rows, &h_zr.w)?;
-                        for ((ds, a), r3) in dstate
-                            .chunks_exact_mut(sw)
-                            .zip(dh_zr.chunks_exact(h))
-                            .zip(p3.chunks_exact(3 * h))
-                        {
-                            let d = ds[hc..hc + h].iter_mut().zip(a).zip(&r3[2 * h..]);
-                            for ((dv, &a), &b) in d {
-                                *dv = a + b;
-                            }
-                        }
-                    }
-                    // A zero state's records are kept, unlike the LSTM's: leaving them out
-                    // shortens the collection's sum, which can change gemm's blocking of it
-                    // and so the bits of the per-op GRU this replaced (switch: 96 rows).
-                    record(xl, host_tensor(la.input, rows)?, dxw, rows)?;
-                    record(h_zr, host_tensor(hp, rows)?, dzr, rows)?;
-                    record(h_n, host_tensor(rh, rows)?, dhn, rows)?;
-                    dx
+                (StepLayer::Gru { x, h_zr, h_n }, CellActs::Gru(acts)) => {
+                    lg.gru((x, h_zr, h_n), acts, la.input)?
                 }
                 _ => candle_core::bail!("network step: layer and activations of two kinds"),
             };
-            layer_vectors.push(vectors);
+            layer_vectors.push(lg.vectors);
             if let Some(Some(mask)) = l.checked_sub(1).map(|i| &self.masks.layers[i]) {
                 apply_mask(&mut dx, mask);
             }
