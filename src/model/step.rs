@@ -424,6 +424,73 @@ fn host_tensor<T: Elem>(v: Vec<T>, rows: usize) -> CResult<Tensor> {
     Tensor::from_vec(v, (rows, cols), &candle_core::Device::Cpu)
 }
 
+/// The previous state as a layer reads it: the packed state, its row width, and the layer's
+/// first column.
+type PrevState<'a, T> = (&'a [T], usize, usize);
+
+/// One LSTM layer's forward (`ih`, `hh`, the batch norms' parameters) from its input and the
+/// previous `h` and `c` (products with a zero `h`, `h_prev_zero`, skipped).
+fn lstm_layer<T: Elem>(
+    (ih, hh, bn): (&StepLinear, &StepLinear, Option<&LstmBnParams>),
+    step: LstmStep,
+    input: &[T],
+    (st, sw, hc): PrevState<T>,
+    h_prev_zero: bool,
+    h: usize,
+) -> CResult<LstmActs<T>> {
+    let rows = st.len() / sw;
+    let a = linear(ih, input, rows, false)?;
+    let b = if h_prev_zero {
+        vec![T::zero(); rows * 4 * h]
+    } else {
+        matmul((&st[hc..], sw, 1), rows, &hh.w)?
+    };
+    let mut c_prev = Vec::with_capacity(rows * h);
+    for row in st.chunks_exact(sw) {
+        c_prev.extend_from_slice(&row[hc + h..hc + 2 * h]);
+    }
+    let gb = bn.map(|bn| bn.packed::<T>()).transpose()?;
+    let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
+    let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
+    let gb_c = gb.as_ref().map_or(&[][..], |g| &g[16 * h..]);
+    let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, step.cell());
+    Ok(LstmActs {
+        a,
+        b,
+        c_prev,
+        res,
+        step,
+        gb,
+    })
+}
+
+/// One GRU layer's forward (`x`, `h_zr`, `h_n`) from its input and the previous `h`
+/// (products with a zero `h`, `h_prev_zero`, skipped).
+fn gru_layer<T: Elem>(
+    (xl, h_zr, h_n): (&StepLinear, &StepLinear, &StepLinear),
+    input: &[T],
+    (st, sw, hc): PrevState<T>,
+    h_prev_zero: bool,
+    h: usize,
+) -> CResult<GruActs<T>> {
+    let rows = st.len() / sw;
+    let xw = linear(xl, input, rows, false)?;
+    let mut hp = Vec::with_capacity(rows * h);
+    for row in st.chunks_exact(sw) {
+        hp.extend_from_slice(&row[hc..hc + h]);
+    }
+    // With a zero state `r h` is zeros too.
+    let hzr = linear_or_bias(h_zr, &hp, rows, h_prev_zero)?;
+    let gates = fused::gru_gates(&xw, &hzr, &hp, h);
+    let mut rh = Vec::with_capacity(rows * h);
+    for row in gates.chunks_exact(4 * h) {
+        rh.extend_from_slice(&row[2 * h..3 * h]);
+    }
+    let hn = linear_or_bias(h_n, &rh, rows, h_prev_zero)?;
+    let res = fused::gru_out(&xw, &hn, &gates, h);
+    Ok(GruActs { hp, gates, rh, res })
+}
+
 /// What one layer's backward reads and writes besides its own activations.
 struct LayerGrad<'a, T> {
     rows: usize,
@@ -640,64 +707,28 @@ impl NetStep {
             let h_prev_zero = st
                 .chunks_exact(sw)
                 .all(|r| r[hc..hc + h].iter().all(|&v| v == T::zero()));
-            let mut h_new = Vec::with_capacity(rows * h);
+            let prev = (st, sw, hc);
             let cell = match layer {
                 StepLayer::Lstm { ih, hh, bn } => {
-                    let cc = hc + h;
-                    let a = linear(ih, &input, rows, false)?;
-                    let b = if h_prev_zero {
-                        vec![T::zero(); rows * 4 * h]
-                    } else {
-                        matmul((&st[hc..], sw, 1), rows, &hh.w)?
-                    };
-                    let mut c_prev = Vec::with_capacity(rows * h);
-                    for row in st.chunks_exact(sw) {
-                        c_prev.extend_from_slice(&row[cc..cc + h]);
-                    }
                     let step = LstmStep::new(g, net.lstm_eps, bn.is_some());
-                    let gb = bn.as_ref().map(|bn| bn.packed::<T>()).transpose()?;
-                    let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
-                    let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
-                    let gb_c = gb.as_ref().map_or(&[][..], |g| &g[16 * h..]);
-                    let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, step.cell());
-                    for (o, r) in out
-                        .chunks_exact_mut(width)
-                        .zip(res.chunks_exact(LSTM_OUT * h))
-                    {
-                        o[hc..hc + 2 * h].copy_from_slice(&r[..2 * h]);
-                        h_new.extend_from_slice(&r[..h]);
-                    }
-                    CellActs::Lstm(LstmActs {
-                        a,
-                        b,
-                        c_prev,
-                        res,
-                        step,
-                        gb,
-                    })
+                    let layer = (ih, hh, bn.as_deref());
+                    CellActs::Lstm(lstm_layer(layer, step, &input, prev, h_prev_zero, h)?)
                 }
-                StepLayer::Gru { x: xl, h_zr, h_n } => {
-                    let xw = linear(xl, &input, rows, false)?;
-                    let mut hp = Vec::with_capacity(rows * h);
-                    for row in st.chunks_exact(sw) {
-                        hp.extend_from_slice(&row[hc..hc + h]);
-                    }
-                    // With a zero state `r h` is zeros too.
-                    let hzr = linear_or_bias(h_zr, &hp, rows, h_prev_zero)?;
-                    let gates = fused::gru_gates(&xw, &hzr, &hp, h);
-                    let mut rh = Vec::with_capacity(rows * h);
-                    for row in gates.chunks_exact(4 * h) {
-                        rh.extend_from_slice(&row[2 * h..3 * h]);
-                    }
-                    let hn = linear_or_bias(h_n, &rh, rows, h_prev_zero)?;
-                    let res = fused::gru_out(&xw, &hn, &gates, h);
-                    for (o, r) in out.chunks_exact_mut(width).zip(res.chunks_exact(2 * h)) {
-                        o[hc..hc + h].copy_from_slice(&r[..h]);
-                        h_new.extend_from_slice(&r[..h]);
-                    }
-                    CellActs::Gru(GruActs { hp, gates, rh, res })
+                StepLayer::Gru { x, h_zr, h_n } => {
+                    CellActs::Gru(gru_layer((x, h_zr, h_n), &input, prev, h_prev_zero, h)?)
                 }
             };
+            // The layer's part of the next state (`h`, and an LSTM's `c`) leads each row of
+            // its kernel's output.
+            let (res, res_w) = match &cell {
+                CellActs::Lstm(acts) => (&acts.res, LSTM_OUT * h),
+                CellActs::Gru(acts) => (&acts.res, 2 * h),
+            };
+            let mut h_new = Vec::with_capacity(rows * h);
+            for (o, r) in out.chunks_exact_mut(width).zip(res.chunks_exact(res_w)) {
+                o[hc..hc + lw].copy_from_slice(&r[..lw]);
+                h_new.extend_from_slice(&r[..h]);
+            }
             layers.push(LayerActs {
                 input: std::mem::replace(&mut input, h_new),
                 h_prev_zero,
