@@ -821,114 +821,112 @@ pub(crate) fn lstm_step_backward<T: Elem>(
 // checks and stayed scalar), each compiled for AVX-512 / AVX2 / baseline.
 
 /// The first half: from the input projection `xw` `[rows, 3h]` (z, r, n parts), the state
-/// projection `hzr` `[rows, 2h]` and the state `hp` `[rows, h]`, per row
-/// `[z | r | r h | h]` = `[sigmoid(x_zr + hzr) (2h) | r h (h) | h (h)]`; `r h` goes through
-/// the candidate's linear map.
+/// projection `hzr` `[rows, 2h]` and the state `hp` `[rows, h]`, the gates
+/// `[z | r] = sigmoid(x_zr + hzr)` `[rows, 2h]` and `r h` `[rows, h]`, which goes through the
+/// candidate's linear map.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-pub(crate) fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> Vec<T> {
-    let mut out = vec![T::zero(); hp.len() * 4];
-    let rows = out
-        .chunks_exact_mut(4 * h)
+pub(crate) fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> (Vec<T>, Vec<T>) {
+    let mut zr = vec![T::zero(); hp.len() * 2];
+    let mut rh = vec![T::zero(); hp.len()];
+    let rows = zr
+        .chunks_exact_mut(2 * h)
+        .zip(rh.chunks_exact_mut(h))
         .zip(xw.chunks_exact(3 * h))
         .zip(hzr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
-    for ((o, x), (a, hr)) in rows {
-        let (zr, rest) = o.split_at_mut(2 * h);
-        let (rh, h_copy) = rest.split_at_mut(h);
-        for ((ov, &xv), &av) in zr.iter_mut().zip(&x[..2 * h]).zip(a) {
+    for (((o, rh), x), (a, hr)) in rows {
+        for ((ov, &xv), &av) in o.iter_mut().zip(&x[..2 * h]).zip(a) {
             *ov = T::sigmoid(xv + av);
         }
-        for ((ov, &rv), &hv) in rh.iter_mut().zip(&zr[h..]).zip(hr) {
+        for ((ov, &rv), &hv) in rh.iter_mut().zip(&o[h..]).zip(hr) {
             *ov = rv * hv;
         }
-        h_copy.copy_from_slice(hr);
     }
-    out
+    (zr, rh)
 }
 
-/// The second half: from `xw`, the candidate's state term `hn = W_n (r h) + b_n` `[rows, h]`
-/// and the gates of [`gru_gates`], per row `[h + z (n - h) (h) | n (h)]`,
+/// The second half: from `xw`, the candidate's state term `hn = W_n (r h) + b_n` `[rows, h]`,
+/// the gates `zr` of [`gru_gates`] and the state `hp`, per row `[h + z (n - h) (h) | n (h)]`,
 /// `n = tanh(x_n + hn)`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-pub(crate) fn gru_out<T: Elem>(xw: &[T], hn: &[T], gates: &[T], h: usize) -> Vec<T> {
+pub(crate) fn gru_out<T: Elem>(xw: &[T], hn: &[T], zr: &[T], hp: &[T], h: usize) -> Vec<T> {
     let mut out = vec![T::zero(); hn.len() * 2];
     let rows = out
         .chunks_exact_mut(2 * h)
-        .zip(xw.chunks_exact(3 * h))
-        .zip(hn.chunks_exact(h).zip(gates.chunks_exact(4 * h)));
-    for ((o, x), (a, gt)) in rows {
+        .zip(xw.chunks_exact(3 * h).zip(hn.chunks_exact(h)))
+        .zip(zr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
+    for ((o, (x, a)), (zr, hp)) in rows {
         let (h_out, n_out) = o.split_at_mut(h);
         for ((nv, &xv), &av) in n_out.iter_mut().zip(&x[2 * h..]).zip(a) {
             *nv = T::tanh_fast(xv + av);
         }
-        let (z, hp) = (&gt[..h], &gt[3 * h..]);
-        for (((hv, &nv), &zv), &hpv) in h_out.iter_mut().zip(&*n_out).zip(z).zip(hp) {
+        for (((hv, &nv), &zv), &hpv) in h_out.iter_mut().zip(&*n_out).zip(&zr[..h]).zip(hp) {
             *hv = hpv + zv * (nv - hpv);
         }
     }
     out
 }
 
-/// Backward of [`gru_gates`]: from the gradient `g` of its output and the output `o`, per row
-/// `[d pre_zr (2h) | d h (h)]` (`pre_zr = x_zr + hzr`).
+/// Backward of [`gru_out`]: from the gradient `dh` `[rows, h]` of `h'` (`n` is an internal
+/// value), its output `o`, the gates `zr` and the state `hp`, per row
+/// `[d pre_n | d z | d h]` `[rows, 3h]`, `d h` the state's gradient through `(1 - z) h`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-pub(crate) fn gru_gates_backward<T: Elem>(g: &[T], o: &[T], rows: usize, h: usize) -> Vec<T> {
-    let mut out = vec![T::zero(); rows * 3 * h];
+pub(crate) fn gru_out_backward<T: Elem>(dh: &[T], o: &[T], zr: &[T], hp: &[T], h: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); dh.len() * 3];
     let one = T::one();
     let per_row = out
         .chunks_exact_mut(3 * h)
-        .zip(g.chunks_exact(4 * h).zip(o.chunks_exact(4 * h)));
-    for (d, (g, o)) in per_row {
-        let (z, rg, hp) = (&o[..h], &o[h..2 * h], &o[3 * h..]);
-        let (dz, rest) = d.split_at_mut(h);
-        let (dr_out, dn) = rest.split_at_mut(h);
-        for ((dv, &gv), &zv) in dz.iter_mut().zip(&g[..h]).zip(z) {
-            *dv = gv * zv * (one - zv);
+        .zip(dh.chunks_exact(h).zip(o.chunks_exact(2 * h)))
+        .zip(zr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
+    for ((d, (dh, o)), (zr, hp)) in per_row {
+        let (n, z) = (&o[h..], &zr[..h]);
+        let (dpre_n, rest) = d.split_at_mut(h);
+        let (dz, dhp) = rest.split_at_mut(h);
+        for (dv, ((&dhv, &nv), &zv)) in dpre_n.iter_mut().zip(dh.iter().zip(n).zip(z)) {
+            *dv = dhv * zv * (one - nv * nv);
         }
-        let terms = g[h..2 * h]
-            .iter()
-            .zip(&g[2 * h..3 * h])
-            .zip(hp.iter().zip(rg));
-        for (dv, ((&g1, &g2), (&hpv, &rv))) in dr_out.iter_mut().zip(terms) {
-            let dr = g1 + g2 * hpv;
-            *dv = dr * rv * (one - rv);
+        for (dv, ((&dhv, &nv), &hpv)) in dz.iter_mut().zip(dh.iter().zip(n).zip(hp)) {
+            *dv = dhv * (nv - hpv);
         }
-        let terms = g[2 * h..3 * h].iter().zip(&g[3 * h..]).zip(rg);
-        for (dv, ((&g2, &g3), &rv)) in dn.iter_mut().zip(terms) {
-            *dv = g2 * rv + g3;
+        for (dv, (&dhv, &zv)) in dhp.iter_mut().zip(dh.iter().zip(z)) {
+            *dv = dhv * (one - zv);
         }
     }
     out
 }
 
-/// Backward of [`gru_out`]: from the gradient `g` `[rows, 2h]` of its output, the output `o`
-/// and the gates `gt`, per row `[d xw (3h) | d gates (4h)]`: `d xw` is zero but for the
-/// candidate's part (which is also `d hn`), `d gates` zero but for `z` and `h`.
+/// Backward of [`gru_gates`]: from [`gru_out_backward`]'s `[d pre_n | d z | d h]`, the
+/// gradient `drh` of `r h` (through the candidate's map), the gates `zr` and the state `hp`,
+/// per row `[d pre_zr (2h) | d h (h)]` (`pre_zr = x_zr + hzr`; `d h` this half's part of the
+/// state's gradient plus [`gru_out_backward`]'s). The sums are candle's of the per-op version
+/// this replaced, whose gradient of `r` summed a +0 and that of `r h` started from +0.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-pub(crate) fn gru_out_backward<T: Elem>(
-    g: &[T],
-    o: &[T],
-    gt: &[T],
-    rows: usize,
+pub(crate) fn gru_gates_backward<T: Elem>(
+    dout: &[T],
+    drh: &[T],
+    zr: &[T],
+    hp: &[T],
     h: usize,
 ) -> Vec<T> {
-    let mut out = vec![T::zero(); rows * 7 * h];
-    let one = T::one();
+    let mut out = vec![T::zero(); drh.len() * 3];
+    let (zero, one) = (T::zero(), T::one());
     let per_row = out
-        .chunks_exact_mut(7 * h)
-        .zip(g.chunks_exact(2 * h))
-        .zip(o.chunks_exact(2 * h).zip(gt.chunks_exact(4 * h)));
-    for ((d, g), (o, gt)) in per_row {
-        let (dh, n, z, hp) = (&g[..h], &o[h..], &gt[..h], &gt[3 * h..]);
-        let cols = dh.iter().zip(n).zip(z);
-        for (dv, ((&dhv, &nv), &zv)) in d[2 * h..3 * h].iter_mut().zip(cols) {
-            *dv = dhv * zv * (one - nv * nv); // d pre_n
+        .chunks_exact_mut(3 * h)
+        .zip(dout.chunks_exact(3 * h).zip(drh.chunks_exact(h)))
+        .zip(zr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
+    for ((d, (g, drh)), (zr, hp)) in per_row {
+        let (z, rg) = (&zr[..h], &zr[h..]);
+        let (g_z, g_h) = (&g[h..2 * h], &g[2 * h..]);
+        let (dz, rest) = d.split_at_mut(h);
+        let (dr_out, dn) = rest.split_at_mut(h);
+        for ((dv, &gv), &zv) in dz.iter_mut().zip(g_z).zip(z) {
+            *dv = gv * zv * (one - zv);
         }
-        let cols = dh.iter().zip(n).zip(hp);
-        for (dv, ((&dhv, &nv), &hpv)) in d[3 * h..4 * h].iter_mut().zip(cols) {
-            *dv = dhv * (nv - hpv); // dz
+        for (dv, ((&g2, &hpv), &rv)) in dr_out.iter_mut().zip(drh.iter().zip(hp).zip(rg)) {
+            let dr = zero + (zero + g2) * hpv;
+            *dv = dr * rv * (one - rv);
         }
-        for (dv, (&dhv, &zv)) in d[6 * h..].iter_mut().zip(dh.iter().zip(z)) {
-            *dv = dhv * (one - zv); // d h_prev
+        for (dv, ((&g2, &g3), &rv)) in dn.iter_mut().zip(drh.iter().zip(g_h).zip(rg)) {
+            *dv = (zero + g2) * rv + g3;
         }
     }
     out

@@ -262,8 +262,8 @@ struct LstmActs<T> {
 struct GruActs<T> {
     /// The previous `h`.
     hp: Vec<T>,
-    /// `fused::gru_gates`' output `[rows, 4h]` and `r h`, the candidate map's input.
-    gates: Vec<T>,
+    /// `fused::gru_gates`' outputs: `[z | r]` and `r h`, the candidate map's input.
+    zr: Vec<T>,
     rh: Vec<T>,
     /// `fused::gru_out`'s output `[h' | n]`.
     res: Vec<T>,
@@ -481,14 +481,10 @@ fn gru_layer<T: Elem>(
     }
     // With a zero state `r h` is zeros too.
     let hzr = linear_or_bias(h_zr, &hp, rows, h_prev_zero)?;
-    let gates = fused::gru_gates(&xw, &hzr, &hp, h);
-    let mut rh = Vec::with_capacity(rows * h);
-    for row in gates.chunks_exact(4 * h) {
-        rh.extend_from_slice(&row[2 * h..3 * h]);
-    }
+    let (zr, rh) = fused::gru_gates(&xw, &hzr, &hp, h);
     let hn = linear_or_bias(h_n, &rh, rows, h_prev_zero)?;
-    let res = fused::gru_out(&xw, &hn, &gates, h);
-    Ok(GruActs { hp, gates, rh, res })
+    let res = fused::gru_out(&xw, &hn, &zr, &hp, h);
+    Ok(GruActs { hp, zr, rh, res })
 }
 
 /// What one layer's backward reads and writes besides its own activations.
@@ -511,13 +507,14 @@ struct LayerGrad<'a, T> {
 }
 
 impl<T: Elem> LayerGrad<'_, T> {
-    /// `[rows, 2h]`: per row the gradient of the layer's `h` (from above and from the next
-    /// step), then (`c`) of its `c` from the next step, else zeros.
+    /// Per row the gradient of the layer's `h` (from above and from the next step), then
+    /// (`c`: an LSTM's) that of its `c` from the next step: `[rows, h]` or `[rows, 2h]`.
     fn d_out(&self, c: bool) -> Vec<T> {
         let (h, hc) = (self.h, self.hc);
-        let mut d = vec![T::zero(); self.rows * 2 * h];
+        let w = if c { 2 * h } else { h };
+        let mut d = vec![T::zero(); self.rows * w];
         let rows = d
-            .chunks_exact_mut(2 * h)
+            .chunks_exact_mut(w)
             .zip(self.grad.chunks_exact(self.width))
             .zip(self.d_above.chunks_exact(h));
         for ((d, gr), da) in rows {
@@ -598,35 +595,29 @@ impl<T: Elem> LayerGrad<'_, T> {
         acts: GruActs<T>,
         input: Vec<T>,
     ) -> CResult<Vec<T>> {
-        let GruActs { hp, gates, rh, res } = acts;
+        let GruActs { hp, zr, rh, res } = acts;
         let (rows, h, hc) = (self.rows, self.h, self.hc);
         // The gradient of `h'` (the candidate `n` is an internal value).
-        let dres = self.d_out(false);
-        // `[dxw (3h) | d gates (4h)]`; its `dxw` is zero but for the candidate.
-        let p7 = fused::gru_out_backward(&dres, &res, &gates, rows, h);
+        let dh = self.d_out(false);
+        // `[d pre_n | d z | d h]`.
+        let d_out = fused::gru_out_backward(&dh, &res, &zr, &hp, h);
         // Gradients that candle would sum from +0 get that sum (for the bits of -0).
         let mut dhn = Vec::with_capacity(rows * h);
-        for row in p7.chunks_exact(7 * h) {
-            dhn.extend(row[2 * h..3 * h].iter().map(|&v| T::zero() + v));
+        for row in d_out.chunks_exact(3 * h) {
+            dhn.extend(row[..h].iter().map(|&v| T::zero() + v));
         }
         let drh = input_grad(&dhn, rows, &h_n.w)?;
-        // The gates' gradient: `gru_out`'s plus that of `r h` through the candidate's map.
-        let mut dgates = Vec::with_capacity(rows * 4 * h);
-        for (row, dr) in p7.chunks_exact(7 * h).zip(drh.chunks_exact(h)) {
-            let dg = &row[3 * h..];
-            dgates.extend_from_slice(&dg[..2 * h]);
-            dgates.extend(dg[2 * h..3 * h].iter().zip(dr).map(|(&a, &b)| a + b));
-            dgates.extend_from_slice(&dg[3 * h..]);
-        }
         // `[d pre_zr (2h) | d h (h)]`.
-        let p3 = fused::gru_gates_backward(&dgates, &gates, rows, h);
+        let p3 = fused::gru_gates_backward(&d_out, &drh, &zr, &hp, h);
         let mut dzr = Vec::with_capacity(rows * 2 * h);
-        let mut dxw = Vec::with_capacity(rows * 3 * h);
-        for (r3, r7) in p3.chunks_exact(3 * h).zip(p7.chunks_exact(7 * h)) {
+        for r3 in p3.chunks_exact(3 * h) {
             dzr.extend(r3[..2 * h].iter().map(|&v| T::zero() + v));
-            // Both kernels' `dxw`: each part is one kernel's, the other's is +0.
-            let both = r3[..2 * h].iter().chain(&r7[2 * h..3 * h]);
-            dxw.extend(both.map(|&v| T::zero() + v));
+        }
+        // The input map's gradient: each part is one half's (the other's is +0).
+        let mut dxw = Vec::with_capacity(rows * 3 * h);
+        for (zr, n) in dzr.chunks_exact(2 * h).zip(dhn.chunks_exact(h)) {
+            dxw.extend_from_slice(zr);
+            dxw.extend_from_slice(n);
         }
         for (lin, d, f) in [(xl, &dxw, 3 * h), (h_zr, &dzr, 2 * h), (h_n, &dhn, h)] {
             if lin.b.is_some() {
