@@ -218,7 +218,7 @@ impl QNet {
     }
 
     /// [`QNet::forward`] as one op (`model::step`). Dropout masks are drawn in the order of
-    /// the per-op path: the inputs of layers 1.., then the head's input.
+    /// the tensor-op path: the inputs of layers 1.., then the head's input.
     fn forward_step(
         &self,
         step: &Arc<StepNet>,
