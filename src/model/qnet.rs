@@ -169,7 +169,7 @@ impl QNet {
         match &self.step {
             Some(step) => {
                 let width = step.state_width();
-                self.packed_state(Tensor::zeros((rows, width), self.dtype(), device)?)
+                self.packed_state(step, Tensor::zeros((rows, width), self.dtype(), device)?)
             }
             None => self.rnn.zero_state(rows, self.dtype(), device),
         }
@@ -247,14 +247,13 @@ impl QNet {
         let message = message.filter(|_| self.message.is_some());
         let out = super::step::step(step, &self.embed.table, ids, message, packed, masks)?;
         let head = out.narrow(1, step.state_width(), step.out_width())?;
-        Ok((self.packed_state(out)?, head))
+        Ok((self.packed_state(step, out)?, head))
     }
 
     /// The state held in a packed step tensor (`model::step`): `h` (and for an LSTM `c`) of
     /// every layer as views of its first columns, and the tensor itself for the next step.
-    fn packed_state(&self, packed: Tensor) -> Result<RnnState> {
-        let h = self.cfg.hidden;
-        let lw = self.step.as_ref().map_or(2 * h, |s| s.layer_width());
+    fn packed_state(&self, step: &StepNet, packed: Tensor) -> Result<RnnState> {
+        let (h, lw) = (self.cfg.hidden, step.layer_width());
         let view = |offset| -> Result<Vec<Tensor>> {
             Ok((0..self.cfg.layers)
                 .map(|l| packed.narrow(1, lw * l + offset, h))
@@ -262,7 +261,10 @@ impl QNet {
         };
         Ok(RnnState {
             h: view(0)?,
-            c: if lw == 2 * h { view(h)? } else { Vec::new() },
+            c: match self.cfg.rnn {
+                RnnKind::Lstm => view(h)?,
+                RnnKind::Gru => Vec::new(),
+            },
             packed: Some(packed.clone()),
         })
     }

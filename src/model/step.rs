@@ -424,6 +424,15 @@ fn host_tensor<T: Elem>(v: Vec<T>, rows: usize) -> CResult<Tensor> {
     Tensor::from_vec(v, (rows, cols), &candle_core::Device::Cpu)
 }
 
+/// The columns `cols` of the row-major `x` (rows of `width`), as a contiguous matrix.
+fn columns<T: Copy>(x: &[T], width: usize, cols: std::ops::Range<usize>) -> Vec<T> {
+    let mut out = Vec::with_capacity(x.len() / width * cols.len());
+    for row in x.chunks_exact(width) {
+        out.extend_from_slice(&row[cols.clone()]);
+    }
+    out
+}
+
 /// The previous state as a layer reads it: the packed state, its row width, and the layer's
 /// first column.
 type PrevState<'a, T> = (&'a [T], usize, usize);
@@ -445,10 +454,7 @@ fn lstm_layer<T: Elem>(
     } else {
         matmul((&st[hc..], sw, 1), rows, &hh.w)?
     };
-    let mut c_prev = Vec::with_capacity(rows * h);
-    for row in st.chunks_exact(sw) {
-        c_prev.extend_from_slice(&row[hc + h..hc + 2 * h]);
-    }
+    let c_prev = columns(st, sw, hc + h..hc + 2 * h);
     let gb = bn.map(|bn| bn.packed::<T>()).transpose()?;
     let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
     let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
@@ -475,10 +481,7 @@ fn gru_layer<T: Elem>(
 ) -> CResult<GruActs<T>> {
     let rows = st.len() / sw;
     let xw = linear(xl, input, rows, false)?;
-    let mut hp = Vec::with_capacity(rows * h);
-    for row in st.chunks_exact(sw) {
-        hp.extend_from_slice(&row[hc..hc + h]);
-    }
+    let hp = columns(st, sw, hc..hc + h);
     // With a zero state `r h` is zeros too.
     let hzr = linear_or_bias(h_zr, &hp, rows, h_prev_zero)?;
     let (zr, rh) = fused::gru_gates(&xw, &hzr, &hp, h);
@@ -777,10 +780,7 @@ impl NetStep {
             z,
         } = *acts;
         // The head.
-        let mut d2 = Vec::with_capacity(rows * out_w);
-        for row in grad.chunks_exact(width) {
-            d2.extend_from_slice(&row[s0..]);
-        }
+        let d2 = columns(grad, width, s0..width);
         let db2 = fused::column_sum(&d2, out_w);
         let mut dz = input_grad(&d2, rows, &net.head[1].w)?;
         fused::relu_mask(&mut dz, &z);
