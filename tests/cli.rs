@@ -3,7 +3,7 @@
 //! whatever the thread count.
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Output};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
@@ -32,6 +32,17 @@ test_every = 5
 checkpoints = [0, 10]
 probe_trials = 8
 "#;
+
+/// Run `cmd`, which must succeed (its stderr in the message if not), and return its output.
+fn succeeds(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
 
 /// Run and return (exit code, stderr).
 fn fails(args: &[&str]) -> (i32, String) {
@@ -149,15 +160,7 @@ fn unwritable_output_and_existing_run_are_errors() {
     );
 
     let out = dir.path().join("run");
-    let ok = bin()
-        .args(["train", &p, "--quiet", "--out", out.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    succeeds(bin().args(["train", &p, "--quiet", "--out", out.to_str().unwrap()]));
     let before = std::fs::read(out.join("epochs.csv")).unwrap();
     let (code, err) = fails(&["train", &p, "--quiet", "--out", out.to_str().unwrap()]);
     assert_eq!(code, 2);
@@ -176,12 +179,13 @@ fn run_directory_has_every_file_and_is_byte_identical_across_threads() {
     let mut outputs = Vec::new();
     for threads in ["1", "2"] {
         let out = dir.path().join(format!("run{threads}"));
-        let r = bin()
-            .env("RAYON_NUM_THREADS", threads)
-            .args(["train", &p, "--quiet", "--out", out.to_str().unwrap()])
-            .output()
-            .unwrap();
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        succeeds(bin().env("RAYON_NUM_THREADS", threads).args([
+            "train",
+            &p,
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ]));
         for f in [
             "config.toml",
             "epochs.csv",
@@ -228,8 +232,7 @@ fn run_directory_has_every_file_and_is_byte_identical_across_threads() {
 
 #[test]
 fn analyses_lists_every_named_analysis() {
-    let out = bin().arg("analyses").output().unwrap();
-    assert!(out.status.success());
+    let out = succeeds(bin().arg("analyses"));
     let text = String::from_utf8_lossy(&out.stdout);
     for name in ["dlg", "no-limit", "memory", "waiting", "upper", "lower"] {
         assert!(
@@ -276,24 +279,19 @@ fn hypothesis4_rejects_bad_input_before_training() {
 /// for them, and the ratio of the two (a functional check; speed itself is the bench's job).
 #[test]
 fn bench_prints_epoch_time_floor_and_their_ratio() {
-    let out = bin()
-        .args([
-            "bench",
-            "--games",
-            "waiting",
-            "--kernels",
-            "fused",
-            "--epochs",
-            "5",
-        ])
-        .args(["--hidden", "8,16"])
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = succeeds(
+        bin()
+            .args([
+                "bench",
+                "--games",
+                "waiting",
+                "--kernels",
+                "fused",
+                "--epochs",
+                "5",
+            ])
+            .args(["--hidden", "8,16"])
+            .env("RAYON_NUM_THREADS", "1"),
     );
     let text = String::from_utf8_lossy(&out.stdout);
     let rows: Vec<Vec<&str>> = text
