@@ -18,7 +18,7 @@
 //! Layout: rows are agent-major, `[groups * trials, features]`, contiguous; statistics of
 //! batch norm are per group (agent), as in `layers::BatchNorm`.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 
 use candle_core::backprop::GradStore;
 use candle_core::{Layout, Tensor, WithDType};
@@ -44,8 +44,6 @@ pub(crate) trait Elem: Float + num_traits::NumAssign + WithDType {
         }
     }
     fn exp_fast(x: Self) -> Self;
-    fn wrap_stats(stats: (Vec<Self>, Vec<Self>)) -> CachedStats;
-    fn unwrap_stats(c: &CachedStats) -> Option<&(Vec<Self>, Vec<Self>)>;
 }
 
 impl Elem for f32 {
@@ -74,34 +72,12 @@ impl Elem for f32 {
         let n_int = t.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
         y * f32::from_bits(((n_int + 127) as u32) << 23)
     }
-
-    fn wrap_stats(stats: (Vec<f32>, Vec<f32>)) -> CachedStats {
-        CachedStats::F32(stats)
-    }
-
-    fn unwrap_stats(c: &CachedStats) -> Option<&(Vec<f32>, Vec<f32>)> {
-        match c {
-            CachedStats::F32(s) => Some(s),
-            CachedStats::F64(_) => None,
-        }
-    }
 }
 
 impl Elem for f64 {
     #[inline(always)]
     fn exp_fast(x: f64) -> f64 {
         x.exp()
-    }
-
-    fn wrap_stats(stats: (Vec<f64>, Vec<f64>)) -> CachedStats {
-        CachedStats::F64(stats)
-    }
-
-    fn unwrap_stats(c: &CachedStats) -> Option<&(Vec<f64>, Vec<f64>)> {
-        match c {
-            CachedStats::F64(s) => Some(s),
-            CachedStats::F32(_) => None,
-        }
     }
 }
 
@@ -143,41 +119,6 @@ pub(crate) fn group_stats<T: Elem>(x: &[T], f: usize, groups: usize, eps: f64) -
             .for_each(|s| *s = T::one() / (*s / nt + eps).sqrt());
     }
     (mean, inv)
-}
-
-/// Batch-norm statistics kept by a forward pass for its backward (which would otherwise
-/// compute the same values again).
-#[derive(Default)]
-pub struct StatsCache(Mutex<Option<Arc<CachedStats>>>);
-
-/// `(mean, inv_std)` per group and feature, in the dtype of the op's input.
-pub enum CachedStats {
-    F32((Vec<f32>, Vec<f32>)),
-    F64((Vec<f64>, Vec<f64>)),
-}
-
-impl StatsCache {
-    fn put<T: Elem>(&self, stats: (Vec<T>, Vec<T>)) {
-        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::new(T::wrap_stats(stats)));
-    }
-
-    fn get(&self) -> Option<Arc<CachedStats>> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
-    }
-}
-
-/// The statistics of `x` from `cache` when it holds them in `x`'s type, else computed.
-fn stats_for<'a, T: Elem>(
-    cache: Option<&'a CachedStats>,
-    x: &[T],
-    f: usize,
-    groups: usize,
-    eps: f64,
-) -> std::borrow::Cow<'a, (Vec<T>, Vec<T>)> {
-    match cache.and_then(T::unwrap_stats) {
-        Some(s) => std::borrow::Cow::Borrowed(s),
-        None => std::borrow::Cow::Owned(group_stats(x, f, groups, eps)),
-    }
 }
 
 /// `y = gamma * xhat + beta` into `out`, `gb = [gamma; beta]` (`2 f`), with the statistics
@@ -468,33 +409,24 @@ pub(crate) fn scatter_add<T: Elem>(
 // ---------------------------------------------------------------------------------------------
 // LSTM cell
 
-/// The pointwise part of an LSTM step inside [`LstmStep`] (gates in the order input, forget,
-/// output, candidate):
+/// Width of the packed output of [`lstm_forward`], in units of `h`.
+pub(crate) const LSTM_OUT: usize = 7;
+
+/// The pointwise part of an LSTM step (gates in the order input, forget, output, candidate):
 /// from the gate pre-activations `pre` `[rows, 4h]` and the previous cell `c_prev` `[rows, h]`,
 /// `c = f c_prev + i g`, `h = o tanh(BN(c))` (BN with `gb_c = [gamma; beta]` when `bn`, else
-/// the identity and `gb_c` is ignored).
+/// the identity and `gb_c` is ignored); the cell batch norm's statistics go into `op`.
 ///
 /// Output `[rows, 7h]`: `h`, then `c` (before BN, the state the next step carries), then the
 /// activated gates (4h) and `tanh(BN(c))` (h), which the backward reads instead of
 /// recomputing the transcendental functions.
-pub(crate) struct LstmCell {
-    groups: usize,
-    eps: f64,
-    bn: bool,
-    /// The cell batch norm's statistics, kept for the backward.
-    stats: StatsCache,
-}
-
-/// Width of the packed output, in units of `h`.
-pub(crate) const LSTM_OUT: usize = 7;
-
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn lstm_forward<T: Elem>(
     pre: &[T],
     c_prev: &[T],
     gb: &[T],
     h: usize,
-    cell: &LstmCell,
+    op: &mut LstmStep<T>,
 ) -> Vec<T> {
     let rows = c_prev.len() / h;
     let w = LSTM_OUT * h;
@@ -520,9 +452,9 @@ pub(crate) fn lstm_forward<T: Elem>(
             *ck = fk * cpk + ik * gk;
         }
     }
-    let cn = if cell.bn {
-        let (y, stats) = batch_norm_forward(&c, gb, h, cell.groups, cell.eps);
-        cell.stats.put(stats);
+    let cn = if op.bn {
+        let (y, stats) = batch_norm_forward(&c, gb, h, op.groups, op.eps);
+        op.c_stats = stats;
         y
     } else {
         c.clone()
@@ -559,7 +491,7 @@ fn lstm_backward<T: Elem>(
     c_prev: &[T],
     gb: &[T],
     h: usize,
-    cell: &LstmCell,
+    op: &LstmStep<T>,
 ) -> Vec<T> {
     let rows = c_prev.len() / h;
     let w = LSTM_OUT * h;
@@ -581,15 +513,14 @@ fn lstm_backward<T: Elem>(
             *dk = gk * ok * (T::one() - th * th);
         }
     }
-    if cell.bn {
+    if op.bn {
         let mut c = Vec::with_capacity(rows * h);
         for o in res.chunks_exact(w) {
             c.extend_from_slice(&o[h..2 * h]);
         }
         let mut dx = vec![T::zero(); rows * h];
-        let cached = cell.stats.get();
-        let st = stats_for(cached.as_deref(), &c, h, cell.groups, cell.eps);
-        bn_backward(&dc, &c, gb, (&st.0, &st.1), h, cell.groups, &mut dx, dgb);
+        let st = (&op.c_stats.0[..], &op.c_stats.1[..]);
+        bn_backward(&dc, &c, gb, st, h, op.groups, &mut dx, dgb);
         dc = dx;
     }
     for r in 0..rows {
@@ -635,12 +566,17 @@ fn lstm_backward<T: Elem>(
 /// One LSTM layer at one step, for the kernels [`lstm_pre`], [`lstm_forward`] and
 /// [`lstm_step_backward`] (called by `model::step`): from the two products
 /// `a = x W_ih + b_ih` and `b = h W_hh` (each `[rows, 4h]`) and `c_prev`, the packed
-/// [`LstmCell`] output of `BN_ih(a) + BN_hh(b)` (or `a + b` without batch norm). Keeps the
+/// [`lstm_forward`] output of `BN_ih(a) + BN_hh(b)` (or `a + b` without batch norm). Keeps the
 /// forward pass's batch-norm statistics for the backward.
-pub struct LstmStep {
-    cell: LstmCell,
-    ih_stats: StatsCache,
-    hh_stats: StatsCache,
+pub(crate) struct LstmStep<T> {
+    groups: usize,
+    eps: f64,
+    bn: bool,
+    /// `(mean, inv_std)` of the batch norms of `a`, `b` and the cell, from the forward
+    /// (empty without batch norm).
+    ih_stats: (Vec<T>, Vec<T>),
+    hh_stats: (Vec<T>, Vec<T>),
+    c_stats: (Vec<T>, Vec<T>),
 }
 
 /// The batch-norm parameters of one LSTM layer, in the packed order
@@ -649,24 +585,17 @@ pub struct LstmBnParams {
     pub params: [Tensor; 6],
 }
 
-impl LstmStep {
-    /// A step with empty statistics caches; `bn`: whether the layer has batch norms.
+impl<T> LstmStep<T> {
+    /// A step before its forward; `bn`: whether the layer has batch norms.
     pub(crate) fn new(groups: usize, eps: f64, bn: bool) -> Self {
         Self {
-            cell: LstmCell {
-                groups,
-                eps,
-                bn,
-                stats: StatsCache::default(),
-            },
-            ih_stats: StatsCache::default(),
-            hh_stats: StatsCache::default(),
+            groups,
+            eps,
+            bn,
+            ih_stats: (Vec::new(), Vec::new()),
+            hh_stats: (Vec::new(), Vec::new()),
+            c_stats: (Vec::new(), Vec::new()),
         }
-    }
-
-    /// The pointwise cell part of this step.
-    pub(crate) fn cell(&self) -> &LstmCell {
-        &self.cell
     }
 }
 
@@ -720,13 +649,13 @@ pub(crate) fn lstm_pre<T: Elem>(
     b: &[T],
     gb: Option<&[T]>,
     h: usize,
-    op: &LstmStep,
+    op: &mut LstmStep<T>,
 ) -> Vec<T> {
     let f = 4 * h;
     let Some(gb) = gb else {
         return a.iter().zip(b).map(|(&x, &y)| x + y).collect();
     };
-    let (groups, eps) = (op.cell.groups, op.cell.eps);
+    let (groups, eps) = (op.groups, op.eps);
     let n = a.len() / f / groups;
     let (ma, ia) = group_stats(a, f, groups, eps);
     let (mb, ib) = group_stats(b, f, groups, eps);
@@ -751,8 +680,8 @@ pub(crate) fn lstm_pre<T: Elem>(
             *oj = (g1 * (xa - m1) * s1 + b1) + (g2 * (xb - m2) * s2 + b2);
         }
     }
-    op.ih_stats.put((ma, ia));
-    op.hh_stats.put((mb, ib));
+    op.ih_stats = (ma, ia);
+    op.hh_stats = (mb, ib);
     out
 }
 
@@ -767,14 +696,14 @@ pub(crate) fn lstm_step_backward<T: Elem>(
     c_prev: &[T],
     gb: Option<&[T]>,
     h: usize,
-    op: &LstmStep,
+    op: &LstmStep<T>,
 ) -> Vec<T> {
     let rows = c_prev.len() / h;
     let (a, b) = ab;
     let f = 4 * h;
     let gb_c = gb.map_or(&[][..], |g| &g[16 * h..]);
     // [dpre; dc_prev; dgb_c] from the cell
-    let cell = lstm_backward(dout, res, c_prev, gb_c, h, &op.cell);
+    let cell = lstm_backward(dout, res, c_prev, gb_c, h, op);
     let (dpre, rest) = cell.split_at(rows * f);
     let (dcp, dgb_c) = rest.split_at(rows * h);
     let n_gb = if gb.is_some() { 18 * h } else { 0 };
@@ -789,24 +718,13 @@ pub(crate) fn lstm_step_backward<T: Elem>(
             db.copy_from_slice(dpre);
         }
         Some(gb) => {
-            let (groups, eps) = (op.cell.groups, op.cell.eps);
+            let groups = op.groups;
             let (dgb_ih, rest) = dgb.split_at_mut(2 * f);
             let (dgb_hh, dgb_c_out) = rest.split_at_mut(2 * f);
-            let cached = op.ih_stats.get();
-            let st = stats_for(cached.as_deref(), a, f, groups, eps);
-            bn_backward(dpre, a, &gb[..2 * f], (&st.0, &st.1), f, groups, da, dgb_ih);
-            let cached = op.hh_stats.get();
-            let st = stats_for(cached.as_deref(), b, f, groups, eps);
-            bn_backward(
-                dpre,
-                b,
-                &gb[2 * f..4 * f],
-                (&st.0, &st.1),
-                f,
-                groups,
-                db,
-                dgb_hh,
-            );
+            let st = (&op.ih_stats.0[..], &op.ih_stats.1[..]);
+            bn_backward(dpre, a, &gb[..2 * f], st, f, groups, da, dgb_ih);
+            let st = (&op.hh_stats.0[..], &op.hh_stats.1[..]);
+            bn_backward(dpre, b, &gb[2 * f..4 * f], st, f, groups, db, dgb_hh);
             dgb_c_out.copy_from_slice(&dgb_c[..2 * h]);
         }
     }

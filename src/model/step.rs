@@ -255,7 +255,7 @@ struct LstmActs<T> {
     c_prev: Vec<T>,
     /// The cell kernel's packed output `[rows, 7h]`.
     res: Vec<T>,
-    step: LstmStep,
+    step: LstmStep<T>,
     gb: Option<Vec<T>>,
 }
 
@@ -441,7 +441,7 @@ type PrevState<'a, T> = (&'a [T], usize, usize);
 /// previous `h` and `c` (products with a zero `h`, `h_prev_zero`, skipped).
 fn lstm_layer<T: Elem>(
     (ih, hh, bn): (&StepLinear, &StepLinear, Option<&LstmBnParams>),
-    step: LstmStep,
+    mut step: LstmStep<T>,
     input: &[T],
     (st, sw, hc): PrevState<T>,
     h_prev_zero: bool,
@@ -457,9 +457,9 @@ fn lstm_layer<T: Elem>(
     let c_prev = columns(st, sw, hc + h..hc + 2 * h);
     let gb = bn.map(|bn| bn.packed::<T>()).transpose()?;
     let gb_pre = gb.as_ref().map(|g| &g[..16 * h]);
-    let pre = fused::lstm_pre(&a, &b, gb_pre, h, &step);
+    let pre = fused::lstm_pre(&a, &b, gb_pre, h, &mut step);
     let gb_c = gb.as_ref().map_or(&[][..], |g| &g[16 * h..]);
-    let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, step.cell());
+    let res = fused::lstm_forward(&pre, &c_prev, gb_c, h, &mut step);
     Ok(LstmActs {
         a,
         b,
