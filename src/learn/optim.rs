@@ -141,6 +141,7 @@ impl Optimizer {
             };
             var.set(&(theta - update)?)?;
         }
+        crate::model::packed::weights_changed();
         Ok(())
     }
 }
@@ -183,6 +184,7 @@ impl Optimizer {
             };
             theta.inplace_op2(&g, &op)?;
         }
+        crate::model::packed::weights_changed();
         Ok(())
     }
 }

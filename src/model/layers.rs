@@ -66,6 +66,7 @@ impl Linear {
             w: self.w.clone(),
             b: self.b.clone(),
             tape: self.tape.clone(),
+            packs: super::packed::PackCache::new(self.w.is_variable()),
         }
     }
 

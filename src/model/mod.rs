@@ -4,6 +4,7 @@
 pub mod dru;
 pub mod fused;
 pub mod layers;
+pub mod packed;
 pub mod params;
 pub mod qnet;
 pub mod rnn;

@@ -24,6 +24,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
 
 use super::fused::{self, Elem, LstmBnParams, LstmStep, ParamTape, WeightTape, LSTM_OUT};
+use super::packed::PackCache;
 
 type CResult<T> = candle_core::Result<T>;
 
@@ -33,6 +34,8 @@ pub struct StepLinear {
     pub w: Tensor,
     pub b: Option<Tensor>,
     pub tape: Option<Arc<WeightTape>>,
+    /// The weight's panels for gemm's microkernels, kept until the weight changes.
+    pub packs: PackCache,
 }
 
 /// One recurrent layer.
@@ -345,16 +348,40 @@ fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> R) -> CResu
     Ok(f((&values[layout.start_offset()..], rs, cs)))
 }
 
-/// `x w` for `x` `[rows, in]` given as an operand (row-major, or a column block of the state).
-fn matmul<T: Elem>(x: Operand<T>, rows: usize, w: &Tensor) -> CResult<Vec<T>> {
-    let (inp, out) = w.dims2()?;
-    with_matrix(w, |w| gemm_product(rows, out, inp, x, w))
+/// `x w` for `x` `[rows, in]` given as an operand (row-major, or a column block of the state):
+/// over the weight's panels where they apply, else through gemm; the same bits either way.
+fn matmul<T: Elem>(x: Operand<T>, rows: usize, lin: &StepLinear) -> CResult<Vec<T>> {
+    let (inp, out) = lin.w.dims2()?;
+    with_matrix(&lin.w, |w| {
+        if let (Some(wv), Some(xv), true) = (f32s(w.0), f32s(x.0), (w.1, w.2, x.2) == (out, 1, 1)) {
+            if let Some(y) = lin.packs.forward(wv, (inp, out), xv, x.1, rows) {
+                return from_f32s(y);
+            }
+        }
+        gemm_product(rows, out, inp, x, w)
+    })
+}
+
+/// `v` as f32 values, if `T` is f32.
+fn f32s<T: Elem>(v: &[T]) -> Option<&[f32]> {
+    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()).then(|| {
+        // SAFETY: `T` is `f32` (checked above), so the slice's layout is that of `[f32]`.
+        unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<f32>(), v.len()) }
+    })
+}
+
+/// An f32 vector as a `Vec<T>`, for `T` f32 (the only type [`f32s`] lets through).
+fn from_f32s<T: Elem>(v: Vec<f32>) -> Vec<T> {
+    assert_eq!(std::any::TypeId::of::<T>(), std::any::TypeId::of::<f32>());
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: `T` is `f32` (asserted), so the allocation, length and capacity are valid for it.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<T>(), v.len(), v.capacity()) }
 }
 
 /// `x w + b`, then (`relu`) the ReLU.
 fn linear<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, relu: bool) -> CResult<Vec<T>> {
     let inp = x.len() / rows;
-    let mut y = matmul((x, inp, 1), rows, &lin.w)?;
+    let mut y = matmul((x, inp, 1), rows, lin)?;
     let out = y.len() / rows;
     match &lin.b {
         Some(b) => fused::add_rows(&mut y, &b.to_vec1::<T>()?, out, relu),
@@ -379,11 +406,19 @@ fn linear_or_bias<T: Elem>(lin: &StepLinear, x: &[T], rows: usize, zero: bool) -
 }
 
 /// The input gradient `dy w^T` (for a large weight as `(w dy^T)^T`, see
-/// [`fused::TRANSPOSED_DX_MIN`]).
-fn input_grad<T: Elem>(dy: &[T], rows: usize, w: &Tensor) -> CResult<Vec<T>> {
+/// [`fused::TRANSPOSED_DX_MIN`]): over the weight's panels where they apply, with the bits
+/// of the product gemm would compute, else through gemm.
+fn input_grad<T: Elem>(dy: &[T], rows: usize, lin: &StepLinear) -> CResult<Vec<T>> {
+    let w = &lin.w;
     let (inp, out) = w.dims2()?;
+    let transposed = w.elem_count() >= fused::TRANSPOSED_DX_MIN;
     with_matrix(w, |(wv, w_rs, w_cs)| {
-        if w.elem_count() >= fused::TRANSPOSED_DX_MIN {
+        if let (Some(wf), Some(dyf), true) = (f32s(wv), f32s(dy), (w_rs, w_cs) == (out, 1)) {
+            if let Some(dx) = lin.packs.input_grad(wf, (inp, out), dyf, rows, transposed) {
+                return from_f32s(dx);
+            }
+        }
+        if transposed {
             let t = gemm_product(inp, rows, out, (wv, w_rs, w_cs), (dy, 1, out));
             let mut dx = vec![T::zero(); rows * inp];
             for (i, col) in t.chunks_exact(rows).enumerate() {
@@ -452,7 +487,7 @@ fn lstm_layer<T: Elem>(
     let b = if h_prev_zero {
         vec![T::zero(); rows * 4 * h]
     } else {
-        matmul((&st[hc..], sw, 1), rows, &hh.w)?
+        matmul((&st[hc..], sw, 1), rows, hh)?
     };
     let c_prev = columns(st, sw, hc + h..hc + 2 * h);
     let gb = bn.map(|bn| bn.packed::<T>()).transpose()?;
@@ -562,10 +597,10 @@ impl<T: Elem> LayerGrad<'_, T> {
         if bn {
             self.vectors.extend_from_slice(&packed[2 * n + rows * h..]);
         }
-        let dx = input_grad(da, rows, &ih.w)?;
+        let dx = input_grad(da, rows, ih)?;
         // A state that is not on the graph (the first step's zeros) needs no gradient.
         if self.state.track_op() {
-            let dh_prev = input_grad(db, rows, &hh.w)?;
+            let dh_prev = input_grad(db, rows, hh)?;
             for ((ds, dh), dc) in self
                 .dstate
                 .chunks_exact_mut(self.sw)
@@ -609,7 +644,7 @@ impl<T: Elem> LayerGrad<'_, T> {
         for row in d_out.chunks_exact(3 * h) {
             dhn.extend(row[..h].iter().map(|&v| T::zero() + v));
         }
-        let drh = input_grad(&dhn, rows, &h_n.w)?;
+        let drh = input_grad(&dhn, rows, h_n)?;
         // `[d pre_zr (2h) | d h (h)]`.
         let p3 = fused::gru_gates_backward(&d_out, &drh, &zr, &hp, h);
         let mut dzr = Vec::with_capacity(rows * 2 * h);
@@ -627,9 +662,9 @@ impl<T: Elem> LayerGrad<'_, T> {
                 self.vectors.extend(fused::column_sum(d, f));
             }
         }
-        let dx = input_grad(&dxw, rows, &xl.w)?;
+        let dx = input_grad(&dxw, rows, xl)?;
         if self.state.track_op() {
-            let dh_zr = input_grad(&dzr, rows, &h_zr.w)?;
+            let dh_zr = input_grad(&dzr, rows, h_zr)?;
             for ((ds, a), r3) in self
                 .dstate
                 .chunks_exact_mut(self.sw)
@@ -782,11 +817,11 @@ impl NetStep {
         // The head.
         let d2 = columns(grad, width, s0..width);
         let db2 = fused::column_sum(&d2, out_w);
-        let mut dz = input_grad(&d2, rows, &net.head[1].w)?;
+        let mut dz = input_grad(&d2, rows, &net.head[1])?;
         fused::relu_mask(&mut dz, &z);
         record(&net.head[1], host_tensor(z, rows)?, d2, rows)?;
         let db1 = fused::column_sum(&dz, h);
-        let mut dy = input_grad(&dz, rows, &net.head[0].w)?;
+        let mut dy = input_grad(&dz, rows, &net.head[0])?;
         record(&net.head[0], host_tensor(y, rows)?, dz, rows)?;
         if let Some(mask) = &self.masks.head {
             apply_mask(&mut dy, mask);
@@ -835,7 +870,7 @@ impl NetStep {
             let mut dr = d_above;
             fused::relu_mask(&mut dr, &ma.r);
             let dbm = fused::column_sum(&dr, h);
-            let du = input_grad(&dr, rows, &path.linear.w)?;
+            let du = input_grad(&dr, rows, &path.linear)?;
             record(&path.linear, host_tensor(ma.u, rows)?, dr, rows)?;
             let mut dm = vec![T::zero(); rows * c];
             match &ma.bn {

@@ -1,0 +1,413 @@
+//! Products with a weight packed once per update (issue 6, performance).
+//!
+//! gemm packs the weight of `x w` (and of `dy w^T`) into panels for its microkernel at every
+//! call: the whole weight read and written again at every step of every episode, about a
+//! tenth of an epoch at hidden 128 (benches/NOTES.md entry 10). gemm 0.19 has no interface
+//! for prepacked operands, so this module keeps the panels of each weight and runs gemm's own
+//! AVX-512 microkernels (`gemm_f32::microkernel::avx512f::f32::UKR`) over them.
+//!
+//! Same bits as gemm: every element of a product is one microkernel's sum over `k`, in order,
+//! in chunks of gemm's `kc`; only the blocking of rows and columns and the copies of the
+//! operands differ, and they do not change a sum. This holds on gemm's main path, which
+//! [`main_path`] mirrors (gemm sends tiny products to other kernels), and is checked bit for
+//! bit against gemm in this module's tests. Elsewhere (f64, no AVX-512, several threads per
+//! product, a shape off the main path) the products go to gemm as before.
+//!
+//! Panels go stale when the weight changes: every in-place update of a parameter calls
+//! [`weights_changed`], and a panel made before that is made again at its next use.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// f32 lanes of an AVX-512 register, rows of a panel, columns of a microkernel call: gemm's
+/// `N`, `MR` and `NR` for f32 on AVX-512.
+const N: usize = 16;
+const MR: usize = 64;
+const NR: usize = 6;
+
+static GENERATION: AtomicU64 = AtomicU64::new(0);
+
+/// Record that some parameter changed in place (the optimisers call this after every
+/// update): every panel made before is remade at its next use.
+pub fn weights_changed() {
+    GENERATION.fetch_add(1, Ordering::SeqCst);
+}
+
+/// Whether this machine runs gemm's AVX-512 kernels (the ones whose bits the panels keep).
+fn avx512() -> bool {
+    static HAS: OnceLock<bool> = OnceLock::new();
+    *HAS.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx512f")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    })
+}
+
+/// Whether gemm computes `[m, k] x [k, n]` (after its own transposition to a column-major
+/// destination) on its main path, with the microkernels, and not with its horizontal
+/// kernels, `gevv` or a `gemv`.
+pub(crate) fn main_path(m: usize, n: usize, k: usize, lhs_cs: usize, rhs_rs: usize) -> bool {
+    let horizontal = lhs_cs == 1 && rhs_rs == 1 && m * n <= 16 * 16;
+    !horizontal && k > 2 && m > 1 && n > 1
+}
+
+/// gemm's depth chunk for `[m, k] x [k, n]` (after its transposition).
+pub(crate) fn depth_chunk(m: usize, n: usize, k: usize) -> usize {
+    if m <= 64 && n <= 64 {
+        k.min(512)
+    } else {
+        gemm_common::cache::kernel_params(m, n, k, MR, NR, std::mem::size_of::<f32>()).kc
+    }
+}
+
+/// A matrix `[m, k]` in gemm's packed-lhs layout: panels of `MR` rows, each `[k][MR]`
+/// (row `i` of the panel at offset `i` of each of its `k` columns), zero-padded.
+pub struct Panels {
+    m: usize,
+    k: usize,
+    data: Vec<f32>,
+}
+
+impl Panels {
+    /// Pack `a(i, kk) = src[i * rs + kk * cs]` into `buf` (the allocation of the panels this
+    /// replaces, if any: the same weight, so its padding is already zero).
+    fn pack(mut buf: Vec<f32>, m: usize, k: usize, src: &[f32], rs: usize, cs: usize) -> Self {
+        let len = m.div_ceil(MR) * k * MR;
+        if buf.len() != len {
+            buf.clear();
+            buf.resize(len, 0.0);
+        }
+        // In tiles of 16 x 16: a tile's reads and writes each touch 16 cache lines, which
+        // stay in L1 even when the source's rows are 2 KiB apart (one cache set in 32).
+        const T: usize = 16;
+        for (p, panel) in buf.chunks_exact_mut(k * MR).enumerate() {
+            let rows = MR.min(m - p * MR);
+            for k0 in (0..k).step_by(T) {
+                for r0 in (0..rows).step_by(T) {
+                    for kk in k0..(k0 + T).min(k) {
+                        let col = &mut panel[kk * MR..];
+                        for r in r0..(r0 + T).min(rows) {
+                            col[r] = src[(p * MR + r) * rs + kk * cs];
+                        }
+                    }
+                }
+            }
+        }
+        Self { m, k, data: buf }
+    }
+
+    /// `self b` as a column-major `[m, n]` (so row-major `[n, m]`), with `b(kk, j) =
+    /// rhs[kk + j * rhs_cs]`, summed over `k` in chunks of `kc`.
+    fn product(&self, rhs: &[f32], rhs_cs: usize, n: usize, kc: usize) -> Vec<f32> {
+        let (m, k) = (self.m, self.k);
+        assert!(
+            n == 0 || (n - 1) * rhs_cs + k <= rhs.len(),
+            "packed product: operand out of bounds"
+        );
+        assert!(avx512(), "packed product: needs AVX-512");
+        assert!(k > 0 && kc > 0, "packed product: empty depth");
+        let mut dst: Vec<f32> = Vec::with_capacity(m * n);
+        let ukr = &gemm_f32::microkernel::avx512f::f32::UKR;
+        let mut depth = 0;
+        while depth < k {
+            let kb = kc.min(k - depth);
+            // gemm's `alpha_status`: the first chunk writes, the later ones add.
+            let status = u8::from(depth > 0);
+            for p in 0..m.div_ceil(MR) {
+                let rows = MR.min(m - p * MR);
+                let lhs = &self.data[p * k * MR + depth * MR..];
+                let mut col = 0;
+                while col < n {
+                    let cols = NR.min(n - col);
+                    // SAFETY: the machine has AVX-512 (asserted above). The kernel reads `kb`
+                    // columns of `MR` floats of the panel (in bounds: the panel has `k - depth`
+                    // left), `kb` rows of `cols` columns of `rhs` (in bounds, asserted above),
+                    // and writes `rows` x `cols` values of `dst` at unit row stride and column
+                    // stride `m`, inside its `m * n`.
+                    unsafe {
+                        ukr[rows.div_ceil(N) - 1][cols - 1](
+                            rows,
+                            cols,
+                            kb,
+                            dst.as_mut_ptr().add(col * m + p * MR),
+                            lhs.as_ptr(),
+                            rhs.as_ptr().add(col * rhs_cs + depth),
+                            m as isize,
+                            1,
+                            MR as isize,
+                            1,
+                            rhs_cs as isize,
+                            1.0,
+                            1.0,
+                            status,
+                            false,
+                            false,
+                            false,
+                            std::ptr::null(),
+                        );
+                    }
+                    col += cols;
+                }
+            }
+            depth += kb;
+        }
+        // SAFETY: the first chunk's calls wrote every one of the `m * n` values (the panels
+        // cover the rows, the column blocks the columns).
+        unsafe { dst.set_len(m * n) };
+        dst
+    }
+}
+
+/// One orientation's panels and the generation they were made at.
+#[derive(Default)]
+struct Slot {
+    generation: u64,
+    panels: Option<Arc<Panels>>,
+}
+
+/// The panels of one weight `w` `[in, out]` (row-major), each orientation made at its first
+/// use: `w^T` for `x w`, `w` for `dy w^T`. Kept across steps until the weight changes; one
+/// per `StepLinear`.
+pub struct PackCache {
+    /// Whether the weight is a `Var` (which the optimisers change in place). Any other
+    /// tensor is immutable (a target network's snapshot), so its panels never go stale.
+    variable: bool,
+    forward: Mutex<Slot>,
+    backward: Mutex<Slot>,
+}
+
+impl PackCache {
+    pub fn new(variable: bool) -> Self {
+        Self {
+            variable,
+            forward: Mutex::default(),
+            backward: Mutex::default(),
+        }
+    }
+
+    /// The panels in `slot`, made again (in their old allocation) if the weight changed.
+    fn panels(&self, slot: &Mutex<Slot>, make: impl FnOnce(Vec<f32>) -> Panels) -> Arc<Panels> {
+        let generation = GENERATION.load(Ordering::SeqCst);
+        let mut slot = slot.lock().expect("pack cache lock");
+        if let Some(p) = &slot.panels {
+            if slot.generation == generation || !self.variable {
+                return p.clone();
+            }
+        }
+        let buf = slot
+            .panels
+            .take()
+            .and_then(|p| Arc::try_unwrap(p).ok())
+            .map(|p| p.data)
+            .unwrap_or_default();
+        let p = Arc::new(make(buf));
+        *slot = Slot {
+            generation,
+            panels: Some(p.clone()),
+        };
+        p
+    }
+
+    /// `x w` as row-major `[rows, out]` for `x` with row stride `xs`, or None where gemm must
+    /// compute it (see the module's notes).
+    pub fn forward(
+        &self,
+        w: &[f32],
+        (inp, out): (usize, usize),
+        x: &[f32],
+        xs: usize,
+        rows: usize,
+    ) -> Option<Vec<f32>> {
+        // gemm's view: `[out, in] x [in, rows]`, lhs `w^T` (column stride `out`), rhs `x^T`.
+        if !one_thread() || !avx512() || !main_path(out, rows, inp, out, 1) {
+            return None;
+        }
+        let panels = self.panels(&self.forward, |buf| Panels::pack(buf, out, inp, w, 1, out));
+        Some(panels.product(x, xs, rows, depth_chunk(out, rows, inp)))
+    }
+
+    /// `dy w^T` as row-major `[rows, in]`, or None where gemm must compute it. `transposed`:
+    /// the product gemm would have computed is `(w dy^T)^T` (see `step::input_grad`), whose
+    /// path and depth chunk are those of `[rows, out] x [out, in]`.
+    pub fn input_grad(
+        &self,
+        w: &[f32],
+        (inp, out): (usize, usize),
+        dy: &[f32],
+        rows: usize,
+        transposed: bool,
+    ) -> Option<Vec<f32>> {
+        let (path, kc) = if transposed {
+            (main_path(rows, inp, out, 1, 1), depth_chunk(rows, inp, out))
+        } else {
+            (main_path(inp, rows, out, 1, 1), depth_chunk(inp, rows, out))
+        };
+        if !one_thread() || !avx512() || !path {
+            return None;
+        }
+        let panels = self.panels(&self.backward, |buf| Panels::pack(buf, inp, out, w, out, 1));
+        Some(panels.product(dy, out, rows, kc))
+    }
+}
+
+/// Whether candle's products run on one thread (as runs do, one per core); with more, gemm
+/// would split a product over threads and the panels' one-thread loop would be slower.
+#[cfg(not(test))]
+fn one_thread() -> bool {
+    candle_core::utils::get_num_threads() == 1
+}
+
+/// The unit tests check the panels whatever the test runner's thread count.
+#[cfg(test)]
+fn one_thread() -> bool {
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng as _, SeedableRng};
+
+    /// gemm's `a b` (`a` `[m, k]`, `b` `[k, n]` with the given strides) as row-major `[m, n]`,
+    /// called as `step::gemm_product` calls it.
+    fn gemm_ref(
+        m: usize,
+        n: usize,
+        k: usize,
+        (a, a_rs, a_cs): (&[f32], usize, usize),
+        (b, b_rs, b_cs): (&[f32], usize, usize),
+    ) -> Vec<f32> {
+        let mut dst = vec![0.0f32; m * n];
+        // SAFETY: the operands hold every element the strides address (the tests size them).
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                a.as_ptr(),
+                a_cs as isize,
+                a_rs as isize,
+                b.as_ptr(),
+                b_cs as isize,
+                b_rs as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+        dst
+    }
+
+    fn random(n: usize, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f32> {
+        (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+    }
+
+    fn same_bits(a: &[f32], b: &[f32]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// Every product the step computes with panels has gemm's bits: forward `x w` (also with
+    /// `x` a column block of a wider state), and `dy w^T` in both of gemm's forms, over
+    /// shapes with partial panels and column blocks, several depth chunks, and the sizes the
+    /// models use.
+    #[test]
+    fn panels_give_gemms_bits() {
+        if !avx512() {
+            eprintln!("no AVX-512 on this machine: the panels are not used");
+            return;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let shapes = [
+            (64, 128, 512),
+            (64, 128, 128),
+            (64, 128, 5),
+            (64, 512, 2048),
+            (64, 2048, 512),
+            (64, 64, 256),
+            (2, 128, 512),
+            (7, 33, 132),
+            (13, 300, 70),
+            (64, 3, 40),
+            (64, 1100, 17),
+        ];
+        for (rows, inp, out) in shapes {
+            let w = random(inp * out, &mut rng);
+            let cache = PackCache::new(true);
+            // Forward, x contiguous and as columns 3.. of a wider buffer.
+            for xs in [inp, inp + 5] {
+                let x = random(rows * xs, &mut rng);
+                let xo = &x[xs - inp..];
+                let want = gemm_ref(rows, out, inp, (xo, xs, 1), (&w, out, 1));
+                if let Some(got) = cache.forward(&w, (inp, out), xo, xs, rows) {
+                    assert!(
+                        same_bits(&got, &want),
+                        "forward {rows}x{inp}x{out}, xs {xs}"
+                    );
+                } else {
+                    assert!(!main_path(out, rows, inp, out, 1));
+                }
+            }
+            // Input gradient in both forms.
+            let dy = random(rows * out, &mut rng);
+            let want = gemm_ref(rows, inp, out, (&dy, out, 1), (&w, 1, out));
+            if let Some(got) = cache.input_grad(&w, (inp, out), &dy, rows, false) {
+                assert!(same_bits(&got, &want), "input grad {rows}x{inp}x{out}");
+            }
+            let t = gemm_ref(inp, rows, out, (&w, out, 1), (&dy, 1, out));
+            let want: Vec<f32> = (0..rows * inp)
+                .map(|e| t[(e % inp) * rows + e / inp])
+                .collect();
+            if let Some(got) = cache.input_grad(&w, (inp, out), &dy, rows, true) {
+                assert!(
+                    same_bits(&got, &want),
+                    "transposed input grad {rows}x{inp}x{out}"
+                );
+            }
+        }
+    }
+
+    /// A variable weight changed in place is repacked after `weights_changed`, and not before;
+    /// an immutable one is never repacked.
+    #[test]
+    fn panels_follow_weight_changes() {
+        if !avx512() {
+            return;
+        }
+        let (rows, inp, out) = (64, 32, 80);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut w = random(inp * out, &mut rng);
+        let x = random(rows * inp, &mut rng);
+        let cache = PackCache::new(true);
+        let frozen = PackCache::new(false);
+        let kept = frozen.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        let generation = GENERATION.load(Ordering::SeqCst);
+        let before = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        w.iter_mut().for_each(|v| *v *= 2.0);
+        let stale = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        // Other tests' optimisers may signal a change meanwhile (the counter is global).
+        if GENERATION.load(Ordering::SeqCst) == generation {
+            assert!(same_bits(&stale, &before), "repacked without a change");
+        }
+        weights_changed();
+        let after = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        let want = gemm_ref(rows, out, inp, (&x, inp, 1), (&w, out, 1));
+        assert!(same_bits(&after, &want), "not repacked after the change");
+        let frozen_after = frozen.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        assert!(
+            same_bits(&frozen_after, &kept),
+            "an immutable weight repacked"
+        );
+    }
+}
