@@ -25,6 +25,12 @@ const N: usize = 16;
 const MR: usize = 64;
 const NR: usize = 6;
 
+/// The largest weight (elements) whose input gradients run over panels. Beyond it gemm's
+/// `(w dy^T)^T` is faster than the panels of `w` (benches/NOTES.md entry 10: at
+/// `[64, 2048] x [2048, 512]` 953 against 1056 us; at `[64, 1024] x [1024, 256]` 334 against
+/// 255 us, at `[64, 512] x [512, 128]` 80 against 53 us).
+pub const BACKWARD_MAX: usize = 256 * 1024;
+
 static GENERATION: AtomicU64 = AtomicU64::new(0);
 
 /// Record that some parameter changed in place (the optimisers call this after every
@@ -82,17 +88,30 @@ impl Panels {
             buf.clear();
             buf.resize(len, 0.0);
         }
-        // In tiles of 16 x 16: a tile's reads and writes each touch 16 cache lines, which
-        // stay in L1 even when the source's rows are 2 KiB apart (one cache set in 32).
-        const T: usize = 16;
         for (p, panel) in buf.chunks_exact_mut(k * MR).enumerate() {
             let rows = MR.min(m - p * MR);
-            for k0 in (0..k).step_by(T) {
-                for r0 in (0..rows).step_by(T) {
-                    for kk in k0..(k0 + T).min(k) {
-                        let col = &mut panel[kk * MR..];
-                        for r in r0..(r0 + T).min(rows) {
-                            col[r] = src[(p * MR + r) * rs + kk * cs];
+            if rs == 1 {
+                // `w^T`: a panel's column is a run of the weight's row.
+                for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
+                    let start = p * MR + kk * cs;
+                    col[..rows].copy_from_slice(&src[start..start + rows]);
+                }
+            } else {
+                // `w`: a transposition, in tiles of 16 x 16, whose reads and writes each touch
+                // 16 cache lines, which stay in L1 even when the source's rows are 2 KiB apart
+                // (one cache set in 32).
+                const T: usize = 16;
+                let src = &src[p * MR * rs..];
+                for k0 in (0..k).step_by(T) {
+                    let kn = T.min(k - k0);
+                    for r0 in (0..rows).step_by(T) {
+                        let rn = T.min(rows - r0);
+                        for t in 0..kn {
+                            let col = &mut panel[(k0 + t) * MR + r0..][..rn];
+                            let run = &src[r0 * rs + (k0 + t) * cs..];
+                            for (i, v) in col.iter_mut().enumerate() {
+                                *v = run[i * rs];
+                            }
                         }
                     }
                 }
@@ -247,7 +266,7 @@ impl PackCache {
         } else {
             (main_path(inp, rows, out, 1, 1), depth_chunk(inp, rows, out))
         };
-        if !one_thread() || !avx512() || !path {
+        if !one_thread() || !avx512() || !path || inp * out > BACKWARD_MAX {
             return None;
         }
         let panels = self.panels(&self.backward, |buf| Panels::pack(buf, inp, out, w, out, 1));
