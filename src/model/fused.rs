@@ -328,9 +328,24 @@ impl WeightTape {
             return Ok(());
         }
         let (xs, dys): (Vec<Tensor>, Vec<Tensor>) = entries.into_iter().unzip();
-        let dw = Tensor::cat(&xs, 0)?.t()?.matmul(&Tensor::cat(&dys, 0)?)?;
+        let (x, dy) = (Tensor::cat(&xs, 0)?, Tensor::cat(&dys, 0)?);
+        let dw = match x.dtype() {
+            candle_core::DType::F64 => x_t_dy::<f64>(&x, &dy)?,
+            _ => x_t_dy::<f32>(&x, &dy)?,
+        };
         add_grad(grads, w, dw)
     }
+}
+
+/// `x^T dy` for contiguous `x` `[n, in]` and `dy` `[n, out]`: gemm with the arguments of
+/// candle's `x.t().matmul(dy)` (so its bits), into a buffer that is not zero-filled first.
+fn x_t_dy<T: Elem>(x: &Tensor, dy: &Tensor) -> CResult<Tensor> {
+    use super::step::{gemm_product, with_matrix};
+    let ((n, inp), out) = (x.dims2()?, dy.dim(1)?);
+    let dw = with_matrix::<T, _>(x, |(xv, x_rs, x_cs)| {
+        with_matrix::<T, _>(dy, |dyv| gemm_product(inp, out, n, (xv, x_cs, x_rs), dyv))
+    })??;
+    Tensor::from_vec(dw, (inp, out), x.device())
 }
 
 /// Weights of at least this many elements get their input gradient as `(w dy^T)^T`: candle's

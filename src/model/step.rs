@@ -289,12 +289,18 @@ fn cpu(s: &Storage) -> CResult<&CpuStorage> {
 }
 
 /// A matrix operand: values, and the strides of a row and of a column.
-type Operand<'a, T> = (&'a [T], usize, usize);
+pub(crate) type Operand<'a, T> = (&'a [T], usize, usize);
 
 /// `a b` (`[m, k] x [k, n]`) as a new row-major `[m, n]`, through gemm with the arguments
 /// candle's CPU matmul passes it (so the bits of `Tensor::matmul`), into a buffer that is not
 /// zero-filled first.
-fn gemm_product<T: Elem>(m: usize, n: usize, k: usize, a: Operand<T>, b: Operand<T>) -> Vec<T> {
+pub(crate) fn gemm_product<T: Elem>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Operand<T>,
+    b: Operand<T>,
+) -> Vec<T> {
     let last = |(v, rs, cs): Operand<T>, rows: usize, cols: usize| {
         assert!(
             rows == 0 || cols == 0 || (rows - 1) * rs + (cols - 1) * cs < v.len(),
@@ -341,7 +347,7 @@ fn gemm_product<T: Elem>(m: usize, n: usize, k: usize, a: Operand<T>, b: Operand
 }
 
 /// `f(values, row stride, column stride)` of a 2-D parameter tensor.
-fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> R) -> CResult<R> {
+pub(crate) fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> R) -> CResult<R> {
     let (guard, layout) = w.storage_and_layout();
     let values = T::cpu_storage_as_slice(cpu(&guard)?)?;
     let (rs, cs) = (layout.stride()[0], layout.stride()[1]);
