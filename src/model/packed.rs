@@ -25,10 +25,9 @@ const N: usize = 16;
 const MR: usize = 64;
 const NR: usize = 6;
 
-/// The largest weight (elements) whose input gradients run over panels. Beyond it gemm's
-/// `(w dy^T)^T` is faster than the panels of `w` (benches/NOTES.md entry 10: at
-/// `[64, 2048] x [2048, 512]` 953 against 1056 us; at `[64, 1024] x [1024, 256]` 334 against
-/// 255 us, at `[64, 512] x [512, 128]` 80 against 53 us).
+/// The largest weight (elements) whose input gradients run over panels. Beyond it (hidden
+/// 512) gemm's `(w dy^T)^T` is faster than the panels of `w`, below it slower
+/// (`benches/products.rs`; benches/NOTES.md entry 10).
 pub const BACKWARD_MAX: usize = 256 * 1024;
 
 static GENERATION: AtomicU64 = AtomicU64::new(0);
@@ -71,9 +70,20 @@ pub(crate) fn depth_chunk(m: usize, n: usize, k: usize) -> usize {
     }
 }
 
+/// gemm's AVX-512 microkernel for a block of `rows` (at most `MR`) x `cols` (at most `NR`).
+#[cfg(target_arch = "x86_64")]
+fn microkernel(rows: usize, cols: usize) -> gemm_common::microkernel::MicroKernelFn<f32> {
+    gemm_f32::microkernel::avx512f::f32::UKR[rows.div_ceil(N) - 1][cols - 1]
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn microkernel(_: usize, _: usize) -> gemm_common::microkernel::MicroKernelFn<f32> {
+    unreachable!("panels are used only on x86_64 with AVX-512")
+}
+
 /// A matrix `[m, k]` in gemm's packed-lhs layout: panels of `MR` rows, each `[k][MR]`
 /// (row `i` of the panel at offset `i` of each of its `k` columns), zero-padded.
-pub struct Panels {
+struct Panels {
     m: usize,
     k: usize,
     data: Vec<f32>,
@@ -131,7 +141,6 @@ impl Panels {
         assert!(avx512(), "packed product: needs AVX-512");
         assert!(k > 0 && kc > 0, "packed product: empty depth");
         let mut dst: Vec<f32> = Vec::with_capacity(m * n);
-        let ukr = &gemm_f32::microkernel::avx512f::f32::UKR;
         let mut depth = 0;
         while depth < k {
             let kb = kc.min(k - depth);
@@ -149,7 +158,7 @@ impl Panels {
                     // and writes `rows` x `cols` values of `dst` at unit row stride and column
                     // stride `m`, inside its `m * n`.
                     unsafe {
-                        ukr[rows.div_ceil(N) - 1][cols - 1](
+                        microkernel(rows, cols)(
                             rows,
                             cols,
                             kb,
