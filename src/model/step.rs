@@ -7,7 +7,8 @@
 //!
 //! The op computes what the per-op kernels it replaced computed (benches/NOTES.md entries 7
 //! and 9), with the same kernels, the same products (gemm with the arguments of candle's
-//! matmul) and gradients summed as candle summed them, so runs keep their bits. Parameters
+//! matmul, or gemm's microkernels over a weight's panels, `model::packed`, with the same
+//! bits) and gradients summed as candle summed them, so runs keep their bits. Parameters
 //! are read outside the graph and their gradients deferred to tapes ([`WeightTape`]): the
 //! weight matrices' `(x, dy)` records go on each `Linear`'s tape, every vector parameter's
 //! gradient on one [`ParamTape`] record per step. The embedding table is the op's first input,
