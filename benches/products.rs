@@ -36,6 +36,12 @@ fn case(i: usize) -> Case {
     }
 }
 
+/// The weight as an immutable tensor (panels made once).
+fn frozen(c: &Case) -> candle_core::Tensor {
+    candle_core::Tensor::from_slice(&c.w, (c.inp, c.out), &candle_core::Device::Cpu)
+        .expect("weight")
+}
+
 /// gemm's `a b` as `model::step` calls it (row-major `[m, n]`).
 fn gemm_product(
     m: usize,
@@ -83,7 +89,7 @@ fn forward_gemm(bencher: divan::Bencher, i: usize) {
 #[divan::bench(args = [0, 1, 2])]
 fn forward_panels(bencher: divan::Bencher, i: usize) {
     let c = case(i);
-    let cache = PackCache::new(false);
+    let cache = PackCache::new(&frozen(&c));
     let shape = (c.inp, c.out);
     cache
         .forward(&c.w, shape, &c.x, c.inp, c.rows)
@@ -103,22 +109,24 @@ fn input_grad_gemm(bencher: divan::Bencher, i: usize) {
 #[divan::bench(args = [0, 1, 2])]
 fn input_grad_panels(bencher: divan::Bencher, i: usize) {
     let c = case(i);
-    let cache = PackCache::new(false);
+    let cache = PackCache::new(&frozen(&c));
     let shape = (c.inp, c.out);
     cache.input_grad(&c.w, shape, &c.dy, c.rows, true);
     bencher.bench(|| cache.input_grad(&c.w, shape, &c.dy, c.rows, true));
 }
 
-/// Both products right after an update (`weights_changed`): both orientations packed again
+/// Both products right after an update (`weight_changed`): both orientations packed again
 /// (in their old allocations), then multiplied. Minus `forward_panels` and
 /// `input_grad_panels`, the cost of packing once per update.
 #[divan::bench(args = [0, 1, 2])]
 fn update_then_products(bencher: divan::Bencher, i: usize) {
     let c = case(i);
     let shape = (c.inp, c.out);
-    let cache = PackCache::new(true);
+    let var = candle_core::Var::from_slice(&c.w, (c.inp, c.out), &candle_core::Device::Cpu)
+        .expect("weight");
+    let cache = PackCache::new(var.as_tensor());
     bencher.bench(|| {
-        dlg_analyze::model::packed::weights_changed();
+        dlg_analyze::model::packed::weight_changed(var.as_tensor());
         cache.forward(&c.w, shape, &c.x, c.inp, c.rows);
         cache.input_grad(&c.w, shape, &c.dy, c.rows, true);
     });

@@ -140,8 +140,8 @@ impl Optimizer {
                 }
             };
             var.set(&(theta - update)?)?;
+            crate::model::packed::weight_changed(var.as_tensor());
         }
-        crate::model::packed::weights_changed();
         Ok(())
     }
 }
@@ -183,8 +183,8 @@ impl Optimizer {
                 state: RefCell::new(state),
             };
             theta.inplace_op2(&g, &op)?;
+            crate::model::packed::weight_changed(theta);
         }
-        crate::model::packed::weights_changed();
         Ok(())
     }
 }

@@ -66,7 +66,7 @@ impl Linear {
             w: self.w.clone(),
             b: self.b.clone(),
             tape: self.tape.clone(),
-            packs: super::packed::PackCache::new(self.w.is_variable()),
+            packs: super::packed::PackCache::new(&self.w),
         }
     }
 

@@ -14,10 +14,12 @@
 //! product, a shape off the main path) the products go to gemm as before.
 //!
 //! Panels go stale when the weight changes: every in-place update of a parameter calls
-//! [`weights_changed`], and a panel made before that is made again at its next use.
+//! [`weight_changed`], and a panel of that weight made before is made again at its next use.
 
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::collections::HashMap;
+use std::sync::{Arc, LazyLock, Mutex, OnceLock};
+
+use candle_core::{Tensor, TensorId};
 
 /// f32 lanes of an AVX-512 register, rows of a panel, columns of a microkernel call: gemm's
 /// `N`, `MR` and `NR` for f32 on AVX-512.
@@ -30,12 +32,22 @@ const NR: usize = 6;
 /// (`benches/products.rs`; benches/NOTES.md entry 10).
 pub const BACKWARD_MAX: usize = 256 * 1024;
 
-static GENERATION: AtomicU64 = AtomicU64::new(0);
+/// How often each variable weight has changed in place (absent: never).
+static VERSIONS: LazyLock<Mutex<HashMap<TensorId, u64>>> = LazyLock::new(Default::default);
 
-/// Record that some parameter changed in place (the optimisers call this after every
-/// update): every panel made before is remade at its next use.
-pub fn weights_changed() {
-    GENERATION.fetch_add(1, Ordering::SeqCst);
+fn versions() -> std::sync::MutexGuard<'static, HashMap<TensorId, u64>> {
+    // A poisoned lock only means another thread panicked mid-update; the counts still hold.
+    VERSIONS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Record that the parameter `w` changed in place (the optimisers call this after every
+/// update of a `Var`): its panels made before are remade at their next use.
+pub fn weight_changed(w: &Tensor) {
+    *versions().entry(w.id()).or_insert(0) += 1;
+}
+
+fn version(id: TensorId) -> u64 {
+    versions().get(&id).copied().unwrap_or(0)
 }
 
 /// Whether this machine runs gemm's AVX-512 kernels (the ones whose bits the panels keep).
@@ -191,10 +203,10 @@ impl Panels {
     }
 }
 
-/// One orientation's panels and the generation they were made at.
+/// One orientation's panels and the weight's version they were made at.
 #[derive(Default)]
 struct Slot {
-    generation: u64,
+    version: u64,
     panels: Option<Arc<Panels>>,
 }
 
@@ -202,17 +214,18 @@ struct Slot {
 /// use: `w^T` for `x w`, `w` for `dy w^T`. Kept across steps until the weight changes; one
 /// per `StepLinear`.
 pub struct PackCache {
-    /// Whether the weight is a `Var` (which the optimisers change in place). Any other
+    /// The weight's id if it is a `Var` (which the optimisers change in place). Any other
     /// tensor is immutable (a target network's snapshot), so its panels never go stale.
-    variable: bool,
+    variable: Option<TensorId>,
     forward: Mutex<Slot>,
     backward: Mutex<Slot>,
 }
 
 impl PackCache {
-    pub fn new(variable: bool) -> Self {
+    /// The cache of the weight `w`'s panels (the values themselves come with each product).
+    pub fn new(w: &Tensor) -> Self {
         Self {
-            variable,
+            variable: w.is_variable().then(|| w.id()),
             forward: Mutex::default(),
             backward: Mutex::default(),
         }
@@ -220,10 +233,10 @@ impl PackCache {
 
     /// The panels in `slot`, made again (in their old allocation) if the weight changed.
     fn panels(&self, slot: &Mutex<Slot>, make: impl FnOnce(Vec<f32>) -> Panels) -> Arc<Panels> {
-        let generation = GENERATION.load(Ordering::SeqCst);
+        let version = self.variable.map_or(0, version);
         let mut slot = slot.lock().expect("pack cache lock");
         if let Some(p) = &slot.panels {
-            if slot.generation == generation || !self.variable {
+            if slot.version == version {
                 return p.clone();
             }
         }
@@ -235,7 +248,7 @@ impl PackCache {
             .unwrap_or_default();
         let p = Arc::new(make(buf));
         *slot = Slot {
-            generation,
+            version,
             panels: Some(p.clone()),
         };
         p
@@ -372,7 +385,8 @@ mod tests {
         ];
         for (rows, inp, out) in shapes {
             let w = random(inp * out, &mut rng);
-            let cache = PackCache::new(true);
+            let wt = Tensor::from_slice(&w, (inp, out), &candle_core::Device::Cpu).unwrap();
+            let cache = PackCache::new(&wt);
             // Forward, x contiguous and as columns 3.. of a wider buffer.
             for xs in [inp, inp + 5] {
                 let x = random(rows * xs, &mut rng);
@@ -406,8 +420,8 @@ mod tests {
         }
     }
 
-    /// A variable weight changed in place is repacked after `weights_changed`, and not before;
-    /// an immutable one is never repacked.
+    /// A variable weight changed in place is repacked after `weight_changed`, and not before
+    /// (nor after another weight's change); an immutable one is never repacked.
     #[test]
     fn panels_follow_weight_changes() {
         if !avx512() {
@@ -417,18 +431,18 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut w = random(inp * out, &mut rng);
         let x = random(rows * inp, &mut rng);
-        let cache = PackCache::new(true);
-        let frozen = PackCache::new(false);
-        let kept = frozen.forward(&w, (inp, out), &x, inp, rows).unwrap();
-        let generation = GENERATION.load(Ordering::SeqCst);
+        let dev = candle_core::Device::Cpu;
+        let var = candle_core::Var::from_slice(&w, (inp, out), &dev).unwrap();
+        let other = candle_core::Var::from_slice(&w, (inp, out), &dev).unwrap();
+        let frozen_w = Tensor::from_slice(&w, (inp, out), &dev).unwrap();
+        let (cache, frozen) = (PackCache::new(var.as_tensor()), PackCache::new(&frozen_w));
         let before = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        let kept = frozen.forward(&w, (inp, out), &x, inp, rows).unwrap();
         w.iter_mut().for_each(|v| *v *= 2.0);
+        weight_changed(other.as_tensor());
         let stale = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
-        // Other tests' optimisers may signal a change meanwhile (the counter is global).
-        if GENERATION.load(Ordering::SeqCst) == generation {
-            assert!(same_bits(&stale, &before), "repacked without a change");
-        }
-        weights_changed();
+        assert!(same_bits(&stale, &before), "repacked without a change");
+        weight_changed(var.as_tensor());
         let after = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
         let want = gemm_ref(rows, out, inp, (&x, inp, 1), (&w, out, 1));
         assert!(same_bits(&after, &want), "not repacked after the change");
