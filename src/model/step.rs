@@ -360,6 +360,7 @@ pub(crate) fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> 
 fn matmul<T: Elem>(x: Operand<T>, rows: usize, lin: &StepLinear) -> CResult<Vec<T>> {
     let (inp, out) = lin.w.dims2()?;
     with_matrix(&lin.w, |w| {
+        // Panels need f32, a row-major weight and rows of `x` with unit column stride.
         if let (Some(wv), Some(xv), true) = (f32s(w.0), f32s(x.0), (w.1, w.2, x.2) == (out, 1, 1)) {
             if let Some(y) = lin.packs.forward(wv, (inp, out), xv, x.1, rows) {
                 return from_f32s(y);
@@ -420,6 +421,7 @@ fn input_grad<T: Elem>(dy: &[T], rows: usize, lin: &StepLinear) -> CResult<Vec<T
     let (inp, out) = w.dims2()?;
     let transposed = w.elem_count() >= fused::TRANSPOSED_DX_MIN;
     with_matrix(w, |(wv, w_rs, w_cs)| {
+        // Panels need f32 and a row-major weight (`dy` is contiguous).
         if let (Some(wf), Some(dyf), true) = (f32s(wv), f32s(dy), (w_rs, w_cs) == (out, 1)) {
             if let Some(dx) = lin.packs.input_grad(wf, (inp, out), dyf, rows, transposed) {
                 return from_f32s(dx);
