@@ -231,12 +231,18 @@ impl PackCache {
         }
     }
 
-    /// The panels in `slot`, made again (in their old allocation) if the weight changed.
-    fn panels(&self, slot: &Mutex<Slot>, make: impl FnOnce(Vec<f32>) -> Panels) -> Arc<Panels> {
+    /// The `[m, k]` panels in `slot`, made again (in their old allocation) if the weight
+    /// changed.
+    fn panels(
+        &self,
+        slot: &Mutex<Slot>,
+        (m, k): (usize, usize),
+        make: impl FnOnce(Vec<f32>) -> Panels,
+    ) -> Arc<Panels> {
         let version = self.variable.map_or(0, version);
         let mut slot = slot.lock().expect("pack cache lock");
         if let Some(p) = &slot.panels {
-            if slot.version == version {
+            if slot.version == version && (p.m, p.k) == (m, k) {
                 return p.clone();
             }
         }
@@ -268,7 +274,9 @@ impl PackCache {
         if !one_thread() || !avx512() || !main_path(out, rows, inp, out, 1) {
             return None;
         }
-        let panels = self.panels(&self.forward, |buf| Panels::pack(buf, out, inp, w, 1, out));
+        let panels = self.panels(&self.forward, (out, inp), |buf| {
+            Panels::pack(buf, out, inp, w, 1, out)
+        });
         Some(panels.product(x, xs, rows, depth_chunk(out, rows, inp)))
     }
 
@@ -291,7 +299,9 @@ impl PackCache {
         if !one_thread() || !avx512() || !path || inp * out > BACKWARD_MAX {
             return None;
         }
-        let panels = self.panels(&self.backward, |buf| Panels::pack(buf, inp, out, w, out, 1));
+        let panels = self.panels(&self.backward, (inp, out), |buf| {
+            Panels::pack(buf, inp, out, w, out, 1)
+        });
         Some(panels.product(dy, out, rows, kc))
     }
 }
