@@ -15,6 +15,8 @@
 //!
 //! Panels go stale when the weight changes: every in-place update of a parameter calls
 //! [`weight_changed`], and a panel of that weight made before is made again at its next use.
+//! A change made without it (outside this crate's optimisers) is caught by a spot check of
+//! a few elements ([`spot_check`]).
 
 use std::collections::HashMap;
 use std::sync::{Arc, LazyLock, Mutex, OnceLock};
@@ -203,11 +205,22 @@ impl Panels {
     }
 }
 
-/// One orientation's panels and the weight's version they were made at.
+/// One orientation's panels, the weight's version they were made at and the bits of a few of
+/// its elements then ([`spot_check`]).
 #[derive(Default)]
 struct Slot {
     version: u64,
+    spots: Vec<u32>,
     panels: Option<Arc<Panels>>,
+}
+
+/// The bits of eight elements spread over `w`: a safety net for a weight changed in place
+/// without [`weight_changed`] (by code outside this crate's optimisers, say `Var::set`),
+/// which almost surely changes some of them. Eight loads per product.
+fn spot_check(w: &[f32]) -> Vec<u32> {
+    const SPOTS: usize = 8;
+    let n = SPOTS.min(w.len());
+    (0..n).map(|j| w[j * w.len() / n].to_bits()).collect()
 }
 
 /// The panels of one weight `w` `[in, out]` (row-major), each orientation made at its first
@@ -231,18 +244,20 @@ impl PackCache {
         }
     }
 
-    /// The `[m, k]` panels in `slot`, made again (in their old allocation) if the weight
-    /// changed.
+    /// The `[m, k]` panels of `w` in `slot`, made again (in their old allocation) if the
+    /// weight changed.
     fn panels(
         &self,
         slot: &Mutex<Slot>,
+        w: &[f32],
         (m, k): (usize, usize),
         make: impl FnOnce(Vec<f32>) -> Panels,
     ) -> Arc<Panels> {
         let version = self.variable.map_or(0, version);
+        let spots = spot_check(w);
         let mut slot = slot.lock().expect("pack cache lock");
         if let Some(p) = &slot.panels {
-            if slot.version == version && (p.m, p.k) == (m, k) {
+            if slot.version == version && (p.m, p.k) == (m, k) && slot.spots == spots {
                 return p.clone();
             }
         }
@@ -255,6 +270,7 @@ impl PackCache {
         let p = Arc::new(make(buf));
         *slot = Slot {
             version,
+            spots,
             panels: Some(p.clone()),
         };
         p
@@ -274,7 +290,7 @@ impl PackCache {
         if !one_thread() || !avx512() || !main_path(out, rows, inp, out, 1) {
             return None;
         }
-        let panels = self.panels(&self.forward, (out, inp), |buf| {
+        let panels = self.panels(&self.forward, w, (out, inp), |buf| {
             Panels::pack(buf, out, inp, w, 1, out)
         });
         Some(panels.product(x, xs, rows, depth_chunk(out, rows, inp)))
@@ -299,7 +315,7 @@ impl PackCache {
         if !one_thread() || !avx512() || !path || inp * out > BACKWARD_MAX {
             return None;
         }
-        let panels = self.panels(&self.backward, (inp, out), |buf| {
+        let panels = self.panels(&self.backward, w, (inp, out), |buf| {
             Panels::pack(buf, inp, out, w, out, 1)
         });
         Some(panels.product(dy, out, rows, kc))
@@ -430,8 +446,10 @@ mod tests {
         }
     }
 
-    /// A variable weight changed in place is repacked after `weight_changed`, and not before
-    /// (nor after another weight's change); an immutable one is never repacked.
+    /// A variable weight is repacked after `weight_changed`, and not after another weight's
+    /// change; an immutable one is not repacked; a change made without `weight_changed` is
+    /// caught by the spot check. (Element 1 lies between the spot check's elements, so a
+    /// change of it alone shows whether the panels were made again.)
     #[test]
     fn panels_follow_weight_changes() {
         if !avx512() {
@@ -446,20 +464,35 @@ mod tests {
         let other = candle_core::Var::from_slice(&w, (inp, out), &dev).unwrap();
         let frozen_w = Tensor::from_slice(&w, (inp, out), &dev).unwrap();
         let (cache, frozen) = (PackCache::new(var.as_tensor()), PackCache::new(&frozen_w));
-        let before = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
-        let kept = frozen.forward(&w, (inp, out), &x, inp, rows).unwrap();
-        w.iter_mut().for_each(|v| *v *= 2.0);
+        let product = |c: &PackCache, w: &[f32]| c.forward(w, (inp, out), &x, inp, rows).unwrap();
+        let want = |w: &[f32]| gemm_ref(rows, out, inp, (&x, inp, 1), (w, out, 1));
+        let before = product(&cache, &w);
+        let kept = product(&frozen, &w);
+        let spots = spot_check(&w);
+        w[1] += 1.0;
+        assert_eq!(
+            spot_check(&w),
+            spots,
+            "element 1 is one of the spot check's"
+        );
         weight_changed(other.as_tensor());
-        let stale = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
-        assert!(same_bits(&stale, &before), "repacked without a change");
-        weight_changed(var.as_tensor());
-        let after = cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
-        let want = gemm_ref(rows, out, inp, (&x, inp, 1), (&w, out, 1));
-        assert!(same_bits(&after, &want), "not repacked after the change");
-        let frozen_after = frozen.forward(&w, (inp, out), &x, inp, rows).unwrap();
         assert!(
-            same_bits(&frozen_after, &kept),
+            same_bits(&product(&cache, &w), &before),
+            "repacked at another weight's change"
+        );
+        assert!(
+            same_bits(&product(&frozen, &w), &kept),
             "an immutable weight repacked"
+        );
+        weight_changed(var.as_tensor());
+        assert!(
+            same_bits(&product(&cache, &w), &want(&w)),
+            "not repacked after the change"
+        );
+        w.iter_mut().for_each(|v| *v *= 2.0);
+        assert!(
+            same_bits(&product(&cache, &w), &want(&w)),
+            "spot check missed a change"
         );
     }
 }
