@@ -210,17 +210,20 @@ impl Panels {
 #[derive(Default)]
 struct Slot {
     version: u64,
-    spots: Vec<u32>,
+    spots: [u32; 8],
     panels: Option<Arc<Panels>>,
 }
 
 /// The bits of eight elements spread over `w`: a safety net for a weight changed in place
 /// without [`weight_changed`] (by code outside this crate's optimisers, say `Var::set`),
 /// which almost surely changes some of them. Eight loads per product.
-fn spot_check(w: &[f32]) -> Vec<u32> {
-    const SPOTS: usize = 8;
-    let n = SPOTS.min(w.len());
-    (0..n).map(|j| w[j * w.len() / n].to_bits()).collect()
+fn spot_check(w: &[f32]) -> [u32; 8] {
+    let mut spots = [0; 8];
+    let n = spots.len().min(w.len());
+    for (j, s) in spots[..n].iter_mut().enumerate() {
+        *s = w[j * w.len() / n].to_bits();
+    }
+    spots
 }
 
 /// The panels of one weight `w` `[in, out]` (row-major), each orientation made at its first
