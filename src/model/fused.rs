@@ -44,9 +44,21 @@ pub(crate) trait Elem: Float + num_traits::NumAssign + WithDType {
         }
     }
     fn exp_fast(x: Self) -> Self;
+    /// `v` as f32 values, if `Self` is f32 (for the f32-only products of `model::packed`).
+    fn as_f32s(v: &[Self]) -> Option<&[f32]>;
+    /// An f32 result of those products as values of `Self` (f32 only).
+    fn from_f32s(v: Vec<f32>) -> Vec<Self>;
 }
 
 impl Elem for f32 {
+    fn as_f32s(v: &[f32]) -> Option<&[f32]> {
+        Some(v)
+    }
+
+    fn from_f32s(v: Vec<f32>) -> Vec<f32> {
+        v
+    }
+
     /// Cephes' `expf` (range reduction by ln 2, degree-5 polynomial): within about 2 ulp of
     /// the correctly rounded value, and branch-free so that the loops vectorise.
     #[inline(always)]
@@ -78,6 +90,14 @@ impl Elem for f64 {
     #[inline(always)]
     fn exp_fast(x: f64) -> f64 {
         x.exp()
+    }
+
+    fn as_f32s(_: &[f64]) -> Option<&[f32]> {
+        None
+    }
+
+    fn from_f32s(_: Vec<f32>) -> Vec<f64> {
+        unreachable!("f64 values are never f32 (as_f32s gives None)")
     }
 }
 

@@ -361,29 +361,17 @@ fn matmul<T: Elem>(x: Operand<T>, rows: usize, lin: &StepLinear) -> CResult<Vec<
     let (inp, out) = lin.w.dims2()?;
     with_matrix(&lin.w, |w| {
         // Panels need f32, a row-major weight and rows of `x` with unit column stride.
-        if let (Some(wv), Some(xv), true) = (f32s(w.0), f32s(x.0), (w.1, w.2, x.2) == (out, 1, 1)) {
+        if let (Some(wv), Some(xv), true) = (
+            T::as_f32s(w.0),
+            T::as_f32s(x.0),
+            (w.1, w.2, x.2) == (out, 1, 1),
+        ) {
             if let Some(y) = lin.packs.forward(wv, (inp, out), xv, x.1, rows) {
-                return from_f32s(y);
+                return T::from_f32s(y);
             }
         }
         gemm_product(rows, out, inp, x, w)
     })
-}
-
-/// `v` as f32 values, if `T` is f32.
-fn f32s<T: Elem>(v: &[T]) -> Option<&[f32]> {
-    (std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()).then(|| {
-        // SAFETY: `T` is `f32` (checked above), so the slice's layout is that of `[f32]`.
-        unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<f32>(), v.len()) }
-    })
-}
-
-/// An f32 vector as a `Vec<T>`, for `T` f32 (the only type [`f32s`] lets through).
-fn from_f32s<T: Elem>(v: Vec<f32>) -> Vec<T> {
-    assert_eq!(std::any::TypeId::of::<T>(), std::any::TypeId::of::<f32>());
-    let mut v = std::mem::ManuallyDrop::new(v);
-    // SAFETY: `T` is `f32` (asserted), so the allocation, length and capacity are valid for it.
-    unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<T>(), v.len(), v.capacity()) }
 }
 
 /// `x w + b`, then (`relu`) the ReLU.
@@ -422,9 +410,11 @@ fn input_grad<T: Elem>(dy: &[T], rows: usize, lin: &StepLinear) -> CResult<Vec<T
     let transposed = w.elem_count() >= fused::TRANSPOSED_DX_MIN;
     with_matrix(w, |(wv, w_rs, w_cs)| {
         // Panels need f32 and a row-major weight (`dy` is contiguous).
-        if let (Some(wf), Some(dyf), true) = (f32s(wv), f32s(dy), (w_rs, w_cs) == (out, 1)) {
+        if let (Some(wf), Some(dyf), true) =
+            (T::as_f32s(wv), T::as_f32s(dy), (w_rs, w_cs) == (out, 1))
+        {
             if let Some(dx) = lin.packs.input_grad(wf, (inp, out), dyf, rows, transposed) {
-                return from_f32s(dx);
+                return T::from_f32s(dx);
             }
         }
         if transposed {
