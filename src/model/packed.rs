@@ -343,41 +343,16 @@ mod tests {
     use super::*;
     use rand::{Rng as _, SeedableRng};
 
-    /// gemm's `a b` (`a` `[m, k]`, `b` `[k, n]` with the given strides) as row-major `[m, n]`,
-    /// called as `step::gemm_product` calls it.
+    /// gemm's `a b` (`a` `[m, k]`, `b` `[k, n]`, each `(values, row stride, column stride)`)
+    /// as row-major `[m, n]`: the product the step computes where there are no panels.
     fn gemm_ref(
         m: usize,
         n: usize,
         k: usize,
-        (a, a_rs, a_cs): (&[f32], usize, usize),
-        (b, b_rs, b_cs): (&[f32], usize, usize),
+        a: (&[f32], usize, usize),
+        b: (&[f32], usize, usize),
     ) -> Vec<f32> {
-        let mut dst = vec![0.0f32; m * n];
-        // SAFETY: the operands hold every element the strides address (the tests size them).
-        unsafe {
-            gemm::gemm(
-                m,
-                n,
-                k,
-                dst.as_mut_ptr(),
-                1,
-                n as isize,
-                false,
-                a.as_ptr(),
-                a_cs as isize,
-                a_rs as isize,
-                b.as_ptr(),
-                b_cs as isize,
-                b_rs as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
-        dst
+        crate::model::step::gemm_product(m, n, k, a, b)
     }
 
     fn random(n: usize, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f32> {
