@@ -205,49 +205,49 @@ pub(crate) fn bn_backward<T: Elem>(
     let nt = T::from(n).expect("row count");
     let gamma = &gb[..f];
     let (dgamma, dbeta) = dgb.split_at_mut(f);
+    let mut sum_d = vec![T::zero(); f];
+    let mut sum_dx = vec![T::zero(); f];
+    let mut scale = vec![T::zero(); f];
     for g in 0..groups {
         let (m, s) = (&mean[g * f..(g + 1) * f], &inv[g * f..(g + 1) * f]);
         let span = g * n * f..(g + 1) * n * f;
-        // Per feature: sum of dxhat and of dxhat * xhat over the group's rows. One output per
-        // loop, through row buffers of xhat and dxhat, so that each loop vectorises.
-        let mut sum_d = vec![T::zero(); f];
-        let mut sum_dx = vec![T::zero(); f];
-        let (mut xhat, mut d) = (vec![T::zero(); f], vec![T::zero(); f]);
+        sum_d.fill(T::zero());
+        sum_dx.fill(T::zero());
+        // Per feature: sums of dxhat and of dxhat * xhat over the group's rows, and the
+        // parameters' gradients, in one pass over each row.
         for (dyr, xr) in dy[span.clone()]
             .chunks_exact(f)
             .zip(x[span.clone()].chunks_exact(f))
         {
-            for ((xh, &xj), (&mj, &sj)) in xhat.iter_mut().zip(xr).zip(m.iter().zip(s)) {
-                *xh = (xj - mj) * sj;
-            }
-            for (dj, (&dyj, &gj)) in d.iter_mut().zip(dyr.iter().zip(gamma)) {
-                *dj = dyj * gj;
-            }
-            for (db, &dyj) in dbeta.iter_mut().zip(dyr) {
+            let stats = m.iter().zip(s).zip(gamma);
+            let sums = sum_d.iter_mut().zip(sum_dx.iter_mut());
+            let grads = dgamma.iter_mut().zip(dbeta.iter_mut());
+            let cols = dyr.iter().zip(xr).zip(stats).zip(sums.zip(grads));
+            for (((&dyj, &xj), ((&mj, &sj), &gj)), ((sd, sx), (dg, db))) in cols {
+                let xh = (xj - mj) * sj;
+                let d = dyj * gj;
                 *db += dyj;
-            }
-            for (dg, (&dyj, &xh)) in dgamma.iter_mut().zip(dyr.iter().zip(&xhat)) {
                 *dg += dyj * xh;
+                *sd += d;
+                *sx += d * xh;
             }
-            for (sd, &dj) in sum_d.iter_mut().zip(&d) {
-                *sd += dj;
-            }
-            for (sx, (&dj, &xh)) in sum_dx.iter_mut().zip(d.iter().zip(&xhat)) {
-                *sx += dj * xh;
-            }
+        }
+        // `s / n` once per feature: the same value the per-element `s / n * (..)` divides out.
+        for (k, &sj) in scale.iter_mut().zip(s) {
+            *k = sj / nt;
         }
         let rows = dy[span.clone()]
             .chunks_exact(f)
             .zip(x[span.clone()].chunks_exact(f))
             .zip(dx[span].chunks_exact_mut(f));
         for ((dyr, xr), dxr) in rows {
-            let stats = m.iter().zip(s).zip(gamma);
+            let stats = m.iter().zip(s).zip(gamma.iter().zip(&scale));
             let sums = sum_d.iter().zip(&sum_dx);
             let cols = dxr.iter_mut().zip(dyr.iter().zip(xr)).zip(stats).zip(sums);
-            for (((dxj, (&dyj, &xj)), ((&mj, &sj), &gj)), (&sd, &sx)) in cols {
+            for (((dxj, (&dyj, &xj)), ((&mj, &sj), (&gj, &kj))), (&sd, &sx)) in cols {
                 let xhat = (xj - mj) * sj;
                 let d = dyj * gj;
-                *dxj = sj / nt * (nt * d - sd - xhat * sx);
+                *dxj = kj * (nt * d - sd - xhat * sx);
             }
         }
     }

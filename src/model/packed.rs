@@ -130,6 +130,18 @@ impl Panels {
                     let kn = T.min(k - k0);
                     for r0 in (0..rows).step_by(T) {
                         let rn = T.min(rows - r0);
+                        #[cfg(target_arch = "x86_64")]
+                        if kn == T && rn == T && cs == 1 {
+                            let dst = &mut panel[k0 * MR + r0..];
+                            assert!(dst.len() >= (T - 1) * MR + T);
+                            let src = &src[r0 * rs + k0..];
+                            assert!(src.len() >= (T - 1) * rs + T);
+                            // SAFETY: the machine has AVX-512 (panels exist only there); the
+                            // tile's 16 rows of 16 values and its 16 columns are in bounds of
+                            // `src` and `dst` (asserted above).
+                            unsafe { transpose16(src, rs, dst, MR) };
+                            continue;
+                        }
                         for t in 0..kn {
                             let col = &mut panel[(k0 + t) * MR + r0..][..rn];
                             let run = &src[r0 * rs + (k0 + t) * cs..];
@@ -144,6 +156,48 @@ impl Panels {
         Self { m, k, data: buf }
     }
 
+}
+
+/// `dst[j * ds + i] = src[i * rs + j]` for a 16 x 16 tile: 16 rows loaded, transposed in
+/// registers (unpack, then shuffles of pairs and of 128-bit lanes), 16 columns stored.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn transpose16(src: &[f32], rs: usize, dst: &mut [f32], ds: usize) {
+    use std::arch::x86_64::*;
+    let (src, dst) = (src.as_ptr(), dst.as_mut_ptr());
+    let mut r = [_mm512_setzero_ps(); 16];
+    for (i, ri) in r.iter_mut().enumerate() {
+        *ri = unsafe { _mm512_loadu_ps(src.add(i * rs)) };
+    }
+    let mut t = [_mm512_setzero_ps(); 16];
+    for i in 0..8 {
+        t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+        t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+    }
+    // r[4 g + c], lane l: column 4 l + c of rows 4 g .. 4 g + 4.
+    for b in (0..16).step_by(4) {
+        r[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
+        r[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
+        r[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
+        r[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
+    }
+    for i in 0..4 {
+        t[i] = _mm512_shuffle_f32x4::<0x88>(r[i], r[i + 4]);
+        t[i + 4] = _mm512_shuffle_f32x4::<0xDD>(r[i], r[i + 4]);
+        t[i + 8] = _mm512_shuffle_f32x4::<0x88>(r[i + 8], r[i + 12]);
+        t[i + 12] = _mm512_shuffle_f32x4::<0xDD>(r[i + 8], r[i + 12]);
+    }
+    // r[j]: column j, all 16 rows.
+    for i in 0..8 {
+        r[i] = _mm512_shuffle_f32x4::<0x88>(t[i], t[i + 8]);
+        r[i + 8] = _mm512_shuffle_f32x4::<0xDD>(t[i], t[i + 8]);
+    }
+    for (j, rj) in r.iter().enumerate() {
+        unsafe { _mm512_storeu_ps(dst.add(j * ds), *rj) };
+    }
+}
+
+impl Panels {
     /// `self b` as a column-major `[m, n]` (so row-major `[n, m]`), with `b(kk, j) =
     /// rhs[kk + j * rhs_cs]`, summed over `k` in chunks of `kc`.
     fn product(&self, rhs: &[f32], rhs_cs: usize, n: usize, kc: usize) -> Vec<f32> {
@@ -420,6 +474,34 @@ mod tests {
                     same_bits(&got, &want),
                     "transposed input grad {rows}x{inp}x{out}"
                 );
+            }
+        }
+    }
+
+    /// Both packs put `a(i, kk)` at row `i % MR` of column `kk` of panel `i / MR`, and zeros
+    /// below the last row: the copying pack of `w^T`, and the transposing one of `w` over
+    /// whole 16 x 16 tiles (in registers) and partial ones.
+    #[test]
+    fn packs_follow_the_panel_layout() {
+        if !avx512() {
+            return;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for (m, k) in [(128, 512), (64, 16), (33, 47), (16, 17), (70, 130), (5, 3)] {
+            let w = random(m * k, &mut rng);
+            // `w` itself ([m, k], rows of k) and `w^T` read from the transposed copy.
+            let wt: Vec<f32> = (0..k * m).map(|e| w[(e % m) * k + e / m]).collect();
+            for (panels, what) in [
+                (Panels::pack(Vec::new(), m, k, &w, k, 1), "transposing"),
+                (Panels::pack(vec![1.0; 3], m, k, &wt, 1, m), "copying"),
+            ] {
+                assert_eq!(panels.data.len(), m.div_ceil(MR) * k * MR, "{what} {m}x{k}");
+                for (e, &v) in panels.data.iter().enumerate() {
+                    let (p, kk, r) = (e / (k * MR), e % (k * MR) / MR, e % MR);
+                    let i = p * MR + r;
+                    let want = if i < m { w[i * k + kk] } else { 0.0 };
+                    assert_eq!(v.to_bits(), want.to_bits(), "{what} {m}x{k} at ({i}, {kk})");
+                }
             }
         }
     }
