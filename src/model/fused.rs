@@ -186,8 +186,8 @@ pub(crate) fn batch_norm_forward<T: Elem>(
     (out, stats)
 }
 
-/// Backward of [`bn_forward`]: from `dy` (`[rows, f]`) the input gradient into `dx` and
-/// `[dgamma; dbeta]` added into `dgb` (`2 f`).
+/// Backward of [`bn_forward`]: from `dy` (`[rows, f]`) the input gradient, appended to `dx`,
+/// and `[dgamma; dbeta]` added into `dgb` (`2 f`).
 #[allow(clippy::too_many_arguments)]
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn bn_backward<T: Elem>(
@@ -197,7 +197,7 @@ pub(crate) fn bn_backward<T: Elem>(
     stats: (&[T], &[T]),
     f: usize,
     groups: usize,
-    dx: &mut [T],
+    dx: &mut Vec<T>,
     dgb: &mut [T],
 ) {
     let (mean, inv) = stats;
@@ -208,6 +208,9 @@ pub(crate) fn bn_backward<T: Elem>(
     let mut sum_d = vec![T::zero(); f];
     let mut sum_dx = vec![T::zero(); f];
     let mut scale = vec![T::zero(); f];
+    // Each output row is made in `row` and appended: no zero-filled `[rows, f]` first.
+    let mut row = vec![T::zero(); f];
+    dx.reserve(x.len());
     for g in 0..groups {
         let (m, s) = (&mean[g * f..(g + 1) * f], &inv[g * f..(g + 1) * f]);
         let span = g * n * f..(g + 1) * n * f;
@@ -238,17 +241,17 @@ pub(crate) fn bn_backward<T: Elem>(
         }
         let rows = dy[span.clone()]
             .chunks_exact(f)
-            .zip(x[span.clone()].chunks_exact(f))
-            .zip(dx[span].chunks_exact_mut(f));
-        for ((dyr, xr), dxr) in rows {
+            .zip(x[span].chunks_exact(f));
+        for (dyr, xr) in rows {
             let stats = m.iter().zip(s).zip(gamma.iter().zip(&scale));
             let sums = sum_d.iter().zip(&sum_dx);
-            let cols = dxr.iter_mut().zip(dyr.iter().zip(xr)).zip(stats).zip(sums);
+            let cols = row.iter_mut().zip(dyr.iter().zip(xr)).zip(stats).zip(sums);
             for (((dxj, (&dyj, &xj)), ((&mj, &sj), (&gj, &kj))), (&sd, &sx)) in cols {
                 let xhat = (xj - mj) * sj;
                 let d = dyj * gj;
                 *dxj = kj * (nt * d - sd - xhat * sx);
             }
+            dx.extend_from_slice(&row);
         }
     }
 }
@@ -465,14 +468,15 @@ pub(crate) fn lstm_forward<T: Elem>(
 ) -> Vec<T> {
     let rows = c_prev.len() / h;
     let w = LSTM_OUT * h;
-    let mut out = vec![T::zero(); rows * w];
-    let mut c = vec![T::zero(); rows * h];
-    for ((p, o), (cp, cr)) in pre
-        .chunks_exact(4 * h)
-        .zip(out.chunks_exact_mut(w))
-        .zip(c_prev.chunks_exact(h).zip(c.chunks_exact_mut(h)))
-    {
-        let a = &mut o[2 * h..6 * h];
+    // Rows are made in a row buffer and appended: a zero-filled output written over costs
+    // more than the copy (benches/NOTES.md entry 11). The row's `h` and `tanh(BN(c))` are
+    // written over in the second pass.
+    let mut out = Vec::with_capacity(rows * w);
+    let mut c = Vec::with_capacity(rows * h);
+    let mut o = vec![T::zero(); w];
+    for (p, cp) in pre.chunks_exact(4 * h).zip(c_prev.chunks_exact(h)) {
+        let (cr, rest) = o[h..].split_at_mut(h);
+        let a = &mut rest[..4 * h];
         for (ak, &pk) in a[..3 * h].iter_mut().zip(&p[..3 * h]) {
             *ak = T::sigmoid(pk);
         }
@@ -486,23 +490,20 @@ pub(crate) fn lstm_forward<T: Elem>(
         {
             *ck = fk * cpk + ik * gk;
         }
+        c.extend_from_slice(cr);
+        out.extend_from_slice(&o);
     }
     let cn = if op.bn {
         let (y, stats) = batch_norm_forward(&c, gb, h, op.groups, op.eps);
         op.c_stats = stats;
         y
     } else {
-        c.clone()
+        c
     };
-    for ((o, cr), cnr) in out
-        .chunks_exact_mut(w)
-        .zip(c.chunks_exact(h))
-        .zip(cn.chunks_exact(h))
-    {
+    for (o, cnr) in out.chunks_exact_mut(w).zip(cn.chunks_exact(h)) {
         // The row: h, c, the activated gates (4h), tanh(BN(c)).
         let (h_out, rest) = o.split_at_mut(h);
-        let (c_out, rest) = rest.split_at_mut(h);
-        let (gates, th_out) = rest.split_at_mut(4 * h);
+        let (gates, th_out) = rest[h..].split_at_mut(4 * h);
         // One output per loop: a loop writing several slices of one row is left scalar
         // (too many possible overlaps for the vectoriser to check).
         for (t, &x) in th_out.iter_mut().zip(cnr) {
@@ -511,14 +512,13 @@ pub(crate) fn lstm_forward<T: Elem>(
         for ((hk, &og), &t) in h_out.iter_mut().zip(&gates[2 * h..3 * h]).zip(&*th_out) {
             *hk = og * t; // o-gate * tanh(BN(c))
         }
-        c_out.copy_from_slice(cr);
     }
     out
 }
 
 /// Backward of [`lstm_forward`]: `dout` `[rows, 2h]` is the gradient of the packed output's
 /// `h` and `c` parts (the rest are internal values, which get none). Returns
-/// `[dpre; dc_prev; dgb]`.
+/// `(dpre, dc_prev, dgb)`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn lstm_backward<T: Elem>(
     dout: &[T],
@@ -527,19 +527,17 @@ fn lstm_backward<T: Elem>(
     gb: &[T],
     h: usize,
     op: &LstmStep<T>,
-) -> Vec<T> {
+) -> (Vec<T>, Vec<T>, Vec<T>) {
     let rows = c_prev.len() / h;
     let w = LSTM_OUT * h;
-    let mut out = vec![T::zero(); rows * 5 * h + 2 * h];
-    let (dpre, rest) = out.split_at_mut(rows * 4 * h);
-    let (dcp, dgb) = rest.split_at_mut(rows * h);
+    // Outputs made row by row in row buffers and appended (benches/NOTES.md entry 11).
+    let mut dpre = Vec::with_capacity(rows * 4 * h);
+    let mut dcp = Vec::with_capacity(rows * h);
+    let mut dgb = vec![T::zero(); 2 * h];
     // d tanh(BN(c)) -> d BN(c)
-    let mut dc = vec![T::zero(); rows * h];
-    for ((g, o), d) in dout
-        .chunks_exact(2 * h)
-        .zip(res.chunks_exact(w))
-        .zip(dc.chunks_exact_mut(h))
-    {
+    let mut dc = Vec::with_capacity(rows * h);
+    let mut d = vec![T::zero(); h];
+    for (g, o) in dout.chunks_exact(2 * h).zip(res.chunks_exact(w)) {
         let cols = d
             .iter_mut()
             .zip(&g[..h])
@@ -547,17 +545,19 @@ fn lstm_backward<T: Elem>(
         for ((dk, &gk), (&ok, &th)) in cols {
             *dk = gk * ok * (T::one() - th * th);
         }
+        dc.extend_from_slice(&d);
     }
     if op.bn {
         let mut c = Vec::with_capacity(rows * h);
         for o in res.chunks_exact(w) {
             c.extend_from_slice(&o[h..2 * h]);
         }
-        let mut dx = vec![T::zero(); rows * h];
+        let mut dx = Vec::new();
         let st = (&op.c_stats.0[..], &op.c_stats.1[..]);
-        bn_backward(&dc, &c, gb, st, h, op.groups, &mut dx, dgb);
+        bn_backward(&dc, &c, gb, st, h, op.groups, &mut dx, &mut dgb);
         dc = dx;
     }
+    let (mut dp, mut dcp_r) = (vec![T::zero(); 4 * h], vec![T::zero(); h]);
     for r in 0..rows {
         let (g, o) = (&dout[r * 2 * h..(r + 1) * 2 * h], &res[r * w..(r + 1) * w]);
         let (i, f, og, gg) = (
@@ -568,11 +568,9 @@ fn lstm_backward<T: Elem>(
         );
         let (dh, dc_next, th) = (&g[..h], &g[h..2 * h], &o[6 * h..7 * h]);
         let (dc_r, cp) = (&dc[r * h..(r + 1) * h], &c_prev[r * h..(r + 1) * h]);
-        let dp = &mut dpre[r * 4 * h..(r + 1) * 4 * h];
         let (di, rest) = dp.split_at_mut(h);
         let (df, rest) = rest.split_at_mut(h);
         let (dog, dgg) = rest.split_at_mut(h);
-        let dcp_r = &mut dcp[r * h..(r + 1) * h];
         let one = T::one();
         // The cell gradient first, then one output per loop (so that each vectorises).
         let dct = &mut dcp_r[..];
@@ -594,8 +592,10 @@ fn lstm_backward<T: Elem>(
         for (d, &fv) in dct.iter_mut().zip(f) {
             *d *= fv; // dc_prev = dct * f
         }
+        dpre.extend_from_slice(&dp);
+        dcp.extend_from_slice(&dcp_r);
     }
-    out
+    (dpre, dcp, dgb)
 }
 
 /// One LSTM layer at one step, for the kernels [`lstm_pre`], [`lstm_forward`] and
@@ -699,11 +699,10 @@ pub(crate) fn lstm_pre<T: Elem>(
     // Both batch norms and their sum in one pass, each term as `bn_forward` computes it (so
     // the bits of normalising into two buffers and adding them). Slice loops, not `extend`:
     // `extend` is not inlined into the multiversioned function and stays scalar.
-    let mut out = vec![T::zero(); a.len()];
-    let rows = out
-        .chunks_exact_mut(f)
-        .zip(a.chunks_exact(f).zip(b.chunks_exact(f)));
-    for (r, (o, (ra, rb))) in rows.enumerate() {
+    // Each row made in `o` and appended (no zero-filled output first: entry 11).
+    let mut out = Vec::with_capacity(a.len());
+    let mut o = vec![T::zero(); f];
+    for (r, (ra, rb)) in a.chunks_exact(f).zip(b.chunks_exact(f)).enumerate() {
         let span = (r / n) * f..(r / n + 1) * f;
         let sa = ra.iter().zip(&ma[span.clone()]).zip(&ia[span.clone()]);
         let sb = rb.iter().zip(&mb[span.clone()]).zip(&ib[span]);
@@ -714,6 +713,7 @@ pub(crate) fn lstm_pre<T: Elem>(
         {
             *oj = (g1 * (xa - m1) * s1 + b1) + (g2 * (xb - m2) * s2 + b2);
         }
+        out.extend_from_slice(&o);
     }
     op.ih_stats = (ma, ia);
     op.hh_stats = (mb, ib);
@@ -738,29 +738,27 @@ pub(crate) fn lstm_step_backward<T: Elem>(
     let f = 4 * h;
     let gb_c = gb.map_or(&[][..], |g| &g[16 * h..]);
     // [dpre; dc_prev; dgb_c] from the cell
-    let cell = lstm_backward(dout, res, c_prev, gb_c, h, op);
-    let (dpre, rest) = cell.split_at(rows * f);
-    let (dcp, dgb_c) = rest.split_at(rows * h);
-    let n_gb = if gb.is_some() { 18 * h } else { 0 };
-    let mut out = vec![T::zero(); 2 * rows * f + rows * h + n_gb];
-    let (da, rest) = out.split_at_mut(rows * f);
-    let (db, rest) = rest.split_at_mut(rows * f);
-    let (dcp_out, dgb) = rest.split_at_mut(rows * h);
-    dcp_out.copy_from_slice(dcp);
+    let (dpre, dcp, dgb_c) = lstm_backward(dout, res, c_prev, gb_c, h, op);
+    let (dpre, dcp) = (&dpre[..], &dcp[..]);
+    // Appended part by part (not a zero-filled buffer written over: entry 11).
+    let mut out = Vec::with_capacity(2 * rows * f + rows * h + 18 * h);
     match gb {
         None => {
-            da.copy_from_slice(dpre);
-            db.copy_from_slice(dpre);
+            out.extend_from_slice(dpre);
+            out.extend_from_slice(dpre);
+            out.extend_from_slice(dcp);
         }
         Some(gb) => {
             let groups = op.groups;
-            let (dgb_ih, rest) = dgb.split_at_mut(2 * f);
-            let (dgb_hh, dgb_c_out) = rest.split_at_mut(2 * f);
+            let mut dgb = vec![T::zero(); 4 * f];
+            let (dgb_ih, dgb_hh) = dgb.split_at_mut(2 * f);
             let st = (&op.ih_stats.0[..], &op.ih_stats.1[..]);
-            bn_backward(dpre, a, &gb[..2 * f], st, f, groups, da, dgb_ih);
+            bn_backward(dpre, a, &gb[..2 * f], st, f, groups, &mut out, dgb_ih);
             let st = (&op.hh_stats.0[..], &op.hh_stats.1[..]);
-            bn_backward(dpre, b, &gb[2 * f..4 * f], st, f, groups, db, dgb_hh);
-            dgb_c_out.copy_from_slice(&dgb_c[..2 * h]);
+            bn_backward(dpre, b, &gb[2 * f..4 * f], st, f, groups, &mut out, dgb_hh);
+            out.extend_from_slice(dcp);
+            out.extend_from_slice(&dgb);
+            out.extend_from_slice(&dgb_c[..2 * h]);
         }
     }
     out

@@ -155,7 +155,6 @@ impl Panels {
         }
         Self { m, k, data: buf }
     }
-
 }
 
 /// `dst[j * ds + i] = src[i * rs + j]` for a 16 x 16 tile: 16 rows loaded, transposed in

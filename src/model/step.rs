@@ -252,6 +252,25 @@ enum CellActs<T> {
     Gru(GruActs<T>),
 }
 
+impl<T> CellActs<T> {
+    /// The cell kernel's output; the layer's part of the next state (`h`, and an LSTM's `c`)
+    /// leads each row.
+    fn res(&self) -> &[T] {
+        match self {
+            CellActs::Lstm(acts) => &acts.res,
+            CellActs::Gru(acts) => &acts.res,
+        }
+    }
+
+    /// The row width of [`CellActs::res`].
+    fn res_width(&self, h: usize) -> usize {
+        match self {
+            CellActs::Lstm(_) => LSTM_OUT * h,
+            CellActs::Gru(_) => 2 * h,
+        }
+    }
+}
+
 struct LstmActs<T> {
     /// The two products (before their batch norms) and the previous `c`.
     a: Vec<T>,
@@ -549,20 +568,23 @@ impl<T: Elem> LayerGrad<'_, T> {
     fn d_out(&self, c: bool) -> Vec<T> {
         let (h, hc) = (self.h, self.hc);
         let w = if c { 2 * h } else { h };
-        let mut d = vec![T::zero(); self.rows * w];
-        let rows = d
-            .chunks_exact_mut(w)
-            .zip(self.grad.chunks_exact(self.width))
+        // Row by row in a row buffer, appended (benches/NOTES.md entry 11).
+        let mut out = Vec::with_capacity(self.rows * w);
+        let mut d = vec![T::zero(); w];
+        let rows = self
+            .grad
+            .chunks_exact(self.width)
             .zip(self.d_above.chunks_exact(h));
-        for ((d, gr), da) in rows {
+        for (gr, da) in rows {
             for ((dv, &a), &b) in d[..h].iter_mut().zip(da).zip(&gr[hc..hc + h]) {
                 *dv = a + b;
             }
             if c {
                 d[h..].copy_from_slice(&gr[hc + h..hc + 2 * h]);
             }
+            out.extend_from_slice(&d);
         }
-        d
+        out
     }
 
     /// An LSTM layer (`ih`, `hh`, with batch norm or not): the input's gradient.
@@ -721,7 +743,6 @@ impl NetStep {
             msg_acts = Some(MessageActs { sig, bn, u, r });
         }
         let st = fused::view(T::cpu_storage_as_slice(state.0)?, state.1, "network step")?;
-        let mut out = vec![T::zero(); rows * width];
         let mut layers = Vec::with_capacity(net.layers.len());
         let mut input = x;
         let lw = net.layer_width();
@@ -746,15 +767,8 @@ impl NetStep {
                     CellActs::Gru(gru_layer((x, h_zr, h_n), &input, prev, h_prev_zero, h)?)
                 }
             };
-            // The layer's part of the next state (`h`, and an LSTM's `c`) leads each row of
-            // its kernel's output.
-            let (res, res_w) = match &cell {
-                CellActs::Lstm(acts) => (&acts.res, LSTM_OUT * h),
-                CellActs::Gru(acts) => (&acts.res, 2 * h),
-            };
             let mut h_new = Vec::with_capacity(rows * h);
-            for (o, r) in out.chunks_exact_mut(width).zip(res.chunks_exact(res_w)) {
-                o[hc..hc + lw].copy_from_slice(&r[..lw]);
+            for r in cell.res().chunks_exact(cell.res_width(h)) {
                 h_new.extend_from_slice(&r[..h]);
             }
             layers.push(LayerActs {
@@ -769,12 +783,16 @@ impl NetStep {
         }
         let z = linear(&net.head[0], &y, rows, true)?;
         let q = linear(&net.head[1], &z, rows, false)?;
-        let s0 = net.state_width();
-        for (o, qr) in out
-            .chunks_exact_mut(width)
-            .zip(q.chunks_exact(net.out_width()))
-        {
-            o[s0..].copy_from_slice(qr);
+        // The packed output, row by row: each layer's part of the next state (`h`, and an
+        // LSTM's `c`, which lead each row of its kernel's output), then the heads' values.
+        // Appended, not written over a zero-filled buffer (benches/NOTES.md entry 11).
+        let mut out = Vec::with_capacity(rows * width);
+        for r in 0..rows {
+            for la in &layers {
+                let rw = la.cell.res_width(h);
+                out.extend_from_slice(&la.cell.res()[r * rw..r * rw + lw]);
+            }
+            out.extend_from_slice(&q[r * net.out_width()..(r + 1) * net.out_width()]);
         }
         let acts = Acts {
             message: msg_acts,
@@ -871,16 +889,16 @@ impl NetStep {
             let dbm = fused::column_sum(&dr, h);
             let du = input_grad(&dr, rows, &path.linear)?;
             record(&path.linear, host_tensor(ma.u, rows)?, dr, rows)?;
-            let mut dm = vec![T::zero(); rows * c];
-            match &ma.bn {
+            let mut dm = match &ma.bn {
                 Some((gb, st)) => {
-                    let mut dgb = vec![T::zero(); 2 * c];
+                    let (mut dm, mut dgb) = (Vec::new(), vec![T::zero(); 2 * c]);
                     let stats = (&st.0[..], &st.1[..]);
                     fused::bn_backward(&du, &ma.sig, gb, stats, c, g, &mut dm, &mut dgb);
                     vectors.extend(dgb);
+                    dm
                 }
-                None => dm.copy_from_slice(&du),
-            }
+                None => du,
+            };
             fused::through_sigmoid(&mut dm, &ma.sig);
             if path.linear.b.is_some() {
                 vectors.extend(dbm);
