@@ -769,7 +769,8 @@ pub(crate) fn lstm_step_backward<T: Elem>(
 // halves around the candidate's product, as `model::step` runs them.
 
 // The GRU kernels: zipped loops, one output slice per loop (indexed loops kept their bounds
-// checks and stayed scalar), each compiled for AVX-512 / AVX2 / baseline.
+// checks and stayed scalar), each compiled for AVX-512 / AVX2 / baseline. Each output row is
+// made in a row buffer and appended (benches/NOTES.md entry 11).
 
 /// The first half: from the input projection `xw` `[rows, 3h]` (z, r, n parts), the state
 /// projection `hzr` `[rows, 2h]` and the state `hp` `[rows, h]`, the gates
@@ -777,20 +778,23 @@ pub(crate) fn lstm_step_backward<T: Elem>(
 /// candidate's linear map.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> (Vec<T>, Vec<T>) {
-    let mut zr = vec![T::zero(); hp.len() * 2];
-    let mut rh = vec![T::zero(); hp.len()];
-    let rows = zr
-        .chunks_exact_mut(2 * h)
-        .zip(rh.chunks_exact_mut(h))
-        .zip(xw.chunks_exact(3 * h))
+    let (mut zr, mut rh) = (
+        Vec::with_capacity(hp.len() * 2),
+        Vec::with_capacity(hp.len()),
+    );
+    let (mut o, mut rh_row) = (vec![T::zero(); 2 * h], vec![T::zero(); h]);
+    let rows = xw
+        .chunks_exact(3 * h)
         .zip(hzr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
-    for (((o, rh), x), (a, hr)) in rows {
+    for (x, (a, hr)) in rows {
         for ((ov, &xv), &av) in o.iter_mut().zip(&x[..2 * h]).zip(a) {
             *ov = T::sigmoid(xv + av);
         }
-        for ((ov, &rv), &hv) in rh.iter_mut().zip(&o[h..]).zip(hr) {
+        for ((ov, &rv), &hv) in rh_row.iter_mut().zip(&o[h..]).zip(hr) {
             *ov = rv * hv;
         }
+        zr.extend_from_slice(&o);
+        rh.extend_from_slice(&rh_row);
     }
     (zr, rh)
 }
@@ -800,12 +804,13 @@ pub(crate) fn gru_gates<T: Elem>(xw: &[T], hzr: &[T], hp: &[T], h: usize) -> (Ve
 /// `n = tanh(x_n + hn)`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn gru_out<T: Elem>(xw: &[T], hn: &[T], zr: &[T], hp: &[T], h: usize) -> Vec<T> {
-    let mut out = vec![T::zero(); hn.len() * 2];
-    let rows = out
-        .chunks_exact_mut(2 * h)
-        .zip(xw.chunks_exact(3 * h).zip(hn.chunks_exact(h)))
+    let mut out = Vec::with_capacity(hn.len() * 2);
+    let mut o = vec![T::zero(); 2 * h];
+    let rows = xw
+        .chunks_exact(3 * h)
+        .zip(hn.chunks_exact(h))
         .zip(zr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
-    for ((o, (x, a)), (zr, hp)) in rows {
+    for ((x, a), (zr, hp)) in rows {
         let (h_out, n_out) = o.split_at_mut(h);
         for ((nv, &xv), &av) in n_out.iter_mut().zip(&x[2 * h..]).zip(a) {
             *nv = T::tanh_fast(xv + av);
@@ -813,6 +818,7 @@ pub(crate) fn gru_out<T: Elem>(xw: &[T], hn: &[T], zr: &[T], hp: &[T], h: usize)
         for (((hv, &nv), &zv), &hpv) in h_out.iter_mut().zip(&*n_out).zip(&zr[..h]).zip(hp) {
             *hv = hpv + zv * (nv - hpv);
         }
+        out.extend_from_slice(&o);
     }
     out
 }
@@ -822,13 +828,14 @@ pub(crate) fn gru_out<T: Elem>(xw: &[T], hn: &[T], zr: &[T], hp: &[T], h: usize)
 /// `[d pre_n | d z | d h]` `[rows, 3h]`, `d h` the state's gradient through `(1 - z) h`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub(crate) fn gru_out_backward<T: Elem>(dh: &[T], o: &[T], zr: &[T], hp: &[T], h: usize) -> Vec<T> {
-    let mut out = vec![T::zero(); dh.len() * 3];
+    let mut out = Vec::with_capacity(dh.len() * 3);
+    let mut d = vec![T::zero(); 3 * h];
     let one = T::one();
-    let per_row = out
-        .chunks_exact_mut(3 * h)
-        .zip(dh.chunks_exact(h).zip(o.chunks_exact(2 * h)))
+    let per_row = dh
+        .chunks_exact(h)
+        .zip(o.chunks_exact(2 * h))
         .zip(zr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
-    for ((d, (dh, o)), (zr, hp)) in per_row {
+    for ((dh, o), (zr, hp)) in per_row {
         let (n, z) = (&o[h..], &zr[..h]);
         let (dpre_n, rest) = d.split_at_mut(h);
         let (dz, dhp) = rest.split_at_mut(h);
@@ -841,6 +848,7 @@ pub(crate) fn gru_out_backward<T: Elem>(dh: &[T], o: &[T], zr: &[T], hp: &[T], h
         for (dv, (&dhv, &zv)) in dhp.iter_mut().zip(dh.iter().zip(z)) {
             *dv = dhv * (one - zv);
         }
+        out.extend_from_slice(&d);
     }
     out
 }
@@ -858,13 +866,14 @@ pub(crate) fn gru_gates_backward<T: Elem>(
     hp: &[T],
     h: usize,
 ) -> Vec<T> {
-    let mut out = vec![T::zero(); drh.len() * 3];
+    let mut out = Vec::with_capacity(drh.len() * 3);
+    let mut d = vec![T::zero(); 3 * h];
     let (zero, one) = (T::zero(), T::one());
-    let per_row = out
-        .chunks_exact_mut(3 * h)
-        .zip(dout.chunks_exact(3 * h).zip(drh.chunks_exact(h)))
+    let per_row = dout
+        .chunks_exact(3 * h)
+        .zip(drh.chunks_exact(h))
         .zip(zr.chunks_exact(2 * h).zip(hp.chunks_exact(h)));
-    for ((d, (g, drh)), (zr, hp)) in per_row {
+    for ((g, drh), (zr, hp)) in per_row {
         let (z, rg) = (&zr[..h], &zr[h..]);
         let (g_z, g_h) = (&g[h..2 * h], &g[2 * h..]);
         let (dz, rest) = d.split_at_mut(h);
@@ -879,6 +888,7 @@ pub(crate) fn gru_gates_backward<T: Elem>(
         for (dv, ((&g2, &g3), &rv)) in dn.iter_mut().zip(drh.iter().zip(g_h).zip(rg)) {
             *dv = (zero + g2) * rv + g3;
         }
+        out.extend_from_slice(&d);
     }
     out
 }
