@@ -19,6 +19,7 @@
 //! a few elements ([`spot_check`]).
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, LazyLock, Mutex, OnceLock};
 
 use candle_core::{Tensor, TensorId};
@@ -34,22 +35,23 @@ const NR: usize = 6;
 /// (`benches/products.rs`; benches/NOTES.md entry 10).
 pub const BACKWARD_MAX: usize = 256 * 1024;
 
-/// How often each variable weight has changed in place (absent: never).
-static VERSIONS: LazyLock<Mutex<HashMap<TensorId, u64>>> = LazyLock::new(Default::default);
+/// How often each variable weight has changed in place. A [`PackCache`] holds its weight's
+/// counter, so that a product reads it without the map's lock (seeds run in parallel
+/// threads).
+static VERSIONS: LazyLock<Mutex<HashMap<TensorId, Arc<AtomicU64>>>> =
+    LazyLock::new(Default::default);
 
-fn versions() -> std::sync::MutexGuard<'static, HashMap<TensorId, u64>> {
+/// The change counter of the weight `id` (made at zero on first use).
+fn counter(id: TensorId) -> Arc<AtomicU64> {
     // A poisoned lock only means another thread panicked mid-update; the counts still hold.
-    VERSIONS.lock().unwrap_or_else(|e| e.into_inner())
+    let mut map = VERSIONS.lock().unwrap_or_else(|e| e.into_inner());
+    map.entry(id).or_default().clone()
 }
 
 /// Record that the parameter `w` changed in place (the optimisers call this after every
 /// update of a `Var`): its panels made before are remade at their next use.
 pub fn weight_changed(w: &Tensor) {
-    *versions().entry(w.id()).or_insert(0) += 1;
-}
-
-fn version(id: TensorId) -> u64 {
-    versions().get(&id).copied().unwrap_or(0)
+    counter(w.id()).fetch_add(1, Ordering::Release);
 }
 
 /// Whether this machine runs gemm's AVX-512 kernels (the ones whose bits the panels keep).
@@ -283,9 +285,9 @@ fn spot_check(w: &[f32]) -> [u32; 8] {
 /// use: `w^T` for `x w`, `w` for `dy w^T`. Kept across steps until the weight changes; one
 /// per `StepLinear`.
 pub struct PackCache {
-    /// The weight's id if it is a `Var` (which the optimisers change in place). Any other
-    /// tensor is immutable (a target network's snapshot), so its panels never go stale.
-    variable: Option<TensorId>,
+    /// The weight's change counter if it is a `Var` (which the optimisers change in place). Any
+    /// other tensor is immutable (a target network's snapshot), so its panels never go stale.
+    variable: Option<Arc<AtomicU64>>,
     forward: Mutex<Slot>,
     backward: Mutex<Slot>,
 }
@@ -294,7 +296,7 @@ impl PackCache {
     /// The cache of the weight `w`'s panels (the values themselves come with each product).
     pub fn new(w: &Tensor) -> Self {
         Self {
-            variable: w.is_variable().then(|| w.id()),
+            variable: w.is_variable().then(|| counter(w.id())),
             forward: Mutex::default(),
             backward: Mutex::default(),
         }
@@ -309,7 +311,7 @@ impl PackCache {
         (m, k): (usize, usize),
         make: impl FnOnce(Vec<f32>) -> Panels,
     ) -> Arc<Panels> {
-        let version = self.variable.map_or(0, version);
+        let version = self.variable.as_ref().map_or(0, |c| c.load(Ordering::Acquire));
         let spots = spot_check(w);
         let mut slot = slot.lock().expect("pack cache lock");
         if let Some(p) = &slot.panels {
