@@ -311,7 +311,10 @@ impl PackCache {
         (m, k): (usize, usize),
         make: impl FnOnce(Vec<f32>) -> Panels,
     ) -> Arc<Panels> {
-        let version = self.variable.as_ref().map_or(0, |c| c.load(Ordering::Acquire));
+        let version = self
+            .variable
+            .as_ref()
+            .map_or(0, |c| c.load(Ordering::Acquire));
         let spots = spot_check(w);
         let mut slot = slot.lock().expect("pack cache lock");
         if let Some(p) = &slot.panels {
