@@ -5,13 +5,13 @@
 use std::ffi::{c_int, c_long};
 use std::sync::Once;
 
+// Links mimalloc (and its C library, which defines the functions below) into every binary of
+// the crate, the tests' too.
+use mimalloc as _;
+
 /// mimalloc's `mi_option_purge_delay` (the same index in its v2 and v3 `mimalloc.h`; the
 /// `libmimalloc-sys` bindings name no constant for it).
 const MI_OPTION_PURGE_DELAY: c_int = 15;
-
-// Links mimalloc (and its C library, which defines these) into every binary of the crate,
-// the tests' too.
-use mimalloc as _;
 
 extern "C" {
     fn mi_option_set(option: c_int, value: c_long);
@@ -23,9 +23,9 @@ extern "C" {
 /// binary's and the benches' allocator) never to purge freed memory. Idempotent.
 ///
 /// mimalloc returns freed pages to the kernel a while after they fall free (1 s in its v3),
-/// and a later step faults them in again. With seeds in parallel threads each return also interrupts the
-/// other cores (TLB shootdowns): two seeds at once had 1.84x the throughput of one on
-/// average, 1.95x without purging (benches/NOTES.md entry 11).
+/// and a later step faults them in again. With seeds in parallel threads each return also
+/// interrupts the other core (a TLB shootdown): two seeds at once had 1.87x the throughput
+/// of one on average, 2.00x without purging (benches/NOTES.md entry 11).
 pub fn retain_freed_memory() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {

@@ -697,9 +697,10 @@ pub(crate) fn lstm_pre<T: Elem>(
     let (ga, ba) = gb[..2 * f].split_at(f);
     let (gh, bh) = gb[2 * f..4 * f].split_at(f);
     // Both batch norms and their sum in one pass, each term as `bn_forward` computes it (so
-    // the bits of normalising into two buffers and adding them). Slice loops, not `extend`:
-    // `extend` is not inlined into the multiversioned function and stays scalar.
-    // Each row made in `o` and appended (no zero-filled output first: entry 11).
+    // the bits of normalising into two buffers and adding them). Slice loops, not `extend`
+    // over an iterator, which is not inlined into the multiversioned function and stays
+    // scalar. Each row is made in `o` and copied onto the output (no zero-filled output
+    // first: benches/NOTES.md entry 11).
     let mut out = Vec::with_capacity(a.len());
     let mut o = vec![T::zero(); f];
     for (r, (ra, rb)) in a.chunks_exact(f).zip(b.chunks_exact(f)).enumerate() {

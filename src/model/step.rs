@@ -767,10 +767,7 @@ impl NetStep {
                     CellActs::Gru(gru_layer((x, h_zr, h_n), &input, prev, h_prev_zero, h)?)
                 }
             };
-            let mut h_new = Vec::with_capacity(rows * h);
-            for r in cell.res().chunks_exact(cell.res_width(h)) {
-                h_new.extend_from_slice(&r[..h]);
-            }
+            let h_new = columns(cell.res(), cell.res_width(h), 0..h);
             layers.push(LayerActs {
                 input: std::mem::replace(&mut input, h_new),
                 h_prev_zero,
