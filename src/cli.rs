@@ -91,6 +91,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        plan: PlanFlags,
+        #[command(flatten)]
         flags: ReportFlags,
     },
     /// The gradient-flow report (paper section 5.4, Hypothesis 4's mechanism): flat DIAL on
@@ -223,6 +225,23 @@ pub enum Command {
         #[command(flatten)]
         flags: ReportFlags,
     },
+    /// Rebuild a report from its runs directory alone, without training (the runs made by the
+    /// report command itself, or by the commands of its `--emit-jobs`). Missing and damaged
+    /// runs are named.
+    Report {
+        /// The report: hypothesis1 or hypothesis4.
+        name: String,
+        /// The runs directory (holds sweep.toml).
+        #[arg(long)]
+        runs: PathBuf,
+        /// Report directory [default: reports/NAME, or reports/NAME-quick].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace an earlier report of this command (never any other directory), once the new
+        /// one is complete.
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        force: bool,
+    },
     /// Build a sweep's report from the finished run directories in DIR (made by
     /// `hypothesis1 --emit-jobs` and the emitted commands); missing runs are listed as such.
     Collect {
@@ -252,6 +271,55 @@ pub struct ImitationArgs {
     out: Option<PathBuf>,
     #[command(flatten)]
     flags: ReportFlags,
+}
+
+/// The flags of a report whose runs live in a runs directory.
+#[derive(Debug, Args)]
+pub struct PlanFlags {
+    /// Runs directory: one run directory per planned run, plus sweep.toml; finished runs in it
+    /// are never trained again [default: beside the report, `<out>-runs`].
+    #[arg(long)]
+    runs: Option<PathBuf>,
+    /// Do not train: write one `dlg-analyze train ...` command per unfinished run to FILE (for
+    /// a Slurm job array or GNU parallel), then build the report with `dlg-analyze report`.
+    #[arg(long, value_name = "FILE")]
+    emit_jobs: Option<PathBuf>,
+    /// Override a setting of the report's analysis TOML, KEY=VALUE with a TOML value
+    /// (repeatable), e.g. `--set dlg.train.learning_rate=5e-4`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Remove claims left in the runs directory by processes of this machine that no longer
+    /// run, and train those runs (by default such a run is refused).
+    #[arg(long)]
+    clear_stale_claims: bool,
+    /// Train even if the runs' estimated memory exceeds the memory available.
+    #[arg(long)]
+    no_memory_check: bool,
+}
+
+impl PlanFlags {
+    /// The shared report options of these flags.
+    fn options(
+        self,
+        flags: &ReportFlags,
+        seeds: Option<usize>,
+        quick: bool,
+        out: PathBuf,
+    ) -> crate::experiments::runs::ReportOptions {
+        crate::experiments::runs::ReportOptions {
+            seeds,
+            quick,
+            out,
+            runs: self.runs,
+            emit_jobs: self.emit_jobs,
+            jobs: flags.jobs,
+            force: flags.force,
+            quiet: flags.quiet,
+            sets: self.set,
+            memory_check: !self.no_memory_check,
+            clear_stale_claims: self.clear_stale_claims,
+        }
+    }
 }
 
 /// The flags every report command shares.
@@ -288,6 +356,44 @@ fn save_baseline(path: Option<PathBuf>, json: impl FnOnce() -> String) -> Result
         println!("wrote regression baseline {}", path.display());
     }
     Ok(())
+}
+
+/// The reports `dlg-analyze report` rebuilds from a runs directory.
+const REPORTS_FROM_RUNS: [&str; 2] = ["hypothesis1", "hypothesis4"];
+
+/// A report command's outcome: the summary of the report it wrote, or None after it emitted
+/// its runs' commands (said here).
+fn finished<S>(
+    name: &str,
+    opts: &crate::experiments::runs::ReportOptions,
+    outcome: crate::experiments::runs::Outcome<S>,
+) -> Option<S> {
+    use crate::experiments::runs::Outcome;
+    match outcome {
+        Outcome::Report(s) => Some(*s),
+        Outcome::Emitted(e) => {
+            let runs = opts.runs_dir();
+            println!(
+                "wrote {} commands to {} ({} runs already finished in {})",
+                e.written,
+                e.file.display(),
+                e.finished,
+                runs.display()
+            );
+            if !e.waiting.is_empty() {
+                println!(
+                    "{} runs need the results of these first ({}): once they are finished, run the same command again for their commands",
+                    e.waiting.len(),
+                    e.waiting.join(", ")
+                );
+            }
+            println!(
+                "then build the report: dlg-analyze report {name} --runs {}",
+                runs.display()
+            );
+            None
+        }
+    }
 }
 
 /// The end of a report command: its verdict, and where it went.
@@ -496,29 +602,76 @@ pub fn run(cli: Cli) -> Result<()> {
             quick,
             routing,
             out,
+            plan,
             flags,
         } => {
             use crate::experiments::hypothesis4::{run_hypothesis4, H4Options, RoutingChoice};
+            let start = std::time::Instant::now();
+            let out = out.unwrap_or_else(|| default_report_dir("hypothesis4", quick));
             let opts = H4Options {
-                seeds,
+                report: plan.options(&flags, seeds, quick, out),
                 epochs,
-                quick,
                 routing: RoutingChoice::parse(&routing)?,
-                out: out.unwrap_or_else(|| default_report_dir("hypothesis4", quick)),
-                jobs: flags.jobs,
-                force: flags.force,
-                quiet: flags.quiet,
             };
-            let summary = run_hypothesis4(&opts)?;
+            let Some(summary) = finished("hypothesis4", &opts.report, run_hypothesis4(&opts)?)
+            else {
+                return Ok(());
+            };
             save_baseline(flags.write_baseline, || {
                 crate::experiments::hypothesis4::baseline_json(&summary)
             })?;
             print_report(
                 &summary.verdict,
-                &opts.out,
-                summary.wall_seconds,
+                &opts.report.out,
+                start.elapsed().as_secs_f64(),
                 "index.md, figures, tables, summary.json",
             );
+            Ok(())
+        }
+        Command::Report {
+            name,
+            runs,
+            out,
+            force,
+        } => {
+            let start = std::time::Instant::now();
+            let m = crate::experiments::runs::read_manifest(&runs)?;
+            if m.sweep != name {
+                return Err(Error::config(
+                    "NAME",
+                    format!(
+                        "`{}` holds the runs of a `{}` report, not `{name}`",
+                        runs.display(),
+                        m.sweep
+                    ),
+                ));
+            }
+            let out = out.unwrap_or_else(|| default_report_dir(&name, m.quick));
+            match name.as_str() {
+                "hypothesis4" => {
+                    let s =
+                        crate::experiments::hypothesis4::report_from_runs(&m, &runs, &out, force)?;
+                    print_report(
+                        &s.verdict,
+                        &out,
+                        start.elapsed().as_secs_f64(),
+                        "index.md, figures, tables, summary.json",
+                    );
+                }
+                "hypothesis1" => {
+                    let s = crate::experiments::hypothesis1::collect(&runs, &out, force)?;
+                    print_h1(&s, &out, start.elapsed().as_secs_f64());
+                }
+                other => {
+                    return Err(Error::config(
+                        "NAME",
+                        format!(
+                            "`{other}` is no report built from runs; allowed: {}",
+                            REPORTS_FROM_RUNS.join(", ")
+                        ),
+                    ))
+                }
+            }
             Ok(())
         }
         Command::Gradflow {

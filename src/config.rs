@@ -693,55 +693,66 @@ impl Config {
     /// a TOML value, and as a string if it is not one (`game=waiting`). An unknown key fails
     /// with the allowed keys of its table.
     pub fn with_overrides(&self, sets: &[String]) -> Result<Config> {
-        if sets.is_empty() {
-            return Ok(self.clone());
-        }
-        let mut root = toml::Table::try_from(self).expect("config converts to a TOML table");
-        // (key, table after this override): to name the override a type error comes from.
-        let mut steps: Vec<(String, toml::Table)> = Vec::new();
-        for s in sets {
-            let (key, text) = s.split_once('=').ok_or_else(|| {
-                Error::config(
-                    "--set",
-                    format!("`{s}` is not KEY=VALUE (e.g. model.hidden=64)"),
-                )
-            })?;
-            let key = key.trim();
-            let value = toml::from_str::<toml::Table>(&format!("v = {}", text.trim()))
-                .ok()
-                .and_then(|mut t| t.remove("v"))
-                .unwrap_or_else(|| toml::Value::String(text.trim().to_string()));
-            let parts: Vec<&str> = key.split('.').collect();
-            if parts.iter().any(|p| p.is_empty()) {
-                return Err(Error::config(
-                    "--set",
-                    format!("`{key}` is not a key path (e.g. model.hidden)"),
-                ));
-            }
-            let mut table = &mut root;
-            for p in &parts[..parts.len() - 1] {
-                let entry = table
-                    .entry(p.to_string())
-                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-                table = entry.as_table_mut().ok_or_else(|| {
-                    Error::config("--set", format!("`{p}` in `{key}` is a value, not a table"))
-                })?;
-            }
-            table.insert(parts[parts.len() - 1].to_string(), value);
-            steps.push((key.to_string(), root.clone()));
-        }
-        let cfg: Config = toml::Value::Table(root).try_into().map_err(|e| {
-            let culprit = steps
-                .iter()
-                .find(|(_, t)| toml::Value::Table(t.clone()).try_into::<Config>().is_err())
-                .map_or("--set".to_string(), |(k, _)| k.clone());
-            let e = e.to_string();
-            let message = e.lines().next().unwrap_or_default();
-            Error::config(culprit, format!("{message} (from --set)"))
-        })?;
+        let cfg = with_sets(self, sets)?;
         cfg.validate()?;
         Ok(cfg)
     }
+}
+
+/// `value` with `--set KEY=VALUE` overrides applied (KEY a dotted path into its TOML form,
+/// VALUE a TOML value, or a bare string); a bad key or type names the override it came from.
+/// The caller validates the result.
+pub fn with_sets<T>(value: &T, sets: &[String]) -> Result<T>
+where
+    T: Serialize + serde::de::DeserializeOwned + Clone,
+{
+    if sets.is_empty() {
+        return Ok(value.clone());
+    }
+    let mut root = toml::Table::try_from(value).expect("settings convert to a TOML table");
+    // (key, table after this override): to name the override a type error comes from.
+    let mut steps: Vec<(String, toml::Table)> = Vec::new();
+    for s in sets {
+        let (key, text) = s.split_once('=').ok_or_else(|| {
+            Error::config(
+                "--set",
+                format!("`{s}` is not KEY=VALUE (e.g. model.hidden=64)"),
+            )
+        })?;
+        let key = key.trim();
+        let value = toml::from_str::<toml::Table>(&format!("v = {}", text.trim()))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(text.trim().to_string()));
+        let parts: Vec<&str> = key.split('.').collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            return Err(Error::config(
+                "--set",
+                format!("`{key}` is not a key path (e.g. model.hidden)"),
+            ));
+        }
+        let mut table = &mut root;
+        for p in &parts[..parts.len() - 1] {
+            let entry = table
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            table = entry.as_table_mut().ok_or_else(|| {
+                Error::config("--set", format!("`{p}` in `{key}` is a value, not a table"))
+            })?;
+        }
+        table.insert(parts[parts.len() - 1].to_string(), value);
+        steps.push((key.to_string(), root.clone()));
+    }
+    let out: T = toml::Value::Table(root).try_into().map_err(|e| {
+        let culprit = steps
+            .iter()
+            .find(|(_, t)| toml::Value::Table(t.clone()).try_into::<T>().is_err())
+            .map_or("--set".to_string(), |(k, _)| k.clone());
+        let e = e.to_string();
+        let message = e.lines().next().unwrap_or_default();
+        Error::config(culprit, format!("{message} (from --set)"))
+    })?;
+    Ok(out)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ use crate::report::atomic::{write_file, write_json, Output, StagedDir};
 use crate::report::table::Table;
 
 /// One row of `epochs.csv`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct EpochRow {
     pub stats: EpochStats,
     pub test_success: Option<f64>,
@@ -499,7 +499,136 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         write_json(dir.join("final.json"), &FinalInfo::of(f))?;
         messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
     }
+    let record = RecordRef {
+        epochs: &r.epochs,
+        probe_summaries: &r.probe_summaries,
+        success_probe_epoch: r.success_probe_epoch,
+        message_evals: &r.message_evals,
+        final_eval: &r.final_eval,
+    };
+    // Compact: it is for the program (the CSVs are for reading), and a long run's is large.
+    let bytes = serde_json::to_vec(&record)
+        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
+    write_file(dir.join(RECORD), &bytes)?;
     write_json(dir.join("run.json"), &run_info(analysis, r))
+}
+
+/// The file of a run directory that holds its statistics exactly (the CSVs round them for
+/// reading; reports are rebuilt from this file, see [`load_run`]).
+pub const RECORD: &str = "record.json";
+
+/// What [`RECORD`] holds: every field of [`RunResult`] but the config (`config.toml`), the
+/// per-trial probe records (`probe_trials.csv`, exact as written) and the timings (`run.json`).
+#[derive(Serialize)]
+struct RecordRef<'a> {
+    epochs: &'a [EpochRow],
+    probe_summaries: &'a [(usize, EpisodeGrads)],
+    success_probe_epoch: Option<usize>,
+    message_evals: &'a [MessageEval],
+    final_eval: &'a Option<MessageEval>,
+}
+
+#[derive(serde::Deserialize)]
+struct RecordOwned {
+    epochs: Vec<EpochRow>,
+    probe_summaries: Vec<(usize, EpisodeGrads)>,
+    success_probe_epoch: Option<usize>,
+    message_evals: Vec<MessageEval>,
+    final_eval: Option<MessageEval>,
+}
+
+/// A finished run directory read back into the [`RunResult`] that wrote it: bit for bit the
+/// same statistics and records (timings aside), so that a report built from run directories is
+/// the report built from the runs in memory. A damaged directory gives `Err` with a one-line
+/// reason naming the file.
+pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
+    let files = read_run_dir(dir)?;
+    let cfg_path = dir.join("config.toml");
+    let config = std::fs::read_to_string(&cfg_path)
+        .map_err(|e| format!("`{}`: cannot read: {e}", cfg_path.display()))
+        .and_then(|t| {
+            Config::from_toml(&t, &cfg_path.display().to_string()).map_err(|e| e.to_string())
+        })?;
+    let rec_path = dir.join(RECORD);
+    let text = std::fs::read_to_string(&rec_path)
+        .map_err(|e| format!("`{}`: cannot read: {e}", rec_path.display()))?;
+    let rec: RecordOwned = serde_json::from_str(&text)
+        .map_err(|e| format!("`{}`: not a run record: {e}", rec_path.display()))?;
+    if rec.epochs.len() != files.rows.len() {
+        return Err(format!(
+            "`{}`: {} epochs, but `epochs.csv` has {}",
+            rec_path.display(),
+            rec.epochs.len(),
+            files.rows.len()
+        ));
+    }
+    let trials_path = dir.join("probe_trials.csv");
+    let probe_records = if rec.probe_summaries.is_empty() {
+        Vec::new()
+    } else {
+        read_probe_trials(&trials_path).map_err(|e| format!("`{}`: {e}", trials_path.display()))?
+    };
+    let num = |k: &str| files.info[k].as_f64().unwrap_or(f64::NAN);
+    let wall_seconds = num("wall_seconds");
+    Ok(RunResult {
+        config,
+        train_seconds: rec.epochs.len() as f64 / num("epochs_per_second"),
+        epochs: rec.epochs,
+        probe_summaries: rec.probe_summaries,
+        probe_records,
+        wall_seconds,
+        success_probe_epoch: rec.success_probe_epoch,
+        message_evals: rec.message_evals,
+        final_eval: rec.final_eval,
+    })
+}
+
+/// `probe_trials.csv` read back (the inverse of [`probe_table`]).
+fn read_probe_trials(path: &Path) -> std::result::Result<Vec<TrialRecord>, String> {
+    use crate::report::table::{column_f64, read_csv};
+    let df = read_csv(path).map_err(|e| e.to_string())?;
+    let names = [
+        "epoch",
+        "trial",
+        "sender",
+        "receiver",
+        "send_step",
+        "bit",
+        "logit",
+        "message",
+        "gradient",
+        "sender_lever",
+        "receiver_lever",
+        "case",
+    ];
+    let mut cols = Vec::with_capacity(names.len());
+    for n in names {
+        let c = column_f64(&df, n).map_err(|e| e.to_string())?;
+        if let Some(i) = c.iter().position(Option::is_none) {
+            return Err(format!("line {}: `{n}` is empty", i + 2));
+        }
+        cols.push(
+            c.into_iter()
+                .map(|v| v.unwrap_or(0.0))
+                .collect::<Vec<f64>>(),
+        );
+    }
+    Ok((0..df.height())
+        .map(|i| TrialRecord {
+            epoch: cols[0][i] as usize,
+            trial: cols[1][i] as usize,
+            sender: cols[2][i] as usize,
+            receiver: cols[3][i] as usize,
+            send_step: cols[4][i] as usize,
+            bit: cols[5][i] as usize,
+            logit: cols[6][i] as f32,
+            message: cols[7][i] as f32,
+            gradient: cols[8][i] as f32,
+            sender_lever: cols[9][i] as u32,
+            receiver_lever: cols[10][i] as u32,
+            case: cols[11][i] as u8,
+        })
+        .collect())
 }
 
 // ---------------------------------------------------------------------------------------------

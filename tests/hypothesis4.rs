@@ -10,11 +10,14 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use dlg_analyze::experiments::hypothesis4::{run_hypothesis4, H4Options, RoutingChoice};
+use dlg_analyze::experiments::runs::{Outcome, ReportOptions};
 use dlg_analyze::report::{column_f64, read_csv};
 
 struct Quick {
     _dir: tempfile::TempDir,
     out: PathBuf,
+    /// The runs directory beside the report.
+    runs: PathBuf,
     summary: serde_json::Value,
 }
 
@@ -23,22 +26,25 @@ fn quick() -> &'static Quick {
     Q.get_or_init(|| {
         let dir = common::static_tempdir();
         let out = dir.path().join("h4");
+        let mut report = ReportOptions::new(&out, true);
+        report.jobs = 2;
+        report.force = false;
+        report.quiet = true;
         let opts = H4Options {
-            seeds: None,
+            report,
             epochs: None,
-            quick: true,
             routing: RoutingChoice::Both,
-            out: out.clone(),
-            jobs: 2,
-            force: false,
-            quiet: true,
         };
-        run_hypothesis4(&opts).expect("quick report runs");
+        assert!(matches!(
+            run_hypothesis4(&opts).expect("quick report runs"),
+            Outcome::Report(_)
+        ));
         let summary =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
         Quick {
             _dir: dir,
+            runs: opts.report.runs_dir(),
             out,
             summary,
         }
@@ -148,11 +154,7 @@ fn figure_csvs_have_their_columns_and_match_the_runs() {
         .expect("dlg-paper checkpoint 100 plotted");
     let mut per_seed = Vec::new();
     for seed in [1, 2] {
-        let ck = read_csv(
-            q.out
-                .join(format!("runs/dlg-paper-seed{seed}/checkpoints.csv")),
-        )
-        .unwrap();
+        let ck = read_csv(q.runs.join(format!("dlg-paper-seed{seed}/checkpoints.csv"))).unwrap();
         let e = column_f64(&ck, "epoch").unwrap();
         let f = column_f64(&ck, "grad_nonzero_frac").unwrap();
         let i = e.iter().position(|&x| x == Some(100.0)).unwrap();
@@ -237,8 +239,8 @@ fn protocol_rule_is_applied_to_every_seed() {
         );
         let want = lo > floor[i].unwrap() && p[i].unwrap() < 0.01;
         assert_eq!(protocol.get(i) == Some("yes"), want, "row {i}");
-        let run = q.out.join(format!(
-            "runs/{}-seed{}/final.json",
+        let run = q.runs.join(format!(
+            "{}-seed{}/final.json",
             series.get(i).unwrap(),
             seed[i].unwrap()
         ));
@@ -272,7 +274,7 @@ fn paper_scope_rows_are_the_runs_step1_records() {
                     && bit.get(i) == Some("both")
             })
             .unwrap_or_else(|| panic!("{run}: no paper-scope row at 600"));
-        let recs = read_csv(q.out.join(format!("runs/{run}-seed1/probe_trials.csv"))).unwrap();
+        let recs = read_csv(q.runs.join(format!("{run}-seed1/probe_trials.csv"))).unwrap();
         let (e, st, snd, rcv) = (
             column_f64(&recs, "epoch").unwrap(),
             column_f64(&recs, "send_step").unwrap(),
@@ -314,15 +316,14 @@ fn quick_statistics_stay_within_their_regression_tolerances() {
 #[test]
 fn epochs_override_keeps_the_plan_consistent() {
     use dlg_analyze::experiments::hypothesis4::H4Config;
-    let opts = |epochs| H4Options {
-        seeds: Some(3),
-        epochs: Some(epochs),
-        quick: false,
-        routing: RoutingChoice::Both,
-        out: PathBuf::from("unused"),
-        jobs: 1,
-        force: false,
-        quiet: true,
+    let opts = |epochs| {
+        let mut report = ReportOptions::new("unused", false);
+        report.seeds = Some(3);
+        H4Options {
+            report,
+            epochs: Some(epochs),
+            routing: RoutingChoice::Both,
+        }
     };
     let c = H4Config::load_default()
         .unwrap()
@@ -340,4 +341,127 @@ fn epochs_override_keeps_the_plan_consistent() {
             .unwrap_err();
         assert!(e.to_string().contains("--epochs"), "{e}");
     }
+}
+
+/// The plan's runs trained by the commands `--emit-jobs` writes, run by `xargs -P 2` (twice:
+/// the DLG runs with correct routing need the long-term test's Figure-4 epoch first), then
+/// `dlg-analyze report`: the same CSVs and summary.json, byte for byte, as the report the
+/// command built itself.
+#[test]
+fn report_from_emitted_jobs_is_byte_identical() {
+    let q = quick();
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let jobs = tmp.path().join("jobs.txt");
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_dlg-analyze"));
+    let path = format!(
+        "{}:{}",
+        bin.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let dlg = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let runs_arg = runs.to_str().unwrap();
+    let jobs_arg = jobs.to_str().unwrap();
+    let mut waves = 0;
+    loop {
+        let said = dlg(&[
+            "hypothesis4",
+            "--quick",
+            "--runs",
+            runs_arg,
+            "--emit-jobs",
+            jobs_arg,
+        ]);
+        let text = std::fs::read_to_string(&jobs).unwrap();
+        if text.is_empty() {
+            assert!(said.contains("wrote 0 commands"), "{said}");
+            break;
+        }
+        assert!(
+            text.lines().all(|l| l.starts_with("dlg-analyze train ")),
+            "{text}"
+        );
+        let status = std::process::Command::new("xargs")
+            .args(["-P", "2", "-I", "CMD", "sh", "-c", "CMD"])
+            .stdin(std::fs::File::open(&jobs).unwrap())
+            .env("PATH", &path)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        waves += 1;
+        assert!(waves <= 2, "more than two waves of jobs:\n{said}");
+    }
+    assert_eq!(
+        waves, 2,
+        "the correct-routing DLG runs wait for the long-term test"
+    );
+    let rebuilt = tmp.path().join("rebuilt");
+    dlg(&[
+        "report",
+        "hypothesis4",
+        "--runs",
+        runs_arg,
+        "--out",
+        rebuilt.to_str().unwrap(),
+    ]);
+    let mut compared = 0;
+    for entry in std::fs::read_dir(&q.out).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !(name.ends_with(".csv") || name == "summary.json") {
+            continue;
+        }
+        let other = rebuilt.join(&name);
+        assert!(
+            std::fs::read(&p).unwrap() == std::fs::read(&other).unwrap(),
+            "{name} differs between the direct report and the one rebuilt from emitted jobs"
+        );
+        compared += 1;
+    }
+    assert!(compared >= 8, "only {compared} files compared");
+}
+
+/// `dlg-analyze report` names what is missing instead of building half a report.
+#[test]
+fn report_from_incomplete_runs_names_the_missing_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let bin = env!("CARGO_BIN_EXE_dlg-analyze");
+    let run = |args: &[&str]| std::process::Command::new(bin).args(args).output().unwrap();
+    let emitted = run(&[
+        "hypothesis4",
+        "--quick",
+        "--runs",
+        runs.to_str().unwrap(),
+        "--emit-jobs",
+        tmp.path().join("jobs.txt").to_str().unwrap(),
+    ]);
+    assert!(emitted.status.success());
+    let out = run(&[
+        "report",
+        "hypothesis4",
+        "--runs",
+        runs.to_str().unwrap(),
+        "--out",
+        tmp.path().join("r").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("runs missing") && err.contains("dlg-correct-seed1"),
+        "{err}"
+    );
+    assert!(!tmp.path().join("r").exists());
+    let wrong = run(&["report", "switch", "--runs", runs.to_str().unwrap()]);
+    assert_eq!(wrong.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("hypothesis4"));
 }

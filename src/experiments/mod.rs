@@ -6,5 +6,6 @@ pub mod hierarchy;
 pub mod hypothesis1;
 pub mod hypothesis4;
 pub mod imitation;
+pub mod runs;
 pub mod sweep;
 pub mod switch;

@@ -26,7 +26,7 @@ const STREAM_PROBE: u64 = 3;
 const STREAM_GRADFLOW: u64 = 4;
 
 /// What one training epoch measured.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpochStats {
     pub epoch: usize,
     pub train_success: f64,

@@ -66,7 +66,7 @@ pub const PROTOCOL_MI_ALPHA: f64 = 0.01;
 pub const PERMUTATIONS: usize = 999;
 
 /// One evaluation of the step-1 messages.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct MessageEval {
     pub epoch: usize,
     pub trials: usize,
@@ -75,6 +75,7 @@ pub struct MessageEval {
     /// Per sender agent: trials by (sender's lever, discretised message sent at step 1). The
     /// message symbol is the bit pattern of the discretised message (bit k set = bit k on;
     /// RIAL's one-hot symbol s is the pattern 1 << s).
+    #[serde(with = "counts_as_triples")]
     pub counts: Vec<BTreeMap<(u32, u32), u64>>,
     /// Trials won (`success * trials`), for intervals.
     pub wins: u64,
@@ -97,6 +98,32 @@ pub struct MessageEval {
     /// pulled at step L + 1, the first step at which it can stand on its lever ("pull on
     /// arrival"). 1 for the naive solution, 0 for the expert.
     pub early_pull_rate: Option<f64>,
+}
+
+/// JSON maps need string keys: the (lever, message) counts are written as
+/// `[lever, message, trials]` triples, per sender.
+mod counts_as_triples {
+    use std::collections::BTreeMap;
+
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    type Counts = Vec<BTreeMap<(u32, u32), u64>>;
+
+    pub fn serialize<S: Serializer>(c: &Counts, s: S) -> Result<S::Ok, S::Error> {
+        let triples: Vec<Vec<(u32, u32, u64)>> = c
+            .iter()
+            .map(|m| m.iter().map(|(&(l, x), &n)| (l, x, n)).collect())
+            .collect();
+        triples.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Counts, D::Error> {
+        let triples = Vec::<Vec<(u32, u32, u64)>>::deserialize(d)?;
+        Ok(triples
+            .into_iter()
+            .map(|v| v.into_iter().map(|(l, x, n)| ((l, x), n)).collect())
+            .collect())
+    }
 }
 
 impl MessageEval {

@@ -14,7 +14,7 @@ pub mod gradflow;
 pub mod messages;
 
 /// Running statistics of gradient elements.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct GradAccum {
     pub count: u64,
     pub nonzero: u64,
@@ -69,7 +69,7 @@ impl GradAccum {
 }
 
 /// Gradient statistics of one episode: all delivered messages, and split by send step.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct EpisodeGrads {
     pub all: GradAccum,
     pub by_send_step: BTreeMap<usize, GradAccum>,

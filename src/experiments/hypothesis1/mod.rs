@@ -17,6 +17,7 @@ pub use report::{
     DamagedRun, Summary, Table1Row,
 };
 
+use super::runs::{differing_keys, one_line, shell_quote, toml_of};
 use super::sweep::{self, Task};
 use crate::analyses;
 use crate::config::Config;
@@ -311,16 +312,6 @@ impl H1Config {
     }
 }
 
-/// `s` quoted for a POSIX shell when it holds anything but safe characters.
-pub fn shell_quote(s: &str) -> String {
-    let safe = |c: char| c.is_ascii_alphanumeric() || "._-/=:,+@%".contains(c);
-    if !s.is_empty() && s.chars().all(safe) {
-        s.to_string()
-    } else {
-        format!("'{}'", s.replace('\'', r"'\''"))
-    }
-}
-
 /// What is in a runs directory for one cell.
 #[derive(Debug)]
 pub enum RunState {
@@ -402,51 +393,6 @@ pub fn read_run(dir: &Path, cell: &Cell, expected: &Config) -> Result<RunState> 
         wall_seconds: files.info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
         epochs_per_second: files.info["epochs_per_second"].as_f64().unwrap_or(f64::NAN),
     })))
-}
-
-/// `value` as a TOML table.
-fn toml_of(value: &impl Serialize) -> toml::Table {
-    toml::Table::try_from(value).unwrap_or_default()
-}
-
-/// "key is A (B)" for every `table.key` whose values differ between `have` and `want`, where
-/// `want_is` phrases B (e.g. "the sweep's cell has {}").
-fn differing_keys(have: &toml::Table, want: &toml::Table, want_is: &str) -> Vec<String> {
-    let (have, want) = (flatten(have), flatten(want));
-    let keys: BTreeSet<&String> = have.keys().chain(want.keys()).collect();
-    let none = "(none)".to_string();
-    keys.into_iter()
-        .filter(|k| have.get(*k) != want.get(*k))
-        .map(|k| {
-            format!(
-                "{k} is {} ({})",
-                have.get(k).unwrap_or(&none),
-                want_is.replace("{}", want.get(k).unwrap_or(&none))
-            )
-        })
-        .collect()
-}
-
-/// A TOML table as `table.key` -> value text, to name the fields where two differ.
-fn flatten(t: &toml::Table) -> std::collections::BTreeMap<String, String> {
-    fn walk(prefix: &str, t: &toml::Table, out: &mut std::collections::BTreeMap<String, String>) {
-        for (k, v) in t {
-            let key = if prefix.is_empty() {
-                k.clone()
-            } else {
-                format!("{prefix}.{k}")
-            };
-            match v {
-                toml::Value::Table(sub) => walk(&key, sub, out),
-                other => {
-                    out.insert(key, other.to_string());
-                }
-            }
-        }
-    }
-    let mut out = std::collections::BTreeMap::new();
-    walk("", t, &mut out);
-    out
 }
 
 /// The runs directory's manifest.
@@ -534,11 +480,6 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
         }
         Err(e) => Err(Error::io(&path, e)),
     }
-}
-
-/// A multi-line message (toml's, with its source excerpt) as one line.
-fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// What `hypothesis1` did.

@@ -3,11 +3,9 @@
 //! parallel; the report compares how often and how strongly gradients reach the messages, with
 //! the paper's published points beside ours, and says in a computed verdict where we differ.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Condvar, Mutex};
-use std::time::Instant;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +27,7 @@ use table2::code_table;
 pub use table2::{code_rows, paper_code, CodeRow};
 pub use verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, TestResult, VerdictInputs};
 
-use super::sweep::{self, Job};
+use super::runs::{self, Manifest, Need, Outcome, Plan, PlannedRun, ReportOptions};
 use crate::config::{Config, Routing};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
@@ -40,6 +38,9 @@ use crate::report::{
     StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
+
+/// The command's name, of its report directory and runs directory.
+pub const REPORT: &str = "hypothesis4";
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/hypothesis4.toml");
 const PAPER_FIG56: &str = include_str!("../../../fixtures/paper/shrinkingGrads_tidy.csv");
@@ -95,6 +96,14 @@ impl RoutingChoice {
         }
     }
 
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Correct => "correct",
+            Self::Paper => "paper",
+            Self::Both => "both",
+        }
+    }
+
     fn routings(self) -> Vec<Routing> {
         match self {
             Self::Correct => vec![Routing::Correct],
@@ -107,15 +116,10 @@ impl RoutingChoice {
 /// Settings of one invocation, after flags are applied.
 #[derive(Debug, Clone)]
 pub struct H4Options {
-    pub seeds: Option<usize>,
+    pub report: ReportOptions,
     /// DLG epochs (`--epochs`).
     pub epochs: Option<usize>,
-    pub quick: bool,
     pub routing: RoutingChoice,
-    pub out: PathBuf,
-    pub jobs: usize,
-    pub force: bool,
-    pub quiet: bool,
 }
 
 impl H4Config {
@@ -131,9 +135,9 @@ impl H4Config {
         Ok(cfg)
     }
 
-    /// Apply `--quick` and `--seeds`, then check.
+    /// Apply `--quick`, `--set`, `--seeds` and `--epochs`, then check.
     pub fn resolve(mut self, opts: &H4Options) -> Result<Self> {
-        if opts.quick {
+        if opts.report.quick {
             let q = self.quick.clone();
             self.seeds = q.seeds;
             self.key_epochs = q.key_epochs.clone();
@@ -144,7 +148,8 @@ impl H4Config {
                 c.probe.checkpoints = q.checkpoints.clone();
             }
         }
-        if let Some(s) = opts.seeds {
+        self = crate::config::with_sets(&self, &opts.report.sets)?;
+        if let Some(s) = opts.report.seeds {
             self.seeds = s;
         }
         if let Some(e) = opts.epochs {
@@ -208,6 +213,13 @@ pub enum SeriesId {
 }
 
 impl SeriesId {
+    pub const ALL: [SeriesId; 4] = [
+        Self::DlgCorrect,
+        Self::DlgPaper,
+        Self::Waiting,
+        Self::WaitingMatched,
+    ];
+
     pub fn key(self) -> &'static str {
         match self {
             Self::DlgCorrect => "dlg-correct",
@@ -243,98 +255,121 @@ pub struct H4Runs {
     pub runs: BTreeMap<SeriesId, Vec<RunResult>>,
     /// Per seed: the epoch at which `waiting` first reached `fig4_success` (None: never).
     pub fig4_epochs: BTreeMap<u64, Option<usize>>,
-    pub wall_seconds: f64,
 }
-
-/// Per seed, the Figure-4 epoch found by its `waiting` run (None: never reached), with a
-/// condition variable so that the DLG run of the same seed can wait for it.
-type Fig4Epochs = (Mutex<HashMap<u64, Option<usize>>>, Condvar);
 
 /// One row of the paper's Figure 5/6 data: epochs, DLG non-zero ratio, DLG mean magnitude,
 /// long-term test mean magnitude.
 pub type PaperPoint = (f64, Option<f64>, Option<f64>, Option<f64>);
 
-/// Train every run of the report, seeds in parallel.
-pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
-    let start = Instant::now();
-    let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
-    // waiting publishes its Figure-4 epoch per seed; the correct-routing DLG run of the same
-    // seed is probed at that epoch too ("also for dlg at the same epoch").
-    let fig4: Arc<Fig4Epochs> = Arc::default();
-    let mut jobs: Vec<Job> = Vec::new();
-    let mut order: Vec<SeriesId> = Vec::new();
-    for &seed in &seeds {
-        let mut w = cfg.waiting.clone();
-        w.seed = seed;
-        w.probe.at_test_success = Some(cfg.fig4_success);
-        let f = fig4.clone();
-        jobs.push(Job {
-            label: format!("waiting s{seed}"),
-            config: Box::new(move || Ok(w)),
-            on_done: Some(Box::new(move |r: Option<&RunResult>| {
-                let (m, cv) = &*f;
-                m.lock()
-                    .expect("fig4")
-                    .insert(seed, r.and_then(|r| r.success_probe_epoch));
-                cv.notify_all();
-            })),
-        });
-        order.push(SeriesId::Waiting);
-    }
-    if cfg.matched_cell && cfg.waiting.model.rnn != cfg.dlg.model.rnn {
-        for &seed in &seeds {
-            let mut w = cfg.waiting.clone();
-            w.seed = seed;
-            w.model.rnn = cfg.dlg.model.rnn;
-            jobs.push(Job {
-                label: format!("waiting-matched s{seed}"),
-                config: Box::new(move || Ok(w)),
-                on_done: None,
-            });
-            order.push(SeriesId::WaitingMatched);
+/// The name of a series' run of `seed` in the runs directory.
+fn run_name(id: SeriesId, seed: u64) -> String {
+    format!("{}-seed{seed}", id.key())
+}
+
+/// The correct-routing DLG run of a seed is also probed at the epoch where the long-term test
+/// of the same seed first reached the Figure-4 level ("also for dlg at the same epoch").
+fn probe_at_fig4_epoch(dlg: &mut Config, waiting: &RunResult) {
+    if let Some(e) = waiting.success_probe_epoch {
+        if e <= dlg.epochs && !dlg.probe.checkpoints.contains(&e) {
+            dlg.probe.checkpoints.push(e);
+            // Checkpoints must be sorted (Config::validate).
+            dlg.probe.checkpoints.sort_unstable();
         }
     }
-    for routing in opts.routing.routings() {
-        for &seed in &seeds {
-            let mut d = cfg.dlg.clone();
-            d.seed = seed;
-            d.train.routing = routing;
-            let (id, label) = match routing {
-                Routing::Correct => (SeriesId::DlgCorrect, format!("dlg s{seed}")),
-                Routing::Paper => (SeriesId::DlgPaper, format!("dlg-paper s{seed}")),
-            };
-            let f = fig4.clone();
-            let config: Box<dyn FnOnce() -> Result<Config> + Send> = if routing == Routing::Correct
-            {
-                Box::new(move || {
-                    let (m, cv) = &*f;
-                    let mut map = m.lock().expect("fig4");
-                    while !map.contains_key(&seed) {
-                        map = cv.wait(map).expect("fig4");
-                    }
-                    if let Some(Some(e)) = map.get(&seed) {
-                        if *e <= d.epochs && !d.probe.checkpoints.contains(e) {
-                            d.probe.checkpoints.push(*e);
-                            // Checkpoints must be sorted (Config::validate).
-                            d.probe.checkpoints.sort_unstable();
-                        }
-                    }
-                    Ok(d)
-                })
-            } else {
-                Box::new(move || Ok(d))
-            };
-            jobs.push(Job {
-                label,
+}
+
+impl H4Config {
+    /// Every run of the report: per seed the long-term test (and its matched-cell twin), and
+    /// the DLG with each chosen routing.
+    pub fn plan(&self, routing: RoutingChoice, quick: bool) -> Plan {
+        let seeds: Vec<u64> = (0..self.seeds as u64)
+            .map(|i| self.first_seed + i)
+            .collect();
+        let mut runs = Vec::new();
+        let mut add = |id: SeriesId, seed: u64, config: Config, needs: Option<Need>| {
+            runs.push(PlannedRun {
+                name: run_name(id, seed),
+                label: format!("{} s{seed}", id.key()),
                 config,
-                on_done: None,
-            });
-            order.push(id);
+                needs,
+            })
+        };
+        for &seed in &seeds {
+            let mut w = self.waiting.clone();
+            w.seed = seed;
+            w.probe.at_test_success = Some(self.fig4_success);
+            add(SeriesId::Waiting, seed, w, None);
+        }
+        if self.matched_cell && self.waiting.model.rnn != self.dlg.model.rnn {
+            for &seed in &seeds {
+                let mut w = self.waiting.clone();
+                w.seed = seed;
+                w.model.rnn = self.dlg.model.rnn;
+                add(SeriesId::WaitingMatched, seed, w, None);
+            }
+        }
+        for r in routing.routings() {
+            for &seed in &seeds {
+                let mut d = self.dlg.clone();
+                d.seed = seed;
+                d.train.routing = r;
+                let (id, needs) = match r {
+                    Routing::Correct => (
+                        SeriesId::DlgCorrect,
+                        Some(Need {
+                            run: run_name(SeriesId::Waiting, seed),
+                            complete: probe_at_fig4_epoch,
+                        }),
+                    ),
+                    Routing::Paper => (SeriesId::DlgPaper, None),
+                };
+                add(id, seed, d, needs);
+            }
+        }
+        let mut settings = runs::toml_of(self);
+        settings.insert(
+            "routing".into(),
+            toml::Value::String(routing.name().to_string()),
+        );
+        Plan {
+            report: REPORT,
+            quick,
+            settings,
+            runs,
         }
     }
-    let results = sweep::run_jobs(jobs, sweep::workers(opts.jobs), opts.quiet)?;
+
+    /// The settings and routing a runs directory's `sweep.toml` holds.
+    pub fn from_settings(settings: &toml::Table) -> Result<(Self, RoutingChoice)> {
+        let mut t = settings.clone();
+        let routing = match t.remove("routing") {
+            Some(toml::Value::String(r)) => RoutingChoice::parse(&r)?,
+            _ => {
+                return Err(Error::config(
+                    "settings.routing",
+                    "must be correct, paper or both",
+                ))
+            }
+        };
+        let cfg: H4Config = toml::Value::Table(t).try_into().map_err(|e| {
+            Error::Other(format!(
+                "{} settings: {e}",
+                crate::report::atomic::RUNS_MANIFEST
+            ))
+        })?;
+        Ok((cfg, routing))
+    }
+}
+
+/// The runs in plan order, grouped by series.
+fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunResult>) -> H4Runs {
+    let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
     let mut runs: BTreeMap<SeriesId, Vec<RunResult>> = BTreeMap::new();
-    for (id, r) in order.into_iter().zip(results) {
+    for (p, r) in plan.runs.iter().zip(results) {
+        let id = SeriesId::ALL
+            .into_iter()
+            .find(|id| p.name == run_name(*id, r.config.seed))
+            .expect("every planned run belongs to a series");
         runs.entry(id).or_default().push(r);
     }
     let fig4_epochs = runs
@@ -345,21 +380,26 @@ pub fn train_all(cfg: &H4Config, opts: &H4Options) -> Result<H4Runs> {
                 .collect()
         })
         .unwrap_or_default();
-    Ok(H4Runs {
+    H4Runs {
         cfg: cfg.clone(),
         seeds,
         runs,
         fig4_epochs,
-        wall_seconds: start.elapsed().as_secs_f64(),
-    })
+    }
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
-pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
-    let staged = StagedDir::new(&opts.out, Output::Report("hypothesis4"), opts.force)?;
+pub fn write_report(
+    h: &H4Runs,
+    out: &Path,
+    force: bool,
+    quick: bool,
+    runs: &Path,
+) -> Result<Summary> {
+    let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
     let dir = staged.path().to_path_buf();
     let scope = summary::scope_rows(h);
-    let summary = summary::summarise_scope(h, &scope, opts.quick);
+    let summary = summary::summarise_scope(h, &scope, quick);
     write_toml(dir.join("config.toml"), &h.cfg)?;
 
     summary::seeds_table(&summary.seed_rows).write_csv(dir.join("seeds.csv"))?;
@@ -461,43 +501,9 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     }
     code_table(&codes).write_csv(dir.join("table2_converged_messages.csv"))?;
 
-    // The runs themselves (large per-trial tables only for the epochs the report shows).
-    for (id, rs) in &h.runs {
-        for r in rs {
-            let rd = dir
-                .join("runs")
-                .join(format!("{}-seed{}", id.key(), r.config.seed));
-            std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
-            let keep: Vec<usize> = [
-                Some(r.config.epochs),
-                h.fig4_epochs.get(&r.config.seed).copied().flatten(),
-            ]
-            .into_iter()
-            .flatten()
-            .collect();
-            let trimmed = RunResult {
-                config: r.config.clone(),
-                epochs: r.epochs.clone(),
-                probe_summaries: r.probe_summaries.clone(),
-                probe_records: r
-                    .probe_records
-                    .iter()
-                    .filter(|x| keep.contains(&x.epoch))
-                    .cloned()
-                    .collect(),
-                wall_seconds: r.wall_seconds,
-                train_seconds: r.train_seconds,
-                success_probe_epoch: r.success_probe_epoch,
-                message_evals: r.message_evals.clone(),
-                final_eval: r.final_eval.clone(),
-            };
-            run::write_run_files(&rd, id.key(), &trimmed)?;
-        }
-    }
-
     write_file(
         dir.join("index.md"),
-        index_md(h, &summary, &codes, &fig4_note, &figures).as_bytes(),
+        index_md(h, &summary, &codes, &fig4_note, &figures, runs).as_bytes(),
     )?;
     write_file(
         dir.join("findings.md"),
@@ -508,15 +514,30 @@ pub fn write_report(h: &H4Runs, opts: &H4Options) -> Result<Summary> {
     Ok(summary)
 }
 
-/// The whole command: resolve, train, write.
-pub fn run_hypothesis4(opts: &H4Options) -> Result<Summary> {
+/// The whole command: resolve the settings, plan the runs, then emit their commands or train
+/// what is missing and write the report from the run directories.
+pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
     let cfg = H4Config::load_default()?.resolve(opts)?;
-    check_writable(&opts.out, opts.force)?;
-    let runs = train_all(&cfg, opts)?;
-    write_report(&runs, opts)
+    let plan = cfg.plan(opts.routing, opts.report.quick);
+    let r = &opts.report;
+    runs::execute(&plan, r, |results| {
+        let h = group_runs(&cfg, &plan, results);
+        write_report(&h, &r.out, r.force, r.quick, &r.runs_dir())
+    })
+}
+
+/// `dlg-analyze report hypothesis4 --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (cfg, routing) = H4Config::from_settings(&m.settings)?;
+    let plan = cfg.plan(routing, m.quick);
+    crate::report::atomic::check_apart(out, runs)?;
+    check_writable(out, force)?;
+    let results = runs::load_runs(&plan, runs)?;
+    let h = group_runs(&cfg, &plan, results);
+    write_report(&h, out, force, m.quick, runs)
 }
 
 /// Fail before hours of training if the report could not be written.
 pub fn check_writable(out: &Path, force: bool) -> Result<()> {
-    crate::report::atomic::check_writable(out, Output::Report("hypothesis4"), force)
+    crate::report::atomic::check_writable(out, Output::Report(REPORT), force)
 }

@@ -12,6 +12,7 @@ pub(super) fn index_md(
     codes: &[CodeRow],
     fig4_note: &str,
     figures: &[(&str, &str)],
+    runs: &std::path::Path,
 ) -> String {
     let mut m = String::new();
     let _ = writeln!(
@@ -20,10 +21,13 @@ pub(super) fn index_md(
     );
     let _ = writeln!(
         m,
-        "Reproduces section 5.4 of Ossenkopf, Jorgensen, Geihs (SAC'19): flat DIAL on the Dungeon Lever Game (`dlg`) and on the long-term communication test (`waiting`), seeds {:?}{}. Wall time {:.0} s. {}.\n",
+        "Reproduces section 5.4 of Ossenkopf, Jorgensen, Geihs (SAC'19): flat DIAL on the Dungeon Lever Game (`dlg`) and on the long-term communication test (`waiting`), seeds {:?}{}. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report hypothesis4 --runs {}`. {}.\n",
         s.seeds,
         if s.quick { " (`--quick`: small networks, few epochs; not for conclusions)" } else { "" },
-        s.wall_seconds,
+        h.runs.values().map(Vec::len).sum::<usize>(),
+        runs.display(),
+        s.run_seconds,
+        runs.display(),
         run::provenance()
     );
     let _ = writeln!(m, "## Success bars\n");
@@ -180,7 +184,7 @@ pub(super) fn index_md(
         .count();
     let _ = writeln!(m, "\n{distinct} of {} seeds converged to a distinct code for each lever. Data: [`table2_converged_messages.csv`](table2_converged_messages.csv) (also for `dlg`).\n", h.seeds.len());
     let _ = writeln!(m, "## What was run\n");
-    let _ = writeln!(m, "Both games' full configurations are in [`config.toml`](config.toml); each run's directory is under `runs/` (epochs.csv, grad_steps.csv, checkpoints.csv, final.json, run.json). Message gradients are the exact d(sum of 1/2 TD errors)/d(message) captured by a zero probe variable on every delivered message (before the 1/(agents x batch) normalisation). Checkpoint probes run {} ordinary training-mode trials with frozen weights (not the paper's batch copies, which hide the inputs behind batch normalisation, docs/reference-code.md section 9.3). Per-epoch curves are the training batches' statistics averaged over windows of {} epochs.", h.cfg.dlg.probe.probe_trials, h.cfg.window);
+    let _ = writeln!(m, "Both games' full configurations are in [`config.toml`](config.toml); each run's directory (epochs.csv, grad_steps.csv, checkpoints.csv, probe_trials.csv, final.json, record.json, run.json) is in the runs directory named above. Message gradients are the exact d(sum of 1/2 TD errors)/d(message) captured by a zero probe variable on every delivered message (before the 1/(agents x batch) normalisation). Checkpoint probes run {} ordinary training-mode trials with frozen weights (not the paper's batch copies, which hide the inputs behind batch normalisation, docs/reference-code.md section 9.3). Per-epoch curves are the training batches' statistics averaged over windows of {} epochs.", h.cfg.dlg.probe.probe_trials, h.cfg.window);
     m
 }
 
@@ -265,10 +269,9 @@ pub(super) fn findings_md(h: &H4Runs, s: &Summary) -> String {
         .collect();
     let _ = writeln!(
         m,
-        "\nNo-communication floors (exact): {}; pull on arrival 0.375. {} seeds, {:.0} s wall.",
+        "\nNo-communication floors (exact): {}; pull on arrival 0.375. {} seeds.",
         floors.join(", "),
-        s.seeds.len(),
-        s.wall_seconds
+        s.seeds.len()
     );
     m
 }

@@ -315,7 +315,9 @@ pub struct ProtocolCount {
 pub struct Summary {
     pub quick: bool,
     pub seeds: Vec<u64>,
-    pub wall_seconds: f64,
+    /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
+    #[serde(skip)]
+    pub run_seconds: f64,
     pub key_epochs: Vec<usize>,
     /// The success bars per game: pull on arrival, the exact best without message content,
     /// and the oracle.
@@ -514,7 +516,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     Summary {
         quick,
         seeds: h.seeds.clone(),
-        wall_seconds: h.wall_seconds,
+        run_seconds: h.runs.values().flatten().map(|r| r.wall_seconds).sum(),
         key_epochs: h.cfg.key_epochs.clone(),
         floors: floor_map,
         protocol,

@@ -1,0 +1,623 @@
+//! A report as a plan of runs. Every run a report needs is named and configured up front; the
+//! runs are trained into a runs directory (finished ones are never trained again), or written
+//! out as one `dlg-analyze train` command per unfinished run for a cluster; the report is then
+//! built from the run directories alone, whichever way they were made, so that
+//! `dlg-analyze report NAME --runs DIR` gives the same tables as the command that trained.
+//!
+//! A runs directory holds `sweep.toml` (which report, with which settings: it never changes
+//! its plan), one run directory per planned run, and `plan/NAME.toml`, the config of each run
+//! whose command was emitted.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::sweep::{self, Task};
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::report::atomic::{write_file, write_toml, RUNS_MANIFEST};
+use crate::run::{self, RunResult};
+
+/// Where the emitted commands' configs go, inside the runs directory.
+pub const PLAN_DIR: &str = "plan";
+
+/// One run of a report's plan.
+pub struct PlannedRun {
+    /// The run directory's name inside the runs directory (also the run's analysis name).
+    pub name: String,
+    /// The progress bar's label.
+    pub label: String,
+    pub config: Config,
+    /// Another run of the plan whose result completes this run's config.
+    pub needs: Option<Need>,
+}
+
+/// A run's config depends on another run's result (e.g. an extra checkpoint at the epoch that
+/// run first reached a level): the run starts once that one is finished.
+pub struct Need {
+    pub run: String,
+    pub complete: fn(&mut Config, &RunResult),
+}
+
+/// Every run of a report, and the settings they were derived from (written to `sweep.toml`,
+/// from which `dlg-analyze report` rebuilds the plan).
+pub struct Plan {
+    pub report: &'static str,
+    pub quick: bool,
+    pub settings: toml::Table,
+    pub runs: Vec<PlannedRun>,
+}
+
+/// `sweep.toml`: what a runs directory is for.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// The report command the runs belong to.
+    pub sweep: String,
+    pub quick: bool,
+    pub settings: toml::Table,
+}
+
+/// How runs are trained here.
+#[derive(Debug, Clone)]
+pub struct RunsOptions {
+    pub runs: PathBuf,
+    /// Parallel runs; 0 = one per core.
+    pub jobs: usize,
+    pub quiet: bool,
+    pub memory_check: bool,
+    pub clear_stale_claims: bool,
+}
+
+/// What `--emit-jobs` wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Emitted {
+    pub file: PathBuf,
+    pub written: usize,
+    pub finished: usize,
+    /// Unfinished runs that need another run's result first: emitted by the next
+    /// `--emit-jobs` once those are finished.
+    pub waiting: Vec<String>,
+}
+
+impl Plan {
+    pub fn manifest(&self) -> Manifest {
+        Manifest {
+            sweep: self.report.to_string(),
+            quick: self.quick,
+            settings: self.settings.clone(),
+        }
+    }
+
+    fn index(&self, name: &str) -> Option<usize> {
+        self.runs.iter().position(|r| r.name == name)
+    }
+
+    /// The run's full config, given the finished runs (None while its need is unmet).
+    fn config_of(&self, i: usize, done: &BTreeMap<String, RunResult>) -> Option<Config> {
+        let r = &self.runs[i];
+        let mut cfg = r.config.clone();
+        if let Some(need) = &r.needs {
+            need_of(need, done).map(|dep| (need.complete)(&mut cfg, dep))?;
+        }
+        Some(cfg)
+    }
+
+    /// Check the plan itself: unique names, needs that name an earlier run without needs.
+    fn validate(&self) -> Result<()> {
+        let mut seen = BTreeSet::new();
+        for r in &self.runs {
+            if !seen.insert(r.name.as_str()) {
+                return Err(Error::Other(format!(
+                    "plan of `{}` names run `{}` twice",
+                    self.report, r.name
+                )));
+            }
+            if let Some(n) = &r.needs {
+                let ok = self
+                    .index(&n.run)
+                    .is_some_and(|j| self.runs[j].needs.is_none());
+                if !ok {
+                    return Err(Error::Other(format!(
+                        "plan of `{}`: run `{}` needs `{}`, which is no run without needs",
+                        self.report, r.name, n.run
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn need_of<'a>(need: &Need, done: &'a BTreeMap<String, RunResult>) -> Option<&'a RunResult> {
+    done.get(&need.run)
+}
+
+/// What a runs directory holds for one planned run.
+enum State {
+    Missing,
+    Damaged(String),
+    Done(Box<RunResult>),
+}
+
+/// Read run `name` and check that it was made with `expected`.
+fn state(runs: &Path, name: &str, expected: &Config) -> Result<State> {
+    let dir = runs.join(name);
+    if !dir.exists() {
+        return Ok(State::Missing);
+    }
+    let r = match run::load_run(&dir) {
+        Ok(r) => r,
+        Err(reason) => return Ok(State::Damaged(reason)),
+    };
+    if &r.config != expected {
+        let diff = differing_keys(&toml_of(&r.config), &toml_of(expected), "the plan has {}");
+        return Err(Error::refused(
+            &dir,
+            format!(
+                "was made with another config than this plan's run `{name}`: {}; delete it, or use another --runs directory",
+                diff.join("; ")
+            ),
+        ));
+    }
+    Ok(State::Done(Box::new(r)))
+}
+
+/// Scan the runs directory: the finished runs (by name), the damaged ones (with the reason),
+/// the missing ones whose config is known, and those still waiting for a need.
+struct Scan {
+    done: BTreeMap<String, RunResult>,
+    damaged: Vec<(String, String)>,
+    ready: Vec<(usize, Config)>,
+    waiting: Vec<String>,
+}
+
+fn scan(plan: &Plan, runs: &Path) -> Result<Scan> {
+    let mut s = Scan {
+        done: BTreeMap::new(),
+        damaged: Vec::new(),
+        ready: Vec::new(),
+        waiting: Vec::new(),
+    };
+    // Runs without needs first: the others' configs depend on them.
+    let order: Vec<usize> = (0..plan.runs.len())
+        .filter(|&i| plan.runs[i].needs.is_none())
+        .chain((0..plan.runs.len()).filter(|&i| plan.runs[i].needs.is_some()))
+        .collect();
+    for i in order {
+        let name = &plan.runs[i].name;
+        let Some(cfg) = plan.config_of(i, &s.done) else {
+            s.waiting.push(name.clone());
+            continue;
+        };
+        match state(runs, name, &cfg)? {
+            State::Done(r) => {
+                s.done.insert(name.clone(), *r);
+            }
+            State::Damaged(reason) => s.damaged.push((name.clone(), reason)),
+            State::Missing => s.ready.push((i, cfg)),
+        }
+    }
+    Ok(s)
+}
+
+/// A damaged run is never retrained over nor averaged in: the user decides.
+fn refuse_damaged(damaged: &[(String, String)]) -> Result<()> {
+    if damaged.is_empty() {
+        return Ok(());
+    }
+    let list: Vec<String> = damaged
+        .iter()
+        .map(|(n, why)| format!("damaged run {n}: {why}"))
+        .collect();
+    Err(Error::Other(format!(
+        "{}; delete the damaged run directories to train them again",
+        list.join("; ")
+    )))
+}
+
+/// Write `sweep.toml` into the runs directory (creating it), or check that the one there holds
+/// the same plan: a runs directory never changes its plan. A mismatch names the keys.
+pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
+    let path = runs.join(RUNS_MANIFEST);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            let have: toml::Table = toml::from_str(&text).map_err(|e| {
+                Error::refused(
+                    &path,
+                    format!("is not valid TOML: {}", one_line(&e.to_string())),
+                )
+            })?;
+            let diff = differing_keys(&have, &toml_of(m), "these flags give {}");
+            if diff.is_empty() {
+                return Ok(());
+            }
+            Err(Error::refused(
+                &path,
+                format!(
+                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds), or another --runs directory",
+                    diff.join("; ")
+                ),
+            ))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::create_dir_all(runs).map_err(|e| Error::io(runs, e))?;
+            write_toml(&path, m)
+        }
+        Err(e) => Err(Error::io(&path, e)),
+    }
+}
+
+/// Read `sweep.toml` of a runs directory.
+pub fn read_manifest(runs: &Path) -> Result<Manifest> {
+    let path = runs.join(RUNS_MANIFEST);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            Error::config(
+                "--runs",
+                format!(
+                    "`{}` has no {RUNS_MANIFEST}: it is not a report's runs directory (a report command makes one, e.g. `dlg-analyze hypothesis4 --emit-jobs FILE --runs {}`)",
+                    runs.display(),
+                    runs.display()
+                ),
+            )
+        } else {
+            Error::io(&path, e)
+        }
+    })?;
+    toml::from_str(&text).map_err(|e| {
+        Error::config(
+            path.display().to_string(),
+            format!("not a runs manifest: {}", one_line(&e.to_string())),
+        )
+    })
+}
+
+/// `--emit-jobs FILE`: one `dlg-analyze train` command per unfinished run whose config is
+/// known, its config written to `plan/NAME.toml` in the runs directory.
+pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
+    plan.validate()?;
+    write_manifest(runs, &plan.manifest())?;
+    let s = scan(plan, runs)?;
+    refuse_damaged(&s.damaged)?;
+    let plan_dir = runs.join(PLAN_DIR);
+    let mut text = String::new();
+    for (i, cfg) in &s.ready {
+        let name = &plan.runs[*i].name;
+        std::fs::create_dir_all(&plan_dir).map_err(|e| Error::io(&plan_dir, e))?;
+        let cfg_file = plan_dir.join(format!("{name}.toml"));
+        write_file(&cfg_file, cfg.to_toml().as_bytes())?;
+        let args = [
+            "train".to_string(),
+            cfg_file.display().to_string(),
+            "--quiet".into(),
+            "--out".into(),
+            runs.join(name).display().to_string(),
+        ];
+        let line: Vec<String> = args.iter().map(|a| shell_quote(a)).collect();
+        writeln!(text, "dlg-analyze {}", line.join(" ")).expect("string");
+    }
+    if let Some(p) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
+    }
+    write_file(file, text.as_bytes())?;
+    Ok(Emitted {
+        file: file.to_path_buf(),
+        written: s.ready.len(),
+        finished: s.done.len(),
+        waiting: s.waiting,
+    })
+}
+
+/// Train every unfinished run of the plan here (each written to its run directory as soon as
+/// it ends, so an interrupted report keeps its finished runs), then read all of them back, in
+/// plan order. Several processes may share a runs directory: a run is claimed before it
+/// trains, and runs claimed by another live process are waited for.
+pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunResult>> {
+    plan.validate()?;
+    write_manifest(&opts.runs, &plan.manifest())?;
+    let mut announced = BTreeSet::new();
+    loop {
+        let s = scan(plan, &opts.runs)?;
+        refuse_damaged(&s.damaged)?;
+        if s.ready.is_empty() && s.waiting.is_empty() {
+            return in_plan_order(plan, s.done);
+        }
+        if opts.memory_check {
+            let biggest = s
+                .ready
+                .iter()
+                .map(|(_, c)| c)
+                .max_by_key(|c| run::memory_estimate(c));
+            if let Some(c) = biggest {
+                let workers = sweep::workers(opts.jobs).min(s.ready.len());
+                run::check_memory(c, workers, &opts.runs, "--no-memory-check")?;
+            }
+        }
+        let mut mine = Vec::new();
+        let mut held = Vec::new();
+        for (i, cfg) in s.ready {
+            let name = plan.runs[i].name.clone();
+            let dir = opts.runs.join(&name);
+            match run::try_claim(&dir)? {
+                // Finished by another process between the scan and the claim: the next scan
+                // reads it.
+                run::ClaimOutcome::Claimed(_) if dir.exists() => {}
+                run::ClaimOutcome::Claimed(claim) => mine.push((i, cfg, claim)),
+                run::ClaimOutcome::Held(info, _) => held.push(format!("{name} ({info})")),
+                run::ClaimOutcome::Stale(info, path) if opts.clear_stale_claims => {
+                    eprintln!(
+                        "note: removed the stale claim `{}` of {info}, which no longer runs",
+                        path.display()
+                    );
+                    std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+                    held.push(name);
+                }
+                run::ClaimOutcome::Stale(info, path) => {
+                    return Err(Error::refused(
+                        &dir,
+                        format!(
+                            "has a stale claim `{}` ({info}, which no longer runs); pass --clear-stale-claims to train it",
+                            path.display()
+                        ),
+                    ))
+                }
+            }
+        }
+        if !mine.is_empty() {
+            train_claimed(plan, mine, opts)?;
+            continue;
+        }
+        if held.is_empty() {
+            // Only runs waiting for a need that is itself not ready: cannot happen with a
+            // validated plan, but never spin.
+            return Err(Error::Other(format!(
+                "runs {} wait for runs that cannot be trained",
+                s.waiting.join(", ")
+            )));
+        }
+        let new: Vec<&String> = held
+            .iter()
+            .filter(|h| announced.insert((*h).clone()))
+            .collect();
+        if !new.is_empty() && !opts.quiet {
+            let names: Vec<&str> = new.iter().map(|s| s.as_str()).collect();
+            eprintln!(
+                "waiting for runs claimed by other processes: {}",
+                names.join(", ")
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        crate::interrupt::check()?;
+    }
+}
+
+/// Train the claimed runs on `opts.jobs` workers, each written as `dlg-analyze train` writes
+/// it; a claim is released when its run is written (or has failed).
+fn train_claimed(
+    plan: &Plan,
+    mine: Vec<(usize, Config, run::Claim)>,
+    opts: &RunsOptions,
+) -> Result<()> {
+    let tasks = mine
+        .into_iter()
+        .map(|(i, cfg, claim)| {
+            let p = &plan.runs[i];
+            let dir = opts.runs.join(&p.name);
+            let name = p.name.clone();
+            Task {
+                label: p.label.clone(),
+                epochs: cfg.epochs,
+                work: Box::new(move |tick: sweep::Tick<'_>| {
+                    let r = run::train(&cfg, &mut |row| tick(row.test_success))?;
+                    run::write_run(&dir, &name, &r, false)?;
+                    drop(claim);
+                    Ok(())
+                }) as Box<dyn FnOnce(sweep::Tick<'_>) -> Result<()> + Send>,
+            }
+        })
+        .collect();
+    sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
+    Ok(())
+}
+
+/// Every run of the plan read from the runs directory, without training: fails naming every
+/// missing and damaged run.
+pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunResult>> {
+    plan.validate()?;
+    let s = scan(plan, runs)?;
+    let mut problems: Vec<String> = s
+        .damaged
+        .iter()
+        .map(|(n, why)| format!("damaged run {n}: {why}"))
+        .collect();
+    let missing: Vec<&str> = s
+        .ready
+        .iter()
+        .map(|(i, _)| plan.runs[*i].name.as_str())
+        .chain(s.waiting.iter().map(String::as_str))
+        .collect();
+    if !missing.is_empty() {
+        problems.push(format!(
+            "{} of {} runs missing: {}",
+            missing.len(),
+            plan.runs.len(),
+            missing.join(", ")
+        ));
+    }
+    if !problems.is_empty() {
+        return Err(Error::Other(format!(
+            "cannot build the `{}` report from `{}`: {}",
+            plan.report,
+            runs.display(),
+            problems.join("; ")
+        )));
+    }
+    in_plan_order(plan, s.done)
+}
+
+fn in_plan_order(plan: &Plan, mut done: BTreeMap<String, RunResult>) -> Result<Vec<RunResult>> {
+    plan.runs
+        .iter()
+        .map(|p| {
+            done.remove(&p.name)
+                .ok_or_else(|| Error::Other(format!("run {} is not finished", p.name)))
+        })
+        .collect()
+}
+
+/// `s` quoted for a POSIX shell when it holds anything but safe characters.
+pub fn shell_quote(s: &str) -> String {
+    let safe = |c: char| c.is_ascii_alphanumeric() || "._-/=:,+@%".contains(c);
+    if !s.is_empty() && s.chars().all(safe) {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', r"'\''"))
+    }
+}
+
+/// `value` as a TOML table.
+pub fn toml_of(value: &impl Serialize) -> toml::Table {
+    toml::Table::try_from(value).unwrap_or_default()
+}
+
+/// "key is A (B)" for every `table.key` whose values differ between `have` and `want`, where
+/// `want_is` phrases B (e.g. "the plan has {}").
+pub fn differing_keys(have: &toml::Table, want: &toml::Table, want_is: &str) -> Vec<String> {
+    let (have, want) = (flatten(have), flatten(want));
+    let keys: BTreeSet<&String> = have.keys().chain(want.keys()).collect();
+    let none = "(none)".to_string();
+    keys.into_iter()
+        .filter(|k| have.get(*k) != want.get(*k))
+        .map(|k| {
+            format!(
+                "{k} is {} ({})",
+                have.get(k).unwrap_or(&none),
+                want_is.replace("{}", want.get(k).unwrap_or(&none))
+            )
+        })
+        .collect()
+}
+
+/// A TOML table as `table.key` -> value text, to name the fields where two differ.
+fn flatten(t: &toml::Table) -> BTreeMap<String, String> {
+    fn walk(prefix: &str, t: &toml::Table, out: &mut BTreeMap<String, String>) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(sub) => walk(&key, sub, out),
+                v => {
+                    out.insert(key, v.to_string());
+                }
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk("", t, &mut out);
+    out
+}
+
+/// A multi-line message (toml's, with its source excerpt) as one line.
+pub fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+// ---------------------------------------------------------------------------------------------
+// The options every report command shares.
+
+/// The settings of a report invocation that every report shares, after flags are applied.
+#[derive(Debug, Clone)]
+pub struct ReportOptions {
+    /// `--seeds` (None: the analysis's).
+    pub seeds: Option<usize>,
+    pub quick: bool,
+    /// The report directory.
+    pub out: PathBuf,
+    /// The runs directory (None: beside the report, `<out>-runs`).
+    pub runs: Option<PathBuf>,
+    /// Write the unfinished runs' commands here instead of training.
+    pub emit_jobs: Option<PathBuf>,
+    /// Parallel runs; 0 = one per core.
+    pub jobs: usize,
+    /// Replace an earlier report of this command.
+    pub force: bool,
+    pub quiet: bool,
+    /// `--set KEY=VALUE` overrides of the report's settings (its analysis TOML).
+    pub sets: Vec<String>,
+    pub memory_check: bool,
+    pub clear_stale_claims: bool,
+}
+
+impl ReportOptions {
+    /// Defaults for a report written to `out` (as the command line gives them).
+    pub fn new(out: impl Into<PathBuf>, quick: bool) -> Self {
+        Self {
+            seeds: None,
+            quick,
+            out: out.into(),
+            runs: None,
+            emit_jobs: None,
+            jobs: 0,
+            force: true,
+            quiet: false,
+            sets: Vec::new(),
+            memory_check: true,
+            clear_stale_claims: false,
+        }
+    }
+
+    /// The runs directory: `--runs`, or `<out>-runs` beside the report.
+    pub fn runs_dir(&self) -> PathBuf {
+        self.runs.clone().unwrap_or_else(|| {
+            let mut s = self.out.as_os_str().to_os_string();
+            s.push("-runs");
+            PathBuf::from(s)
+        })
+    }
+
+    pub fn runs_options(&self) -> RunsOptions {
+        RunsOptions {
+            runs: self.runs_dir(),
+            jobs: self.jobs,
+            quiet: self.quiet,
+            memory_check: self.memory_check,
+            clear_stale_claims: self.clear_stale_claims,
+        }
+    }
+}
+
+/// What a report command did.
+pub enum Outcome<S> {
+    /// `--emit-jobs`: commands written for the unfinished runs; no report.
+    Emitted(Emitted),
+    /// Runs finished (trained here where missing), report written.
+    Report(Box<S>),
+}
+
+/// The steps every report command takes with its plan: emit the unfinished runs' commands, or
+/// check that the report can be written, train what is missing and hand every run (read back
+/// from its run directory) to `report`.
+pub fn execute<S>(
+    plan: &Plan,
+    opts: &ReportOptions,
+    report: impl FnOnce(Vec<RunResult>) -> Result<S>,
+) -> Result<Outcome<S>> {
+    let runs = opts.runs_dir();
+    if let Some(file) = &opts.emit_jobs {
+        return emit_jobs(plan, &runs, file).map(Outcome::Emitted);
+    }
+    crate::report::atomic::check_apart(&opts.out, &runs)?;
+    crate::report::atomic::check_writable(
+        &opts.out,
+        crate::report::Output::Report(plan.report),
+        opts.force,
+    )?;
+    let results = ensure_runs(plan, &opts.runs_options())?;
+    report(results).map(|s| Outcome::Report(Box::new(s)))
+}
