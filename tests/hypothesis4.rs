@@ -465,3 +465,46 @@ fn report_from_incomplete_runs_names_the_missing_runs() {
     assert_eq!(wrong.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&wrong.stderr).contains("hypothesis4"));
 }
+
+/// `dlg-analyze check` fails, naming the statistic, on a report made with a deliberately
+/// changed learning rate (one tenth of it for both games): the baseline can tell.
+#[test]
+fn check_fails_on_a_report_with_a_changed_learning_rate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("slow-lr");
+    let bin = env!("CARGO_BIN_EXE_dlg-analyze");
+    let made = std::process::Command::new(bin)
+        .args(["hypothesis4", "--quick", "--quiet", "--jobs", "2", "--out"])
+        .arg(&out)
+        .args([
+            "--set",
+            "dlg.train.learning_rate=1e-4",
+            "--set",
+            "waiting.train.learning_rate=1e-4",
+        ])
+        .output()
+        .unwrap();
+    assert!(made.status.success(), "{made:?}");
+    let baseline = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/regression/hypothesis4-quick.json");
+    let checked = std::process::Command::new(bin)
+        .arg("check")
+        .arg(&baseline)
+        .arg(&out)
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&checked.stdout);
+    assert_eq!(checked.status.code(), Some(1), "{table}");
+    // The learning outcome is what a slower learning rate moves first.
+    let drifted: Vec<&str> = table
+        .lines()
+        .filter(|l| l.trim_end().ends_with("DRIFT"))
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert!(
+        drifted.iter().any(|s| s.ends_with("/final_success")),
+        "no final success among the drifted rows {drifted:?}:\n{table}"
+    );
+    let said = String::from_utf8_lossy(&checked.stderr);
+    assert!(drifted.iter().all(|s| said.contains(s)), "{said}");
+}
