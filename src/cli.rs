@@ -110,6 +110,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        plan: PlanFlags,
+        #[command(flatten)]
         flags: ReportFlags,
     },
     /// The Hypothesis-2 report (paper sections 4.2.2, 5.2): RIAL with imitation of the expert's
@@ -229,7 +231,7 @@ pub enum Command {
     /// report command itself, or by the commands of its `--emit-jobs`). Missing and damaged
     /// runs are named.
     Report {
-        /// The report: hypothesis1 or hypothesis4.
+        /// The report: gradflow, hypothesis1 or hypothesis4.
         name: String,
         /// The runs directory (holds sweep.toml).
         #[arg(long)]
@@ -359,7 +361,7 @@ fn save_baseline(path: Option<PathBuf>, json: impl FnOnce() -> String) -> Result
 }
 
 /// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 2] = ["hypothesis1", "hypothesis4"];
+const REPORTS_FROM_RUNS: [&str; 3] = ["gradflow", "hypothesis1", "hypothesis4"];
 
 /// A report command's outcome: the summary of the report it wrote, or None after it emitted
 /// its runs' commands (said here).
@@ -658,6 +660,15 @@ pub fn run(cli: Cli) -> Result<()> {
                         "index.md, figures, tables, summary.json",
                     );
                 }
+                "gradflow" => {
+                    let s = crate::experiments::gradflow::report_from_runs(&m, &runs, &out, force)?;
+                    print_report(
+                        &s.verdict,
+                        &out,
+                        start.elapsed().as_secs_f64(),
+                        "index.md, figures, tables, summary.json",
+                    );
+                }
                 "hypothesis1" => {
                     let s = crate::experiments::hypothesis1::collect(&runs, &out, force)?;
                     print_h1(&s, &out, start.elapsed().as_secs_f64());
@@ -678,23 +689,23 @@ pub fn run(cli: Cli) -> Result<()> {
             seeds,
             quick,
             out,
+            plan,
             flags,
         } => {
             use crate::experiments::gradflow::{baseline_json, run_gradflow, GradflowOptions};
+            let start = std::time::Instant::now();
+            let out = out.unwrap_or_else(|| default_report_dir("gradflow", quick));
             let opts = GradflowOptions {
-                seeds,
-                quick,
-                out: out.unwrap_or_else(|| default_report_dir("gradflow", quick)),
-                jobs: flags.jobs,
-                force: flags.force,
-                quiet: flags.quiet,
+                report: plan.options(&flags, seeds, quick, out),
             };
-            let summary = run_gradflow(&opts)?;
+            let Some(summary) = finished("gradflow", &opts.report, run_gradflow(&opts)?) else {
+                return Ok(());
+            };
             save_baseline(flags.write_baseline, || baseline_json(&summary))?;
             print_report(
                 &summary.verdict,
-                &opts.out,
-                summary.wall_seconds,
+                &opts.report.out,
+                start.elapsed().as_secs_f64(),
                 "index.md, figures, tables, summary.json",
             );
             Ok(())

@@ -317,6 +317,12 @@ pub struct ProbeConfig {
     /// `final.json`), from a random stream of its own. 0 = none.
     #[serde(skip_serializing_if = "is_3000")]
     pub final_trials: usize,
+    /// When > 0, the checkpoints measure the message gradient's path instead of taking
+    /// per-trial records (`probe::gradflow`: the split by loss step, the TD errors, the
+    /// receiver's Jacobian norms from this many random directions, the gates), over
+    /// `probe_trials` trials. 0 = off.
+    #[serde(skip_serializing_if = "is_default")]
+    pub flow_directions: usize,
 }
 
 impl Default for ProbeConfig {
@@ -329,6 +335,7 @@ impl Default for ProbeConfig {
             message_every: 0,
             message_trials: 1024,
             final_trials: 3000,
+            flow_directions: 0,
         }
     }
 }

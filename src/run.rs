@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::error::Result;
 use crate::learn::{EpochStats, Trainer};
+use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{
     evaluate_messages, MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES,
 };
@@ -39,6 +40,8 @@ pub struct RunResult {
     pub message_evals: Vec<MessageEval>,
     /// The final evaluation of `probe.final_trials` (None when off or without a channel).
     pub final_eval: Option<MessageEval>,
+    /// (checkpoint epoch, gradient-flow statistics) when `probe.flow_directions` > 0.
+    pub flow: Vec<(usize, FlowStats)>,
 }
 
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
@@ -50,8 +53,16 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     let mut probe_records = Vec::new();
     let mut probe_seconds = 0.0;
     let mut success_probe_epoch = None;
+    let mut flow = Vec::new();
     let mut checkpoint = |t: &mut Trainer, reached: bool| -> Result<()> {
-        if cfg.probe.checkpoints.contains(&t.epoch) || reached {
+        if cfg.probe.flow_directions > 0 {
+            if cfg.probe.checkpoints.contains(&t.epoch) {
+                let s = Instant::now();
+                let trials = cfg.probe.probe_trials;
+                flow.push((t.epoch, t.probe_flow(trials, cfg.probe.flow_directions)?));
+                probe_seconds += s.elapsed().as_secs_f64();
+            }
+        } else if cfg.probe.checkpoints.contains(&t.epoch) || reached {
             let s = Instant::now();
             let (records, summary) = t.probe()?;
             probe_records.extend(records);
@@ -119,6 +130,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         success_probe_epoch,
         message_evals: messages.evals,
         final_eval,
+        flow,
     })
 }
 
@@ -505,6 +517,7 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         success_probe_epoch: r.success_probe_epoch,
         message_evals: &r.message_evals,
         final_eval: &r.final_eval,
+        flow: &r.flow,
     };
     // Compact: it is for the program (the CSVs are for reading), and a long run's is large.
     let bytes = serde_json::to_vec(&record)
@@ -526,6 +539,8 @@ struct RecordRef<'a> {
     success_probe_epoch: Option<usize>,
     message_evals: &'a [MessageEval],
     final_eval: &'a Option<MessageEval>,
+    #[serde(skip_serializing_if = "<[_]>::is_empty")]
+    flow: &'a [(usize, FlowStats)],
 }
 
 #[derive(serde::Deserialize)]
@@ -535,6 +550,8 @@ struct RecordOwned {
     success_probe_epoch: Option<usize>,
     message_evals: Vec<MessageEval>,
     final_eval: Option<MessageEval>,
+    #[serde(default)]
+    flow: Vec<(usize, FlowStats)>,
 }
 
 /// A finished run directory read back into the [`RunResult`] that wrote it: bit for bit the
@@ -580,6 +597,7 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
         success_probe_epoch: rec.success_probe_epoch,
         message_evals: rec.message_evals,
         final_eval: rec.final_eval,
+        flow: rec.flow,
     })
 }
 

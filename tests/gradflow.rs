@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use dlg_analyze::experiments::gradflow::{run_gradflow, GradflowOptions};
+use dlg_analyze::experiments::runs::{Outcome, ReportOptions};
 use dlg_analyze::report::{column_f64, read_csv};
 
 struct Quick {
@@ -20,17 +21,17 @@ struct Quick {
 fn quick() -> &'static Quick {
     static Q: OnceLock<Quick> = OnceLock::new();
     Q.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
+        let dir = common::static_tempdir();
         let out = dir.path().join("gradflow");
-        let opts = GradflowOptions {
-            seeds: None,
-            quick: true,
-            out: out.clone(),
-            jobs: 2,
-            force: false,
-            quiet: true,
-        };
-        run_gradflow(&opts).expect("quick report runs");
+        let mut report = ReportOptions::new(&out, true);
+        report.jobs = 2;
+        report.force = false;
+        report.quiet = true;
+        let opts = GradflowOptions { report };
+        assert!(matches!(
+            run_gradflow(&opts).expect("quick report runs"),
+            Outcome::Report(_)
+        ));
         let summary =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
@@ -158,4 +159,12 @@ fn quick_report_split_adds_up_and_has_a_verdict() {
 fn quick_report_stays_within_its_regression_baseline() {
     let q = quick();
     common::assert_within_baseline(&q.out, "fixtures/regression/gradflow-quick.json", 10);
+}
+
+/// The runs trained by the commands of `--emit-jobs` (run by `xargs -P 2`), then
+/// `dlg-analyze report gradflow`: the same CSVs and summary.json as the direct report.
+#[test]
+fn report_from_emitted_jobs_is_byte_identical() {
+    let waves = common::assert_rebuilt_from_emitted_jobs("gradflow", &["--quick"], &quick().out);
+    assert_eq!(waves, 1, "no gradflow run waits for another");
 }

@@ -138,7 +138,7 @@ fn jacobian_norms_sq(
 }
 
 /// Running sums and counts.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Mean {
     pub sum: f64,
     pub count: u64,
@@ -159,7 +159,7 @@ impl Mean {
 }
 
 /// Activity of one gate: mean value and how often it is saturated.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct GateAccum {
     pub value: Mean,
     /// Elements above 0.95 and below 0.05.
@@ -187,7 +187,7 @@ impl GateAccum {
 }
 
 /// Gradient-flow statistics over the probe batches of one checkpoint.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct FlowStats {
     /// |contribution| per delivered message element and lag (loss step - delivery step),
     /// over the loss steps at which the receiver's trial still runs.

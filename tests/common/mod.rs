@@ -79,3 +79,91 @@ pub fn static_tempdir() -> tempfile::TempDir {
     dirs.push(dir.path().to_path_buf());
     dir
 }
+
+/// Train report `name`'s runs (flags `args`, e.g. `--quick`) through the commands its
+/// `--emit-jobs` writes, run by `xargs -P 2` (again while runs wait for others' results), then
+/// `dlg-analyze report NAME --runs DIR`, and assert that every CSV and summary.json of the
+/// report `direct` (made by the command itself with the same flags) is byte-identical to the
+/// rebuilt one. Returns the number of waves of jobs.
+pub fn assert_rebuilt_from_emitted_jobs(
+    name: &str,
+    args: &[&str],
+    direct: &std::path::Path,
+) -> usize {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let jobs = tmp.path().join("jobs.txt");
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_dlg-analyze"));
+    let path = format!(
+        "{}:{}",
+        bin.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let dlg = |extra: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(bin)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{extra:?}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let mut waves = 0;
+    loop {
+        let mut emit: Vec<&std::ffi::OsStr> = vec![name.as_ref()];
+        emit.extend(args.iter().map(|a| std::ffi::OsStr::new(a)));
+        emit.extend([
+            "--runs".as_ref(),
+            runs.as_os_str(),
+            "--emit-jobs".as_ref(),
+            jobs.as_os_str(),
+        ]);
+        let said = dlg(&emit);
+        let text = std::fs::read_to_string(&jobs).unwrap();
+        if text.is_empty() {
+            assert!(said.contains("wrote 0 commands"), "{said}");
+            break;
+        }
+        assert!(
+            text.lines().all(|l| l.starts_with("dlg-analyze train ")),
+            "{text}"
+        );
+        let status = std::process::Command::new("xargs")
+            .args(["-P", "2", "-I", "CMD", "sh", "-c", "CMD"])
+            .stdin(std::fs::File::open(&jobs).unwrap())
+            .env("PATH", &path)
+            .status()
+            .unwrap();
+        assert!(status.success(), "the emitted jobs failed");
+        waves += 1;
+        assert!(waves <= 3, "too many waves of jobs:\n{said}");
+    }
+    let rebuilt = tmp.path().join("rebuilt");
+    dlg(&[
+        "report".as_ref(),
+        name.as_ref(),
+        "--runs".as_ref(),
+        runs.as_os_str(),
+        "--out".as_ref(),
+        rebuilt.as_os_str(),
+    ]);
+    let mut compared = 0;
+    for entry in std::fs::read_dir(direct).unwrap() {
+        let p = entry.unwrap().path();
+        let file = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !(file.ends_with(".csv") || file == "summary.json") {
+            continue;
+        }
+        assert!(
+            std::fs::read(&p).unwrap() == std::fs::read(rebuilt.join(&file)).unwrap(),
+            "{file} differs between the direct {name} report and the one rebuilt from emitted jobs"
+        );
+        compared += 1;
+    }
+    assert!(compared >= 3, "only {compared} files compared");
+    waves
+}

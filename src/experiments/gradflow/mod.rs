@@ -4,8 +4,7 @@
 //! step whose TD error it carries (`probe::gradflow`), the TD errors are located, and the
 //! receiver's hidden-state Jacobian is measured; a computed verdict names the factor.
 
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -15,12 +14,12 @@ mod summary;
 pub use page::baseline_json;
 pub use summary::{summarise, verdict, Summary};
 
-use super::sweep::{self, Task};
+use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions};
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::learn::Trainer;
 use crate::probe::gradflow::FlowStats;
 use crate::report::{write_file, write_json, write_toml, Output, StagedDir};
+use crate::run::RunResult;
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/gradflow.toml");
 
@@ -53,13 +52,11 @@ pub struct QuickOverrides {
 /// Settings of one invocation, after flags are applied.
 #[derive(Debug, Clone)]
 pub struct GradflowOptions {
-    pub seeds: Option<usize>,
-    pub quick: bool,
-    pub out: PathBuf,
-    pub jobs: usize,
-    pub force: bool,
-    pub quiet: bool,
+    pub report: ReportOptions,
 }
+
+/// The command's name, of its report directory and runs directory.
+pub const REPORT: &str = "gradflow";
 
 impl GradflowConfig {
     pub fn load_default() -> Result<Self> {
@@ -74,8 +71,9 @@ impl GradflowConfig {
         Ok(cfg)
     }
 
-    /// Apply `--quick` and `--seeds`, then check.
+    /// Apply `--quick`, `--set` and `--seeds`, then check.
     pub fn resolve(mut self, opts: &GradflowOptions) -> Result<Self> {
+        let opts = &opts.report;
         if opts.quick {
             let q = self.quick.clone();
             self.seeds = q.seeds;
@@ -88,6 +86,7 @@ impl GradflowConfig {
                 c.probe.checkpoints = q.checkpoints.clone();
             }
         }
+        self = crate::config::with_sets(&self, &opts.sets)?;
         if let Some(s) = opts.seeds {
             self.seeds = s;
         }
@@ -165,86 +164,91 @@ pub struct SeedFlow {
 pub struct GradflowRuns {
     pub cfg: GradflowConfig,
     pub runs: Vec<SeedFlow>,
-    pub wall_seconds: f64,
 }
 
-/// Train `cfg` and measure the gradient flow at its checkpoints.
-pub fn train_seed(
-    game: GameId,
-    cfg: &Config,
-    directions: usize,
-    tick: sweep::Tick<'_>,
-) -> Result<SeedFlow> {
-    let start = Instant::now();
-    let mut trainer = Trainer::new(cfg)?;
-    let mut checkpoints = Vec::new();
-    let mut tests = Vec::new();
-    let probe = |t: &mut Trainer, out: &mut Vec<(usize, FlowStats)>| -> Result<()> {
-        if cfg.probe.checkpoints.contains(&t.epoch) {
-            out.push((t.epoch, t.probe_flow(cfg.probe.probe_trials, directions)?));
+impl SeedFlow {
+    /// The flow measurements of a finished run of `game`.
+    pub fn of(game: GameId, r: &RunResult) -> Self {
+        let tests: Vec<f64> = r.epochs.iter().filter_map(|e| e.test_success).collect();
+        let last = &tests[tests.len().saturating_sub(5)..];
+        SeedFlow {
+            game,
+            seed: r.config.seed,
+            checkpoints: r.flow.clone(),
+            final_test_success: if last.is_empty() {
+                0.0
+            } else {
+                last.iter().sum::<f64>() / last.len() as f64
+            },
+            wall_seconds: r.wall_seconds,
         }
-        Ok(())
-    };
-    probe(&mut trainer, &mut checkpoints)?;
-    while trainer.epoch < cfg.epochs {
-        trainer.train_epoch()?;
-        let test = if trainer.epoch.is_multiple_of(cfg.train.test_every) {
-            let te = trainer.test()?;
-            trainer.after_test(te);
-            tests.push(te);
-            Some(te)
-        } else {
-            None
-        };
-        tick(test);
-        probe(&mut trainer, &mut checkpoints)?;
     }
-    let last = &tests[tests.len().saturating_sub(5)..];
-    Ok(SeedFlow {
-        game,
-        seed: cfg.seed,
-        checkpoints,
-        final_test_success: if last.is_empty() {
-            0.0
-        } else {
-            last.iter().sum::<f64>() / last.len() as f64
-        },
-        wall_seconds: start.elapsed().as_secs_f64(),
-    })
 }
 
-/// Train every run, seeds in parallel.
-pub fn train_all(cfg: &GradflowConfig, opts: &GradflowOptions) -> Result<GradflowRuns> {
-    let start = Instant::now();
-    let mut tasks: Vec<Task<'_, SeedFlow>> = Vec::new();
-    for game in GameId::ALL {
-        for i in 0..cfg.seeds as u64 {
-            let mut c = match game {
-                GameId::Dlg => cfg.dlg.clone(),
-                GameId::Waiting => cfg.waiting.clone(),
-            };
-            c.seed = cfg.first_seed + i;
-            let directions = cfg.directions;
-            tasks.push(Task {
-                label: format!("{} s{}", game.key(), c.seed),
-                epochs: c.epochs,
-                work: Box::new(move |tick| train_seed(game, &c, directions, tick)),
-            });
+fn run_name(game: GameId, seed: u64) -> String {
+    format!("{}-seed{seed}", game.key())
+}
+
+impl GradflowConfig {
+    /// Every run of the report: each game over the seeds, its checkpoints measuring the flow.
+    pub fn plan(&self, quick: bool) -> Plan {
+        let mut runs = Vec::new();
+        for game in GameId::ALL {
+            for i in 0..self.seeds as u64 {
+                let mut c = match game {
+                    GameId::Dlg => self.dlg.clone(),
+                    GameId::Waiting => self.waiting.clone(),
+                };
+                c.seed = self.first_seed + i;
+                c.probe.flow_directions = self.directions;
+                runs.push(PlannedRun {
+                    name: run_name(game, c.seed),
+                    label: format!("{} s{}", game.key(), c.seed),
+                    config: c,
+                    needs: None,
+                });
+            }
+        }
+        Plan {
+            report: REPORT,
+            quick,
+            settings: runs::toml_of(self),
+            runs,
         }
     }
-    let runs = sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
-    Ok(GradflowRuns {
+}
+
+/// The runs of the plan, as the report reads them.
+fn flows(cfg: &GradflowConfig, plan: &Plan, results: Vec<RunResult>) -> GradflowRuns {
+    let runs = plan
+        .runs
+        .iter()
+        .zip(&results)
+        .map(|(p, r)| {
+            let game = GameId::ALL
+                .into_iter()
+                .find(|g| p.name == run_name(*g, r.config.seed))
+                .expect("every planned run is of a game");
+            SeedFlow::of(game, r)
+        })
+        .collect();
+    GradflowRuns {
         cfg: cfg.clone(),
         runs,
-        wall_seconds: start.elapsed().as_secs_f64(),
-    })
+    }
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
-pub fn write_report(g: &GradflowRuns, opts: &GradflowOptions) -> Result<Summary> {
-    let staged = StagedDir::new(&opts.out, Output::Report("gradflow"), opts.force)?;
+pub fn write_report(
+    g: &GradflowRuns,
+    out: &Path,
+    force: bool,
+    quick: bool,
+    runs: &Path,
+) -> Result<Summary> {
+    let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
     let dir = staged.path().to_path_buf();
-    let summary = summarise(g, opts.quick);
+    let summary = summarise(g, quick);
     write_toml(dir.join("config.toml"), &g.cfg)?;
     summary::lag_table(g).write_csv(dir.join("gradient_by_lag.csv"))?;
     summary::td_table(g).write_csv(dir.join("td_error_by_step.csv"))?;
@@ -254,18 +258,43 @@ pub fn write_report(g: &GradflowRuns, opts: &GradflowOptions) -> Result<Summary>
     let figures = page::figures(g, &dir)?;
     write_file(
         dir.join("index.md"),
-        page::index_md(g, &summary, &figures).as_bytes(),
+        page::index_md(g, &summary, &figures, runs).as_bytes(),
     )?;
     write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
 }
 
-/// The whole command: resolve, train, write.
-pub fn run_gradflow(opts: &GradflowOptions) -> Result<Summary> {
+/// The whole command: resolve the settings, plan the runs, then emit their commands or train
+/// what is missing and write the report from the run directories.
+pub fn run_gradflow(opts: &GradflowOptions) -> Result<Outcome<Summary>> {
     let cfg = GradflowConfig::load_default()?.resolve(opts)?;
-    // Fail before training if the report could not be written.
-    crate::report::atomic::check_writable(&opts.out, Output::Report("gradflow"), opts.force)?;
-    let runs = train_all(&cfg, opts)?;
-    write_report(&runs, opts)
+    let r = &opts.report;
+    let plan = cfg.plan(r.quick);
+    runs::execute(&plan, r, |results| {
+        write_report(
+            &flows(&cfg, &plan, results),
+            &r.out,
+            r.force,
+            r.quick,
+            &r.runs_dir(),
+        )
+    })
+}
+
+/// `dlg-analyze report gradflow --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let cfg: GradflowConfig = toml::Value::Table(m.settings.clone())
+        .try_into()
+        .map_err(|e| {
+            Error::Other(format!(
+                "{} settings: {e}",
+                crate::report::atomic::RUNS_MANIFEST
+            ))
+        })?;
+    let plan = cfg.plan(m.quick);
+    crate::report::atomic::check_apart(out, runs)?;
+    crate::report::atomic::check_writable(out, Output::Report(REPORT), force)?;
+    let results = runs::load_runs(&plan, runs)?;
+    write_report(&flows(&cfg, &plan, results), out, force, m.quick, runs)
 }

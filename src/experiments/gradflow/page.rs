@@ -165,7 +165,12 @@ pub fn figures(g: &GradflowRuns, dir: &Path) -> Result<Vec<(String, String)>> {
     Ok(out)
 }
 
-pub fn index_md(g: &GradflowRuns, s: &Summary, figures: &[(String, String)]) -> String {
+pub fn index_md(
+    g: &GradflowRuns,
+    s: &Summary,
+    figures: &[(String, String)],
+    runs: &std::path::Path,
+) -> String {
     let mut md = String::new();
     let _ = writeln!(
         md,
@@ -204,7 +209,14 @@ pub fn index_md(g: &GradflowRuns, s: &Summary, figures: &[(String, String)]) -> 
         let _ = writeln!(md, "### {caption}\n\n![{caption}]({file}.png)\n");
     }
     md.push_str("## Files\n\n`gradient_by_lag.csv`, `td_error_by_step.csv` (with the loss share per step), `jacobian_norm.csv`, `gates.csv`, `totals.csv`, `summary.json`, `config.toml`.\n");
-    let _ = writeln!(md, "\nTrained and measured in {:.0} s.", g.wall_seconds);
+    let _ = writeln!(
+        md,
+        "\nIts {} runs are in `{}` (they trained and were measured in {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report gradflow --runs {}`.",
+        g.runs.len(),
+        runs.display(),
+        s.run_seconds,
+        runs.display()
+    );
     md
 }
 

@@ -22,7 +22,9 @@ pub struct Summary {
     /// Ratios waiting / DLG at the key epoch (geometric means over seeds).
     pub ratios: BTreeMap<String, f64>,
     pub verdict: Vec<String>,
-    pub wall_seconds: f64,
+    /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
+    #[serde(skip)]
+    pub run_seconds: f64,
 }
 
 fn pooled(m: &BTreeMap<usize, Mean>) -> Option<f64> {
@@ -133,7 +135,7 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         per_seed,
         ratios,
         verdict,
-        wall_seconds: g.wall_seconds,
+        run_seconds: g.runs.iter().map(|r| r.wall_seconds).sum(),
     }
 }
 
