@@ -146,6 +146,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        plan: PlanFlags,
+        #[command(flatten)]
         flags: ReportFlags,
     },
     /// Time full training epochs (rollout, target, backward, probes, update) at several network
@@ -231,7 +233,7 @@ pub enum Command {
     /// report command itself, or by the commands of its `--emit-jobs`). Missing and damaged
     /// runs are named.
     Report {
-        /// The report: gradflow, hypothesis1 or hypothesis4.
+        /// The report: gradflow, hierarchy, hypothesis1 or hypothesis4.
         name: String,
         /// The runs directory (holds sweep.toml).
         #[arg(long)]
@@ -361,7 +363,7 @@ fn save_baseline(path: Option<PathBuf>, json: impl FnOnce() -> String) -> Result
 }
 
 /// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 3] = ["gradflow", "hypothesis1", "hypothesis4"];
+const REPORTS_FROM_RUNS: [&str; 4] = ["gradflow", "hierarchy", "hypothesis1", "hypothesis4"];
 
 /// A report command's outcome: the summary of the report it wrote, or None after it emitted
 /// its runs' commands (said here).
@@ -459,6 +461,67 @@ fn claim_run(dir: &std::path::Path) -> Result<run::Claim> {
     Err(Error::refused(dir, "its claim file keeps reappearing"))
 }
 
+/// The `train` flags of a hierarchical run.
+struct HierarchyTrainArgs {
+    seed: Option<u64>,
+    epochs: Option<usize>,
+    out: Option<PathBuf>,
+    force: bool,
+    no_memory_check: bool,
+    quiet: bool,
+    set: Vec<String>,
+}
+
+/// `dlg-analyze train FILE` for a hierarchical config (`[upper]`, `[lower]`): the same steps
+/// as a flat run, with `learn::hierarchy`.
+fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
+    let file = std::path::Path::new(path);
+    let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
+    let name = file
+        .file_stem()
+        .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
+    let mut cfg = crate::config::HierarchyConfig::from_toml(&text, path)?;
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if let Some(e) = a.epochs {
+        cfg.epochs = e;
+        cfg.probe.checkpoints.retain(|&c| c <= e);
+    }
+    let cfg = crate::config::with_sets(&cfg, &a.set)?;
+    cfg.validate()?;
+    let _ = a.no_memory_check; // no memory estimate for hierarchical runs: they are small
+    let dir = a
+        .out
+        .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
+    let staged = StagedDir::new(&dir, Output::Run, a.force)?;
+    let claim = claim_run(&dir)?;
+    let pb = progress_bar(cfg.epochs as u64, a.quiet, &name);
+    let r = crate::learn::hierarchy::train(&cfg, &mut |row| {
+        pb.inc(1);
+        if let Some((t, _)) = row.test {
+            pb.set_message(format!("test {t:.3}"));
+        }
+    })?;
+    pb.finish_and_clear();
+    run::write_hierarchy_run_files(staged.path(), &name, &r)?;
+    staged.commit()?;
+    drop(claim);
+    println!(
+        "{name} seed {} (hierarchical): {} epochs in {:.1} s; final test success {}; wrote {}",
+        cfg.seed,
+        r.epochs.len(),
+        r.wall_seconds,
+        r.epochs
+            .iter()
+            .rev()
+            .find_map(|e| e.test)
+            .map_or("-".into(), |t| format!("{:.3}", t.0)),
+        dir.display()
+    );
+    Ok(())
+}
+
 /// A progress bar over `len` epochs, hidden when quiet.
 pub fn progress_bar(len: u64, quiet: bool, label: &str) -> ProgressBar {
     if quiet {
@@ -489,6 +552,26 @@ pub fn run(cli: Cli) -> Result<()> {
             quiet,
             set,
         } => {
+            let hierarchical =
+                std::fs::read_to_string(&analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
+            if hierarchical {
+                if routing.is_some() {
+                    return Err(Error::config(
+                        "--routing",
+                        "applies to flat runs only; a hierarchical run routes its gradients correctly",
+                    ));
+                }
+                let opts = HierarchyTrainArgs {
+                    seed,
+                    epochs,
+                    out,
+                    force,
+                    no_memory_check,
+                    quiet,
+                    set,
+                };
+                return train_hierarchy(&analysis, opts);
+            }
             let (name, mut cfg) = analyses::load(&analysis)?;
             if let Some(r) = routing {
                 cfg.train.routing = crate::config::Routing::from_name(&r).ok_or_else(|| {
@@ -669,6 +752,16 @@ pub fn run(cli: Cli) -> Result<()> {
                         "index.md, figures, tables, summary.json",
                     );
                 }
+                "hierarchy" => {
+                    let s =
+                        crate::experiments::hierarchy::report_from_runs(&m, &runs, &out, force)?;
+                    print_report(
+                        &s.verdict,
+                        &out,
+                        start.elapsed().as_secs_f64(),
+                        "index.md, figures, tables, summary.json",
+                    );
+                }
                 "hypothesis1" => {
                     let s = crate::experiments::hypothesis1::collect(&runs, &out, force)?;
                     print_h1(&s, &out, start.elapsed().as_secs_f64());
@@ -749,27 +842,27 @@ pub fn run(cli: Cli) -> Result<()> {
             schedule,
             series,
             out,
+            plan,
             flags,
         } => {
             use crate::experiments::hierarchy::{
                 baseline_json, run_hierarchy, HierarchyOptions, ScheduleChoice,
             };
+            let start = std::time::Instant::now();
+            let out = out.unwrap_or_else(|| default_report_dir("hierarchy", quick));
             let opts = HierarchyOptions {
-                seeds,
-                quick,
+                report: plan.options(&flags, seeds, quick, out),
                 schedule: schedule.as_deref().map(ScheduleChoice::parse).transpose()?,
                 series,
-                out: out.unwrap_or_else(|| default_report_dir("hierarchy", quick)),
-                jobs: flags.jobs,
-                force: flags.force,
-                quiet: flags.quiet,
             };
-            let summary = run_hierarchy(&opts)?;
+            let Some(summary) = finished("hierarchy", &opts.report, run_hierarchy(&opts)?) else {
+                return Ok(());
+            };
             save_baseline(flags.write_baseline, || baseline_json(&summary))?;
             print_report(
                 &summary.verdict,
-                &opts.out,
-                summary.wall_seconds,
+                &opts.report.out,
+                start.elapsed().as_secs_f64(),
                 "index.md, figures, tables, summary.json",
             );
             Ok(())

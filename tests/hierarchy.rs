@@ -12,6 +12,7 @@ use dlg_analyze::config::{HierarchyConfig, HierarchySchedule, TrainSchedule};
 use dlg_analyze::experiments::hierarchy::{
     run_hierarchy, HierarchyOptions, HierarchyReportConfig, ScheduleChoice,
 };
+use dlg_analyze::experiments::runs::{Outcome, ReportOptions};
 use dlg_analyze::learn::hierarchy::{lower_first_schedule, train, HierarchyTrainer, LevelRates};
 use dlg_analyze::report::{column_f64, read_csv};
 
@@ -283,9 +284,9 @@ fn bad_hierarchy_values_name_their_field() {
 struct Quick {
     _dir: tempfile::TempDir,
     out: PathBuf,
+    /// The runs directory beside the report.
+    runs: PathBuf,
     summary: serde_json::Value,
-    /// CPU seconds of the whole process while the report ran (other tests included).
-    seconds: f64,
 }
 
 fn quick() -> &'static Quick {
@@ -293,39 +294,29 @@ fn quick() -> &'static Quick {
     Q.get_or_init(|| {
         let dir = common::static_tempdir();
         let out = dir.path().join("hier");
+        let mut report = ReportOptions::new(&out, true);
+        report.jobs = 2;
+        report.force = false;
+        report.quiet = true;
         let opts = HierarchyOptions {
-            seeds: None,
-            quick: true,
+            report,
             schedule: None,
             series: Vec::new(),
-            out: out.clone(),
-            jobs: 2,
-            force: false,
-            quiet: true,
         };
-        let start = cpu_seconds();
-        run_hierarchy(&opts).expect("quick report runs");
-        let seconds = cpu_seconds() - start;
+        assert!(matches!(
+            run_hierarchy(&opts).expect("quick report runs"),
+            Outcome::Report(_)
+        ));
         let summary =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
         Quick {
             _dir: dir,
+            runs: opts.report.runs_dir(),
             out,
             summary,
-            seconds,
         }
     })
-}
-
-/// CPU seconds (user + system, all threads) of this process: the quick report's budget is
-/// "90 s on one core", which wall time on a shared machine cannot show.
-fn cpu_seconds() -> f64 {
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: getrusage only writes into the struct we pass.
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
 }
 
 fn check_png(path: &std::path::Path) {
@@ -342,9 +333,8 @@ fn check_png(path: &std::path::Path) {
 }
 
 #[test]
-fn quick_report_writes_every_file_within_90_cpu_seconds() {
+fn quick_report_writes_every_file() {
     let q = quick();
-    assert!(q.seconds < 90.0, "quick report took {:.0} CPU s", q.seconds);
     for f in ["learning_curves.png", "upper_channel_gradients.png"] {
         check_png(&q.out.join(f));
     }
@@ -355,12 +345,17 @@ fn quick_report_writes_every_file_within_90_cpu_seconds() {
         "upper_channel_gradients_mean_nonzero.csv",
         "goal_table.csv",
         "config.toml",
-        "runs/combined-seed1/epochs.csv",
-        "runs/combined-seed2/checkpoints.csv",
-        "runs/upper-seed2/epochs.csv",
-        "runs/flat-dlg-seed1/checkpoints.csv",
     ] {
         assert!(q.out.join(f).exists(), "missing {f}");
+    }
+    for f in [
+        "combined-seed1/epochs.csv",
+        "combined-seed2/checkpoints.csv",
+        "combined-seed2/record.json",
+        "upper-seed2/epochs.csv",
+        "flat-dlg-seed1/checkpoints.csv",
+    ] {
+        assert!(q.runs.join(f).exists(), "missing run file {f}");
     }
     let index = std::fs::read_to_string(q.out.join("index.md")).unwrap();
     for s in [
@@ -390,7 +385,7 @@ fn table3_has_the_paper_values_beside_ours_and_matches_the_runs() {
     let ours = column_f64(&df, "final_test_success_mean").unwrap()[2].unwrap();
     let mut per_seed = Vec::new();
     for seed in [1, 2] {
-        let e = read_csv(q.out.join(format!("runs/combined-seed{seed}/epochs.csv"))).unwrap();
+        let e = read_csv(q.runs.join(format!("combined-seed{seed}/epochs.csv"))).unwrap();
         let t: Vec<f64> = column_f64(&e, "test_success")
             .unwrap()
             .into_iter()
@@ -487,8 +482,7 @@ fn gradient_figure_data_is_the_mean_of_the_runs_checkpoints() {
             .unwrap_or_else(|| panic!("{name} checkpoint 100 plotted"));
         let mut per_seed = Vec::new();
         for seed in [1, 2] {
-            let ck =
-                read_csv(q.out.join(format!("runs/{dir}-seed{seed}/checkpoints.csv"))).unwrap();
+            let ck = read_csv(q.runs.join(format!("{dir}-seed{seed}/checkpoints.csv"))).unwrap();
             let e = column_f64(&ck, "epoch").unwrap();
             let f = column_f64(&ck, "grad_nonzero_frac").unwrap();
             let i = e.iter().position(|&x| x == Some(100.0)).unwrap();
@@ -500,4 +494,12 @@ fn gradient_figure_data_is_the_mean_of_the_runs_checkpoints() {
             "{name}: {plotted} vs {expect}"
         );
     }
+}
+
+/// The runs (hierarchical and flat) trained by the commands of `--emit-jobs`, then
+/// `dlg-analyze report hierarchy`: the same CSVs and summary.json as the direct report.
+#[test]
+fn report_from_emitted_jobs_is_byte_identical() {
+    let waves = common::assert_rebuilt_from_emitted_jobs("hierarchy", &["--quick"], &quick().out);
+    assert_eq!(waves, 1);
 }

@@ -15,9 +15,10 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::sweep::{self, Task};
-use crate::config::Config;
+use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
-use crate::report::atomic::{write_file, write_toml, RUNS_MANIFEST};
+use crate::learn::hierarchy::{self as hier, HierarchyRun};
+use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
 use crate::run::{self, RunResult};
 
 /// Where the emitted commands' configs go, inside the runs directory.
@@ -29,9 +30,63 @@ pub struct PlannedRun {
     pub name: String,
     /// The progress bar's label.
     pub label: String,
-    pub config: Config,
-    /// Another run of the plan whose result completes this run's config.
+    pub config: RunConfig,
+    /// Another run of the plan whose result completes this run's (flat) config.
     pub needs: Option<Need>,
+}
+
+/// What a run trains: flat DIAL/RIAL (`run::train`) or hierarchical DIAL
+/// (`learn::hierarchy::train`). Both are trained by `dlg-analyze train`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunConfig {
+    Flat(Config),
+    Hierarchy(HierarchyConfig),
+}
+
+/// A finished run of either kind, read back from its run directory.
+pub enum RunOutput {
+    Flat(Box<RunResult>),
+    Hierarchy(Box<HierarchyRun>),
+}
+
+impl RunConfig {
+    fn epochs(&self) -> usize {
+        match self {
+            Self::Flat(c) => c.epochs,
+            Self::Hierarchy(c) => c.epochs,
+        }
+    }
+
+    fn to_toml(&self) -> String {
+        match self {
+            Self::Flat(c) => c.to_toml(),
+            Self::Hierarchy(c) => c.to_toml(),
+        }
+    }
+
+    fn table(&self) -> toml::Table {
+        match self {
+            Self::Flat(c) => toml_of(c),
+            Self::Hierarchy(c) => toml_of(c),
+        }
+    }
+}
+
+impl RunOutput {
+    /// The flat run (the plans of flat reports hold only flat runs).
+    pub fn into_flat(self) -> RunResult {
+        match self {
+            Self::Flat(r) => *r,
+            Self::Hierarchy(r) => panic!("run of seed {} is hierarchical", r.config.seed),
+        }
+    }
+
+    fn config(&self) -> RunConfig {
+        match self {
+            Self::Flat(r) => RunConfig::Flat(r.config.clone()),
+            Self::Hierarchy(r) => RunConfig::Hierarchy(r.config.clone()),
+        }
+    }
 }
 
 /// A run's config depends on another run's result (e.g. an extra checkpoint at the epoch that
@@ -96,11 +151,14 @@ impl Plan {
     }
 
     /// The run's full config, given the finished runs (None while its need is unmet).
-    fn config_of(&self, i: usize, done: &BTreeMap<String, RunResult>) -> Option<Config> {
+    fn config_of(&self, i: usize, done: &BTreeMap<String, RunOutput>) -> Option<RunConfig> {
         let r = &self.runs[i];
         let mut cfg = r.config.clone();
         if let Some(need) = &r.needs {
-            need_of(need, done).map(|dep| (need.complete)(&mut cfg, dep))?;
+            match (&mut cfg, done.get(&need.run)?) {
+                (RunConfig::Flat(c), RunOutput::Flat(dep)) => (need.complete)(c, dep),
+                _ => return None,
+            }
         }
         Some(cfg)
     }
@@ -131,29 +189,32 @@ impl Plan {
     }
 }
 
-fn need_of<'a>(need: &Need, done: &'a BTreeMap<String, RunResult>) -> Option<&'a RunResult> {
-    done.get(&need.run)
-}
-
 /// What a runs directory holds for one planned run.
 enum State {
     Missing,
     Damaged(String),
-    Done(Box<RunResult>),
+    Done(RunOutput),
 }
 
 /// Read run `name` and check that it was made with `expected`.
-fn state(runs: &Path, name: &str, expected: &Config) -> Result<State> {
+fn state(runs: &Path, name: &str, expected: &RunConfig) -> Result<State> {
     let dir = runs.join(name);
     if !dir.exists() {
         return Ok(State::Missing);
     }
-    let r = match run::load_run(&dir) {
+    let loaded = match expected {
+        RunConfig::Flat(_) => run::load_run(&dir).map(|r| RunOutput::Flat(Box::new(r))),
+        RunConfig::Hierarchy(_) => {
+            run::load_hierarchy_run(&dir).map(|r| RunOutput::Hierarchy(Box::new(r)))
+        }
+    };
+    let r = match loaded {
         Ok(r) => r,
         Err(reason) => return Ok(State::Damaged(reason)),
     };
-    if &r.config != expected {
-        let diff = differing_keys(&toml_of(&r.config), &toml_of(expected), "the plan has {}");
+    let have = r.config();
+    if &have != expected {
+        let diff = differing_keys(&have.table(), &expected.table(), "the plan has {}");
         return Err(Error::refused(
             &dir,
             format!(
@@ -162,15 +223,15 @@ fn state(runs: &Path, name: &str, expected: &Config) -> Result<State> {
             ),
         ));
     }
-    Ok(State::Done(Box::new(r)))
+    Ok(State::Done(r))
 }
 
 /// Scan the runs directory: the finished runs (by name), the damaged ones (with the reason),
 /// the missing ones whose config is known, and those still waiting for a need.
 struct Scan {
-    done: BTreeMap<String, RunResult>,
+    done: BTreeMap<String, RunOutput>,
     damaged: Vec<(String, String)>,
-    ready: Vec<(usize, Config)>,
+    ready: Vec<(usize, RunConfig)>,
     waiting: Vec<String>,
 }
 
@@ -194,7 +255,7 @@ fn scan(plan: &Plan, runs: &Path) -> Result<Scan> {
         };
         match state(runs, name, &cfg)? {
             State::Done(r) => {
-                s.done.insert(name.clone(), *r);
+                s.done.insert(name.clone(), r);
             }
             State::Damaged(reason) => s.damaged.push((name.clone(), reason)),
             State::Missing => s.ready.push((i, cfg)),
@@ -315,7 +376,7 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
 /// it ends, so an interrupted report keeps its finished runs), then read all of them back, in
 /// plan order. Several processes may share a runs directory: a run is claimed before it
 /// trains, and runs claimed by another live process are waited for.
-pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunResult>> {
+pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
     plan.validate()?;
     write_manifest(&opts.runs, &plan.manifest())?;
     let mut announced = BTreeSet::new();
@@ -329,7 +390,10 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunResult>> {
             let biggest = s
                 .ready
                 .iter()
-                .map(|(_, c)| c)
+                .filter_map(|(_, c)| match c {
+                    RunConfig::Flat(c) => Some(c),
+                    RunConfig::Hierarchy(_) => None,
+                })
                 .max_by_key(|c| run::memory_estimate(c));
             if let Some(c) = biggest {
                 let workers = sweep::workers(opts.jobs).min(s.ready.len());
@@ -398,7 +462,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunResult>> {
 /// it; a claim is released when its run is written (or has failed).
 fn train_claimed(
     plan: &Plan,
-    mine: Vec<(usize, Config, run::Claim)>,
+    mine: Vec<(usize, RunConfig, run::Claim)>,
     opts: &RunsOptions,
 ) -> Result<()> {
     let tasks = mine
@@ -409,10 +473,20 @@ fn train_claimed(
             let name = p.name.clone();
             Task {
                 label: p.label.clone(),
-                epochs: cfg.epochs,
+                epochs: cfg.epochs(),
                 work: Box::new(move |tick: sweep::Tick<'_>| {
-                    let r = run::train(&cfg, &mut |row| tick(row.test_success))?;
-                    run::write_run(&dir, &name, &r, false)?;
+                    match &cfg {
+                        RunConfig::Flat(c) => {
+                            let r = run::train(c, &mut |row| tick(row.test_success))?;
+                            run::write_run(&dir, &name, &r, false)?;
+                        }
+                        RunConfig::Hierarchy(c) => {
+                            let r = hier::train(c, &mut |row| tick(row.test.map(|t| t.0)))?;
+                            let staged = StagedDir::new(&dir, Output::Run, false)?;
+                            run::write_hierarchy_run_files(staged.path(), &name, &r)?;
+                            staged.commit()?;
+                        }
+                    }
                     drop(claim);
                     Ok(())
                 }) as Box<dyn FnOnce(sweep::Tick<'_>) -> Result<()> + Send>,
@@ -425,7 +499,7 @@ fn train_claimed(
 
 /// Every run of the plan read from the runs directory, without training: fails naming every
 /// missing and damaged run.
-pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunResult>> {
+pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunOutput>> {
     plan.validate()?;
     let s = scan(plan, runs)?;
     let mut problems: Vec<String> = s
@@ -458,7 +532,7 @@ pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunResult>> {
     in_plan_order(plan, s.done)
 }
 
-fn in_plan_order(plan: &Plan, mut done: BTreeMap<String, RunResult>) -> Result<Vec<RunResult>> {
+fn in_plan_order(plan: &Plan, mut done: BTreeMap<String, RunOutput>) -> Result<Vec<RunOutput>> {
     plan.runs
         .iter()
         .map(|p| {
@@ -606,7 +680,7 @@ pub enum Outcome<S> {
 pub fn execute<S>(
     plan: &Plan,
     opts: &ReportOptions,
-    report: impl FnOnce(Vec<RunResult>) -> Result<S>,
+    report: impl FnOnce(Vec<RunOutput>) -> Result<S>,
 ) -> Result<Outcome<S>> {
     let runs = opts.runs_dir();
     if let Some(file) = &opts.emit_jobs {

@@ -32,7 +32,7 @@ const STREAM_INIT_LOWER: u64 = 4;
 const STREAM_GOALS: u64 = 5;
 
 /// The learning rates and epsilons of both levels at one epoch.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LevelRates {
     pub upper_lr: f64,
     pub upper_eps: f32,
@@ -84,7 +84,7 @@ pub struct Played {
 }
 
 /// What one training epoch measured.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HierarchyEpoch {
     pub epoch: usize,
     /// Combined success of the training batch (mean upper reward).
@@ -468,7 +468,7 @@ impl HierarchyTrainer {
 }
 
 /// One greedy test trial's levers and the goals the meta-controller chose.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct GoalSample {
     pub levers: [u32; 2],
     pub goals: [u32; 2],
@@ -480,7 +480,7 @@ pub struct GoalSample {
 // A whole run: epochs, tests, checkpoint probes, early stop (the semantics of `run::train`).
 
 /// One epoch's row of a hierarchical run.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HierarchyRow {
     pub stats: HierarchyEpoch,
     /// Greedy test (combined success, internal-critic return), every `test_every` epochs.

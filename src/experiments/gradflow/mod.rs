@@ -14,7 +14,7 @@ mod summary;
 pub use page::baseline_json;
 pub use summary::{summarise, verdict, Summary};
 
-use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions};
+use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::probe::gradflow::FlowStats;
@@ -204,7 +204,7 @@ impl GradflowConfig {
                 runs.push(PlannedRun {
                     name: run_name(game, c.seed),
                     label: format!("{} s{}", game.key(), c.seed),
-                    config: c,
+                    config: RunConfig::Flat(c),
                     needs: None,
                 });
             }
@@ -219,7 +219,8 @@ impl GradflowConfig {
 }
 
 /// The runs of the plan, as the report reads them.
-fn flows(cfg: &GradflowConfig, plan: &Plan, results: Vec<RunResult>) -> GradflowRuns {
+fn flows(cfg: &GradflowConfig, plan: &Plan, results: Vec<RunOutput>) -> GradflowRuns {
+    let results: Vec<RunResult> = results.into_iter().map(RunOutput::into_flat).collect();
     let runs = plan
         .runs
         .iter()

@@ -4,8 +4,7 @@
 //! reaching the meta-controller's channel, the learned goals and a computed verdict.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +12,7 @@ mod report;
 
 pub use report::{baseline_json, batch_reaches, summarise, Summary};
 
-use super::sweep::{self, Task};
+use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
 use crate::config::{Config, HierarchyConfig, HierarchySchedule};
 use crate::error::{Error, Result};
 use crate::learn::hierarchy::{self as hier, GoalSample, HierarchyRun};
@@ -59,6 +58,14 @@ pub enum ScheduleChoice {
 }
 
 impl ScheduleChoice {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LowerFirst => "lower-first",
+            Self::Fixed => "fixed",
+            Self::Both => "both",
+        }
+    }
+
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "lower-first" => Ok(Self::LowerFirst),
@@ -89,18 +96,16 @@ impl ScheduleChoice {
 /// Settings of one invocation, after flags are applied.
 #[derive(Debug, Clone)]
 pub struct HierarchyOptions {
-    pub seeds: Option<usize>,
-    pub quick: bool,
+    pub report: ReportOptions,
     /// None: the analysis's `combined.train.schedule`.
     pub schedule: Option<ScheduleChoice>,
     /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train;
     /// empty: all.
     pub series: Vec<String>,
-    pub out: PathBuf,
-    pub jobs: usize,
-    pub force: bool,
-    pub quiet: bool,
 }
+
+/// The command's name, of its report directory and runs directory.
+pub const REPORT: &str = "hierarchy";
 
 impl HierarchyReportConfig {
     pub fn load_default() -> Result<Self> {
@@ -130,9 +135,9 @@ impl HierarchyReportConfig {
         Ok(())
     }
 
-    /// Apply `--quick` and `--seeds`, then check.
+    /// Apply `--quick`, `--set`, `--seeds` and `--schedule`, then check.
     pub fn resolve(mut self, opts: &HierarchyOptions) -> Result<Self> {
-        if opts.quick {
+        if opts.report.quick {
             let q = self.quick.clone();
             self.seeds = q.seeds;
             let c = &mut self.combined;
@@ -150,7 +155,8 @@ impl HierarchyReportConfig {
                 }
             }
         }
-        if let Some(s) = opts.seeds {
+        self = crate::config::with_sets(&self, &opts.report.sets)?;
+        if let Some(s) = opts.report.seeds {
             self.seeds = s;
         }
         if let Some(first) = opts
@@ -177,6 +183,14 @@ pub enum SeriesId {
 }
 
 impl SeriesId {
+    pub const ALL: [SeriesId; 5] = [
+        Self::Upper,
+        Self::Lower,
+        Self::Combined,
+        Self::CombinedOther,
+        Self::FlatDlg,
+    ];
+
     pub fn key(self) -> &'static str {
         match self {
             Self::Upper => "upper",
@@ -292,21 +306,11 @@ impl RunView {
     }
 }
 
-/// One finished run of any series.
-enum Finished {
-    Flat(Box<RunResult>),
-    Hierarchy(Box<HierarchyRun>),
-}
-
 /// All runs of the report.
 pub struct HierarchyRuns {
     pub cfg: HierarchyReportConfig,
     pub seeds: Vec<u64>,
     pub runs: BTreeMap<SeriesId, Vec<RunView>>,
-    /// The full results, for the run directories.
-    flat: Vec<(SeriesId, RunResult)>,
-    combined: Vec<(SeriesId, HierarchyRun)>,
-    pub wall_seconds: f64,
 }
 
 /// The series names `--series` accepts.
@@ -333,90 +337,137 @@ impl HierarchyOptions {
     }
 }
 
-/// Train every run of the report, one per core, combined runs first (they take longest).
-pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result<HierarchyRuns> {
-    opts.check()?;
-    let start = Instant::now();
+fn run_name(id: SeriesId, seed: u64) -> String {
+    format!("{}-seed{seed}", id.key())
+}
+
+impl HierarchyReportConfig {
+    /// Every run of the report: the combined runs (per chosen schedule) first, as they take
+    /// longest, then the stand-alone halves and flat DIAL on the DLG, each over the seeds.
+    pub fn plan(&self, opts: &HierarchyOptions) -> Plan {
+        let seeds: Vec<u64> = (0..self.seeds as u64)
+            .map(|i| self.first_seed.wrapping_add(i))
+            .collect();
+        let mut runs = Vec::new();
+        let default = self.combined.train.schedule;
+        let schedules = opts
+            .schedule
+            .map_or(vec![default], |c| c.schedules(default));
+        for (k, schedule) in schedules.into_iter().enumerate() {
+            let id = if k == 0 {
+                SeriesId::Combined
+            } else {
+                SeriesId::CombinedOther
+            };
+            if !opts.wants(id) {
+                continue;
+            }
+            for &seed in &seeds {
+                let mut c = self.combined.clone();
+                c.seed = seed;
+                c.train.schedule = schedule;
+                runs.push(PlannedRun {
+                    name: run_name(id, seed),
+                    label: format!("{} s{seed}", id.key()),
+                    config: RunConfig::Hierarchy(c),
+                    needs: None,
+                });
+            }
+        }
+        for (id, base) in [
+            (SeriesId::Upper, &self.upper),
+            (SeriesId::Lower, &self.lower),
+            (SeriesId::FlatDlg, &self.dlg),
+        ] {
+            if !opts.wants(id) {
+                continue;
+            }
+            for &seed in &seeds {
+                let mut c = base.clone();
+                c.seed = seed;
+                runs.push(PlannedRun {
+                    name: run_name(id, seed),
+                    label: format!("{} s{seed}", id.key()),
+                    config: RunConfig::Flat(c),
+                    needs: None,
+                });
+            }
+        }
+        let mut settings = runs::toml_of(self);
+        if let Some(c) = opts.schedule {
+            settings.insert(
+                "schedule_choice".into(),
+                toml::Value::String(c.name().into()),
+            );
+        }
+        if !opts.series.is_empty() {
+            settings.insert(
+                "series_choice".into(),
+                toml::Value::Array(
+                    opts.series
+                        .iter()
+                        .map(|s| toml::Value::String(s.clone()))
+                        .collect(),
+                ),
+            );
+        }
+        Plan {
+            report: REPORT,
+            quick: opts.report.quick,
+            settings,
+            runs,
+        }
+    }
+
+    /// The settings and the `--schedule` and `--series` choices a runs directory's
+    /// `sweep.toml` holds.
+    pub fn from_settings(
+        settings: &toml::Table,
+    ) -> Result<(Self, Option<ScheduleChoice>, Vec<String>)> {
+        let mut t = settings.clone();
+        let schedule = match t.remove("schedule_choice") {
+            Some(toml::Value::String(s)) => Some(ScheduleChoice::parse(&s)?),
+            _ => None,
+        };
+        let series = match t.remove("series_choice") {
+            Some(toml::Value::Array(a)) => a
+                .into_iter()
+                .filter_map(|v| v.as_str().map(str::to_string))
+                .collect(),
+            _ => Vec::new(),
+        };
+        let cfg: Self = toml::Value::Table(t).try_into().map_err(|e| {
+            Error::Other(format!(
+                "{} settings: {e}",
+                crate::report::atomic::RUNS_MANIFEST
+            ))
+        })?;
+        Ok((cfg, schedule, series))
+    }
+}
+
+/// The runs in plan order, grouped by series.
+fn group_runs(cfg: &HierarchyReportConfig, plan: &Plan, results: Vec<RunOutput>) -> HierarchyRuns {
     let seeds: Vec<u64> = (0..cfg.seeds as u64)
         .map(|i| cfg.first_seed.wrapping_add(i))
         .collect();
-    let mut tasks: Vec<Task<Finished>> = Vec::new();
-    let mut order = Vec::new();
-    let default = cfg.combined.train.schedule;
-    let schedules = opts
-        .schedule
-        .map_or(vec![default], |c| c.schedules(default));
-    for (k, schedule) in schedules.into_iter().enumerate() {
-        let id = if k == 0 {
-            SeriesId::Combined
-        } else {
-            SeriesId::CombinedOther
-        };
-        if !opts.wants(id) {
-            continue;
-        }
-        for &seed in &seeds {
-            let mut c = cfg.combined.clone();
-            c.seed = seed;
-            c.train.schedule = schedule;
-            tasks.push(Task {
-                label: format!("{} s{seed}", id.key()),
-                epochs: c.epochs,
-                work: Box::new(move |tick: sweep::Tick<'_>| {
-                    hier::train(&c, &mut |row| tick(row.test.map(|t| t.0)))
-                        .map(|r| Finished::Hierarchy(Box::new(r)))
-                }),
-            });
-            order.push(id);
-        }
-    }
-    for (id, base) in [
-        (SeriesId::Upper, &cfg.upper),
-        (SeriesId::Lower, &cfg.lower),
-        (SeriesId::FlatDlg, &cfg.dlg),
-    ] {
-        if !opts.wants(id) {
-            continue;
-        }
-        for &seed in &seeds {
-            let mut c = base.clone();
-            c.seed = seed;
-            tasks.push(Task {
-                label: format!("{} s{seed}", id.key()),
-                epochs: c.epochs,
-                work: Box::new(move |tick: sweep::Tick<'_>| {
-                    run::train(&c, &mut |row| tick(row.test_success))
-                        .map(|r| Finished::Flat(Box::new(r)))
-                }),
-            });
-            order.push(id);
-        }
-    }
-    let results = sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
     let mut runs: BTreeMap<SeriesId, Vec<RunView>> = BTreeMap::new();
-    let (mut flat, mut combined) = (Vec::new(), Vec::new());
-    for (id, r) in order.into_iter().zip(results) {
-        match r {
-            Finished::Flat(r) => {
-                runs.entry(id).or_default().push(RunView::from_flat(&r));
-                flat.push((id, *r));
-            }
-            Finished::Hierarchy(r) => {
-                runs.entry(id)
-                    .or_default()
-                    .push(RunView::from_hierarchy(&r));
-                combined.push((id, *r));
-            }
-        }
+    for (p, r) in plan.runs.iter().zip(results) {
+        let (seed, view) = match &r {
+            RunOutput::Flat(r) => (r.config.seed, RunView::from_flat(r)),
+            RunOutput::Hierarchy(r) => (r.config.seed, RunView::from_hierarchy(r)),
+        };
+        let id = SeriesId::ALL
+            .into_iter()
+            .find(|id| p.name == run_name(*id, seed))
+            .expect("every planned run belongs to a series");
+        runs.entry(id).or_default().push(view);
     }
-    Ok(HierarchyRuns {
+    HierarchyRuns {
         cfg: cfg.clone(),
         seeds,
         runs,
-        flat,
-        combined,
-        wall_seconds: start.elapsed().as_secs_f64(),
-    })
+    }
 }
 
 /// The paper's Table 3: (policy, average performance, average epoch).
@@ -436,15 +487,33 @@ pub fn paper_table3() -> Vec<(String, f64, f64)> {
         .collect()
 }
 
-/// The whole command: resolve, train, write.
-pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Summary> {
+/// The whole command: resolve the settings, plan the runs, then emit their commands or train
+/// what is missing and write the report from the run directories.
+pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Outcome<Summary>> {
     opts.check()?;
     let cfg = HierarchyReportConfig::load_default()?.resolve(opts)?;
-    crate::report::atomic::check_writable(
-        &opts.out,
-        crate::report::Output::Report("hierarchy"),
-        opts.force,
-    )?;
-    let runs = train_all(&cfg, opts)?;
-    report::write_report(&runs, opts)
+    let plan = cfg.plan(opts);
+    let r = &opts.report;
+    runs::execute(&plan, r, |results| {
+        let h = group_runs(&cfg, &plan, results);
+        report::write_report(&h, &r.out, r.force, r.quick, &r.runs_dir())
+    })
+}
+
+/// `dlg-analyze report hierarchy --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (cfg, schedule, series) = HierarchyReportConfig::from_settings(&m.settings)?;
+    let mut report = ReportOptions::new(out, m.quick);
+    report.force = force;
+    let opts = HierarchyOptions {
+        report,
+        schedule,
+        series,
+    };
+    let plan = cfg.plan(&opts);
+    crate::report::atomic::check_apart(out, runs)?;
+    crate::report::atomic::check_writable(out, crate::report::Output::Report(REPORT), force)?;
+    let results = runs::load_runs(&plan, runs)?;
+    let h = group_runs(&cfg, &plan, results);
+    report::write_report(&h, out, force, m.quick, runs)
 }

@@ -514,8 +514,9 @@ fn goal_table(rows: &[GoalRow]) -> Table {
 pub struct Summary {
     pub quick: bool,
     pub seeds: Vec<u64>,
-    pub wall_seconds: f64,
-    /// Per run, wall seconds: "series/seed" -> s.
+    /// Per run, wall seconds: "series/seed" -> s (not in summary.json, which depends on the
+    /// runs only).
+    #[serde(skip)]
     pub run_seconds: BTreeMap<String, f64>,
     pub table3: Vec<Table3Row>,
     /// "series/statistic" -> mean over seeds (flat, sorted: easy to diff and to regress).
@@ -596,7 +597,6 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
     Summary {
         quick,
         seeds: h.seeds.clone(),
-        wall_seconds: h.wall_seconds,
         run_seconds,
         table3,
         headline,
@@ -823,7 +823,13 @@ fn verdict(
 }
 
 /// The report page.
-fn index_md(h: &HierarchyRuns, s: &Summary, goals: &[GoalRow], figures: &[(&str, &str)]) -> String {
+fn index_md(
+    h: &HierarchyRuns,
+    s: &Summary,
+    goals: &[GoalRow],
+    figures: &[(&str, &str)],
+    runs: &Path,
+) -> String {
     let mut m = String::new();
     let _ = writeln!(
         m,
@@ -831,10 +837,13 @@ fn index_md(h: &HierarchyRuns, s: &Summary, goals: &[GoalRow], figures: &[(&str,
     );
     let _ = writeln!(
         m,
-        "Reproduces section 5.5 of Ossenkopf, Jorgensen, Geihs (SAC'19): the meta-controller (upper level) exchanges messages and picks a goal, the controller (lower level) walks and pulls, rewarded by the internal critic (docs/reference-code.md §6). Seeds {:?}{}. Wall time {:.0} s. {}.\n",
+        "Reproduces section 5.5 of Ossenkopf, Jorgensen, Geihs (SAC'19): the meta-controller (upper level) exchanges messages and picks a goal, the controller (lower level) walks and pulls, rewarded by the internal critic (docs/reference-code.md §6). Seeds {:?}{}. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report hierarchy --runs {}`. {}.\n",
         s.seeds,
         if s.quick { " (`--quick`: small networks, few epochs; not for conclusions)" } else { "" },
-        s.wall_seconds,
+        s.run_seconds.len(),
+        runs.display(),
+        s.run_seconds.values().sum::<f64>(),
+        runs.display(),
         run::provenance()
     );
     let _ = writeln!(m, "## Verdict\n");
@@ -952,17 +961,23 @@ fn index_md(h: &HierarchyRuns, s: &Summary, goals: &[GoalRow], figures: &[(&str,
         "\nData: [`goal_table.csv`](goal_table.csv).\n\n## What was run\n"
     );
     let c = &h.cfg.combined;
-    let _ = writeln!(m, "All configurations are in [`config.toml`](config.toml); each run's files are under `runs/`. Combined: upper LSTM {}x{} (dropout {}), lower LSTM {}x{} (dropout {}), {} message bits, DRU sigma {}, batch {}, lr {} for both levels, schedule `{:?}`, at most {} epochs, stopping {} epochs after the first greedy test at {:?}. Upper and Lower rows: the stand-alone `upper` and `lower` games trained with the flat trainer (lower with the test-success schedule of the reference's commWith3States driver: `{:?}`). Settings that differ from the paper's scripts: network widths 128 instead of 512 (2x228 for the stand-alone upper), at most {} epochs instead of 31250, early stopping, standard RMSprop instead of the reference's effective sign-SGD (docs/reference-code.md §9.2). Message gradients are the exact d(sum of 1/2 TD errors)/d(message) at a zero probe on every delivered message; the checkpoint probes run {} ordinary training-mode trials with frozen weights. Learning curves: a run that stopped early counts from then on with its final performance (`n_running` in the CSV says how many were still training).",
+    let _ = writeln!(m, "All configurations are in [`config.toml`](config.toml); each run's files are in the runs directory named above. Combined: upper LSTM {}x{} (dropout {}), lower LSTM {}x{} (dropout {}), {} message bits, DRU sigma {}, batch {}, lr {} for both levels, schedule `{:?}`, at most {} epochs, stopping {} epochs after the first greedy test at {:?}. Upper and Lower rows: the stand-alone `upper` and `lower` games trained with the flat trainer (lower with the test-success schedule of the reference's commWith3States driver: `{:?}`). Settings that differ from the paper's scripts: network widths 128 instead of 512 (2x228 for the stand-alone upper), at most {} epochs instead of 31250, early stopping, standard RMSprop instead of the reference's effective sign-SGD (docs/reference-code.md §9.2). Message gradients are the exact d(sum of 1/2 TD errors)/d(message) at a zero probe on every delivered message; the checkpoint probes run {} ordinary training-mode trials with frozen weights. Learning curves: a run that stopped early counts from then on with its final performance (`n_running` in the CSV says how many were still training).",
         c.upper.layers, c.upper.hidden, c.upper.dropout, c.lower.layers, c.lower.hidden, c.lower.dropout, c.comm_bits, c.dru.sigma, c.batch, c.upper.learning_rate, c.train.schedule, c.epochs, c.train.stop_patience, c.train.stop_at_success,
         h.cfg.lower.train.schedule, c.epochs, c.probe.probe_trials);
     m
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
-pub fn write_report(h: &HierarchyRuns, opts: &HierarchyOptions) -> Result<Summary> {
-    let staged = StagedDir::new(&opts.out, Output::Report("hierarchy"), opts.force)?;
+pub fn write_report(
+    h: &HierarchyRuns,
+    out: &Path,
+    force: bool,
+    quick: bool,
+    runs: &Path,
+) -> Result<Summary> {
+    let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
     let dir = staged.path().to_path_buf();
-    let summary = summarise(h, opts.quick);
+    let summary = summarise(h, quick);
     write_toml(dir.join("config.toml"), &h.cfg)?;
     table3_table(&summary.table3).write_csv(dir.join("table3_hierarchy.csv"))?;
     let mut figures = Vec::new();
@@ -990,94 +1005,13 @@ pub fn write_report(h: &HierarchyRuns, opts: &HierarchyOptions) -> Result<Summar
     let goals = goal_rows(h);
     goal_table(&goals).write_csv(dir.join("goal_table.csv"))?;
 
-    for (id, r) in &h.flat {
-        let rd = dir
-            .join("runs")
-            .join(format!("{}-seed{}", id.key(), r.config.seed));
-        std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
-        run::write_run_files(&rd, id.key(), r)?;
-    }
-    for (id, r) in &h.combined {
-        let rd = dir
-            .join("runs")
-            .join(format!("{}-seed{}", id.key(), r.config.seed));
-        std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
-        write_file(rd.join("config.toml"), r.config.to_toml().as_bytes())?;
-        hierarchy_epochs_table(r).write_csv(rd.join("epochs.csv"))?;
-        run::checkpoint_stats_table(&r.probe_summaries).write_csv(rd.join("checkpoints.csv"))?;
-    }
     write_file(
         dir.join("index.md"),
-        index_md(h, &summary, &goals, &figures).as_bytes(),
+        index_md(h, &summary, &goals, &figures, runs).as_bytes(),
     )?;
     write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
-}
-
-/// `epochs.csv` of a combined run: one row per epoch.
-pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
-    let e = &r.epochs;
-    Table::new()
-        .col_u64("epoch", e.iter().map(|x| x.stats.epoch as u64).collect())
-        .col_f64(
-            "train_success",
-            e.iter().map(|x| x.stats.train_success).collect(),
-        )
-        .col_f64(
-            "train_lower_return",
-            e.iter().map(|x| x.stats.lower_return).collect(),
-        )
-        .col_opt_f64(
-            "test_success",
-            e.iter().map(|x| x.test.map(|t| t.0)).collect(),
-        )
-        .col_opt_f64(
-            "test_lower_return",
-            e.iter().map(|x| x.test.map(|t| t.1)).collect(),
-        )
-        .col_f64(
-            "failed_frac",
-            e.iter().map(|x| x.stats.failed_frac).collect(),
-        )
-        .col_f64(
-            "upper_td_loss",
-            e.iter().map(|x| x.stats.upper_td_loss).collect(),
-        )
-        .col_f64(
-            "lower_td_loss",
-            e.iter().map(|x| x.stats.lower_td_loss).collect(),
-        )
-        .col_f64(
-            "upper_lr",
-            e.iter().map(|x| x.stats.rates.upper_lr).collect(),
-        )
-        .col_f64(
-            "upper_epsilon",
-            e.iter().map(|x| x.stats.rates.upper_eps as f64).collect(),
-        )
-        .col_f64(
-            "lower_lr",
-            e.iter().map(|x| x.stats.rates.lower_lr).collect(),
-        )
-        .col_f64(
-            "lower_epsilon",
-            e.iter().map(|x| x.stats.rates.lower_eps as f64).collect(),
-        )
-        .col_u64(
-            "grad_count",
-            e.iter().map(|x| x.stats.grads.all.count).collect(),
-        )
-        .col_opt_f64(
-            "grad_nonzero_frac",
-            e.iter().map(|x| x.stats.grads.all.nonzero_frac()).collect(),
-        )
-        .col_opt_f64(
-            "grad_mean_abs_nonzero",
-            e.iter()
-                .map(|x| x.stats.grads.all.mean_abs_nonzero())
-                .collect(),
-        )
 }
 
 /// The regression baseline of a (quick) report: headline statistics with explicit tolerances

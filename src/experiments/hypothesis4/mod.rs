@@ -27,7 +27,9 @@ use table2::code_table;
 pub use table2::{code_rows, paper_code, CodeRow};
 pub use verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, TestResult, VerdictInputs};
 
-use super::runs::{self, Manifest, Need, Outcome, Plan, PlannedRun, ReportOptions};
+use super::runs::{
+    self, Manifest, Need, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput,
+};
 use crate::config::{Config, Routing};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
@@ -290,7 +292,7 @@ impl H4Config {
             runs.push(PlannedRun {
                 name: run_name(id, seed),
                 label: format!("{} s{seed}", id.key()),
-                config,
+                config: RunConfig::Flat(config),
                 needs,
             })
         };
@@ -362,10 +364,14 @@ impl H4Config {
 }
 
 /// The runs in plan order, grouped by series.
-fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunResult>) -> H4Runs {
+fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> H4Runs {
     let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
     let mut runs: BTreeMap<SeriesId, Vec<RunResult>> = BTreeMap::new();
-    for (p, r) in plan.runs.iter().zip(results) {
+    for (p, r) in plan
+        .runs
+        .iter()
+        .zip(results.into_iter().map(RunOutput::into_flat))
+    {
         let id = SeriesId::ALL
             .into_iter()
             .find(|id| p.name == run_name(*id, r.config.seed))
