@@ -223,13 +223,15 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
+        plan: PlanFlags,
+        #[command(flatten)]
         flags: ReportFlags,
     },
     /// Rebuild a report from its runs directory alone, without training (the runs made by the
     /// report command itself, or by the commands of its `--emit-jobs`). Missing and damaged
     /// runs are named.
     Report {
-        /// The report: hypothesis1 or hypothesis4.
+        /// The report: hypothesis1, hypothesis2, hypothesis3, hypothesis4 or switch.
         name: String,
         /// The runs directory (holds sweep.toml).
         #[arg(long)]
@@ -269,6 +271,8 @@ pub struct ImitationArgs {
     /// Report directory [default: `reports/<name>`, or `reports/<name>-quick`].
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    plan: PlanFlags,
     #[command(flatten)]
     flags: ReportFlags,
 }
@@ -359,7 +363,13 @@ fn save_baseline(path: Option<PathBuf>, json: impl FnOnce() -> String) -> Result
 }
 
 /// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 2] = ["hypothesis1", "hypothesis4"];
+const REPORTS_FROM_RUNS: [&str; 5] = [
+    "hypothesis1",
+    "hypothesis2",
+    "hypothesis3",
+    "hypothesis4",
+    "switch",
+];
 
 /// A report command's outcome: the summary of the report it wrote, or None after it emitted
 /// its runs' commands (said here).
@@ -409,22 +419,21 @@ fn run_imitation_report(
     a: ImitationArgs,
 ) -> Result<()> {
     use crate::experiments::imitation::{baseline_json, run_imitation, ImitationOptions};
+    let start = std::time::Instant::now();
+    let out = a
+        .out
+        .unwrap_or_else(|| default_report_dir(h.name(), a.quick));
     let opts = ImitationOptions {
-        seeds: a.seeds,
-        quick: a.quick,
-        out: a
-            .out
-            .unwrap_or_else(|| default_report_dir(h.name(), a.quick)),
-        jobs: a.flags.jobs,
-        force: a.flags.force,
-        quiet: a.flags.quiet,
+        report: a.plan.options(&a.flags, a.seeds, a.quick, out),
     };
-    let summary = run_imitation(h, &opts)?;
+    let Some(summary) = finished(h.name(), &opts.report, run_imitation(h, &opts)?) else {
+        return Ok(());
+    };
     save_baseline(a.flags.write_baseline, || baseline_json(&summary))?;
     print_report(
         &summary.verdict,
-        &opts.out,
-        summary.wall_seconds,
+        &opts.report.out,
+        start.elapsed().as_secs_f64(),
         "index.md, figures, tables, summary.json",
     );
     Ok(())
@@ -662,6 +671,25 @@ pub fn run(cli: Cli) -> Result<()> {
                     let s = crate::experiments::hypothesis1::collect(&runs, &out, force)?;
                     print_h1(&s, &out, start.elapsed().as_secs_f64());
                 }
+                "hypothesis2" | "hypothesis3" => {
+                    let s =
+                        crate::experiments::imitation::report_from_runs(&m, &runs, &out, force)?;
+                    print_report(
+                        &s.verdict,
+                        &out,
+                        start.elapsed().as_secs_f64(),
+                        "index.md, figures, tables, summary.json",
+                    );
+                }
+                "switch" => {
+                    let s = crate::experiments::switch::report_from_runs(&m, &runs, &out, force)?;
+                    print_report(
+                        &s.verdict,
+                        &out,
+                        start.elapsed().as_secs_f64(),
+                        "index.md, figure, tables, summary.json",
+                    );
+                }
                 other => {
                     return Err(Error::config(
                         "NAME",
@@ -704,24 +732,24 @@ pub fn run(cli: Cli) -> Result<()> {
             quick,
             agents,
             out,
+            plan,
             flags,
         } => {
             use crate::experiments::switch::{baseline_json, run_switch, SwitchOptions};
+            let start = std::time::Instant::now();
+            let out = out.unwrap_or_else(|| default_report_dir("switch", quick));
             let opts = SwitchOptions {
-                seeds,
-                quick,
+                report: plan.options(&flags, seeds, quick, out),
                 agents,
-                out: out.unwrap_or_else(|| default_report_dir("switch", quick)),
-                jobs: flags.jobs,
-                force: flags.force,
-                quiet: flags.quiet,
             };
-            let summary = run_switch(&opts)?;
+            let Some(summary) = finished("switch", &opts.report, run_switch(&opts)?) else {
+                return Ok(());
+            };
             save_baseline(flags.write_baseline, || baseline_json(&summary))?;
             print_report(
                 &summary.verdict,
-                &opts.out,
-                summary.wall_seconds,
+                &opts.report.out,
+                start.elapsed().as_secs_f64(),
                 "index.md, figure, tables, summary.json",
             );
             Ok(())

@@ -349,85 +349,13 @@ fn epochs_override_keeps_the_plan_consistent() {
 /// command built itself.
 #[test]
 fn report_from_emitted_jobs_is_byte_identical() {
-    let q = quick();
-    let tmp = tempfile::tempdir().unwrap();
-    let runs = tmp.path().join("runs");
-    let jobs = tmp.path().join("jobs.txt");
-    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_dlg-analyze"));
-    let path = format!(
-        "{}:{}",
-        bin.parent().unwrap().display(),
-        std::env::var("PATH").unwrap_or_default()
-    );
-    let dlg = |args: &[&str]| {
-        let out = std::process::Command::new(bin).args(args).output().unwrap();
-        assert!(
-            out.status.success(),
-            "{args:?}: {}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stdout).into_owned()
-    };
-    let runs_arg = runs.to_str().unwrap();
-    let jobs_arg = jobs.to_str().unwrap();
-    let mut waves = 0;
-    loop {
-        let said = dlg(&[
-            "hypothesis4",
-            "--quick",
-            "--runs",
-            runs_arg,
-            "--emit-jobs",
-            jobs_arg,
-        ]);
-        let text = std::fs::read_to_string(&jobs).unwrap();
-        if text.is_empty() {
-            assert!(said.contains("wrote 0 commands"), "{said}");
-            break;
-        }
-        assert!(
-            text.lines().all(|l| l.starts_with("dlg-analyze train ")),
-            "{text}"
-        );
-        let status = std::process::Command::new("xargs")
-            .args(["-P", "2", "-I", "CMD", "sh", "-c", "CMD"])
-            .stdin(std::fs::File::open(&jobs).unwrap())
-            .env("PATH", &path)
-            .status()
-            .unwrap();
-        assert!(status.success());
-        waves += 1;
-        assert!(waves <= 2, "more than two waves of jobs:\n{said}");
-    }
+    let r = common::rebuild_from_emitted_jobs("hypothesis4", &["--quick"], &quick().out);
     assert_eq!(
-        waves, 2,
+        r.waves, 2,
         "the correct-routing DLG runs wait for the long-term test"
     );
-    let rebuilt = tmp.path().join("rebuilt");
-    dlg(&[
-        "report",
-        "hypothesis4",
-        "--runs",
-        runs_arg,
-        "--out",
-        rebuilt.to_str().unwrap(),
-    ]);
-    let mut compared = 0;
-    for entry in std::fs::read_dir(&q.out).unwrap() {
-        let p = entry.unwrap().path();
-        let name = p.file_name().unwrap().to_string_lossy().into_owned();
-        if !(name.ends_with(".csv") || name == "summary.json") {
-            continue;
-        }
-        let other = rebuilt.join(&name);
-        assert!(
-            std::fs::read(&p).unwrap() == std::fs::read(&other).unwrap(),
-            "{name} differs between the direct report and the one rebuilt from emitted jobs"
-        );
-        compared += 1;
-    }
-    assert!(compared >= 8, "only {compared} files compared");
+    assert!(r.compared.len() >= 8, "only {:?} compared", r.compared);
+    assert!(r.compared.iter().any(|f| f == "summary.json"));
 }
 
 /// `dlg-analyze report` names what is missing instead of building half a report.

@@ -1,7 +1,8 @@
 //! The `--quick` Hypothesis-2 and Hypothesis-3 reports, each produced once: the PNGs decode and
 //! are not blank, the CSVs have their columns and agree with the summary, the verdict names
-//! every seed's solution, and the headline statistics stay within the tolerances of
-//! `fixtures/regression/hypothesis{2,3}-quick.json`.
+//! every seed's solution, the headline statistics stay within the tolerances of
+//! `fixtures/regression/hypothesis{2,3}-quick.json`, and the report rebuilt from the runs of its
+//! emitted commands is the same.
 
 mod common;
 
@@ -9,32 +10,44 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use dlg_analyze::experiments::imitation::{run_imitation, Hypothesis, ImitationOptions};
+use dlg_analyze::experiments::runs::{Outcome, ReportOptions};
 use dlg_analyze::report::{column_f64, read_csv};
 
 struct Quick {
     _dir: tempfile::TempDir,
     out: PathBuf,
+    /// The runs directory beside the report.
+    runs: PathBuf,
     summary: serde_json::Value,
 }
 
 fn produce(h: Hypothesis) -> Quick {
     let dir = common::static_tempdir();
     let out = dir.path().join(h.name());
-    let opts = ImitationOptions {
-        seeds: None,
-        quick: true,
-        out: out.clone(),
-        jobs: 2,
-        force: false,
-        quiet: true,
-    };
-    run_imitation(h, &opts).expect("quick report runs");
+    let mut report = ReportOptions::new(&out, true);
+    report.jobs = 2;
+    report.force = false;
+    report.quiet = true;
+    let opts = ImitationOptions { report };
+    assert!(matches!(
+        run_imitation(h, &opts).expect("quick report runs"),
+        Outcome::Report(_)
+    ));
     let summary =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     Quick {
         _dir: dir,
+        runs: opts.report.runs_dir(),
         out,
         summary,
+    }
+}
+
+/// The name of seed 1's run in the runs directory.
+fn seed1_run(h: Hypothesis) -> &'static str {
+    match h {
+        Hypothesis::Two => "rial-seed1",
+        Hypothesis::Three => "dial-seed1",
     }
 }
 
@@ -83,8 +96,18 @@ fn check_report(h: Hypothesis) {
     assert!(mi
         .iter()
         .all(|m| (0.0..=h_lever + 1e-9).contains(&m.unwrap())));
-    assert!(q.out.join("runs/seed1/epochs.csv").exists());
-    assert!(q.out.join("runs/seed1/message_info.csv").exists());
+    // The runs are beside the report, not in it; the page says where and how to rebuild.
+    assert!(!q.out.join("runs").exists());
+    assert!(q.runs.join(seed1_run(h)).join("epochs.csv").exists());
+    assert!(q.runs.join(seed1_run(h)).join("message_info.csv").exists());
+    assert!(index.contains(&format!(
+        "dlg-analyze report {} --runs {}",
+        h.name(),
+        q.runs.display()
+    )));
+    // summary.json depends on the runs only: no timings.
+    let text = std::fs::read_to_string(q.out.join("summary.json")).unwrap();
+    assert!(!text.contains("seconds"), "timings in summary.json");
     assert!(!q.summary["verdict"].as_array().unwrap().is_empty());
     // The baselines are computed, not written in: the DLG's levers give 0.375, the expert 1.
     assert_eq!(q.summary["naive_baseline"].as_f64().unwrap(), 0.375);
@@ -118,4 +141,31 @@ fn hypothesis3_quick_report_is_complete() {
 #[test]
 fn hypothesis3_quick_report_matches_its_regression_baseline() {
     check_regression(Hypothesis::Three);
+}
+
+/// The runs trained by the commands `--emit-jobs` writes (run by `xargs -P 2`), then
+/// `dlg-analyze report`: the same CSVs and summary.json, byte for byte, as the report the
+/// command built itself.
+fn check_rebuilt(h: Hypothesis) {
+    let r = common::rebuild_from_emitted_jobs(h.name(), &["--quick"], &quick(h).out);
+    assert_eq!(r.waves, 1, "no run waits for another");
+    for f in [
+        "curves.csv",
+        "final_messages.csv",
+        "message_info.csv",
+        "seeds.csv",
+        "summary.json",
+    ] {
+        assert!(r.compared.iter().any(|c| c == f), "{f} not compared");
+    }
+}
+
+#[test]
+fn hypothesis2_report_from_emitted_jobs_is_byte_identical() {
+    check_rebuilt(Hypothesis::Two);
+}
+
+#[test]
+fn hypothesis3_report_from_emitted_jobs_is_byte_identical() {
+    check_rebuilt(Hypothesis::Three);
 }

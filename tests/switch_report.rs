@@ -1,18 +1,22 @@
 //! The `--quick` switch report, produced once: the figure decodes and is not blank, the CSVs
-//! agree with the runs, the summary has a verdict, and the headline statistics stay within the
-//! tolerances of `fixtures/regression/switch-quick.json`.
+//! agree with the runs, the summary has a verdict, the headline statistics stay within the
+//! tolerances of `fixtures/regression/switch-quick.json`, and the report rebuilt from the runs of
+//! its emitted commands is the same.
 
 mod common;
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
+use dlg_analyze::experiments::runs::{Outcome, ReportOptions};
 use dlg_analyze::experiments::switch::{run_switch, SwitchOptions};
 use dlg_analyze::report::{column_f64, read_csv};
 
 struct Quick {
     _dir: tempfile::TempDir,
     out: PathBuf,
+    /// The runs directory beside the report.
+    runs: PathBuf,
     summary: serde_json::Value,
 }
 
@@ -21,21 +25,24 @@ fn quick() -> &'static Quick {
     Q.get_or_init(|| {
         let dir = common::static_tempdir();
         let out = dir.path().join("switch");
+        let mut report = ReportOptions::new(&out, true);
+        report.jobs = 2;
+        report.force = false;
+        report.quiet = true;
         let opts = SwitchOptions {
-            seeds: None,
-            quick: true,
+            report,
             agents: vec![3, 4],
-            out: out.clone(),
-            jobs: 2,
-            force: false,
-            quiet: true,
         };
-        run_switch(&opts).expect("quick report runs");
+        assert!(matches!(
+            run_switch(&opts).expect("quick report runs"),
+            Outcome::Report(_)
+        ));
         let summary =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
         Quick {
             _dir: dir,
+            runs: opts.report.runs_dir(),
             out,
             summary,
         }
@@ -66,6 +73,12 @@ fn figure_decodes_and_is_not_blank() {
     ] {
         assert!(q.out.join(f).exists(), "missing {f}");
     }
+    // The runs are beside the report, not in it; the page says where and how to rebuild.
+    assert!(!q.out.join("runs").exists());
+    assert!(index.contains(&format!(
+        "dlg-analyze report switch --runs {}",
+        q.runs.display()
+    )));
 }
 
 /// The plotted mean is the mean over seeds of the runs' own epochs.csv test column, and the
@@ -84,7 +97,7 @@ fn csvs_match_the_runs() {
     for n in [3u64, 4] {
         let mut curves = Vec::new();
         for seed in [1, 2] {
-            let df = read_csv(q.out.join(format!("runs/n{n}-seed{seed}/epochs.csv"))).unwrap();
+            let df = read_csv(q.runs.join(format!("n{n}-seed{seed}/epochs.csv"))).unwrap();
             let e = column_f64(&df, "epoch").unwrap();
             let t = column_f64(&df, "test_success").unwrap();
             let pts: Vec<(f64, f64)> = e
@@ -121,6 +134,12 @@ fn summary_has_headline_numbers_and_a_verdict() {
     ] {
         assert!(h.contains_key(k), "headline lacks {k}");
     }
+    // summary.json and the CSVs depend on the runs only: no timings.
+    let q = quick();
+    for f in ["summary.json", "seeds.csv"] {
+        let text = std::fs::read_to_string(q.out.join(f)).unwrap();
+        assert!(!text.contains("seconds"), "timings in {f}");
+    }
 }
 
 /// `fixtures/regression/switch-quick.json`: statistic -> {value, abs_tol}. Regenerate it with
@@ -128,6 +147,24 @@ fn summary_has_headline_numbers_and_a_verdict() {
 #[test]
 fn quick_statistics_stay_within_their_regression_tolerances() {
     common::assert_within_baseline(&quick().out, "fixtures/regression/switch-quick.json", 4);
+}
+
+/// The runs trained by the commands `--emit-jobs` writes (run by `xargs -P 2`), then
+/// `dlg-analyze report switch`: the same CSVs and summary.json, byte for byte, as the report
+/// the command built itself.
+#[test]
+fn report_from_emitted_jobs_is_byte_identical() {
+    let r = common::rebuild_from_emitted_jobs("switch", &["--quick"], &quick().out);
+    assert_eq!(r.waves, 1, "no run waits for another");
+    for f in [
+        "curve_mean.csv",
+        "curves.csv",
+        "published_dial.csv",
+        "seeds.csv",
+        "summary.json",
+    ] {
+        assert!(r.compared.iter().any(|c| c == f), "{f} not compared");
+    }
 }
 
 /// Bad flags fail at once with exit code 2, naming the flag and the allowed values.

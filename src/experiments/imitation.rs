@@ -12,12 +12,11 @@
 use crate::report::sig;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::sweep::{self, Job};
+use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::make_game;
@@ -42,6 +41,13 @@ impl Hypothesis {
             Self::Two => "hypothesis2",
             Self::Three => "hypothesis3",
         }
+    }
+
+    /// The report of a command name (`hypothesis2`, `hypothesis3`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Self::Two, Self::Three]
+            .into_iter()
+            .find(|h| h.name() == name)
     }
 
     fn analysis(self) -> &'static str {
@@ -96,12 +102,7 @@ pub struct QuickOverrides {
 /// Settings of one invocation, after flags are applied.
 #[derive(Debug, Clone)]
 pub struct ImitationOptions {
-    pub seeds: Option<usize>,
-    pub quick: bool,
-    pub out: PathBuf,
-    pub jobs: usize,
-    pub force: bool,
-    pub quiet: bool,
+    pub report: ReportOptions,
 }
 
 impl ImitationConfig {
@@ -113,9 +114,9 @@ impl ImitationConfig {
         Ok(cfg)
     }
 
-    /// Apply `--quick` and `--seeds`, then check.
+    /// Apply `--quick`, `--set` and `--seeds`, then check.
     pub fn resolve(mut self, opts: &ImitationOptions) -> Result<Self> {
-        if opts.quick {
+        if opts.report.quick {
             let q = &self.quick;
             self.seeds = q.seeds;
             self.run.epochs = q.epochs;
@@ -124,7 +125,8 @@ impl ImitationConfig {
             self.run.probe.message_every = q.message_every;
             self.run.probe.message_trials = q.message_trials;
         }
-        if let Some(s) = opts.seeds {
+        self = crate::config::with_sets(&self, &opts.report.sets)?;
+        if let Some(s) = opts.report.seeds {
             self.seeds = s;
         }
         if self.seeds == 0 || self.seeds > 1000 {
@@ -160,35 +162,61 @@ pub struct ImitationRuns {
     pub cfg: ImitationConfig,
     pub seeds: Vec<u64>,
     pub runs: Vec<RunResult>,
-    pub wall_seconds: f64,
 }
 
-/// Train every seed, in parallel.
-pub fn train_all(
-    h: Hypothesis,
-    cfg: &ImitationConfig,
-    opts: &ImitationOptions,
-) -> Result<ImitationRuns> {
-    let start = Instant::now();
-    let seeds: Vec<u64> = (0..cfg.seeds as u64)
-        .map(|i| cfg.first_seed.wrapping_add(i))
-        .collect();
-    let jobs = seeds
-        .iter()
-        .map(|&s| {
-            let mut c = cfg.run.clone();
-            c.seed = s;
-            Job::new(format!("{} s{s}", cfg.run.train.algorithm.name()), c)
-        })
-        .collect();
-    let runs = sweep::run_jobs(jobs, sweep::workers(opts.jobs), opts.quiet)?;
-    Ok(ImitationRuns {
-        hypothesis: h,
-        cfg: cfg.clone(),
-        seeds,
-        runs,
-        wall_seconds: start.elapsed().as_secs_f64(),
-    })
+impl ImitationConfig {
+    pub fn seeds(&self) -> Vec<u64> {
+        (0..self.seeds as u64)
+            .map(|i| self.first_seed.wrapping_add(i))
+            .collect()
+    }
+
+    /// Every run of the report: the training run of every seed.
+    pub fn plan(&self, h: Hypothesis, quick: bool) -> Plan {
+        let alg = self.run.train.algorithm.name();
+        let runs = self
+            .seeds()
+            .into_iter()
+            .map(|s| {
+                let mut config = self.run.clone();
+                config.seed = s;
+                PlannedRun {
+                    name: format!("{alg}-seed{s}"),
+                    label: format!("{alg} s{s}"),
+                    config,
+                    needs: None,
+                }
+            })
+            .collect();
+        Plan {
+            report: h.name(),
+            quick,
+            settings: runs::toml_of(self),
+            runs,
+        }
+    }
+
+    /// The settings a runs directory's `sweep.toml` holds.
+    pub fn from_settings(settings: &toml::Table) -> Result<Self> {
+        toml::Value::Table(settings.clone())
+            .try_into()
+            .map_err(|e| {
+                Error::Other(format!(
+                    "{} settings: {e}",
+                    crate::report::atomic::RUNS_MANIFEST
+                ))
+            })
+    }
+
+    /// The runs of the plan, in seed order.
+    fn runs_of(&self, h: Hypothesis, runs: Vec<RunResult>) -> ImitationRuns {
+        ImitationRuns {
+            hypothesis: h,
+            cfg: self.clone(),
+            seeds: self.seeds(),
+            runs,
+        }
+    }
 }
 
 /// Thresholds that name a seed's solution (stated in the report). A protocol is judged as in
@@ -223,7 +251,6 @@ pub struct SeedResult {
     /// (success within NAIVE_SUCCESS_TOL of the baseline, pull on arrival >= NAIVE_EARLY_PULL_MIN),
     /// with the MI (bits) there.
     pub naive_phase: Vec<(usize, f64)>,
-    pub wall_seconds: f64,
 }
 
 /// Everything the verdict uses, for scripts and the regression test.
@@ -252,7 +279,9 @@ pub struct ImitationSummary {
     /// Seeds per solution name.
     pub solutions: BTreeMap<String, usize>,
     pub verdict: Vec<String>,
-    pub wall_seconds: f64,
+    /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
+    #[serde(skip)]
+    pub run_seconds: f64,
 }
 
 /// The success of the game's expert on `trials` trials (the oracle line).
@@ -366,7 +395,6 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
                     })
                     .map(|e| (e.epoch, e.mi_mean()))
                     .collect(),
-                wall_seconds: run.wall_seconds,
             }
         })
         .collect();
@@ -395,7 +423,7 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
         per_seed,
         solutions,
         verdict: Vec::new(),
-        wall_seconds: r.wall_seconds,
+        run_seconds: r.runs.iter().map(|x| x.wall_seconds).sum(),
     };
     summary.verdict = verdict(&summary);
     summary
@@ -628,10 +656,16 @@ fn level(label: &str, value: f64, x_max: f64, color: usize) -> Series {
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
-pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<ImitationSummary> {
-    let staged = StagedDir::new(&opts.out, Output::Report(r.hypothesis.name()), opts.force)?;
+pub fn write_report(
+    r: &ImitationRuns,
+    out: &Path,
+    force: bool,
+    quick: bool,
+    runs: &Path,
+) -> Result<ImitationSummary> {
+    let staged = StagedDir::new(out, Output::Report(r.hypothesis.name()), force)?;
     let dir = staged.path().to_path_buf();
-    let summary = summarise(r, opts.quick);
+    let summary = summarise(r, quick);
     write_toml(dir.join("config.toml"), &r.cfg)?;
     let x_max = r.cfg.run.epochs as f64;
 
@@ -741,14 +775,9 @@ pub fn write_report(r: &ImitationRuns, opts: &ImitationOptions) -> Result<Imitat
         .write_csv(dir.join("final_messages.csv"))?;
     seeds_table(&summary).write_csv(dir.join("seeds.csv"))?;
 
-    for run in &r.runs {
-        let rd = dir.join("runs").join(format!("seed{}", run.config.seed));
-        std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
-        run::write_run_files(&rd, r.hypothesis.name(), run)?;
-    }
     write_file(
         dir.join("index.md"),
-        index_md(r, &summary, &counts_md(r)).as_bytes(),
+        index_md(r, &summary, &counts_md(r), runs).as_bytes(),
     )?;
     write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
@@ -869,19 +898,23 @@ fn differences(r: &ImitationRuns) -> Vec<String> {
     d
 }
 
-fn index_md(r: &ImitationRuns, s: &ImitationSummary, counts: &str) -> String {
+fn index_md(r: &ImitationRuns, s: &ImitationSummary, counts: &str, runs: &Path) -> String {
     let c = &r.cfg.run;
+    let name = r.hypothesis.name();
     let mut md = String::new();
     let _ = writeln!(md, "# {}\n", r.hypothesis.title());
     let _ = writeln!(
         md,
-        "{} seeds ({:?}), {} epochs of {} trials each{}; wall time {:.0} s.\n",
+        "{} seeds ({:?}), {} epochs of {} trials each{}. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report {name} --runs {}`.\n",
         s.seeds.len(),
         s.seeds,
         c.epochs,
         c.batch,
         if s.quick { " (`--quick`)" } else { "" },
-        s.wall_seconds
+        r.runs.len(),
+        runs.display(),
+        s.run_seconds,
+        runs.display()
     );
     let _ = writeln!(md, "{}\n", r.hypothesis.paper());
     let _ = writeln!(md, "## Verdict (computed from the data)\n");
@@ -947,8 +980,7 @@ fn index_md(r: &ImitationRuns, s: &ImitationSummary, counts: &str) -> String {
     }
     let _ = writeln!(
         md,
-        "\n## Files\n\n`curves.csv` (the figures' data: series, epoch, mean, std, n over seeds), `message_info.csv` (every evaluation of every seed), `final_messages.csv` (lever x message counts of the last evaluation), `seeds.csv`, `summary.json`, `config.toml` (the settings), `runs/seed<N>/` (each run's files).\n\nRegenerate: `dlg-analyze {}{}`.",
-        r.hypothesis.name(),
+        "\n## Files\n\n`curves.csv` (the figures' data: series, epoch, mean, std, n over seeds), `message_info.csv` (every evaluation of every seed), `final_messages.csv` (lever x message counts of the last evaluation), `seeds.csv`, `summary.json`, `config.toml` (the settings); each run's files (epochs.csv, message_info.csv, messages.csv, final.json, record.json, run.json) are in its directory in the runs directory named above.\n\nRegenerate: `dlg-analyze {name}{}`.",
         if s.quick { " --quick" } else { "" }
     );
     md
@@ -970,10 +1002,41 @@ pub fn baseline_json(s: &ImitationSummary) -> String {
     serde_json::to_string_pretty(&doc).expect("baseline serialises") + "\n"
 }
 
-/// The whole command: resolve, train, write.
-pub fn run_imitation(h: Hypothesis, opts: &ImitationOptions) -> Result<ImitationSummary> {
+/// The whole command: resolve the settings, plan the runs, then emit their commands or train
+/// what is missing and write the report from the run directories.
+pub fn run_imitation(h: Hypothesis, opts: &ImitationOptions) -> Result<Outcome<ImitationSummary>> {
     let cfg = ImitationConfig::load(h)?.resolve(opts)?;
-    crate::report::atomic::check_writable(&opts.out, Output::Report(h.name()), opts.force)?;
-    let runs = train_all(h, &cfg, opts)?;
-    write_report(&runs, opts)
+    let plan = cfg.plan(h, opts.report.quick);
+    let r = &opts.report;
+    runs::execute(&plan, r, |results| {
+        write_report(
+            &cfg.runs_of(h, results),
+            &r.out,
+            r.force,
+            r.quick,
+            &r.runs_dir(),
+        )
+    })
+}
+
+/// `dlg-analyze report hypothesis2|hypothesis3 --runs DIR`: the report from the run directories
+/// alone.
+pub fn report_from_runs(
+    m: &Manifest,
+    runs: &Path,
+    out: &Path,
+    force: bool,
+) -> Result<ImitationSummary> {
+    let h = Hypothesis::from_name(&m.sweep).ok_or_else(|| {
+        Error::config(
+            "sweep",
+            format!("must be hypothesis2 or hypothesis3, not `{}`", m.sweep),
+        )
+    })?;
+    let cfg = ImitationConfig::from_settings(&m.settings)?;
+    let plan = cfg.plan(h, m.quick);
+    crate::report::atomic::check_apart(out, runs)?;
+    crate::report::atomic::check_writable(out, Output::Report(h.name()), force)?;
+    let results = runs::load_runs(&plan, runs)?;
+    write_report(&cfg.runs_of(h, results), out, force, m.quick, runs)
 }

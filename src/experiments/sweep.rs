@@ -6,31 +6,7 @@ use std::sync::Mutex;
 
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
-use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::run::{self, RunResult};
-
-/// Called with the finished run (None if it failed).
-pub type OnDone<'a> = Box<dyn FnOnce(Option<&RunResult>) + Send + 'a>;
-
-/// A run to do. `config` is called when a worker takes the job, so it may wait for results of
-/// earlier jobs (e.g. an epoch another run found); `on_done` publishes what later jobs need
-/// (None when the run failed, so that nobody waits forever).
-pub struct Job<'a> {
-    pub label: String,
-    pub config: Box<dyn FnOnce() -> Result<Config> + Send + 'a>,
-    pub on_done: Option<OnDone<'a>>,
-}
-
-impl<'a> Job<'a> {
-    pub fn new(label: impl Into<String>, cfg: Config) -> Self {
-        Self {
-            label: label.into(),
-            config: Box::new(move || Ok(cfg)),
-            on_done: None,
-        }
-    }
-}
 
 /// The number of workers to use: `requested`, or one per core when 0.
 pub fn workers(requested: usize) -> usize {
@@ -41,24 +17,8 @@ pub fn workers(requested: usize) -> usize {
     }
 }
 
-/// Run every job; results in job order. Fails with the first error (naming its job).
-pub fn run_jobs(jobs: Vec<Job<'_>>, workers: usize, quiet: bool) -> Result<Vec<RunResult>> {
-    run_queue(jobs, workers, quiet, |job, multi| {
-        let label = job.label;
-        let outcome = (job.config)().and_then(|cfg| {
-            with_bar(multi, cfg.epochs, quiet, &label, |tick| {
-                run::train(&cfg, &mut |row| tick(row.test_success))
-            })
-        });
-        if let Some(done) = job.on_done {
-            done(outcome.as_ref().ok());
-        }
-        (label, outcome)
-    })
-}
-
 // ---------------------------------------------------------------------------------------------
-// Tasks of any kind (e.g. hierarchical runs next to flat ones), with the same queue and bars.
+// Tasks of any kind (e.g. hierarchical runs next to flat ones), served by one queue.
 
 /// Reports one finished epoch to a task's progress bar, with its test success if it had one.
 pub type Tick<'t> = &'t mut dyn FnMut(Option<f64>);

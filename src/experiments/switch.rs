@@ -3,14 +3,13 @@
 //! test reward normalised by the oracle against epochs, the epoch each seed reaches the level,
 //! the published DIAL curve and the no-communication floor beside them, a computed verdict.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::sweep::{self, Job};
+use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions};
 use crate::analyses;
 use crate::config::Config;
 use crate::error::{Error, Result};
@@ -19,7 +18,10 @@ use crate::report::{
     line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, Band, LinePanel,
     Output, Series, SeriesStyle, StagedDir, Table,
 };
-use crate::run::{self, first_epoch_reaching, RunResult};
+use crate::run::{first_epoch_reaching, RunResult};
+
+/// The command's name, of its report directory and runs directory.
+pub const REPORT: &str = "switch";
 
 pub const SETTINGS: &str = include_str!("../../analyses/switch-report.toml");
 const PUBLISHED: &str = include_str!("../../fixtures/dial/switch3_published.csv");
@@ -50,114 +52,178 @@ pub struct SwitchQuick {
 /// Settings of one invocation, after flags are applied.
 #[derive(Debug, Clone)]
 pub struct SwitchOptions {
-    pub seeds: Option<usize>,
-    pub quick: bool,
+    pub report: ReportOptions,
     /// Which numbers of prisoners to run (3 and/or 4).
     pub agents: Vec<usize>,
-    pub out: PathBuf,
-    pub jobs: usize,
-    pub force: bool,
-    pub quiet: bool,
 }
 
-/// The resolved plan: settings and one config per number of prisoners.
-#[derive(Debug, Clone)]
-pub struct SwitchPlan {
-    pub settings: SwitchSettings,
-    pub quick: bool,
-    /// n -> config (seed overwritten per run).
-    pub configs: BTreeMap<usize, Config>,
+/// The report's resolved settings: `analyses/switch-report.toml` and the run config of each
+/// number of prisoners (seed overwritten per run). `--set` keys are paths into it, e.g.
+/// `report.level=0.9` or `n4.epochs=5000`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwitchConfig {
+    pub report: SwitchSettings,
+    /// n = 3: the analysis `switch`.
+    pub n3: Config,
+    /// n = 4: the analysis `switch-4`.
+    pub n4: Config,
 }
 
-impl SwitchPlan {
-    pub fn resolve(opts: &SwitchOptions) -> Result<Self> {
-        let mut settings: SwitchSettings = toml::from_str(SETTINGS)
+/// `--agents`, checked, sorted and without repeats.
+pub fn check_agents(agents: &[usize]) -> Result<Vec<usize>> {
+    if agents.is_empty() {
+        return Err(Error::config("--agents", "must name 3, 4 or both"));
+    }
+    if let Some(other) = agents.iter().find(|n| !matches!(n, 3 | 4)) {
+        return Err(Error::config(
+            "--agents",
+            format!("must be 3 or 4 (the DIAL paper's settings), not {other}"),
+        ));
+    }
+    Ok(agents
+        .iter()
+        .copied()
+        .collect::<BTreeSet<_>>()
+        .into_iter()
+        .collect())
+}
+
+impl SwitchConfig {
+    pub fn load_default() -> Result<Self> {
+        let report: SwitchSettings = toml::from_str(SETTINGS)
             .map_err(|e| Error::Other(format!("analyses/switch-report.toml: {e}")))?;
-        if opts.agents.is_empty() {
-            return Err(Error::config("--agents", "must name 3, 4 or both"));
-        }
-        let mut configs = BTreeMap::new();
-        for &n in &opts.agents {
-            let name = match n {
-                3 => "switch",
-                4 => "switch-4",
-                other => {
-                    return Err(Error::config(
-                        "--agents",
-                        format!("must be 3 or 4 (the DIAL paper's settings), not {other}"),
-                    ))
-                }
-            };
-            let (_, mut cfg) = analyses::load(name)?;
-            if opts.quick {
-                let q = &settings.quick;
-                cfg.epochs = if n == 3 { q.epochs_n3 } else { q.epochs_n4 };
-                cfg.model.hidden = q.hidden;
-                cfg.model.layers = q.layers;
-            }
-            cfg.validate()?;
-            configs.insert(n, cfg);
-        }
-        if opts.quick {
-            settings.seeds = settings.quick.seeds;
-        }
-        if let Some(s) = opts.seeds {
-            settings.seeds = s;
-        }
-        if settings.seeds == 0 || settings.seeds > 1000 {
-            return Err(Error::config("--seeds", "must be an integer in 1..=1000"));
-        }
-        if !(settings.level > 0.0 && settings.level <= 1.0) {
-            return Err(Error::config("level", "must be in (0, 1]"));
-        }
-        if settings.final_tests == 0 {
-            return Err(Error::config("final_tests", "must be at least 1"));
-        }
         Ok(Self {
-            settings,
-            quick: opts.quick,
-            configs,
+            report,
+            n3: analyses::load("switch")?.1,
+            n4: analyses::load("switch-4")?.1,
         })
     }
 
+    /// Apply `--quick`, `--set` and `--seeds`, then check.
+    pub fn resolve(mut self, opts: &SwitchOptions) -> Result<Self> {
+        if opts.report.quick {
+            let q = self.report.quick.clone();
+            self.report.seeds = q.seeds;
+            for (cfg, epochs) in [(&mut self.n3, q.epochs_n3), (&mut self.n4, q.epochs_n4)] {
+                cfg.epochs = epochs;
+                cfg.model.hidden = q.hidden;
+                cfg.model.layers = q.layers;
+            }
+        }
+        self = crate::config::with_sets(&self, &opts.report.sets)?;
+        if let Some(s) = opts.report.seeds {
+            self.report.seeds = s;
+        }
+        let s = &self.report;
+        if s.seeds == 0 || s.seeds > 1000 {
+            return Err(Error::config("--seeds", "must be an integer in 1..=1000"));
+        }
+        if !(s.level > 0.0 && s.level <= 1.0) {
+            return Err(Error::config("report.level", "must be in (0, 1]"));
+        }
+        if s.final_tests == 0 {
+            return Err(Error::config("report.final_tests", "must be at least 1"));
+        }
+        self.n3.validate()?;
+        self.n4.validate()?;
+        Ok(self)
+    }
+
+    /// The run config of `n` prisoners (3 or 4).
+    pub fn config(&self, n: usize) -> &Config {
+        if n == 3 {
+            &self.n3
+        } else {
+            &self.n4
+        }
+    }
+
     pub fn seeds(&self) -> Vec<u64> {
-        let s = &self.settings;
+        let s = &self.report;
         (0..s.seeds as u64)
             .map(|i| s.first_seed.wrapping_add(i))
             .collect()
     }
+
+    /// Every run of the report: each seed for each number of prisoners, the longest runs
+    /// (n = 4) first.
+    pub fn plan(&self, agents: &[usize], quick: bool) -> Plan {
+        let mut runs = Vec::new();
+        for &n in agents.iter().rev() {
+            for seed in self.seeds() {
+                let mut config = self.config(n).clone();
+                config.seed = seed;
+                runs.push(PlannedRun {
+                    name: run_name(n, seed),
+                    label: format!("n{n} s{seed}"),
+                    config,
+                    needs: None,
+                });
+            }
+        }
+        let mut settings = runs::toml_of(self);
+        settings.insert(
+            "agents".into(),
+            toml::Value::Array(
+                agents
+                    .iter()
+                    .map(|&n| toml::Value::from(n as i64))
+                    .collect(),
+            ),
+        );
+        Plan {
+            report: REPORT,
+            quick,
+            settings,
+            runs,
+        }
+    }
+
+    /// The settings and numbers of prisoners a runs directory's `sweep.toml` holds.
+    pub fn from_settings(settings: &toml::Table) -> Result<(Self, Vec<usize>)> {
+        let mut t = settings.clone();
+        let agents: Vec<usize> = t
+            .remove("agents")
+            .and_then(|v| v.try_into().ok())
+            .ok_or_else(|| Error::config("settings.agents", "must be a list of 3 and/or 4"))?;
+        let cfg: Self = toml::Value::Table(t).try_into().map_err(|e| {
+            Error::Other(format!(
+                "{} settings: {e}",
+                crate::report::atomic::RUNS_MANIFEST
+            ))
+        })?;
+        Ok((cfg, check_agents(&agents)?))
+    }
+}
+
+/// The name of the run of `n` prisoners and `seed` in the runs directory.
+fn run_name(n: usize, seed: u64) -> String {
+    format!("n{n}-seed{seed}")
 }
 
 /// Every run of the report: n -> runs in seed order.
 pub struct SwitchRuns {
-    pub plan: SwitchPlan,
+    pub cfg: SwitchConfig,
+    pub quick: bool,
     pub runs: BTreeMap<usize, Vec<RunResult>>,
-    pub wall_seconds: f64,
 }
 
-/// Train every run, seeds (and both n) in parallel, the longest runs first.
-pub fn train_all(plan: &SwitchPlan, opts: &SwitchOptions) -> Result<SwitchRuns> {
-    let start = Instant::now();
-    let mut jobs = Vec::new();
-    let mut order = Vec::new();
-    for (&n, cfg) in plan.configs.iter().rev() {
-        for seed in plan.seeds() {
-            let mut c = cfg.clone();
-            c.seed = seed;
-            jobs.push(Job::new(format!("n{n} s{seed}"), c));
-            order.push(n);
-        }
-    }
-    let results = sweep::run_jobs(jobs, sweep::workers(opts.jobs), opts.quiet)?;
+/// The runs in plan order, grouped by the number of prisoners.
+fn group_runs(cfg: &SwitchConfig, plan: &Plan, results: Vec<RunResult>) -> SwitchRuns {
     let mut runs: BTreeMap<usize, Vec<RunResult>> = BTreeMap::new();
-    for (n, r) in order.into_iter().zip(results) {
+    for (p, r) in plan.runs.iter().zip(results) {
+        let n = [3, 4]
+            .into_iter()
+            .find(|&n| p.name == run_name(n, r.config.seed))
+            .expect("every planned run has 3 or 4 prisoners");
         runs.entry(n).or_default().push(r);
     }
-    Ok(SwitchRuns {
-        plan: plan.clone(),
+    SwitchRuns {
+        cfg: cfg.clone(),
+        quick: plan.quick,
         runs,
-        wall_seconds: start.elapsed().as_secs_f64(),
-    })
+    }
 }
 
 /// One seed's outcome.
@@ -169,6 +235,8 @@ pub struct SeedOutcome {
     pub epoch_reaching: Option<usize>,
     /// Mean of the last `final_tests` tests.
     pub final_mean: f64,
+    /// The run's own wall time (index.md only: summary.json depends on the runs only).
+    #[serde(skip)]
     pub wall_seconds: f64,
 }
 
@@ -249,7 +317,9 @@ pub fn published_points() -> Vec<PublishedPoint> {
 pub struct SwitchSummary {
     pub quick: bool,
     pub seeds: Vec<u64>,
-    pub wall_seconds: f64,
+    /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
+    #[serde(skip)]
+    pub run_seconds: f64,
     pub level: f64,
     /// "n3/statistic" -> value (flat and sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
@@ -281,7 +351,7 @@ fn published_epoch(level: f64) -> Option<f64> {
 
 /// Compute the summary and the verdict from the runs.
 pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
-    let s = &h.plan.settings;
+    let s = &h.cfg.report;
     let level = s.level;
     let mut headline = BTreeMap::new();
     let mut per_seed = BTreeMap::new();
@@ -289,7 +359,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
     let mut verdict = Vec::new();
     for (&n, runs) in &h.runs {
         let key = format!("n{n}");
-        let cfg = &h.plan.configs[&n];
+        let cfg = h.cfg.config(n);
         let outcomes: Vec<SeedOutcome> = runs
             .iter()
             .map(|r| outcome(r, level, s.final_tests))
@@ -398,15 +468,15 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
         verdict.push(p);
         per_seed.insert(key, outcomes);
     }
-    if h.plan.quick {
+    if h.quick {
         verdict.push(
             "This is the --quick report (small networks, few epochs, 2 seeds): a smoke test of the pipeline, not a benchmark result.".into(),
         );
     }
     SwitchSummary {
-        quick: h.plan.quick,
-        seeds: h.plan.seeds(),
-        wall_seconds: h.wall_seconds,
+        quick: h.quick,
+        seeds: h.cfg.seeds(),
+        run_seconds: h.runs.values().flatten().map(|r| r.wall_seconds).sum(),
         level,
         headline,
         budget,
@@ -469,10 +539,6 @@ fn seeds_table(summary: &SwitchSummary) -> Table {
                 .collect(),
         )
         .col_f64("final_mean", rows.iter().map(|x| x.1.final_mean).collect())
-        .col_f64(
-            "wall_seconds",
-            rows.iter().map(|x| x.1.wall_seconds).collect(),
-        )
 }
 
 /// One panel per number of prisoners: mean ± std over seeds, the published points (n = 3),
@@ -480,7 +546,7 @@ fn seeds_table(summary: &SwitchSummary) -> Table {
 pub fn figure_panels(h: &SwitchRuns) -> Vec<LinePanel> {
     let mut panels = Vec::new();
     for (&n, runs) in &h.runs {
-        let cfg = &h.plan.configs[&n];
+        let cfg = h.cfg.config(n);
         let c = mean_curve(runs);
         let x_max = cfg.epochs as f64;
         let flat = |label: &str, y: f64, color: usize| Series {
@@ -532,15 +598,18 @@ pub fn figure_panels(h: &SwitchRuns) -> Vec<LinePanel> {
     panels
 }
 
-fn index_md(h: &SwitchRuns, s: &SwitchSummary) -> String {
+fn index_md(h: &SwitchRuns, s: &SwitchSummary, runs: &Path) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "# The switch riddle: a sanity benchmark of our DIAL\n");
     let _ = writeln!(
         md,
-        "Regenerate with `dlg-analyze switch{}` (settings: `analyses/switch-report.toml`, runs: `analyses/switch.toml`, `analyses/switch-4.toml`). {} seeds, {:.0} s wall.\n",
+        "Regenerate with `dlg-analyze switch{}` (settings: `analyses/switch-report.toml`, runs: `analyses/switch.toml`, `analyses/switch-4.toml`). {} seeds. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report switch --runs {}`.\n",
         if s.quick { " --quick" } else { "" },
         s.seeds.len(),
-        s.wall_seconds
+        h.runs.values().map(Vec::len).sum::<usize>(),
+        runs.display(),
+        s.run_seconds,
+        runs.display()
     );
     let _ = writeln!(md, "## Verdict\n");
     for p in &s.verdict {
@@ -556,7 +625,7 @@ fn index_md(h: &SwitchRuns, s: &SwitchSummary) -> String {
     let _ = writeln!(
         md,
         "| n | seed | epochs | first epoch ≥ {} | mean of last {} tests | wall s |\n|---|---|---|---|---|---|",
-        s.level, h.plan.settings.final_tests
+        s.level, h.cfg.report.final_tests
     );
     for (k, outs) in &s.per_seed {
         for o in outs {
@@ -574,7 +643,7 @@ fn index_md(h: &SwitchRuns, s: &SwitchSummary) -> String {
         }
     }
     let _ = writeln!(md, "\n## Settings\n");
-    for (n, cfg) in &h.plan.configs {
+    for (n, cfg) in h.runs.keys().map(|&n| (n, h.cfg.config(n))) {
         let m = &cfg.model;
         let t = &cfg.train;
         let _ = writeln!(
@@ -602,14 +671,14 @@ fn index_md(h: &SwitchRuns, s: &SwitchSummary) -> String {
     }
     let _ = writeln!(
         md,
-        "\nDifferences from the PyTorch port: the sigmoid of the DRU sits at the receiver (as in the Lua code), batch norm on the message input only (the port also normalises inside the output MLP), test messages are thresholded at logit 0 (the port: 0.5), the loss is 1/2 sum of squared TD errors (the port: the sum, which only rescales the gradient before clipping). Runs: `runs/n<N>-seed<S>/`."
+        "\nDifferences from the PyTorch port: the sigmoid of the DRU sits at the receiver (as in the Lua code), batch norm on the message input only (the port also normalises inside the output MLP), test messages are thresholded at logit 0 (the port: 0.5), the loss is 1/2 sum of squared TD errors (the port: the sum, which only rescales the gradient before clipping). Each run's directory (`n<N>-seed<S>`: epochs.csv, grad_steps.csv, record.json, run.json) is in the runs directory named above."
     );
     md
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
-pub fn write_report(h: &SwitchRuns, opts: &SwitchOptions) -> Result<SwitchSummary> {
-    let staged = StagedDir::new(&opts.out, Output::Report("switch"), opts.force)?;
+pub fn write_report(h: &SwitchRuns, out: &Path, force: bool, runs: &Path) -> Result<SwitchSummary> {
+    let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
     let dir = staged.path().to_path_buf();
     let summary = summarise(h);
     #[derive(Serialize)]
@@ -619,13 +688,12 @@ pub fn write_report(h: &SwitchRuns, opts: &SwitchOptions) -> Result<SwitchSummar
         runs: BTreeMap<String, &'a Config>,
     }
     let plan = PlanFile {
-        quick: h.plan.quick,
-        settings: &h.plan.settings,
+        quick: h.quick,
+        settings: &h.cfg.report,
         runs: h
-            .plan
-            .configs
-            .iter()
-            .map(|(n, c)| (format!("n{n}"), c))
+            .runs
+            .keys()
+            .map(|&n| (format!("n{n}"), h.cfg.config(n)))
             .collect(),
     };
     write_toml(dir.join("config.toml"), &plan)?;
@@ -638,29 +706,42 @@ pub fn write_report(h: &SwitchRuns, opts: &SwitchOptions) -> Result<SwitchSummar
         "Switch riddle: greedy test reward normalised by the oracle",
         &figure_panels(h),
     )?;
-    for (n, runs) in &h.runs {
-        for r in runs {
-            let rd = dir.join("runs").join(format!("n{n}-seed{}", r.config.seed));
-            std::fs::create_dir_all(&rd).map_err(|e| Error::io(&rd, e))?;
-            run::write_run_files(&rd, &format!("switch-n{n}"), r)?;
-        }
-    }
-    write_file(dir.join("index.md"), index_md(h, &summary).as_bytes())?;
+    write_file(dir.join("index.md"), index_md(h, &summary, runs).as_bytes())?;
     write_json(dir.join("summary.json"), &summary)?;
     staged.commit()?;
     Ok(summary)
 }
 
-/// The whole command: resolve, train, write.
-pub fn run_switch(opts: &SwitchOptions) -> Result<SwitchSummary> {
-    let plan = SwitchPlan::resolve(opts)?;
-    check_writable(&opts.out, opts.force)?;
-    let runs = train_all(&plan, opts)?;
-    write_report(&runs, opts)
+/// The whole command: resolve the settings, plan the runs, then emit their commands or train
+/// what is missing and write the report from the run directories.
+pub fn run_switch(opts: &SwitchOptions) -> Result<Outcome<SwitchSummary>> {
+    let agents = check_agents(&opts.agents)?;
+    let cfg = SwitchConfig::load_default()?.resolve(opts)?;
+    let plan = cfg.plan(&agents, opts.report.quick);
+    let r = &opts.report;
+    runs::execute(&plan, r, |results| {
+        write_report(
+            &group_runs(&cfg, &plan, results),
+            &r.out,
+            r.force,
+            &r.runs_dir(),
+        )
+    })
 }
 
-fn check_writable(out: &Path, force: bool) -> Result<()> {
-    crate::report::atomic::check_writable(out, Output::Report("switch"), force)
+/// `dlg-analyze report switch --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(
+    m: &Manifest,
+    runs: &Path,
+    out: &Path,
+    force: bool,
+) -> Result<SwitchSummary> {
+    let (cfg, agents) = SwitchConfig::from_settings(&m.settings)?;
+    let plan = cfg.plan(&agents, m.quick);
+    crate::report::atomic::check_apart(out, runs)?;
+    crate::report::atomic::check_writable(out, Output::Report(REPORT), force)?;
+    let results = runs::load_runs(&plan, runs)?;
+    write_report(&group_runs(&cfg, &plan, results), out, force, runs)
 }
 
 /// The regression baseline of the quick report: headline statistics with tolerances.

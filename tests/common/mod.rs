@@ -79,3 +79,95 @@ pub fn static_tempdir() -> tempfile::TempDir {
     dirs.push(dir.path().to_path_buf());
     dir
 }
+
+/// What [`rebuild_from_emitted_jobs`] did.
+pub struct Rebuilt {
+    /// How often `--emit-jobs` wrote commands (more than once when runs need others' results).
+    pub waves: usize,
+    /// The files compared byte for byte.
+    pub compared: Vec<String>,
+}
+
+/// The report `NAME ARGS` (e.g. `hypothesis4 --quick`) made as on a cluster: the commands of
+/// `--emit-jobs` (into a new runs directory) run by `xargs -P 2` with the binary's directory on
+/// PATH, emitted again until none are left, then `dlg-analyze report NAME --runs DIR`. Every
+/// `*.csv` and `summary.json` of `direct` (the report the command built itself with the same
+/// settings) must be byte for byte the same in the rebuilt report.
+pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::Path) -> Rebuilt {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let jobs = tmp.path().join("jobs.txt");
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_dlg-analyze"));
+    let path = format!(
+        "{}:{}",
+        bin.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let dlg = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let runs_arg = runs.to_str().unwrap();
+    let jobs_arg = jobs.to_str().unwrap();
+    let mut emit = vec![name];
+    emit.extend_from_slice(args);
+    emit.extend_from_slice(&["--runs", runs_arg, "--emit-jobs", jobs_arg]);
+    let mut waves = 0;
+    loop {
+        let said = dlg(&emit);
+        let text = std::fs::read_to_string(&jobs).unwrap();
+        if text.is_empty() {
+            assert!(said.contains("wrote 0 commands"), "{said}");
+            break;
+        }
+        assert!(
+            text.lines().all(|l| l.starts_with("dlg-analyze train ")),
+            "{text}"
+        );
+        let ran = std::process::Command::new("xargs")
+            .args(["-P", "2", "-I", "CMD", "sh", "-c", "CMD"])
+            .stdin(std::fs::File::open(&jobs).unwrap())
+            .env("PATH", &path)
+            .output()
+            .unwrap();
+        assert!(
+            ran.status.success(),
+            "{text}: {}{}",
+            String::from_utf8_lossy(&ran.stdout),
+            String::from_utf8_lossy(&ran.stderr)
+        );
+        waves += 1;
+        assert!(waves <= 3, "more than three waves of jobs:\n{said}");
+    }
+    let rebuilt = tmp.path().join("rebuilt");
+    dlg(&[
+        "report",
+        name,
+        "--runs",
+        runs_arg,
+        "--out",
+        rebuilt.to_str().unwrap(),
+    ]);
+    let mut compared = Vec::new();
+    for entry in std::fs::read_dir(direct).unwrap() {
+        let p = entry.unwrap().path();
+        let file = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !(file.ends_with(".csv") || file == "summary.json") {
+            continue;
+        }
+        let other = rebuilt.join(&file);
+        assert!(
+            std::fs::read(&p).unwrap() == std::fs::read(&other).unwrap(),
+            "{file} differs between the direct {name} report and the one rebuilt from emitted jobs"
+        );
+        compared.push(file);
+    }
+    compared.sort();
+    Rebuilt { waves, compared }
+}
