@@ -165,6 +165,8 @@ fn quick_report_stays_within_its_regression_baseline() {
 /// `dlg-analyze report gradflow`: the same CSVs and summary.json as the direct report.
 #[test]
 fn report_from_emitted_jobs_is_byte_identical() {
-    let waves = common::assert_rebuilt_from_emitted_jobs("gradflow", &["--quick"], &quick().out);
-    assert_eq!(waves, 1, "no gradflow run waits for another");
+    let r = common::rebuild_from_emitted_jobs("gradflow", &["--quick"], &quick().out);
+    assert_eq!(r.waves, 1);
+    assert!(r.compared.iter().any(|f| f == "summary.json"));
+    assert!(r.compared.len() >= 4, "only {:?} compared", r.compared);
 }

@@ -500,6 +500,8 @@ fn gradient_figure_data_is_the_mean_of_the_runs_checkpoints() {
 /// `dlg-analyze report hierarchy`: the same CSVs and summary.json as the direct report.
 #[test]
 fn report_from_emitted_jobs_is_byte_identical() {
-    let waves = common::assert_rebuilt_from_emitted_jobs("hierarchy", &["--quick"], &quick().out);
-    assert_eq!(waves, 1);
+    let r = common::rebuild_from_emitted_jobs("hierarchy", &["--quick"], &quick().out);
+    assert_eq!(r.waves, 1);
+    assert!(r.compared.iter().any(|f| f == "summary.json"));
+    assert!(r.compared.len() >= 4, "only {:?} compared", r.compared);
 }

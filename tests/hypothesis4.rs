@@ -347,11 +347,13 @@ fn epochs_override_keeps_the_plan_consistent() {
 /// the same CSVs and summary.json, byte for byte, as the report the command built itself.
 #[test]
 fn report_from_emitted_jobs_is_byte_identical() {
-    let waves = common::assert_rebuilt_from_emitted_jobs("hypothesis4", &["--quick"], &quick().out);
+    let r = common::rebuild_from_emitted_jobs("hypothesis4", &["--quick"], &quick().out);
     assert_eq!(
-        waves, 2,
+        r.waves, 2,
         "the correct-routing DLG runs wait for the long-term test"
     );
+    assert!(r.compared.len() >= 8, "only {:?} compared", r.compared);
+    assert!(r.compared.iter().any(|f| f == "summary.json"));
 }
 
 /// `dlg-analyze report` names what is missing instead of building half a report.

@@ -80,16 +80,20 @@ pub fn static_tempdir() -> tempfile::TempDir {
     dir
 }
 
-/// Train report `name`'s runs (flags `args`, e.g. `--quick`) through the commands its
-/// `--emit-jobs` writes, run by `xargs -P 2` (again while runs wait for others' results), then
-/// `dlg-analyze report NAME --runs DIR`, and assert that every CSV and summary.json of the
-/// report `direct` (made by the command itself with the same flags) is byte-identical to the
-/// rebuilt one. Returns the number of waves of jobs.
-pub fn assert_rebuilt_from_emitted_jobs(
-    name: &str,
-    args: &[&str],
-    direct: &std::path::Path,
-) -> usize {
+/// What [`rebuild_from_emitted_jobs`] did.
+pub struct Rebuilt {
+    /// How often `--emit-jobs` wrote commands (more than once when runs need others' results).
+    pub waves: usize,
+    /// The files compared byte for byte.
+    pub compared: Vec<String>,
+}
+
+/// The report `NAME ARGS` (e.g. `hypothesis4 --quick`) made as on a cluster: the commands of
+/// `--emit-jobs` (into a new runs directory) run by `xargs -P 2` with the binary's directory on
+/// PATH, emitted again until none are left, then `dlg-analyze report NAME --runs DIR`. Every
+/// `*.csv` and `summary.json` of `direct` (the report the command built itself with the same
+/// settings) must be byte for byte the same in the rebuilt report.
+pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::Path) -> Rebuilt {
     let tmp = tempfile::tempdir().unwrap();
     let runs = tmp.path().join("runs");
     let jobs = tmp.path().join("jobs.txt");
@@ -99,29 +103,23 @@ pub fn assert_rebuilt_from_emitted_jobs(
         bin.parent().unwrap().display(),
         std::env::var("PATH").unwrap_or_default()
     );
-    let dlg = |extra: &[&std::ffi::OsStr]| {
-        let out = std::process::Command::new(bin)
-            .args(extra)
-            .output()
-            .unwrap();
+    let dlg = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
         assert!(
             out.status.success(),
-            "{extra:?}: {}{}",
+            "{args:?}: {}{}",
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
+    let runs_arg = runs.to_str().unwrap();
+    let jobs_arg = jobs.to_str().unwrap();
+    let mut emit = vec![name];
+    emit.extend_from_slice(args);
+    emit.extend_from_slice(&["--runs", runs_arg, "--emit-jobs", jobs_arg]);
     let mut waves = 0;
     loop {
-        let mut emit: Vec<&std::ffi::OsStr> = vec![name.as_ref()];
-        emit.extend(args.iter().map(|a| std::ffi::OsStr::new(a)));
-        emit.extend([
-            "--runs".as_ref(),
-            runs.as_os_str(),
-            "--emit-jobs".as_ref(),
-            jobs.as_os_str(),
-        ]);
         let said = dlg(&emit);
         let text = std::fs::read_to_string(&jobs).unwrap();
         if text.is_empty() {
@@ -132,38 +130,44 @@ pub fn assert_rebuilt_from_emitted_jobs(
             text.lines().all(|l| l.starts_with("dlg-analyze train ")),
             "{text}"
         );
-        let status = std::process::Command::new("xargs")
+        let ran = std::process::Command::new("xargs")
             .args(["-P", "2", "-I", "CMD", "sh", "-c", "CMD"])
             .stdin(std::fs::File::open(&jobs).unwrap())
             .env("PATH", &path)
-            .status()
+            .output()
             .unwrap();
-        assert!(status.success(), "the emitted jobs failed");
+        assert!(
+            ran.status.success(),
+            "{text}: {}{}",
+            String::from_utf8_lossy(&ran.stdout),
+            String::from_utf8_lossy(&ran.stderr)
+        );
         waves += 1;
-        assert!(waves <= 3, "too many waves of jobs:\n{said}");
+        assert!(waves <= 3, "more than three waves of jobs:\n{said}");
     }
     let rebuilt = tmp.path().join("rebuilt");
     dlg(&[
-        "report".as_ref(),
-        name.as_ref(),
-        "--runs".as_ref(),
-        runs.as_os_str(),
-        "--out".as_ref(),
-        rebuilt.as_os_str(),
+        "report",
+        name,
+        "--runs",
+        runs_arg,
+        "--out",
+        rebuilt.to_str().unwrap(),
     ]);
-    let mut compared = 0;
+    let mut compared = Vec::new();
     for entry in std::fs::read_dir(direct).unwrap() {
         let p = entry.unwrap().path();
         let file = p.file_name().unwrap().to_string_lossy().into_owned();
         if !(file.ends_with(".csv") || file == "summary.json") {
             continue;
         }
+        let other = rebuilt.join(&file);
         assert!(
-            std::fs::read(&p).unwrap() == std::fs::read(rebuilt.join(&file)).unwrap(),
+            std::fs::read(&p).unwrap() == std::fs::read(&other).unwrap(),
             "{file} differs between the direct {name} report and the one rebuilt from emitted jobs"
         );
-        compared += 1;
+        compared.push(file);
     }
-    assert!(compared >= 3, "only {compared} files compared");
-    waves
+    compared.sort();
+    Rebuilt { waves, compared }
 }
