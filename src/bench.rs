@@ -275,6 +275,22 @@ pub fn bench_epoch(cfg: &Config, warmup: usize, epochs: usize) -> Result<BenchRo
     })
 }
 
+/// The two implementations of a network step that `bench --kernels` compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StepKernels {
+    /// The kernels of `model::fused` (`model.fused = true`).
+    Fused,
+    /// Plain candle tensor ops.
+    TensorOps,
+}
+
+impl StepKernels {
+    /// The `model.fused` setting of the choice.
+    pub fn fused(self) -> bool {
+        self == Self::Fused
+    }
+}
+
 fn kernels_name(fused: bool) -> &'static str {
     if fused {
         "fused"

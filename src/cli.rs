@@ -4,10 +4,10 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::analyses;
 use crate::error::{Error, Result};
+use crate::progress::progress_bar;
 use crate::report::{Output, StagedDir};
 use crate::run;
 
@@ -37,8 +37,8 @@ pub enum Command {
         epochs: Option<usize>,
         /// Routing of message gradients: correct, or paper (the reference code's final-state
         /// routing, docs/reference-code.md §9.1) (overrides the analysis).
-        #[arg(long)]
-        routing: Option<String>,
+        #[arg(long, value_enum)]
+        routing: Option<crate::config::Routing>,
         /// Run directory (default: `reports/train/<analysis>-seed<N>`).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -85,8 +85,8 @@ pub enum Command {
         #[arg(long)]
         quick: bool,
         /// Routing of the DLG message gradients: correct, paper or both.
-        #[arg(long, default_value = "both")]
-        routing: String,
+        #[arg(long, value_enum, default_value_t = crate::experiments::hypothesis4::RoutingChoice::Both)]
+        routing: crate::experiments::hypothesis4::RoutingChoice,
         /// Report directory [default: reports/hypothesis4, or reports/hypothesis4-quick].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -132,12 +132,12 @@ pub enum Command {
         quick: bool,
         /// Schedule of the combined runs: lower-first (docs/reference-code.md §6.4), fixed, or both
         /// [default: the analysis's `combined.train.schedule`].
-        #[arg(long)]
-        schedule: Option<String>,
+        #[arg(long, value_enum)]
+        schedule: Option<crate::experiments::hierarchy::ScheduleChoice>,
         /// Train only these series (comma-separated: upper, lower, combined, flat-dlg)
         /// [default: all].
-        #[arg(long, value_delimiter = ',')]
-        series: Vec<String>,
+        #[arg(long, value_enum, value_delimiter = ',')]
+        series: Vec<crate::experiments::hierarchy::SeriesId>,
         /// Report directory [default: reports/hierarchy, or reports/hierarchy-quick].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -154,8 +154,8 @@ pub enum Command {
         #[arg(long, value_delimiter = ',', default_value = "64,128,512")]
         hidden: Vec<usize>,
         /// Recurrent cell: lstm or gru.
-        #[arg(long, default_value = "lstm")]
-        rnn: String,
+        #[arg(long, value_enum, default_value_t = crate::model::RnnKind::Lstm)]
+        rnn: crate::model::RnnKind,
         /// Trials per batch.
         #[arg(long, default_value_t = 32)]
         batch: usize,
@@ -163,8 +163,13 @@ pub enum Command {
         #[arg(long, default_value_t = 30)]
         epochs: usize,
         /// Kernels: fused (model::fused), tensor-ops (plain candle ops), or both.
-        #[arg(long, value_delimiter = ',', default_value = "fused,tensor-ops")]
-        kernels: Vec<String>,
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "fused,tensor-ops"
+        )]
+        kernels: Vec<crate::bench::StepKernels>,
         /// Also measure the throughput of 2 independent single-threaded runs at once against
         /// one (dlg, the first hidden size).
         #[arg(long)]
@@ -215,7 +220,7 @@ pub enum Command {
         #[arg(long)]
         quick: bool,
         /// Numbers of prisoners to run: 3, 4 or both.
-        #[arg(long, value_delimiter = ',', default_value = "3,4")]
+        #[arg(long, value_delimiter = ',', default_value = "3,4", value_parser = agents_parser())]
         agents: Vec<usize>,
         /// Report directory [default: reports/switch, or reports/switch-quick].
         #[arg(long)]
@@ -271,6 +276,13 @@ pub struct ReportFlags {
     /// to this file (used for `fixtures/regression/<name>-quick.json`).
     #[arg(long)]
     write_baseline: Option<PathBuf>,
+}
+
+/// `switch --agents`: the DIAL paper's numbers of prisoners, 3 and 4 (listed by `--help`).
+fn agents_parser() -> impl clap::builder::TypedValueParser<Value = usize> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(["3", "4"])
+        .map(|s| s.parse::<usize>().expect("a possible value"))
 }
 
 /// `reports/<name>`, or `reports/<name>-quick` for a `--quick` report.
@@ -351,23 +363,6 @@ fn claim_run(dir: &std::path::Path) -> Result<run::Claim> {
     Err(Error::refused(dir, "its claim file keeps reappearing"))
 }
 
-/// A progress bar over `len` epochs, hidden when quiet.
-pub fn progress_bar(len: u64, quiet: bool, label: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{prefix:>14} [{bar:30}] {pos}/{len} epochs {elapsed_precise} eta {eta} {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    pb.set_prefix(label.to_string());
-    pb
-}
-
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train {
@@ -383,9 +378,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => {
             let (name, mut cfg) = analyses::load(&analysis)?;
             if let Some(r) = routing {
-                cfg.train.routing = crate::config::Routing::from_name(&r).ok_or_else(|| {
-                    Error::config("--routing", format!("must be correct or paper, not `{r}`"))
-                })?;
+                cfg.train.routing = r;
             }
             if let Some(s) = seed {
                 cfg.seed = s;
@@ -439,30 +432,10 @@ pub fn run(cli: Cli) -> Result<()> {
             kernels,
             scaling,
         } => {
-            let rnn = match rnn.as_str() {
-                "lstm" => crate::model::RnnKind::Lstm,
-                "gru" => crate::model::RnnKind::Gru,
-                other => {
-                    return Err(Error::config(
-                        "--rnn",
-                        format!("must be lstm or gru, not `{other}`"),
-                    ))
-                }
-            };
             if epochs == 0 {
                 return Err(Error::config("--epochs", "must be at least 1"));
             }
-            let kernels = kernels
-                .iter()
-                .map(|k| match k.as_str() {
-                    "fused" => Ok(true),
-                    "tensor-ops" => Ok(false),
-                    other => Err(Error::config(
-                        "--kernels",
-                        format!("must be fused and/or tensor-ops, not `{other}`"),
-                    )),
-                })
-                .collect::<Result<Vec<_>>>()?;
+            let kernels = kernels.iter().map(|k| k.fused()).collect();
             let opts = crate::bench::BenchOptions {
                 games,
                 hidden,
@@ -498,12 +471,12 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             flags,
         } => {
-            use crate::experiments::hypothesis4::{run_hypothesis4, H4Options, RoutingChoice};
+            use crate::experiments::hypothesis4::{run_hypothesis4, H4Options};
             let opts = H4Options {
                 seeds,
                 epochs,
                 quick,
-                routing: RoutingChoice::parse(&routing)?,
+                routing,
                 out: out.unwrap_or_else(|| default_report_dir("hypothesis4", quick)),
                 jobs: flags.jobs,
                 force: flags.force,
@@ -587,13 +560,11 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             flags,
         } => {
-            use crate::experiments::hierarchy::{
-                baseline_json, run_hierarchy, HierarchyOptions, ScheduleChoice,
-            };
+            use crate::experiments::hierarchy::{baseline_json, run_hierarchy, HierarchyOptions};
             let opts = HierarchyOptions {
                 seeds,
                 quick,
-                schedule: schedule.as_deref().map(ScheduleChoice::parse).transpose()?,
+                schedule,
                 series,
                 out: out.unwrap_or_else(|| default_report_dir("hierarchy", quick)),
                 jobs: flags.jobs,

@@ -94,8 +94,9 @@ pub enum OptimizerKind {
     SignSgd,
 }
 
-/// How message gradients are routed back to the sender (docs/reference-code.md §9.1).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How message gradients are routed back to the sender (docs/reference-code.md §9.1). Config
+/// files name it through serde, flags through clap, both as `correct` and `paper`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Routing {
     /// The availability decided in the forward pass is reused in the backward pass.
@@ -103,17 +104,6 @@ pub enum Routing {
     /// The reference code's behaviour: availability re-evaluated on the final game state, which
     /// discards the gradient of every DLG trial in which an agent walked.
     Paper,
-}
-
-impl Routing {
-    /// The routing of a config/flag name (`correct`, `paper`), as serde spells them.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "correct" => Some(Self::Correct),
-            "paper" => Some(Self::Paper),
-            _ => None,
-        }
-    }
 }
 
 /// The learning algorithm (docs/reference-code.md §3.1, §3.2).

@@ -9,7 +9,7 @@
 //! [`game::Game`] trait, which gives observations, legal-action masks and who receives whose
 //! message. [`model`] holds the shared recurrent Q-network ([`model::QNet`]: embeddings,
 //! LSTM or GRU, head, and the DRU of [`model::dru`]) that maps them to Q-values and message
-//! logits. [`learn::rollout`](mod@learn::rollout) plays one batched episode into an [`learn::Episode`], deciding
+//! logits. [`learn::rollout`](mod@learn::rollout) plays one batched episode into an [`episode::Episode`], deciding
 //! message availability once and attaching a probe variable to every delivered message;
 //! [`learn::dial`] (or [`learn::rial`], [`learn::hierarchy`]) computes the TD loss, runs one
 //! backward pass and the optimiser step of [`learn::optim`]. [`probe`] reads the gradients at
@@ -20,6 +20,12 @@
 //! [`cli`] maps the command line onto these, and every fallible step returns the one
 //! [`Error`] of [`error`]. `docs/reference-code.md` describes the paper's original code, whose
 //! section numbers the module docs cite.
+//!
+//! The modules form layers, each using only lower ones (`tests/layers.rs` checks the top-level
+//! modules and the submodules of `learn`, `model` and `probe` for import cycles): [`error`],
+//! [`rng`] and [`progress`] at the bottom; [`game`], [`model`], [`report`]; [`config`] and
+//! [`episode`] (the record a rollout writes); [`probe`], which reads only that record and
+//! the gradients; [`learn`]; [`run`] and [`bench`](mod@bench); [`experiments`]; [`cli`].
 
 pub mod alloc;
 pub mod analyses;
@@ -27,6 +33,7 @@ pub mod bench;
 pub mod check;
 pub mod cli;
 pub mod config;
+pub mod episode;
 pub mod error;
 pub mod experiments;
 pub mod game;
@@ -34,6 +41,7 @@ pub mod interrupt;
 pub mod learn;
 pub mod model;
 pub mod probe;
+pub mod progress;
 pub mod report;
 pub mod rng;
 pub mod run;

@@ -9,10 +9,9 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::error::Result;
+use crate::learn::evaluate::evaluate_messages;
 use crate::learn::{EpochStats, Trainer};
-use crate::probe::messages::{
-    evaluate_messages, MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES,
-};
+use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
 use crate::probe::{EpisodeGrads, TrialRecord};
 use crate::report::atomic::{write_file, write_json, Output, StagedDir};
 use crate::report::table::Table;

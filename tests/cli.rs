@@ -141,7 +141,7 @@ fn unknown_keys_and_variants_are_errors() {
     let (code, err) = fails(&["train", &ok, "--quiet", "--routing", "sideways"]);
     assert_eq!(code, 2);
     assert!(
-        err.contains("`--routing`") && err.contains("correct or paper"),
+        err.contains("'--routing") && err.contains("[possible values: correct, paper]"),
         "{err}"
     );
 }
@@ -252,7 +252,7 @@ fn hypothesis4_rejects_bad_input_before_training() {
     let (code, err) = fails(&["hypothesis4", "--routing", "sideways", "--quiet"]);
     assert_eq!(code, 2);
     assert!(
-        err.contains("`--routing`") && err.contains("correct, paper, both"),
+        err.contains("'--routing") && err.contains("[possible values: correct, paper, both]"),
         "{err}"
     );
     let (code, err) = fails(&["hypothesis4", "--seeds", "0", "--quiet"]);

@@ -5,7 +5,7 @@ mod common;
 
 use candle_core::DType;
 use dlg_analyze::config::Routing;
-use dlg_analyze::learn::rollout::to_host;
+use dlg_analyze::episode::to_host;
 use dlg_analyze::learn::{Perturb, Trainer};
 use dlg_analyze::rng::rng_for;
 
@@ -145,7 +145,7 @@ fn paper_routing_zeroes_message_gradients_of_trials_where_an_agent_walked() {
     let last = ep_c.steps.len() - 1;
     let (mut zeroed_live, mut kept_live, mut exact) = (0, 0, 0);
     for s in 1..ep_c.steps.len() {
-        let grad = |g: &candle_core::backprop::GradStore, ep: &dlg_analyze::learn::Episode| {
+        let grad = |g: &candle_core::backprop::GradStore, ep: &dlg_analyze::episode::Episode| {
             let p = ep.steps[s].probe.as_ref().unwrap();
             g.get(p.as_tensor()).map(|t| to_host(t).unwrap())
         };

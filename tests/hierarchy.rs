@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 
 use dlg_analyze::config::{HierarchyConfig, HierarchySchedule, TrainSchedule};
 use dlg_analyze::experiments::hierarchy::{
-    run_hierarchy, HierarchyOptions, HierarchyReportConfig, ScheduleChoice,
+    run_hierarchy, HierarchyOptions, HierarchyReportConfig, ScheduleChoice, SeriesId,
 };
 use dlg_analyze::learn::hierarchy::{lower_first_schedule, train, HierarchyTrainer, LevelRates};
 use dlg_analyze::report::{column_f64, read_csv};
@@ -274,7 +274,25 @@ fn bad_hierarchy_values_name_their_field() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("lower-first") && e.contains("fixed"), "{e}");
-    assert!(ScheduleChoice::parse("often").is_err());
+    // `--schedule` and `--series` take the names the report itself uses.
+    use clap::ValueEnum;
+    for (choice, name) in [
+        (ScheduleChoice::LowerFirst, "lower-first"),
+        (ScheduleChoice::Fixed, "fixed"),
+        (ScheduleChoice::Both, "both"),
+    ] {
+        assert_eq!(choice.to_possible_value().unwrap().get_name(), name);
+    }
+    assert!(ScheduleChoice::from_str("often", false).is_err());
+    let names: Vec<String> = SeriesId::value_variants()
+        .iter()
+        .map(|id| {
+            let name = id.to_possible_value().unwrap().get_name().to_string();
+            assert_eq!(name, id.key());
+            name
+        })
+        .collect();
+    assert_eq!(names, ["upper", "lower", "combined", "flat-dlg"]);
 }
 
 // ---------------------------------------------------------------------------------------------

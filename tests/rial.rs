@@ -6,10 +6,11 @@ use std::collections::BTreeMap;
 
 use candle_core::DType;
 use dlg_analyze::config::{Algorithm, Imitation};
+use dlg_analyze::episode::Mode;
 use dlg_analyze::game::{dlg_lever_distribution, Dlg, Game};
 use dlg_analyze::learn::dial::td_targets;
 use dlg_analyze::learn::rial::target_values;
-use dlg_analyze::learn::rollout::{rollout, target_max_q, Mode};
+use dlg_analyze::learn::rollout::{rollout, target_max_q};
 use dlg_analyze::learn::Trainer;
 use dlg_analyze::model::QNet;
 use dlg_analyze::probe::messages::{mi_bias_bits, mutual_information_bits};
@@ -266,7 +267,7 @@ fn dial_action_outputs_get_exactly_their_hand_computed_td_errors() {
 
 /// Replay an episode's actions on a fresh game with its levers and check each against the
 /// expert in the state where it was taken.
-fn check_expert(ep: &dlg_analyze::learn::Episode, messages: bool) -> (usize, usize) {
+fn check_expert(ep: &dlg_analyze::episode::Episode, messages: bool) -> (usize, usize) {
     let b = ep.batch;
     let levers: Vec<[u32; 2]> = (0..b)
         .map(|t| [ep.levers[2 * t], ep.levers[2 * t + 1]])

@@ -412,7 +412,7 @@ grad_clip_norm = 10.0
 /// day t - 1, read from the observations) put into the channel; nobody else receives anything.
 #[test]
 fn rollout_routes_each_message_from_the_previous_visitor() {
-    use dlg_analyze::learn::rollout::to_host;
+    use dlg_analyze::episode::to_host;
     use dlg_analyze::learn::Trainer;
     for agents in [3, 4] {
         let cfg = switch_config(agents, 16, 24);
@@ -459,16 +459,13 @@ fn rollout_routes_each_message_from_the_previous_visitor() {
         let oracle = ep.oracle.as_ref().unwrap();
         let o = oracle.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
         let r = ep.mean_return();
-        assert_relative_eq!(
-            ep.score(),
-            dlg_analyze::learn::rollout::normalised_reward(r, o)
-        );
+        assert_relative_eq!(ep.score(), dlg_analyze::episode::normalised_reward(r, o));
     }
 }
 
 #[test]
 fn normalised_reward_is_the_dial_codes() {
-    use dlg_analyze::learn::rollout::normalised_reward;
+    use dlg_analyze::episode::normalised_reward;
     assert_eq!(normalised_reward(0.5, 0.5), 1.0);
     assert_eq!(normalised_reward(0.0, 0.0), 1.0);
     assert_eq!(normalised_reward(-0.25, 0.0), 0.0);

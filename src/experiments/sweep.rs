@@ -90,7 +90,7 @@ fn with_bar<R>(
     label: &str,
     f: impl FnOnce(Tick<'_>) -> R,
 ) -> R {
-    let pb = multi.add(crate::cli::progress_bar(epochs as u64, quiet, label));
+    let pb = multi.add(crate::progress::progress_bar(epochs as u64, quiet, label));
     let r = f(&mut |test| {
         pb.inc(1);
         if let Some(t) = test {

@@ -5,12 +5,13 @@
 use candle_core::{DType, Device, Tensor};
 
 use super::optim::Optimizer;
-use super::rollout::{rollout, target_max_q, Episode, Mode, Perturb, RolloutSettings};
+use super::rollout::{rollout, target_max_q, Perturb, RolloutSettings};
 use crate::config::{Algorithm, Config, Imitation};
+use crate::episode::{Episode, Mode};
 use crate::error::Result;
 use crate::game::{make_game_with_agents, Game};
 use crate::model::{ParamSet, QNet, QNetConfig};
-use crate::probe::gradflow::{episode_flow, EpisodeFlow, FlowStats};
+use crate::probe::gradflow::{episode_flow, EpisodeFlow, FlowStats, StepTd};
 use crate::probe::{
     episode_grads, episode_grads_of_trials, probe_gradients, trial_records, EpisodeGrads,
     TrialRecord,
@@ -488,16 +489,6 @@ pub fn td_loss(
     let w = target.tensor(w, &[n], device)?;
     let loss = ((q - y)?.sqr()? * w)?.sum_all()?.affine(0.5, 0.0)?;
     Ok((loss, sum_sq / count.max(1) as f64))
-}
-
-/// One step's share of the TD loss of [`td_loss`]: the loss term and its TD errors.
-pub struct StepTd {
-    /// 1/2 sum over the step's rows of w delta^2 (a scalar in the autograd graph).
-    pub loss: Tensor,
-    /// delta = Q(taken) - target of every row `agent * batch + trial` (0 where weight 0).
-    pub delta: Vec<f32>,
-    /// The row's loss weight (1 while its trial runs, else 0).
-    pub weight: Vec<f32>,
 }
 
 /// [`td_loss`] split by step: the per-step terms whose sum is its loss (same targets, same

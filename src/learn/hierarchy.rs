@@ -11,8 +11,9 @@ use candle_core::{DType, Device};
 
 use super::dial::{qnet_config, td_loss};
 use super::optim::Optimizer;
-use super::rollout::{rollout, to_host, Episode, Mode, RolloutSettings};
+use super::rollout::{rollout, RolloutSettings};
 use crate::config::{Algorithm, Config, HierarchyConfig, HierarchySchedule, Imitation, Routing};
+use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::hierarchy::{goal_of_action, repair_goals, Controller, MetaController};
 use crate::model::{ParamSet, QNet, QNetConfig};

@@ -6,8 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 
-/// Where the mask is put once the episode has ended: `[rows, 1]`, broadcast over the bits.
-pub type MaskSlot = Arc<Mutex<Option<Tensor>>>;
+use crate::episode::MaskSlot;
 
 pub struct LateMask(pub MaskSlot);
 

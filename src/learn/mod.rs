@@ -1,6 +1,7 @@
 //! Learning: episode rollout, flat DIAL, optimisers.
 
 pub mod dial;
+pub mod evaluate;
 pub mod hierarchy;
 pub mod late_mask;
 pub mod optim;
@@ -8,4 +9,4 @@ pub mod rial;
 pub mod rollout;
 
 pub use dial::{loss_of, td_loss, EpochStats, Trainer};
-pub use rollout::{rollout, Episode, Mode, Perturb, RolloutSettings};
+pub use rollout::{rollout, Perturb, RolloutSettings};

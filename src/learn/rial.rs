@@ -10,28 +10,13 @@
 use candle_core::{Device, Tensor};
 use rand::Rng as _;
 
-use super::rollout::{greedy, to_host, Episode, Mode, RolloutSettings};
 use crate::config::{Config, Imitation};
+use crate::episode::{greedy, to_host, Episode, Mode, RialStep};
 use crate::error::Result;
 use crate::game::Game;
 use crate::model::dru::SATURATED;
 use crate::model::QNet;
 use crate::rng::Rng;
-
-/// The message actions of one step. Rows are agent-major like the episode's.
-pub struct RialStep {
-    /// Q-values of the message actions `[rows, C]` (in the autograd graph in training).
-    pub q: Tensor,
-    pub q_host: Vec<f32>,
-    /// The chosen symbol of every row, in `0..C`.
-    pub symbols: Vec<usize>,
-    /// Whether the row took a message action at this step: at step 1 and while the game
-    /// delivers messages (the reference's comm range: both agents on tile 1 in the DLG).
-    /// Only these get a message TD error.
-    pub sends: Vec<bool>,
-    /// The channel value `[rows, C]`: +20 at the symbol, -20 elsewhere (no gradient).
-    pub sent: Tensor,
-}
 
 /// Choose every row's message action: the expert's symbol on imitation episodes that imitate
 /// messages, else greedy on the message Q-values with an independent epsilon draw (training).
@@ -40,7 +25,7 @@ pub fn choose_messages(
     net: &QNet,
     game: &dyn Game,
     comm_q: &Tensor,
-    s: &RolloutSettings,
+    epsilon: f32,
     mode: Mode,
     imitate: Imitation,
     step: usize,
@@ -61,7 +46,7 @@ pub fn choose_messages(
                     .expect("message imitation needs an expert (checked by Config::validate)");
             }
             let g = greedy(&q_host[row * c..(row + 1) * c], all);
-            if mode == Mode::Train && rng.random::<f32>() < s.epsilon {
+            if mode == Mode::Train && rng.random::<f32>() < epsilon {
                 rng.random_range(0..c)
             } else {
                 g

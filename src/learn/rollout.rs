@@ -1,26 +1,20 @@
 //! One batched episode of the game played by the shared Q-network (docs/reference-code.md §4.2). All agents and
-//! trials go through one forward per step; the episode keeps everything the TD loss, the
+//! trials go through one forward per step; the episode ([`crate::episode`]) keeps everything the TD loss, the
 //! gradient probes and the reports need, including the communication availability decided in
 //! the forward pass (the single place where message routing is decided).
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{Device, Tensor, Var};
 
 use rand::Rng as _;
 
-use super::late_mask::{late_mask, MaskSlot};
-use super::rial::{self, RialStep};
+use super::late_mask::late_mask;
+use super::rial;
 use crate::config::{Algorithm, Imitation, Routing};
+use crate::episode::{greedy, to_host, Episode, Mode, StepRecord};
 use crate::error::Result;
 use crate::game::{mask_actions, Game};
 use crate::model::{dru, QNet};
 use crate::rng::Rng;
-
-/// Training: exploration, DRU noise, dropout, probes. Test: greedy, discretised messages.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
-    Train,
-    Test,
-}
 
 /// What the rollout needs besides the network and the game.
 #[derive(Debug, Clone, Copy)]
@@ -46,101 +40,6 @@ pub struct Perturb {
     pub row: usize,
     pub bit: usize,
     pub delta: f64,
-}
-
-/// One step of an episode. Rows are agent-major: `row = agent * batch + trial`.
-pub struct StepRecord {
-    /// Network input ids `[rows, n_inputs]`.
-    pub ids: Tensor,
-    /// Whether the row's agent receives a message at this step (decided in the forward pass).
-    pub delivered: Vec<bool>,
-    /// The agent whose previous message the row receives (None where nothing is delivered).
-    pub senders: Vec<Option<usize>>,
-    /// Whether each trial was still running at the start of this step `[batch]`.
-    pub alive: Vec<bool>,
-    /// Online Q-values `[rows, n_actions]` (part of the autograd graph in training).
-    pub q: Tensor,
-    /// The same values on the host, row-major.
-    pub q_host: Vec<f32>,
-    pub legal: Vec<u8>,
-    pub actions: Vec<usize>,
-    pub rewards: Vec<f32>,
-    /// Terminal flags after this step `[batch]`.
-    pub terminal: Vec<bool>,
-    /// Zero `Var` added to the received messages `[rows, C]`: its gradient is d loss / d message.
-    pub probe: Option<Var>,
-    /// Pre-noise logits `[rows, C]` sent at this step, and the value put into the channel.
-    pub logits: Option<Tensor>,
-    pub sent: Option<Tensor>,
-    /// The received message values `[rows, C]` (zeros where nothing is delivered).
-    pub received: Option<Tensor>,
-    /// The top layer's hidden state after this step `[rows, hidden]` (in the autograd graph in
-    /// training: the gradient-flow probe differentiates it with respect to the messages).
-    pub hidden: Tensor,
-    /// The top layer's gate values of this step (`RnnState::gates`; tensor-op network only).
-    pub gates: Option<Tensor>,
-    /// Paper routing only: the mask applied to the message gradient in the backward pass.
-    pub late_mask: Option<MaskSlot>,
-    /// RIAL only: the message actions and their Q-values.
-    pub rial: Option<RialStep>,
-}
-
-pub struct Episode {
-    pub batch: usize,
-    pub n_agents: usize,
-    pub steps: Vec<StepRecord>,
-    /// Lever of every (trial, agent): `[trial * n_agents + agent]`.
-    pub levers: Vec<u32>,
-    pub earliest: Vec<usize>,
-    /// Return of every row (sum of its rewards).
-    pub returns: Vec<f32>,
-    /// The oracle return of every trial, for games normalised by it (the switch riddle).
-    pub oracle: Option<Vec<f32>>,
-}
-
-impl Episode {
-    /// The last step (1-based) at which `trial` was running.
-    pub fn end_step(&self, trial: usize) -> usize {
-        self.steps
-            .iter()
-            .rposition(|s| s.alive[trial])
-            .map_or(0, |i| i + 1)
-    }
-
-    /// Mean return over trials and agents: the success rate in the coordination games.
-    pub fn mean_return(&self) -> f64 {
-        self.returns.iter().map(|&r| r as f64).sum::<f64>() / self.returns.len() as f64
-    }
-
-    /// The batch's score: the mean return, divided by the mean oracle return where the game
-    /// has an oracle (the DIAL code's per-batch normalisation: 1 where both are equal, 0
-    /// where the oracle gets nothing).
-    pub fn score(&self) -> f64 {
-        match &self.oracle {
-            None => self.mean_return(),
-            Some(o) => normalised_reward(
-                self.mean_return(),
-                o.iter().map(|&x| x as f64).sum::<f64>() / o.len() as f64,
-            ),
-        }
-    }
-}
-
-/// `reward / oracle` as the DIAL code computes it per batch: 1 where both are equal (0 / 0
-/// included), 0 where the oracle mean is 0.
-pub fn normalised_reward(reward: f64, oracle: f64) -> f64 {
-    if reward == oracle {
-        1.0
-    } else if oracle == 0.0 {
-        0.0
-    } else {
-        reward / oracle
-    }
-}
-
-/// A tensor's values as host `f32`, row-major.
-pub fn to_host(t: &Tensor) -> Result<Vec<f32>> {
-    Ok(t.flatten_all()?.to_dtype(DType::F32)?.to_vec1()?)
 }
 
 /// A `[rows, 1]` 0/1 column from per-row flags, in the network's dtype.
@@ -179,17 +78,6 @@ pub fn route_messages(sent: &Tensor, senders: &[Option<usize>], batch: usize) ->
         .map(|(row, s)| (s.unwrap_or(row / batch) * batch + row % batch) as u32)
         .collect();
     Ok(sent.index_select(&Tensor::from_vec(idx, rows, sent.device())?, 0)?)
-}
-
-/// Greedy action within the legal set; ties go to the lowest index (as Torch's max on CPU).
-pub fn greedy(q: &[f32], legal: u8) -> usize {
-    let mut best = usize::MAX;
-    for a in mask_actions(legal) {
-        if best == usize::MAX || q[a] > q[best] {
-            best = a;
-        }
-    }
-    best
 }
 
 /// Build the input ids of every row at the current state.
@@ -316,7 +204,7 @@ pub fn rollout(
             let sent = match (s.algorithm, mode) {
                 (Algorithm::Rial, _) => {
                     let r = rial::choose_messages(
-                        net, game, &logits, s, mode, imitate, t, rng, device,
+                        net, game, &logits, s.epsilon, mode, imitate, t, rng, device,
                     )?;
                     let sent = r.sent.clone();
                     rial_step = Some(r);

@@ -16,13 +16,17 @@
 //! `(x, dy)` and the weight gradient of the whole episode is one product of the stacked
 //! records (`[in, T rows] x [T rows, out]`).
 //!
+//! The GEMM call itself (`gemm_product` over `Operand`s) is here too: the step, the
+//! deferred weight gradients and `model::packed` all use it, and the modules of the step form
+//! layers (`kernels`, then `fused`, `packed`, `step`), none reading a higher one.
+//!
 //! Layout: rows are agent-major, `[groups * trials, features]`, contiguous; statistics of
 //! batch norm are per group (agent), as in `layers::BatchNorm`.
 
 use std::sync::Mutex;
 
 use candle_core::backprop::GradStore;
-use candle_core::{Layout, Tensor, WithDType};
+use candle_core::{CpuStorage, Layout, Storage, Tensor, WithDType};
 use num_traits::Float;
 
 use super::kernels::kernel;
@@ -367,10 +371,81 @@ impl WeightTape {
     }
 }
 
+/// The CPU storage of a tensor.
+pub(crate) fn cpu(s: &Storage) -> CResult<&CpuStorage> {
+    match s {
+        Storage::Cpu(s) => Ok(s),
+        _ => candle_core::bail!("network step: CPU tensors only"),
+    }
+}
+
+/// A matrix operand: values, and the strides of a row and of a column.
+pub(crate) type Operand<'a, T> = (&'a [T], usize, usize);
+
+/// `a b` (`[m, k] x [k, n]`) as a new row-major `[m, n]`, through gemm with the arguments
+/// candle's CPU matmul passes it (so the bits of `Tensor::matmul`, on the widest path; a
+/// forced narrower one rounds differently, `model::kernels`), into a buffer that is not
+/// zero-filled first.
+pub(crate) fn gemm_product<T: Elem>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Operand<T>,
+    b: Operand<T>,
+) -> Vec<T> {
+    let last = |(v, rs, cs): Operand<T>, rows: usize, cols: usize| {
+        assert!(
+            rows == 0 || cols == 0 || (rows - 1) * rs + (cols - 1) * cs < v.len(),
+            "network step: operand out of bounds"
+        );
+    };
+    last(a, m, k);
+    last(b, k, n);
+    let mut dst = Vec::with_capacity(m * n);
+    if m * n == 0 {
+        return dst;
+    }
+    let parallelism = match candle_core::utils::get_num_threads() {
+        1 => gemm::Parallelism::None,
+        t => gemm::Parallelism::Rayon(t),
+    };
+    // SAFETY: both operands are in bounds (checked above); `dst` has room for `m * n` values,
+    // and gemm writes every one of them (`read_dst = false`) before the length is set.
+    unsafe {
+        super::kernels::gemm(
+            super::kernels::selected(),
+            super::kernels::GemmArgs {
+                m,
+                n,
+                k,
+                dst: dst.as_mut_ptr(),
+                dst_cs: 1,
+                dst_rs: n as isize,
+                lhs: a.0.as_ptr(),
+                lhs_cs: a.2 as isize,
+                lhs_rs: a.1 as isize,
+                rhs: b.0.as_ptr(),
+                rhs_cs: b.2 as isize,
+                rhs_rs: b.1 as isize,
+                parallelism,
+            },
+        );
+        dst.set_len(m * n);
+    }
+    dst
+}
+
+/// `f(values, row stride, column stride)` of a 2-D parameter tensor.
+pub(crate) fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> R) -> CResult<R> {
+    let (guard, layout) = w.storage_and_layout();
+    let values = T::cpu_storage_as_slice(cpu(&guard)?)?;
+    let (rs, cs) = (layout.stride()[0], layout.stride()[1]);
+    Ok(f((&values[layout.start_offset()..], rs, cs)))
+}
+
 /// `x^T dy` for contiguous `x` `[n, in]` and `dy` `[n, out]`: gemm with the arguments of
 /// candle's `x.t().matmul(dy)` (so its bits), into a buffer that is not zero-filled first.
 fn x_t_dy<T: Elem>(x: &Tensor, dy: &Tensor) -> CResult<Tensor> {
-    use super::step::{gemm_product, with_matrix};
     let ((n, inp), out) = (x.dims2()?, dy.dim(1)?);
     let dw = with_matrix::<T, _>(x, |(xv, x_rs, x_cs)| {
         with_matrix::<T, _>(dy, |dyv| gemm_product(inp, out, n, (xv, x_cs, x_rs), dyv))

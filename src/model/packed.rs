@@ -427,7 +427,7 @@ impl PeakProduct {
             }
             None => {
                 let (x, w) = ((&self.x[..], size, 1), (&self.w[..], size, 1));
-                crate::model::step::gemm_product(size, size, size, x, w)[0]
+                crate::model::fused::gemm_product(size, size, size, x, w)[0]
             }
         }
     }
@@ -460,7 +460,7 @@ mod tests {
         a: (&[f32], usize, usize),
         b: (&[f32], usize, usize),
     ) -> Vec<f32> {
-        crate::model::step::gemm_product(m, n, k, a, b)
+        crate::model::fused::gemm_product(m, n, k, a, b)
     }
 
     fn random(n: usize, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f32> {

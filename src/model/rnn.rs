@@ -13,7 +13,8 @@ use super::params::{Init, ParamSource};
 use crate::error::Result;
 use crate::rng::Rng;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// The recurrent cell (`lstm`, `gru` in config files and flags).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum RnnKind {
     Lstm,

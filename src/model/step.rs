@@ -22,10 +22,13 @@
 use std::any::Any;
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 
-use super::fused::{self, Elem, LstmBnParams, LstmStep, ParamTape, WeightTape, LSTM_OUT};
-use super::kernels::{self, kernel};
+use super::fused::{
+    self, cpu, gemm_product, with_matrix, Elem, LstmBnParams, LstmStep, Operand, ParamTape,
+    WeightTape, LSTM_OUT,
+};
+use super::kernels::kernel;
 use super::packed::PackCache;
 
 type CResult<T> = candle_core::Result<T>;
@@ -299,78 +302,6 @@ struct Acts<T> {
     /// The head's input (after dropout) and its first layer's output.
     y: Vec<T>,
     z: Vec<T>,
-}
-
-/// The CPU storage of a tensor.
-fn cpu(s: &Storage) -> CResult<&CpuStorage> {
-    match s {
-        Storage::Cpu(s) => Ok(s),
-        _ => candle_core::bail!("network step: CPU tensors only"),
-    }
-}
-
-/// A matrix operand: values, and the strides of a row and of a column.
-pub(crate) type Operand<'a, T> = (&'a [T], usize, usize);
-
-/// `a b` (`[m, k] x [k, n]`) as a new row-major `[m, n]`, through gemm with the arguments
-/// candle's CPU matmul passes it (so the bits of `Tensor::matmul`, on the widest path; a
-/// forced narrower one rounds differently, `model::kernels`), into a buffer that is not
-/// zero-filled first.
-pub(crate) fn gemm_product<T: Elem>(
-    m: usize,
-    n: usize,
-    k: usize,
-    a: Operand<T>,
-    b: Operand<T>,
-) -> Vec<T> {
-    let last = |(v, rs, cs): Operand<T>, rows: usize, cols: usize| {
-        assert!(
-            rows == 0 || cols == 0 || (rows - 1) * rs + (cols - 1) * cs < v.len(),
-            "network step: operand out of bounds"
-        );
-    };
-    last(a, m, k);
-    last(b, k, n);
-    let mut dst = Vec::with_capacity(m * n);
-    if m * n == 0 {
-        return dst;
-    }
-    let parallelism = match candle_core::utils::get_num_threads() {
-        1 => gemm::Parallelism::None,
-        t => gemm::Parallelism::Rayon(t),
-    };
-    // SAFETY: both operands are in bounds (checked above); `dst` has room for `m * n` values,
-    // and gemm writes every one of them (`read_dst = false`) before the length is set.
-    unsafe {
-        kernels::gemm(
-            kernels::selected(),
-            kernels::GemmArgs {
-                m,
-                n,
-                k,
-                dst: dst.as_mut_ptr(),
-                dst_cs: 1,
-                dst_rs: n as isize,
-                lhs: a.0.as_ptr(),
-                lhs_cs: a.2 as isize,
-                lhs_rs: a.1 as isize,
-                rhs: b.0.as_ptr(),
-                rhs_cs: b.2 as isize,
-                rhs_rs: b.1 as isize,
-                parallelism,
-            },
-        );
-        dst.set_len(m * n);
-    }
-    dst
-}
-
-/// `f(values, row stride, column stride)` of a 2-D parameter tensor.
-pub(crate) fn with_matrix<T: Elem, R>(w: &Tensor, f: impl FnOnce(Operand<T>) -> R) -> CResult<R> {
-    let (guard, layout) = w.storage_and_layout();
-    let values = T::cpu_storage_as_slice(cpu(&guard)?)?;
-    let (rs, cs) = (layout.stride()[0], layout.stride()[1]);
-    Ok(f((&values[layout.start_offset()..], rs, cs)))
 }
 
 /// `x w` for `x` `[rows, in]` given as an operand (row-major, or a column block of the state):

@@ -13,11 +13,21 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
 use super::probe_gradients;
+use crate::episode::{to_host, Episode};
 use crate::error::Result;
-use crate::learn::dial::StepTd;
-use crate::learn::rollout::{to_host, Episode};
 use crate::model::QNet;
 use crate::rng::Rng;
+
+/// One step's share of the TD loss (from [`crate::learn::dial::td_step_terms`]): the loss term
+/// and its TD errors, the input of [`episode_flow`].
+pub struct StepTd {
+    /// 1/2 sum over the step's rows of w delta^2 (a scalar in the autograd graph).
+    pub loss: candle_core::Tensor,
+    /// delta = Q(taken) - target of every row `agent * batch + trial` (0 where weight 0).
+    pub delta: Vec<f32>,
+    /// The row's loss weight (1 while its trial runs, else 0).
+    pub weight: Vec<f32>,
+}
 
 /// The gradient flow of one probe batch. Step indices are 0-based positions in `ep.steps`;
 /// the message in `probe` of step `s` is received at step `s + 1` (1-based).

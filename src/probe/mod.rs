@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 use candle_core::backprop::GradStore;
 use serde::Serialize;
 
+use crate::episode::{to_host, Episode};
 use crate::error::Result;
-use crate::learn::rollout::{to_host, Episode};
 
 pub mod gradflow;
 pub mod messages;

@@ -49,8 +49,8 @@ pub struct QuickOverrides {
     pub checkpoints: Vec<usize>,
 }
 
-/// Which schedules of the combined runs to train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which schedules of the combined runs to train (`--schedule`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ScheduleChoice {
     LowerFirst,
@@ -59,18 +59,6 @@ pub enum ScheduleChoice {
 }
 
 impl ScheduleChoice {
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "lower-first" => Ok(Self::LowerFirst),
-            "fixed" => Ok(Self::Fixed),
-            "both" => Ok(Self::Both),
-            other => Err(Error::config(
-                "--schedule",
-                format!("must be one of lower-first, fixed, both (got `{other}`)"),
-            )),
-        }
-    }
-
     /// The schedules to run, the first one being the "Combined" row; `default` is the
     /// analysis's own schedule.
     fn schedules(self, default: HierarchySchedule) -> Vec<HierarchySchedule> {
@@ -93,9 +81,9 @@ pub struct HierarchyOptions {
     pub quick: bool,
     /// None: the analysis's `combined.train.schedule`.
     pub schedule: Option<ScheduleChoice>,
-    /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train;
-    /// empty: all.
-    pub series: Vec<String>,
+    /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train
+    /// (`combined` stands for both schedules); empty: all.
+    pub series: Vec<SeriesId>,
     pub out: PathBuf,
     pub jobs: usize,
     pub force: bool,
@@ -164,15 +152,21 @@ impl HierarchyReportConfig {
     }
 }
 
-/// A series of runs over seeds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+/// A series of runs over seeds; `--series` names them by [`SeriesId::key`] (`combined` for
+/// both schedules).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]
 pub enum SeriesId {
+    #[value(help = "the upper game alone, flat DIAL")]
     Upper,
+    #[value(help = "the lower game alone, recurrent DQN")]
     Lower,
     /// The combined runs with the analysis's schedule (or the first one `--schedule` names).
+    #[value(help = "hierarchical DIAL, with every schedule `--schedule` names")]
     Combined,
     /// With the other schedule (`--schedule both`).
+    #[value(skip)]
     CombinedOther,
+    #[value(help = "flat DIAL on the DLG")]
     FlatDlg,
 }
 
@@ -309,33 +303,18 @@ pub struct HierarchyRuns {
     pub wall_seconds: f64,
 }
 
-/// The series names `--series` accepts.
-pub const SERIES: [&str; 4] = ["upper", "lower", "combined", "flat-dlg"];
-
 impl HierarchyOptions {
-    /// Check `--series`: every name one of [`SERIES`].
-    pub fn check(&self) -> Result<()> {
-        match self.series.iter().find(|s| !SERIES.contains(&s.as_str())) {
-            Some(bad) => Err(Error::config(
-                "--series",
-                format!("must be a list of {} (got `{bad}`)", SERIES.join(", ")),
-            )),
-            None => Ok(()),
-        }
-    }
-
     fn wants(&self, id: SeriesId) -> bool {
-        let key = match id {
-            SeriesId::CombinedOther => "combined",
-            other => other.key(),
+        let named = match id {
+            SeriesId::CombinedOther => SeriesId::Combined,
+            other => other,
         };
-        self.series.is_empty() || self.series.iter().any(|s| s == key)
+        self.series.is_empty() || self.series.contains(&named)
     }
 }
 
 /// Train every run of the report, one per core, combined runs first (they take longest).
 pub fn train_all(cfg: &HierarchyReportConfig, opts: &HierarchyOptions) -> Result<HierarchyRuns> {
-    opts.check()?;
     let start = Instant::now();
     let seeds: Vec<u64> = (0..cfg.seeds as u64)
         .map(|i| cfg.first_seed.wrapping_add(i))
@@ -438,7 +417,6 @@ pub fn paper_table3() -> Vec<(String, f64, f64)> {
 
 /// The whole command: resolve, train, write.
 pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Summary> {
-    opts.check()?;
     let cfg = HierarchyReportConfig::load_default()?.resolve(opts)?;
     crate::report::atomic::check_writable(
         &opts.out,

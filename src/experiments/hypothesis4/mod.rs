@@ -73,8 +73,8 @@ pub struct QuickOverrides {
     pub checkpoints: Vec<usize>,
 }
 
-/// Which routings of the DLG message gradients to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which routings of the DLG message gradients to run (`--routing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum RoutingChoice {
     Correct,
@@ -83,18 +83,6 @@ pub enum RoutingChoice {
 }
 
 impl RoutingChoice {
-    pub fn parse(s: &str) -> Result<Self> {
-        match (s, Routing::from_name(s)) {
-            (_, Some(Routing::Correct)) => Ok(Self::Correct),
-            (_, Some(Routing::Paper)) => Ok(Self::Paper),
-            ("both", None) => Ok(Self::Both),
-            (other, None) => Err(Error::config(
-                "--routing",
-                format!("must be one of correct, paper, both (got `{other}`)"),
-            )),
-        }
-    }
-
     fn routings(self) -> Vec<Routing> {
         match self {
             Self::Correct => vec![Routing::Correct],
