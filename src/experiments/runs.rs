@@ -552,6 +552,12 @@ pub fn shell_quote(s: &str) -> String {
     }
 }
 
+/// The command-line name of a flag's choice (as stored in `sweep.toml`).
+pub fn choice_name(v: &impl clap::ValueEnum) -> toml::Value {
+    let name = v.to_possible_value().expect("every choice has a name");
+    toml::Value::String(name.get_name().to_string())
+}
+
 /// `value` as a TOML table.
 pub fn toml_of(value: &impl Serialize) -> toml::Table {
     toml::Table::try_from(value).unwrap_or_default()

@@ -48,8 +48,8 @@ pub struct QuickOverrides {
     pub checkpoints: Vec<usize>,
 }
 
-/// Which schedules of the combined runs to train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which schedules of the combined runs to train (`--schedule`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ScheduleChoice {
     LowerFirst,
@@ -58,26 +58,6 @@ pub enum ScheduleChoice {
 }
 
 impl ScheduleChoice {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::LowerFirst => "lower-first",
-            Self::Fixed => "fixed",
-            Self::Both => "both",
-        }
-    }
-
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "lower-first" => Ok(Self::LowerFirst),
-            "fixed" => Ok(Self::Fixed),
-            "both" => Ok(Self::Both),
-            other => Err(Error::config(
-                "--schedule",
-                format!("must be one of lower-first, fixed, both (got `{other}`)"),
-            )),
-        }
-    }
-
     /// The schedules to run, the first one being the "Combined" row; `default` is the
     /// analysis's own schedule.
     fn schedules(self, default: HierarchySchedule) -> Vec<HierarchySchedule> {
@@ -99,9 +79,9 @@ pub struct HierarchyOptions {
     pub report: ReportOptions,
     /// None: the analysis's `combined.train.schedule`.
     pub schedule: Option<ScheduleChoice>,
-    /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train;
-    /// empty: all.
-    pub series: Vec<String>,
+    /// Which of the series `upper`, `lower`, `combined` (with `--schedule`), `flat-dlg` to train
+    /// (`combined` stands for both schedules); empty: all.
+    pub series: Vec<SeriesId>,
 }
 
 /// The command's name, of its report directory and runs directory.
@@ -170,15 +150,21 @@ impl HierarchyReportConfig {
     }
 }
 
-/// A series of runs over seeds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+/// A series of runs over seeds; `--series` names them by [`SeriesId::key`] (`combined` for
+/// both schedules).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, clap::ValueEnum)]
 pub enum SeriesId {
+    #[value(help = "the upper game alone, flat DIAL")]
     Upper,
+    #[value(help = "the lower game alone, recurrent DQN")]
     Lower,
     /// The combined runs with the analysis's schedule (or the first one `--schedule` names).
+    #[value(help = "hierarchical DIAL, with every schedule `--schedule` names")]
     Combined,
     /// With the other schedule (`--schedule both`).
+    #[value(skip)]
     CombinedOther,
+    #[value(help = "flat DIAL on the DLG")]
     FlatDlg,
 }
 
@@ -313,27 +299,13 @@ pub struct HierarchyRuns {
     pub runs: BTreeMap<SeriesId, Vec<RunView>>,
 }
 
-/// The series names `--series` accepts.
-pub const SERIES: [&str; 4] = ["upper", "lower", "combined", "flat-dlg"];
-
 impl HierarchyOptions {
-    /// Check `--series`: every name one of [`SERIES`].
-    pub fn check(&self) -> Result<()> {
-        match self.series.iter().find(|s| !SERIES.contains(&s.as_str())) {
-            Some(bad) => Err(Error::config(
-                "--series",
-                format!("must be a list of {} (got `{bad}`)", SERIES.join(", ")),
-            )),
-            None => Ok(()),
-        }
-    }
-
     fn wants(&self, id: SeriesId) -> bool {
-        let key = match id {
-            SeriesId::CombinedOther => "combined",
-            other => other.key(),
+        let named = match id {
+            SeriesId::CombinedOther => SeriesId::Combined,
+            other => other,
         };
-        self.series.is_empty() || self.series.iter().any(|s| s == key)
+        self.series.is_empty() || self.series.contains(&named)
     }
 }
 
@@ -395,10 +367,7 @@ impl HierarchyReportConfig {
         }
         let mut settings = runs::toml_of(self);
         if let Some(c) = opts.schedule {
-            settings.insert(
-                "schedule_choice".into(),
-                toml::Value::String(c.name().into()),
-            );
+            settings.insert("schedule_choice".into(), runs::choice_name(&c));
         }
         if !opts.series.is_empty() {
             settings.insert(
@@ -406,7 +375,7 @@ impl HierarchyReportConfig {
                 toml::Value::Array(
                     opts.series
                         .iter()
-                        .map(|s| toml::Value::String(s.clone()))
+                        .map(|s| toml::Value::String(s.key().into()))
                         .collect(),
                 ),
             );
@@ -423,17 +392,23 @@ impl HierarchyReportConfig {
     /// `sweep.toml` holds.
     pub fn from_settings(
         settings: &toml::Table,
-    ) -> Result<(Self, Option<ScheduleChoice>, Vec<String>)> {
+    ) -> Result<(Self, Option<ScheduleChoice>, Vec<SeriesId>)> {
         let mut t = settings.clone();
         let schedule = match t.remove("schedule_choice") {
-            Some(toml::Value::String(s)) => Some(ScheduleChoice::parse(&s)?),
+            Some(toml::Value::String(s)) => Some(
+                <ScheduleChoice as clap::ValueEnum>::from_str(&s, false)
+                    .map_err(|e| Error::config("settings.schedule_choice", e))?,
+            ),
             _ => None,
         };
         let series = match t.remove("series_choice") {
             Some(toml::Value::Array(a)) => a
-                .into_iter()
-                .filter_map(|v| v.as_str().map(str::to_string))
-                .collect(),
+                .iter()
+                .map(|v| {
+                    <SeriesId as clap::ValueEnum>::from_str(v.as_str().unwrap_or_default(), false)
+                        .map_err(|e| Error::config("settings.series_choice", e))
+                })
+                .collect::<Result<Vec<_>>>()?,
             _ => Vec::new(),
         };
         let cfg: Self = toml::Value::Table(t).try_into().map_err(|e| {
@@ -490,7 +465,6 @@ pub fn paper_table3() -> Vec<(String, f64, f64)> {
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Outcome<Summary>> {
-    opts.check()?;
     let cfg = HierarchyReportConfig::load_default()?.resolve(opts)?;
     let plan = cfg.plan(opts);
     let r = &opts.report;

@@ -76,8 +76,8 @@ pub struct QuickOverrides {
     pub checkpoints: Vec<usize>,
 }
 
-/// Which routings of the DLG message gradients to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which routings of the DLG message gradients to run (`--routing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum RoutingChoice {
     Correct,
@@ -86,26 +86,6 @@ pub enum RoutingChoice {
 }
 
 impl RoutingChoice {
-    pub fn parse(s: &str) -> Result<Self> {
-        match (s, Routing::from_name(s)) {
-            (_, Some(Routing::Correct)) => Ok(Self::Correct),
-            (_, Some(Routing::Paper)) => Ok(Self::Paper),
-            ("both", None) => Ok(Self::Both),
-            (other, None) => Err(Error::config(
-                "--routing",
-                format!("must be one of correct, paper, both (got `{other}`)"),
-            )),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Correct => "correct",
-            Self::Paper => "paper",
-            Self::Both => "both",
-        }
-    }
-
     fn routings(self) -> Vec<Routing> {
         match self {
             Self::Correct => vec![Routing::Correct],
@@ -329,10 +309,7 @@ impl H4Config {
             }
         }
         let mut settings = runs::toml_of(self);
-        settings.insert(
-            "routing".into(),
-            toml::Value::String(routing.name().to_string()),
-        );
+        settings.insert("routing".into(), runs::choice_name(&routing));
         Plan {
             report: REPORT,
             quick,
@@ -345,7 +322,8 @@ impl H4Config {
     pub fn from_settings(settings: &toml::Table) -> Result<(Self, RoutingChoice)> {
         let mut t = settings.clone();
         let routing = match t.remove("routing") {
-            Some(toml::Value::String(r)) => RoutingChoice::parse(&r)?,
+            Some(toml::Value::String(r)) => <RoutingChoice as clap::ValueEnum>::from_str(&r, false)
+                .map_err(|e| Error::config("settings.routing", e))?,
             _ => {
                 return Err(Error::config(
                     "settings.routing",
