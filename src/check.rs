@@ -1,13 +1,21 @@
-//! `dlg-analyze check BASELINE DIR`: a report's headline statistics (`DIR/summary.json`)
-//! against a regression baseline (`statistics`: name -> {value, abs_tol}), as a table and,
-//! for CI systems, as JUnit XML. Drift is a result, not an error: the command exits 1 on it.
+//! `dlg-analyze check BASELINE DIR...`: measured statistics against a regression baseline
+//! (`statistics`: name -> {value, abs_tol}), as a table and, for CI systems, as JUnit XML.
+//! DIR is a report directory (its `summary.json` headline) or a set of `dlg-analyze train`
+//! run directories (the mean over the runs, `check/runs.rs`). Drift is a result, not an
+//! error: the command exits 1 on it. `check --write-baseline FILE DIR...` writes the
+//! baseline instead (`report::baseline`).
+
+mod runs;
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+pub use runs::runs_spread;
+
 use crate::error::{Error, Result};
+use crate::report::baseline::{baseline_json, HeadlineSpread};
 
 /// One statistic of the baseline, checked.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -20,23 +28,95 @@ pub struct CheckRow {
     pub ok: bool,
 }
 
-/// Compare `summary` (a report's `summary.json`) with `baseline` (its regression file).
-/// `origin` names the baseline in errors.
-pub fn check_summary(
+/// What `check` measures.
+#[derive(Debug, Clone)]
+pub enum Measured {
+    /// A report's `summary.json`, and its path (for messages).
+    Summary(serde_json::Value, PathBuf),
+    /// The statistics over run directories.
+    Runs(HeadlineSpread),
+}
+
+impl Measured {
+    /// The measured value of statistic `k`.
+    pub fn get(&self, k: &str) -> Option<f64> {
+        match self {
+            // Reports keep their statistics under `headline`; a few also at the top level.
+            Measured::Summary(s, _) => s
+                .get("headline")
+                .and_then(|h| h.get(k))
+                .or_else(|| {
+                    s.get("headline_spread")?
+                        .get("statistics")?
+                        .get(k)?
+                        .get("value")
+                })
+                .or_else(|| s.get(k))
+                .and_then(|v| v.as_f64()),
+            Measured::Runs(spread) => spread.statistics.get(k).map(|s| s.value),
+        }
+    }
+
+    /// The statistics a baseline is made of.
+    pub fn spread(&self) -> Result<HeadlineSpread> {
+        match self {
+            Measured::Summary(s, path) => {
+                HeadlineSpread::from_summary(s, &path.display().to_string())
+            }
+            Measured::Runs(spread) => Ok(spread.clone()),
+        }
+    }
+}
+
+fn read_json(p: &Path) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+    serde_json::from_str(&text)
+        .map_err(|e| Error::config(p.display().to_string(), format!("is not valid JSON: {e}")))
+}
+
+/// Read `dirs`: one report directory (with a `summary.json`), or run directories.
+pub fn read_measured(dirs: &[PathBuf]) -> Result<Measured> {
+    let summary = |d: &Path| d.join("summary.json");
+    match dirs {
+        [] => Err(Error::config("DIR", "at least one directory is needed")),
+        [d] if summary(d).is_file() => Ok(Measured::Summary(read_json(&summary(d))?, summary(d))),
+        _ => {
+            if let Some(d) = dirs.iter().find(|d| summary(d).is_file()) {
+                return Err(Error::config(
+                    "DIR",
+                    format!(
+                        "`{}` is a report directory: check one report directory, or only run directories",
+                        d.display()
+                    ),
+                ));
+            }
+            if let [d] = dirs {
+                if !d.join("run.json").exists() {
+                    return Err(Error::config(
+                        "DIR",
+                        format!(
+                            "must be a report directory with a summary.json or `dlg-analyze train` run directories ({} has neither summary.json nor run.json)",
+                            d.display()
+                        ),
+                    ));
+                }
+            }
+            Ok(Measured::Runs(runs_spread(dirs)?))
+        }
+    }
+}
+
+/// Compare `measured` with `baseline` (a regression file); `origin` names the baseline in
+/// errors.
+pub fn check_measured(
     baseline: &serde_json::Value,
-    summary: &serde_json::Value,
+    measured: &Measured,
     origin: &str,
 ) -> Result<Vec<CheckRow>> {
     let stats = baseline
         .get("statistics")
         .and_then(|s| s.as_object())
         .ok_or_else(|| Error::config(origin, "has no `statistics` object"))?;
-    // Reports keep their statistics under `headline`; a few older ones at the top level.
-    let empty = serde_json::Map::new();
-    let headline = summary
-        .get("headline")
-        .and_then(|s| s.as_object())
-        .unwrap_or(&empty);
     stats
         .iter()
         .map(|(k, spec)| {
@@ -55,10 +135,7 @@ pub fn check_summary(
                     "must be a number >= 0",
                 ));
             }
-            let measured = headline
-                .get(k)
-                .or_else(|| summary.get(k))
-                .and_then(|v| v.as_f64());
+            let measured = measured.get(k);
             Ok(CheckRow {
                 statistic: k.clone(),
                 baseline: value,
@@ -70,29 +147,94 @@ pub fn check_summary(
         .collect()
 }
 
-/// Read `baseline_path` and `DIR/summary.json` and check them.
-pub fn check_dir(baseline_path: &Path, dir: &Path) -> Result<Vec<CheckRow>> {
-    let read = |p: &Path| -> Result<serde_json::Value> {
-        let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-        serde_json::from_str(&text)
-            .map_err(|e| Error::config(p.display().to_string(), format!("is not valid JSON: {e}")))
-    };
-    let summary_path = dir.join("summary.json");
-    if !summary_path.is_file() {
+/// Read `baseline_path` and `dirs` (see [`read_measured`]) and check them.
+pub fn check_dirs(baseline_path: &Path, dirs: &[PathBuf]) -> Result<Vec<CheckRow>> {
+    let measured = read_measured(dirs)?;
+    let baseline = read_json(baseline_path)?;
+    check_measured(&baseline, &measured, &baseline_path.display().to_string())
+}
+
+/// Write the baseline of `dirs` (a report directory's `headline_spread`, or the statistics
+/// over run directories) to `file`; an existing file only with `force`. Returns the number
+/// of statistics.
+pub fn write_baseline(dirs: &[PathBuf], file: &Path, force: bool) -> Result<usize> {
+    if !force && file.exists() {
+        return Err(Error::Exists {
+            path: file.to_path_buf(),
+        });
+    }
+    let spread = read_measured(dirs)?.spread()?;
+    if spread.statistics.is_empty() {
         return Err(Error::config(
             "DIR",
-            format!(
-                "must be a report directory with a summary.json ({} has none)",
-                dir.display()
-            ),
+            "has no statistics for a baseline (an empty headline_spread)",
         ));
     }
-    let baseline = read(baseline_path)?;
-    check_summary(
-        &baseline,
-        &read(&summary_path)?,
-        &baseline_path.display().to_string(),
-    )
+    crate::report::write_file(file, baseline_json(&spread).as_bytes())?;
+    Ok(spread.statistics.len())
+}
+
+/// The whole command. `paths`: BASELINE DIR..., or only DIR... with `write`.
+pub fn command(
+    paths: &[PathBuf],
+    junit: Option<&Path>,
+    write: Option<&Path>,
+    force: bool,
+) -> Result<()> {
+    if let Some(file) = write {
+        if junit.is_some() {
+            return Err(Error::config(
+                "--junit",
+                "is the result of a check; not with --write-baseline",
+            ));
+        }
+        let n = write_baseline(paths, file, force)?;
+        println!(
+            "wrote regression baseline {} ({n} statistics)",
+            file.display()
+        );
+        return Ok(());
+    }
+    let [baseline, dirs @ ..] = paths else {
+        return Err(Error::config("BASELINE", "is missing"));
+    };
+    if dirs.is_empty() {
+        return Err(Error::config(
+            "DIR",
+            "is missing: check BASELINE DIR... (a report directory or run directories)",
+        ));
+    }
+    let rows = check_dirs(baseline, dirs)?;
+    print!("{}", render_table(&rows));
+    if let Some(path) = junit {
+        let suite = format!("dlg-analyze check {}", baseline.display());
+        crate::report::write_file(path, junit_xml(&rows, &suite).as_bytes())?;
+    }
+    let drift: Vec<&str> = rows
+        .iter()
+        .filter(|r| !r.ok)
+        .map(|r| r.statistic.as_str())
+        .collect();
+    if drift.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Other(format!(
+            "{} statistic(s) drifted from {}: {}",
+            drift.len(),
+            baseline.display(),
+            drift.join(", ")
+        )))
+    }
+}
+
+/// Six decimals; small magnitudes (gradients, exact tolerances) in scientific notation so
+/// that they do not print as 0.
+fn num(v: f64) -> String {
+    if v != 0.0 && v.abs() < 1e-3 {
+        format!("{v:.4e}")
+    } else {
+        format!("{v:.6}")
+    }
 }
 
 /// The table printed by `check`.
@@ -110,11 +252,11 @@ pub fn render_table(rows: &[CheckRow]) -> String {
     for r in rows {
         let _ = writeln!(
             out,
-            "{:<w$}  {:>12.6}  {:>12}  {:>12.6}  {}",
+            "{:<w$}  {:>12}  {:>12}  {:>12}  {}",
             r.statistic,
-            r.baseline,
-            r.measured.map_or("missing".into(), |m| format!("{m:.6}")),
-            r.tolerance,
+            num(r.baseline),
+            r.measured.map_or("missing".into(), num),
+            num(r.tolerance),
             if r.ok { "ok" } else { "DRIFT" }
         );
     }

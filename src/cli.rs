@@ -58,17 +58,30 @@ pub enum Command {
     },
     /// List the named analyses.
     Analyses,
-    /// Check a report's headline statistics (DIR/summary.json) against a regression baseline
-    /// (fixtures/regression/*.json: statistic -> value and tolerance). Prints a table; exits
-    /// 0 when every statistic holds, 1 when any drifted, 2 on bad input.
+    /// Check measured statistics against a regression baseline (fixtures/regression/*.json:
+    /// statistic -> value and tolerance): a report's headline (DIR/summary.json), or the mean
+    /// over `train` run directories (final test success, final evaluation, first epoch at
+    /// 0.95 test success, the probe's gradients per checkpoint). Prints a table; exits 0 when
+    /// every statistic holds, 1 when any drifted, 2 on bad input or a damaged run directory.
+    /// With --write-baseline FILE, writes the baseline of DIR... instead.
+    #[command(
+        override_usage = "dlg-analyze check [--junit FILE] BASELINE DIR...\n       dlg-analyze check --write-baseline FILE [--force] DIR..."
+    )]
     Check {
-        /// The baseline JSON file.
-        baseline: PathBuf,
-        /// The report directory.
-        dir: PathBuf,
+        /// The baseline JSON file, then one report directory or one or more run directories
+        /// (with --write-baseline: only the directories).
+        #[arg(value_name = "BASELINE DIR", required = true, num_args = 1..)]
+        paths: Vec<PathBuf>,
         /// Also write the result as JUnit XML (one test case per statistic).
         #[arg(long, value_name = "FILE")]
         junit: Option<PathBuf>,
+        /// Do not check: write the directories' baseline to FILE, tolerances from the spread
+        /// over seeds (the rule is in the file's `about`).
+        #[arg(long, value_name = "FILE")]
+        write_baseline: Option<PathBuf>,
+        /// Replace an existing --write-baseline FILE.
+        #[arg(long)]
+        force: bool,
     },
     /// The Hypothesis-4 report (paper section 5.4, Figures 4-6, Table 2): flat DIAL on `dlg`
     /// and `waiting` over seeds, the gradients reaching every message, a computed verdict.
@@ -268,7 +281,8 @@ pub struct ReportFlags {
     #[arg(long)]
     quiet: bool,
     /// Also write the report's headline statistics with tolerances as a regression baseline
-    /// to this file (used for `fixtures/regression/<name>-quick.json`).
+    /// to this file, replacing it (used for `fixtures/regression/<name>-quick.json`; the
+    /// same as `dlg-analyze check --write-baseline FILE --force OUT`).
     #[arg(long)]
     write_baseline: Option<PathBuf>,
 }
@@ -281,11 +295,15 @@ fn default_report_dir(name: &str, quick: bool) -> PathBuf {
     ))
 }
 
-/// `--write-baseline FILE`: the report's regression baseline, written only when asked for.
-fn save_baseline(path: Option<PathBuf>, json: impl FnOnce() -> String) -> Result<()> {
+/// `--write-baseline FILE`: the regression baseline of the report just written to `out`,
+/// only when asked for (the same file as `check --write-baseline FILE --force OUT`).
+fn save_baseline(path: Option<PathBuf>, out: &std::path::Path) -> Result<()> {
     if let Some(path) = path {
-        crate::report::write_file(&path, json().as_bytes())?;
-        println!("wrote regression baseline {}", path.display());
+        let n = crate::check::write_baseline(&[out.to_path_buf()], &path, true)?;
+        println!(
+            "wrote regression baseline {} ({n} statistics)",
+            path.display()
+        );
     }
     Ok(())
 }
@@ -302,7 +320,7 @@ fn run_imitation_report(
     h: crate::experiments::imitation::Hypothesis,
     a: ImitationArgs,
 ) -> Result<()> {
-    use crate::experiments::imitation::{baseline_json, run_imitation, ImitationOptions};
+    use crate::experiments::imitation::{run_imitation, ImitationOptions};
     let opts = ImitationOptions {
         seeds: a.seeds,
         quick: a.quick,
@@ -314,7 +332,7 @@ fn run_imitation_report(
         quiet: a.flags.quiet,
     };
     let summary = run_imitation(h, &opts)?;
-    save_baseline(a.flags.write_baseline, || baseline_json(&summary))?;
+    save_baseline(a.flags.write_baseline, &opts.out)?;
     print_report(
         &summary.verdict,
         &opts.out,
@@ -510,9 +528,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 quiet: flags.quiet,
             };
             let summary = run_hypothesis4(&opts)?;
-            save_baseline(flags.write_baseline, || {
-                crate::experiments::hypothesis4::baseline_json(&summary)
-            })?;
+            save_baseline(flags.write_baseline, &opts.out)?;
             print_report(
                 &summary.verdict,
                 &opts.out,
@@ -527,7 +543,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             flags,
         } => {
-            use crate::experiments::gradflow::{baseline_json, run_gradflow, GradflowOptions};
+            use crate::experiments::gradflow::{run_gradflow, GradflowOptions};
             let opts = GradflowOptions {
                 seeds,
                 quick,
@@ -537,7 +553,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 quiet: flags.quiet,
             };
             let summary = run_gradflow(&opts)?;
-            save_baseline(flags.write_baseline, || baseline_json(&summary))?;
+            save_baseline(flags.write_baseline, &opts.out)?;
             print_report(
                 &summary.verdict,
                 &opts.out,
@@ -553,7 +569,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             flags,
         } => {
-            use crate::experiments::switch::{baseline_json, run_switch, SwitchOptions};
+            use crate::experiments::switch::{run_switch, SwitchOptions};
             let opts = SwitchOptions {
                 seeds,
                 quick,
@@ -564,7 +580,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 quiet: flags.quiet,
             };
             let summary = run_switch(&opts)?;
-            save_baseline(flags.write_baseline, || baseline_json(&summary))?;
+            save_baseline(flags.write_baseline, &opts.out)?;
             print_report(
                 &summary.verdict,
                 &opts.out,
@@ -587,9 +603,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             flags,
         } => {
-            use crate::experiments::hierarchy::{
-                baseline_json, run_hierarchy, HierarchyOptions, ScheduleChoice,
-            };
+            use crate::experiments::hierarchy::{run_hierarchy, HierarchyOptions, ScheduleChoice};
             let opts = HierarchyOptions {
                 seeds,
                 quick,
@@ -601,7 +615,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 quiet: flags.quiet,
             };
             let summary = run_hierarchy(&opts)?;
-            save_baseline(flags.write_baseline, || baseline_json(&summary))?;
+            save_baseline(flags.write_baseline, &opts.out)?;
             print_report(
                 &summary.verdict,
                 &opts.out,
@@ -611,32 +625,11 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Check {
-            baseline,
-            dir,
+            paths,
             junit,
-        } => {
-            let rows = crate::check::check_dir(&baseline, &dir)?;
-            print!("{}", crate::check::render_table(&rows));
-            if let Some(path) = junit {
-                let suite = format!("dlg-analyze check {}", baseline.display());
-                crate::report::write_file(path, crate::check::junit_xml(&rows, &suite).as_bytes())?;
-            }
-            let drift: Vec<&str> = rows
-                .iter()
-                .filter(|r| !r.ok)
-                .map(|r| r.statistic.as_str())
-                .collect();
-            if drift.is_empty() {
-                Ok(())
-            } else {
-                Err(Error::Other(format!(
-                    "{} statistic(s) drifted from {}: {}",
-                    drift.len(),
-                    baseline.display(),
-                    drift.join(", ")
-                )))
-            }
-        }
+            write_baseline,
+            force,
+        } => crate::check::command(&paths, junit.as_deref(), write_baseline.as_deref(), force),
         Command::Analyses => {
             for (name, text) in analyses::TRAINING {
                 println!("{name:<10} {}", analyses::describe(text));
@@ -681,7 +674,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     );
                 }
                 H1Outcome::Report(summary) => {
-                    save_baseline(flags.write_baseline, || h1::baseline_json(&summary))?;
+                    save_baseline(flags.write_baseline, &opts.out)?;
                     print_h1(&summary, &opts.out, start.elapsed().as_secs_f64());
                 }
             }

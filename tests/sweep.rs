@@ -263,6 +263,7 @@ fn stats(hidden: usize, layers: usize, epoch: Option<f64>, all: bool) -> CellSta
         std_epoch: Some(0.0),
         performance: Some(0.97),
         final_test_success: Some(0.97),
+        final_test_success_spread: None,
         all_reached: all,
         mean_wall_seconds: None,
     }

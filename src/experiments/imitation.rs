@@ -9,6 +9,7 @@
 //! the oracle, and what the step-1 messages say about the sender's lever (plug-in mutual
 //! information over greedy test trials); every seed's solution is named from the data.
 
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::sig;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -249,6 +250,9 @@ pub struct ImitationSummary {
     pub std_final_success: f64,
     pub mean_final_mi_bits: f64,
     pub std_final_mi_bits: f64,
+    /// The regression baseline's statistics: the final success and mutual information, the
+    /// exact naive baseline and the oracle (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     /// Seeds per solution name.
     pub solutions: BTreeMap<String, usize>,
     pub verdict: Vec<String>,
@@ -372,6 +376,11 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
         .collect();
     let succ: Vec<f64> = per_seed.iter().map(|s| s.final_success).collect();
     let mis: Vec<f64> = per_seed.iter().map(|s| s.final_mi_bits).collect();
+    let mut spread = HeadlineSpread::new(r.hypothesis.name(), quick, &r.seeds);
+    spread.put("mean_final_success", Statistic::of(&succ, Kind::Share));
+    spread.put("mean_final_mi_bits", Statistic::of(&mis, Kind::Bits));
+    spread.put("naive_baseline", Some(Statistic::exact(naive)));
+    spread.put("oracle", Some(Statistic::exact(oracle)));
     let mut solutions = BTreeMap::new();
     for s in &per_seed {
         *solutions.entry(s.solution.clone()).or_insert(0) += 1;
@@ -392,6 +401,7 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
         std_final_success: std(&succ),
         mean_final_mi_bits: mean(&mis),
         std_final_mi_bits: std(&mis),
+        headline_spread: spread,
         per_seed,
         solutions,
         verdict: Vec::new(),
@@ -952,22 +962,6 @@ fn index_md(r: &ImitationRuns, s: &ImitationSummary, counts: &str) -> String {
         if s.quick { " --quick" } else { "" }
     );
     md
-}
-
-/// The regression baseline of a `--quick` report: headline statistics with tolerances.
-pub fn baseline_json(s: &ImitationSummary) -> String {
-    let name = s.hypothesis.name();
-    let doc = serde_json::json!({
-        "about": format!("Headline statistics of `dlg-analyze {name} --quick` with tolerances; checked by tests/imitation_reports.rs. Regenerate (explicitly) with: cargo run --release -- {name} --quick --write-baseline fixtures/regression/{name}-quick.json"),
-        "seeds": s.seeds,
-        "statistics": {
-            "mean_final_success": { "value": s.mean_final_success, "abs_tol": 0.2 },
-            "mean_final_mi_bits": { "value": s.mean_final_mi_bits, "abs_tol": 0.3 },
-            "naive_baseline": { "value": s.naive_baseline, "abs_tol": 1e-12 },
-            "oracle": { "value": s.oracle, "abs_tol": 1e-12 },
-        },
-    });
-    serde_json::to_string_pretty(&doc).expect("baseline serialises") + "\n"
 }
 
 /// The whole command: resolve, train, write.

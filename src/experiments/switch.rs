@@ -15,6 +15,7 @@ use crate::analyses;
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::switch::no_comm_floor;
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{
     line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, Band, LinePanel,
     Output, Series, SeriesStyle, StagedDir, Table,
@@ -253,6 +254,10 @@ pub struct SwitchSummary {
     pub level: f64,
     /// "n3/statistic" -> value (flat and sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
+    /// The regression baseline's statistics: the final normalised reward and the exact
+    /// no-communication floors (seed counts and epochs are too coarse for two quick seeds)
+    /// (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     /// n -> epochs of each run (the budget).
     pub budget: BTreeMap<String, usize>,
     pub per_seed: BTreeMap<String, Vec<SeedOutcome>>,
@@ -284,6 +289,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
     let s = &h.plan.settings;
     let level = s.level;
     let mut headline = BTreeMap::new();
+    let mut spread = HeadlineSpread::new("switch", h.plan.quick, &h.plan.seeds());
     let mut per_seed = BTreeMap::new();
     let mut budget = BTreeMap::new();
     let mut verdict = Vec::new();
@@ -315,6 +321,18 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
         headline.insert(format!("{key}/final_std"), std(&finals));
         headline.insert(format!("{key}/no_comm_floor"), floor);
         headline.insert(format!("{key}/no_comm_floor_raw"), floor_raw);
+        spread.put(
+            format!("{key}/final_mean"),
+            Statistic::of(&finals, Kind::Share),
+        );
+        spread.put(
+            format!("{key}/no_comm_floor"),
+            Some(Statistic::exact(floor)),
+        );
+        spread.put(
+            format!("{key}/no_comm_floor_raw"),
+            Some(Statistic::exact(floor_raw)),
+        );
         if let Some(m) = median(reached.clone()) {
             headline.insert(format!("{key}/median_epoch_reaching"), m);
         }
@@ -409,6 +427,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
         wall_seconds: h.wall_seconds,
         level,
         headline,
+        headline_spread: spread,
         budget,
         per_seed,
         verdict,
@@ -661,26 +680,4 @@ pub fn run_switch(opts: &SwitchOptions) -> Result<SwitchSummary> {
 
 fn check_writable(out: &Path, force: bool) -> Result<()> {
     crate::report::atomic::check_writable(out, Output::Report("switch"), force)
-}
-
-/// The regression baseline of the quick report: headline statistics with tolerances.
-pub fn baseline_json(s: &SwitchSummary) -> String {
-    let mut stats = BTreeMap::new();
-    for (k, &v) in &s.headline {
-        // Seed counts and epochs are too coarse for two quick seeds; the rewards are regressed.
-        let tol = if k.ends_with("/final_mean") {
-            0.2
-        } else if k.ends_with("no_comm_floor") || k.ends_with("no_comm_floor_raw") {
-            1e-9
-        } else {
-            continue;
-        };
-        stats.insert(k.clone(), serde_json::json!({ "value": v, "abs_tol": tol }));
-    }
-    serde_json::to_string_pretty(&serde_json::json!({
-        "about": "Headline statistics of `dlg-analyze switch --quick` with tolerances; checked by tests/switch_report.rs. Regenerate (explicitly) with: cargo run --release -- switch --quick --write-baseline fixtures/regression/switch-quick.json",
-        "seeds": s.seeds,
-        "statistics": stats,
-    }))
-    .expect("baseline serialises")
 }

@@ -2,6 +2,7 @@
 //! output so that a report directory is either complete or untouched.
 
 pub mod atomic;
+pub mod baseline;
 pub mod figure;
 pub mod stats;
 pub mod table;

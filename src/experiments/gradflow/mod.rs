@@ -12,7 +12,6 @@ use serde::{Deserialize, Serialize};
 mod page;
 mod summary;
 
-pub use page::baseline_json;
 pub use summary::{summarise, verdict, Summary};
 
 use super::sweep::{self, Task};

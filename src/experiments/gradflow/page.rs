@@ -1,4 +1,4 @@
-//! The report's figures, its markdown page and its regression baseline.
+//! The report's figures and its markdown page.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -206,30 +206,4 @@ pub fn index_md(g: &GradflowRuns, s: &Summary, figures: &[(String, String)]) -> 
     md.push_str("## Files\n\n`gradient_by_lag.csv`, `td_error_by_step.csv` (with the loss share per step), `jacobian_norm.csv`, `gates.csv`, `totals.csv`, `summary.json`, `config.toml`.\n");
     let _ = writeln!(md, "\nTrained and measured in {:.0} s.", g.wall_seconds);
     md
-}
-
-/// The regression baseline of a (quick) report: every headline statistic with a tolerance of
-/// max(4 x seed std / sqrt(seeds), a floor).
-pub fn baseline_json(s: &Summary) -> String {
-    let mut stats = serde_json::Map::new();
-    for (k, v) in &s.per_seed {
-        let n = v.len() as f64;
-        let m = mean(v);
-        let sd = crate::report::std(v);
-        let floor = if k.ends_with("final_test_success") {
-            0.25
-        } else if k.contains("share") || k.contains("above") || k.contains("below") {
-            0.05
-        } else {
-            0.5 * m.abs()
-        };
-        let tol = (4.0 * sd / n.sqrt()).max(floor);
-        stats.insert(k.clone(), serde_json::json!({"value": m, "abs_tol": tol}));
-    }
-    let v = serde_json::json!({
-        "about": "Headline statistics of `dlg-analyze gradflow --quick` with tolerances max(4 x seed std / sqrt(seeds), floor); checked by tests/gradflow.rs. Regenerate (explicitly) with: cargo run --release -- gradflow --quick --write-baseline fixtures/regression/gradflow-quick.json",
-        "seeds": s.seeds,
-        "statistics": stats,
-    });
-    serde_json::to_string_pretty(&v).expect("json") + "\n"
 }

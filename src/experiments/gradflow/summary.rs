@@ -7,6 +7,7 @@ use serde::Serialize;
 
 use super::{GameId, GradflowRuns, SeedFlow};
 use crate::probe::gradflow::{FlowStats, Mean};
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{geometric_mean_std, mean, sig, Table};
 
 /// What `summary.json` holds.
@@ -17,8 +18,10 @@ pub struct Summary {
     pub key_epoch: usize,
     /// Seed means of the per-seed statistics (`game/statistic@epoch`).
     pub headline: BTreeMap<String, f64>,
-    /// The per-seed values behind `headline` (seed order), for tolerances.
+    /// The per-seed values behind `headline` (seed order).
     pub per_seed: BTreeMap<String, Vec<f64>>,
+    /// The regression baseline's statistics: every per-seed statistic (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     /// Ratios waiting / DLG at the key epoch (geometric means over seeds).
     pub ratios: BTreeMap<String, f64>,
     pub verdict: Vec<String>,
@@ -45,31 +48,47 @@ fn at(r: &SeedFlow, epoch: usize) -> Option<&FlowStats> {
         .map(|(_, s)| s)
 }
 
-/// The per-seed statistics of one run at `epoch`.
-pub fn seed_stats(r: &SeedFlow, epoch: usize) -> Vec<(String, Option<f64>)> {
+/// The per-seed statistics of one run at `epoch`, each with its kind (all of them go into the
+/// regression baseline).
+pub fn seed_stats(r: &SeedFlow, epoch: usize) -> Vec<(String, Option<f64>, Kind)> {
     let s = at(r, epoch);
     let name = |x: &str| format!("{}/{x}@{epoch}", r.game.key());
     let mut gates = Vec::new();
     for (g, a) in s.map(|s| s.gates.iter()).into_iter().flatten() {
-        gates.push((name(&format!("{g}_mean")), a.value.mean()));
-        gates.push((name(&format!("{g}_above_0.95")), a.high_share()));
-        gates.push((name(&format!("{g}_below_0.05")), a.low_share()));
+        gates.push((name(&format!("{g}_mean")), a.value.mean(), Kind::Share));
+        gates.push((
+            name(&format!("{g}_above_0.95")),
+            a.high_share(),
+            Kind::Share,
+        ));
+        gates.push((name(&format!("{g}_below_0.05")), a.low_share(), Kind::Share));
     }
     let mut out = vec![
-        (name("mean_abs_gradient"), s.and_then(|s| s.total.mean())),
+        (
+            name("mean_abs_gradient"),
+            s.and_then(|s| s.total.mean()),
+            Kind::Magnitude,
+        ),
         (
             name("mean_abs_td_error"),
             s.and_then(|s| pooled(&s.abs_delta)),
+            Kind::Magnitude,
         ),
-        (name("jacobian_norm"), s.and_then(|s| pooled(&s.jacobian))),
+        (
+            name("jacobian_norm"),
+            s.and_then(|s| pooled(&s.jacobian)),
+            Kind::Magnitude,
+        ),
         (
             name("lag0_share"),
             s.and_then(|s| s.lag_shares().get(&0).copied()),
+            Kind::Share,
         ),
-        (name("mean_lag"), s.and_then(mean_lag)),
+        (name("mean_lag"), s.and_then(mean_lag), Kind::Magnitude),
         (
             format!("{}/final_test_success", r.game.key()),
             Some(r.final_test_success),
+            Kind::Share,
         ),
     ];
     out.extend(gates);
@@ -103,14 +122,23 @@ pub fn lag_means(g: &GradflowRuns, game: GameId, epoch: usize) -> BTreeMap<usize
 pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
     let e = g.cfg.key_epoch;
     let mut per_seed: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut kinds: BTreeMap<String, Kind> = BTreeMap::new();
     for game in GameId::ALL {
         for r in runs_of(g, game) {
-            for (k, v) in seed_stats(r, e) {
+            for (k, v, kind) in seed_stats(r, e) {
                 if let Some(v) = v.filter(|v| v.is_finite()) {
+                    kinds.insert(k.clone(), kind);
                     per_seed.entry(k).or_default().push(v);
                 }
             }
         }
+    }
+    let mut seeds: Vec<u64> = g.runs.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let mut spread = HeadlineSpread::new("gradflow", quick, &seeds);
+    for (k, v) in &per_seed {
+        spread.put(k.clone(), Statistic::of(v, kinds[k]));
     }
     let gap = g
         .runs
@@ -131,6 +159,7 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         key_epoch: e,
         headline,
         per_seed,
+        headline_spread: spread,
         ratios,
         verdict,
         wall_seconds: g.wall_seconds,

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 mod report;
 
-pub use report::{baseline_json, batch_reaches, summarise, Summary};
+pub use report::{batch_reaches, summarise, Summary};
 
 use super::sweep::{self, Task};
 use crate::config::{Config, HierarchyConfig, HierarchySchedule};

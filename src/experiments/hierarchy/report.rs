@@ -2,6 +2,7 @@
 //! meta-controller's channel, the goal table, the computed verdict, `index.md`, `summary.json`
 //! and the regression baseline.
 
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::sig;
 use std::fmt::Write as _;
 
@@ -520,6 +521,9 @@ pub struct Summary {
     pub table3: Vec<Table3Row>,
     /// "series/statistic" -> mean over seeds (flat, sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
+    /// The regression baseline's statistics: final test success, goal share, the gradients
+    /// at every checkpoint (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     pub verdict: Vec<String>,
 }
 
@@ -527,9 +531,14 @@ pub struct Summary {
 pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
     let table3 = table3_rows(h);
     let mut headline = BTreeMap::new();
+    let mut spread = HeadlineSpread::new("hierarchy", quick, &h.seeds);
     for r in &table3 {
         if let Some(m) = r.final_success {
             headline.insert(format!("{}/final_test_success", r.series), m.mean);
+            spread.put(
+                format!("{}/final_test_success", r.series),
+                Some(Statistic::from_mean_std(m, Kind::Share)),
+            );
         }
         headline.insert(
             format!("{}/share_reaching_095", r.series),
@@ -552,6 +561,10 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
             .collect();
         if let Some(m) = mean_std(&f) {
             headline.insert("flat-dlg/final_test_success".into(), m.mean);
+            spread.put(
+                "flat-dlg/final_test_success",
+                Some(Statistic::from_mean_std(m, Kind::Share)),
+            );
         }
     }
     for id in [
@@ -565,9 +578,16 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
             .flat_map(|r| r.checkpoints.iter().map(|c| c.0))
             .collect();
         for e in epochs {
-            for (magnitude, name) in [(false, "nonzero_frac"), (true, "mean_abs_nonzero")] {
+            for (magnitude, name, kind) in [
+                (false, "nonzero_frac", Kind::Share),
+                (true, "mean_abs_nonzero", Kind::Magnitude),
+            ] {
                 if let Some(m) = mean_std(&at_checkpoint(rs, e, magnitude)) {
                     headline.insert(format!("{}/{name}@{e}", id.key()), m.mean);
+                    spread.put(
+                        format!("{}/{name}@{e}", id.key()),
+                        Some(Statistic::from_mean_std(m, kind)),
+                    );
                 }
             }
         }
@@ -579,9 +599,22 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
             .iter()
             .map(|g| g.share_both_coordinating * g.trials as f64)
             .sum();
-        headline.insert(
-            "combined/goal_share_both_coordinating".into(),
-            both / total.max(1) as f64,
+        let pooled = both / total.max(1) as f64;
+        headline.insert("combined/goal_share_both_coordinating".into(), pooled);
+        // The headline pools every trial; its spread is that of each seed's pooled share.
+        let mut per_seed: BTreeMap<u64, (f64, usize)> = BTreeMap::new();
+        for g in &goals {
+            let e = per_seed.entry(g.seed).or_default();
+            e.0 += g.share_both_coordinating * g.trials as f64;
+            e.1 += g.trials;
+        }
+        let shares: Vec<f64> = per_seed
+            .values()
+            .map(|&(b, n)| b / n.max(1) as f64)
+            .collect();
+        spread.put(
+            "combined/goal_share_both_coordinating",
+            Statistic::of(&shares, Kind::Share).map(|s| Statistic { value: pooled, ..s }),
         );
     }
     let run_seconds = h
@@ -600,6 +633,7 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
         run_seconds,
         table3,
         headline,
+        headline_spread: spread,
         verdict,
     }
 }
@@ -1078,28 +1112,4 @@ pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
                 .map(|x| x.stats.grads.all.mean_abs_nonzero())
                 .collect(),
         )
-}
-
-/// The regression baseline of a (quick) report: headline statistics with explicit tolerances
-/// (success rates and fractions absolute, magnitudes relative).
-pub fn baseline_json(s: &Summary) -> String {
-    let mut stats = serde_json::Map::new();
-    for (k, &v) in &s.headline {
-        let tol = if k.contains("mean_abs_nonzero") {
-            0.5 * v.abs()
-        } else if k.contains("nonzero_frac") {
-            0.1
-        } else if k.ends_with("final_test_success") || k.contains("goal_share") {
-            0.25
-        } else {
-            continue;
-        };
-        stats.insert(k.clone(), serde_json::json!({ "value": v, "abs_tol": tol }));
-    }
-    let doc = serde_json::json!({
-        "about": "Headline statistics of `dlg-analyze hierarchy --quick` with tolerances; checked by tests/hierarchy.rs. Regenerate (explicitly) with: cargo run --release -- hierarchy --quick --write-baseline fixtures/regression/hierarchy-quick.json",
-        "seeds": s.seeds,
-        "statistics": stats,
-    });
-    serde_json::to_string_pretty(&doc).expect("baseline serialises") + "\n"
 }

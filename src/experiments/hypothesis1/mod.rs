@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 mod report;
 
 pub use report::{
-    baseline_json, first_reaching, ours, paper_table1, summarise, write_report, CellStats,
-    DamagedRun, Summary, Table1Row,
+    first_reaching, ours, paper_table1, summarise, write_report, CellStats, DamagedRun, Summary,
+    Table1Row,
 };
 
 use super::sweep::{self, Task};

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::{Cell, Manifest, RunRecord, RunsFound};
 use crate::error::Result;
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{
     line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, Band, LinePanel,
     Output, Series, SeriesStyle, StagedDir, Table,
@@ -48,6 +49,8 @@ pub struct CellStats {
     pub performance: Option<f64>,
     /// The same over every finished seed.
     pub final_test_success: Option<f64>,
+    /// `final_test_success` with its spread over the seeds, for the regression baseline.
+    pub final_test_success_spread: Option<Statistic>,
     /// Every expected seed finished and reached the level.
     pub all_reached: bool,
     pub mean_wall_seconds: Option<f64>,
@@ -90,6 +93,9 @@ pub struct Summary {
     pub table1: Vec<Table1Row>,
     /// "game/hHlL/statistic" -> value (flat, sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
+    /// The regression baseline's statistics: every cell's final test success and share of
+    /// seeds reaching the level (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     pub verdict: Vec<String>,
 }
 
@@ -205,6 +211,7 @@ pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
                 std_epoch: (!reached.is_empty()).then(|| std(&reached)),
                 performance: opt_mean(&perf),
                 final_test_success: opt_mean(&fin),
+                final_test_success_spread: Statistic::of(&fin, Kind::Share),
                 all_reached: runs.len() == s.seeds && reached.len() == s.seeds,
                 mean_wall_seconds: opt_mean(&walls),
                 first_epochs: first,
@@ -302,15 +309,29 @@ pub fn summarise(m: &Manifest, found: &RunsFound<'_>) -> Summary {
     let cells = cell_stats(m, done);
     let table1 = table1(m, &cells);
     let mut headline = BTreeMap::new();
+    let mut spread = HeadlineSpread::new("hypothesis1", m.quick, &s.seeds());
     for c in &cells {
         let k = format!("{}/h{}-l{}", c.game, c.hidden, c.layers);
         if let Some(v) = c.final_test_success {
             headline.insert(format!("{k}/final_test_success"), v);
+            spread.put(
+                format!("{k}/final_test_success"),
+                c.final_test_success_spread,
+            );
         }
         if c.seeds_done > 0 {
             headline.insert(
                 format!("{k}/reached_fraction"),
                 c.seeds_reached as f64 / c.seeds_done as f64,
+            );
+            let reached: Vec<f64> = c
+                .first_epochs
+                .iter()
+                .map(|f| f64::from(u8::from(f.is_some())))
+                .collect();
+            spread.put(
+                format!("{k}/reached_fraction"),
+                Statistic::of(&reached, Kind::Share),
             );
         }
     }
@@ -490,6 +511,7 @@ pub fn summarise(m: &Manifest, found: &RunsFound<'_>) -> Summary {
         cells,
         table1,
         headline,
+        headline_spread: spread,
         verdict,
     }
 }
@@ -917,28 +939,4 @@ pub fn write_report(
     write_json(dir.join("summary.json"), &sum)?;
     staged.commit()?;
     Ok(sum)
-}
-
-/// The regression baseline of a report: its headline statistics with tolerances.
-pub fn baseline_json(sum: &Summary) -> String {
-    let stats: BTreeMap<&String, serde_json::Value> = sum
-        .headline
-        .iter()
-        .map(|(k, &v)| {
-            // Success rates move by whole test batches between platforms' float rounding; a
-            // seed more or less reaching the level moves the fraction by 1 / seeds.
-            let tol = if k.ends_with("reached_fraction") {
-                0.5
-            } else {
-                0.25
-            };
-            (k, serde_json::json!({ "value": v, "abs_tol": tol }))
-        })
-        .collect();
-    serde_json::to_string_pretty(&serde_json::json!({
-        "about": "Headline statistics of `dlg-analyze hypothesis1 --quick` with tolerances; checked by tests/sweep.rs. Regenerate (explicitly) with: cargo run --release -- hypothesis1 --quick --write-baseline fixtures/regression/hypothesis1-quick.json",
-        "seeds": sum.seeds,
-        "statistics": stats,
-    }))
-    .expect("baseline serialises")
 }

@@ -22,7 +22,6 @@ pub use figures::{
     figure_panels, figure_rows, message_points, paper_points, scatter_panels, success_panels,
     FigRow, MessagePoint,
 };
-pub use page::baseline_json;
 use page::index_md;
 pub use summary::{summarise, ProtocolCount, ScopeRow, SeedRow, Summary};
 use table2::code_table;

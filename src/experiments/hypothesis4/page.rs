@@ -184,47 +184,6 @@ pub(super) fn index_md(
     m
 }
 
-/// The regression baseline of a (quick) report: its headline statistics with tolerances
-/// from the spread over seeds (rule in `about`).
-pub fn baseline_json(s: &Summary) -> String {
-    let mut stats = serde_json::Map::new();
-    let n = s.seeds.len().max(1) as f64;
-    for (k, &v) in &s.headline {
-        let at_key = s.key_epochs.iter().any(|e| k.ends_with(&format!("@{e}")));
-        let share = k.contains("nonzero_frac")
-            || k.contains("_above_")
-            || k.ends_with("final_success")
-            || k.ends_with("protocol_share")
-            || k.ends_with("final_test_success");
-        let magnitude = k.contains("mean_abs_nonzero");
-        if !(at_key && (share || magnitude))
-            && !k.contains("final_")
-            && !k.ends_with("protocol_share")
-        {
-            continue;
-        }
-        let sd = s.headline_std.get(k).copied().unwrap_or(0.0);
-        // Four standard errors of a mean over the seeds, so that another draw of seeds from
-        // the same distribution stays inside with high probability; at least a minimum step
-        // (shares: 0.05 absolute; magnitudes: 25 % relative; mutual information: 0.05 bits).
-        let tol = if magnitude {
-            (4.0 * sd / n.sqrt()).max(0.25 * v.abs())
-        } else {
-            (4.0 * sd / n.sqrt()).max(0.05)
-        };
-        stats.insert(
-            k.clone(),
-            serde_json::json!({ "value": v, "abs_tol": tol, "seed_std": sd }),
-        );
-    }
-    let doc = serde_json::json!({
-        "about": format!("Headline statistics of `dlg-analyze hypothesis4 --quick` ({} seeds) with tolerances; checked by tests/hypothesis4.rs. Tolerance rule: abs_tol = max(4 x seed_std / sqrt(seeds), minimum), the minimum being 0.05 for shares and success rates, 0.05 bits for mutual information and 25 % of the value for magnitudes. Regenerate (explicitly) with: cargo run --release -- hypothesis4 --quick --write-baseline fixtures/regression/hypothesis4-quick.json", s.seeds.len()),
-        "seeds": s.seeds,
-        "statistics": stats,
-    });
-    serde_json::to_string_pretty(&doc).expect("baseline serialises") + "\n"
-}
-
 /// `findings.md`: the short table the README quotes, one row per series (regenerated with the
 /// report, so that the README's numbers are the report's).
 pub(super) fn findings_md(h: &H4Runs, s: &Summary) -> String {

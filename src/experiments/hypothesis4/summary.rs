@@ -5,6 +5,7 @@
 use super::verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, VerdictInputs};
 use super::*;
 use crate::game::floor::{floors, Floors};
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{clopper_pearson, quantile, Interval};
 use crate::run::FinalInfo;
 
@@ -330,6 +331,9 @@ pub struct Summary {
     pub headline: BTreeMap<String, f64>,
     /// Same keys, std over seeds.
     pub headline_std: BTreeMap<String, f64>,
+    /// The regression baseline's statistics: the final evaluations and, at the key epochs,
+    /// the gradient shares and magnitudes (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     pub tests: BTreeMap<String, TestResult>,
     pub fig4_epochs: BTreeMap<String, Option<usize>>,
     pub verdict: Vec<String>,
@@ -344,8 +348,13 @@ pub fn summarise(h: &H4Runs, quick: bool) -> Summary {
 pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Summary {
     let mut headline = BTreeMap::new();
     let mut headline_std = BTreeMap::new();
-    let mut put = |k: String, v: Option<MeanStd>| {
+    let mut spread = HeadlineSpread::new("hypothesis4", quick, &h.seeds);
+    // `kind`: the statistic's kind if it goes into the baseline.
+    let mut put = |k: String, v: Option<MeanStd>, kind: Option<Kind>| {
         if let Some(m) = v {
+            if let Some(kind) = kind {
+                spread.put(k.clone(), Some(Statistic::from_mean_std(m, kind)));
+            }
             headline.insert(k.clone(), m.mean);
             headline_std.insert(k, m.std);
         }
@@ -378,18 +387,22 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         put(
             format!("{}/final_success", id.key()),
             mean_std(&some(|r| r.success)),
+            Some(Kind::Share),
         );
         put(
             format!("{}/final_mi_bits", id.key()),
             mean_std(&some(|r| r.mi_bits)),
+            Some(Kind::Bits),
         );
         put(
             format!("{}/protocol_share", id.key()),
             mean_std(&some(|r| f64::from(u8::from(r.protocol)))),
+            Some(Kind::Share),
         );
         put(
             format!("{}/final_test_success", id.key()),
             mean_std(&final_test(runs)),
+            Some(Kind::Share),
         );
         outcomes.push((
             id,
@@ -438,13 +451,18 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     let mut scope_at: BTreeMap<(SeriesId, usize), Vec<ScopeAt>> = BTreeMap::new();
     for &id in h.runs.keys() {
         for &e in &all_epochs {
+            let key = h.cfg.key_epochs.contains(&e);
+            let share = key.then_some(Kind::Share);
+            let magnitude = key.then_some(Kind::Magnitude);
             put(
                 format!("{}/nonzero_frac@{e}", id.key()),
                 mean_std(&pooled(id, e, false)),
+                share,
             );
             put(
                 format!("{}/mean_abs_nonzero@{e}", id.key()),
                 mean_std(&pooled(id, e, true)),
+                magnitude,
             );
             let rows = scope_of(scope, id, e);
             if rows.is_empty() {
@@ -456,22 +474,27 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
             put(
                 format!("{}/paper_nonzero_frac@{e}", id.key()),
                 mean_std(&col(&|r| Some(r.nonzero_frac))),
+                share,
             );
             put(
                 format!("{}/paper_above_1e-8@{e}", id.key()),
                 mean_std(&col(&|r| Some(r.above_1e8))),
+                share,
             );
             put(
                 format!("{}/paper_above_1e-6@{e}", id.key()),
                 mean_std(&col(&|r| Some(r.above_1e6))),
+                share,
             );
             put(
                 format!("{}/paper_above_1pct_longterm_median@{e}", id.key()),
                 mean_std(&col(&|r| r.above_relative)),
+                share,
             );
             put(
                 format!("{}/paper_mean_abs_nonzero@{e}", id.key()),
                 mean_std(&col(&|r| r.mean_abs_nonzero)),
+                magnitude,
             );
             scope_at.insert(
                 (id, e),
@@ -521,6 +544,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         seed_rows: seed_table,
         headline,
         headline_std,
+        headline_spread: spread,
         tests,
         fig4_epochs: h
             .fig4_epochs
