@@ -14,6 +14,7 @@ use crate::analyses;
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::switch::no_comm_floor;
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{
     line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, Band, LinePanel,
     Output, Series, SeriesStyle, StagedDir, Table,
@@ -327,6 +328,10 @@ pub struct SwitchSummary {
     pub level: f64,
     /// "n3/statistic" -> value (flat and sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
+    /// The regression baseline's statistics: the final normalised reward and the exact
+    /// no-communication floors (seed counts and epochs are too coarse for two quick seeds)
+    /// (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
     /// n -> epochs of each run (the budget).
     pub budget: BTreeMap<String, usize>,
     pub per_seed: BTreeMap<String, Vec<SeedOutcome>>,
@@ -358,6 +363,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
     let s = &h.cfg.report;
     let level = s.level;
     let mut headline = BTreeMap::new();
+    let mut spread = HeadlineSpread::new("switch", h.quick, &h.cfg.seeds());
     let mut per_seed = BTreeMap::new();
     let mut budget = BTreeMap::new();
     let mut verdict = Vec::new();
@@ -389,6 +395,18 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
         headline.insert(format!("{key}/final_std"), std(&finals));
         headline.insert(format!("{key}/no_comm_floor"), floor);
         headline.insert(format!("{key}/no_comm_floor_raw"), floor_raw);
+        spread.put(
+            format!("{key}/final_mean"),
+            Statistic::of(&finals, Kind::Share),
+        );
+        spread.put(
+            format!("{key}/no_comm_floor"),
+            Some(Statistic::exact(floor)),
+        );
+        spread.put(
+            format!("{key}/no_comm_floor_raw"),
+            Some(Statistic::exact(floor_raw)),
+        );
         if let Some(m) = median(reached.clone()) {
             headline.insert(format!("{key}/median_epoch_reaching"), m);
         }
@@ -483,6 +501,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
         run_seconds: h.runs.values().flatten().map(|r| r.wall_seconds).sum(),
         level,
         headline,
+        headline_spread: spread,
         budget,
         per_seed,
         verdict,
@@ -746,26 +765,4 @@ pub fn report_from_runs(
     crate::report::atomic::check_writable(out, Output::Report(REPORT), force)?;
     let results = runs::load_runs(&plan, runs)?;
     write_report(&group_runs(&cfg, &plan, results), out, force, runs)
-}
-
-/// The regression baseline of the quick report: headline statistics with tolerances.
-pub fn baseline_json(s: &SwitchSummary) -> String {
-    let mut stats = BTreeMap::new();
-    for (k, &v) in &s.headline {
-        // Seed counts and epochs are too coarse for two quick seeds; the rewards are regressed.
-        let tol = if k.ends_with("/final_mean") {
-            0.2
-        } else if k.ends_with("no_comm_floor") || k.ends_with("no_comm_floor_raw") {
-            1e-9
-        } else {
-            continue;
-        };
-        stats.insert(k.clone(), serde_json::json!({ "value": v, "abs_tol": tol }));
-    }
-    serde_json::to_string_pretty(&serde_json::json!({
-        "about": "Headline statistics of `dlg-analyze switch --quick` with tolerances; checked by tests/switch_report.rs. Regenerate (explicitly) with: cargo run --release -- switch --quick --write-baseline fixtures/regression/switch-quick.json",
-        "seeds": s.seeds,
-        "statistics": stats,
-    }))
-    .expect("baseline serialises")
 }

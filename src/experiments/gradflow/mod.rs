@@ -11,7 +11,6 @@ use serde::{Deserialize, Serialize};
 mod page;
 mod summary;
 
-pub use page::baseline_json;
 pub use summary::{summarise, verdict, Summary};
 
 use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};

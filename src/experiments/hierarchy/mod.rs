@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 mod report;
 
-pub use report::{baseline_json, batch_reaches, summarise, Summary};
+pub use report::{batch_reaches, summarise, Summary};
 
 use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
 use crate::config::{Config, HierarchyConfig, HierarchySchedule};
