@@ -236,6 +236,27 @@ pub enum Command {
         #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
         force: bool,
     },
+    /// Figures 5 and 6, the learning curves and (from per-trial records) Figure 4 of any run
+    /// directories made by `dlg-analyze train`, grouped into series: each series is the mean
+    /// over its runs with a band, each figure a PNG with its CSV. Nothing is trained.
+    Figures {
+        /// Run directories (`config.toml`, `epochs.csv`, `run.json`, and `checkpoints.csv`,
+        /// `probe_trials.csv` where the run had checkpoints); a damaged one stops the command.
+        #[arg(required = true, value_name = "RUN_DIR")]
+        runs: Vec<PathBuf>,
+        /// Series NAME takes the run directories whose name, path or absolute path matches GLOB
+        /// (repeatable; the first matching label wins). Runs no label takes form series named
+        /// after their directory without its trailing `-seed<N>` (else game and cell).
+        #[arg(long = "label", value_name = "NAME=GLOB")]
+        labels: Vec<String>,
+        /// Figures directory.
+        #[arg(long, default_value = "reports/figures")]
+        out: PathBuf,
+        /// Replace an earlier output of this command (never any other directory), once the new
+        /// one is complete; `--force false` stops instead of touching it.
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        force: bool,
+    },
 }
 
 /// The flags of `hypothesis2` and `hypothesis3`.
@@ -703,6 +724,38 @@ pub fn run(cli: Cli) -> Result<()> {
             let out = out.unwrap_or_else(|| default_report_dir("hypothesis1", quick));
             let summary = h1::collect(&dir, &out, force)?;
             print_h1(&summary, &out, start.elapsed().as_secs_f64());
+            Ok(())
+        }
+        Command::Figures {
+            runs,
+            labels,
+            out,
+            force,
+        } => {
+            use crate::experiments::figures::{figures, FiguresOptions};
+            let s = figures(&FiguresOptions {
+                runs,
+                labels,
+                out,
+                force,
+            })?;
+            for n in &s.notes {
+                eprintln!("note: {n}");
+            }
+            let series: Vec<String> = s
+                .series
+                .iter()
+                .map(|x| match x.runs.len() {
+                    1 => format!("{} (1 run)", x.name),
+                    k => format!("{} ({k} runs)", x.name),
+                })
+                .collect();
+            println!(
+                "wrote {} (index.md, {}.png/.csv) for {}",
+                s.out.display(),
+                s.figures.join(", "),
+                series.join(", ")
+            );
             Ok(())
         }
     }

@@ -542,8 +542,32 @@ pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
         .as_u64()
         .ok_or_else(|| format!("`{}`: no `epochs` count", info_path.display()))?;
     let csv = dir.join("epochs.csv");
+    let (columns, rows) = read_epochs_csv(&csv, &REQUIRED_COLUMNS)?;
     let name = csv.display();
-    let text = std::fs::read_to_string(&csv).map_err(|e| format!("`{name}`: cannot read: {e}"))?;
+    if rows.len() as u64 != epochs {
+        return Err(format!(
+            "`{name}`: {} epoch rows, but `{}` records {epochs} epochs",
+            rows.len(),
+            info_path.display()
+        ));
+    }
+    Ok(RunFiles {
+        info,
+        columns,
+        rows,
+    })
+}
+
+/// The header of an `epochs.csv` and its rows, one value per column (None: empty field).
+pub type EpochsCsv = (Vec<String>, Vec<Vec<Option<f64>>>);
+
+/// The `epochs.csv` of a run (flat or hierarchical) parsed fully: every row as wide as the
+/// header, every field of a `required` column a number (the others a number or empty), the
+/// file ends with its last row's newline, its epochs count 1, 2, ... Returns the header and
+/// the rows; a damaged file gives a one-line reason naming the file and the line.
+pub fn read_epochs_csv(csv: &Path, required: &[&str]) -> std::result::Result<EpochsCsv, String> {
+    let name = csv.display();
+    let text = std::fs::read_to_string(csv).map_err(|e| format!("`{name}`: cannot read: {e}"))?;
     if !text.ends_with('\n') {
         return Err(format!(
             "`{name}` line {}: the file ends inside a row (cut short)",
@@ -557,17 +581,17 @@ pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
         .split(',')
         .map(str::to_string)
         .collect();
-    if let Some(c) = REQUIRED_COLUMNS
-        .iter()
-        .find(|c| !columns.iter().any(|h| h == *c))
-    {
+    if let Some(c) = required.iter().find(|c| !columns.iter().any(|h| h == *c)) {
         return Err(format!("`{name}` line 1: the header has no `{c}` column"));
     }
     let required: Vec<bool> = columns
         .iter()
-        .map(|c| REQUIRED_COLUMNS.contains(&c.as_str()))
+        .map(|c| required.contains(&c.as_str()))
         .collect();
-    let epoch_col = columns.iter().position(|c| c == "epoch").expect("checked");
+    let epoch_col = columns
+        .iter()
+        .position(|c| c == "epoch")
+        .ok_or_else(|| format!("`{name}` line 1: the header has no `epoch` column"))?;
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let line_no = i + 2;
@@ -608,18 +632,7 @@ pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
         }
         rows.push(row);
     }
-    if rows.len() as u64 != epochs {
-        return Err(format!(
-            "`{name}`: {} epoch rows, but `{}` records {epochs} epochs",
-            rows.len(),
-            info_path.display()
-        ));
-    }
-    Ok(RunFiles {
-        info,
-        columns,
-        rows,
-    })
+    Ok((columns, rows))
 }
 
 // ---------------------------------------------------------------------------------------------

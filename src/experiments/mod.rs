@@ -1,6 +1,7 @@
 //! The paper's experiments as reports: many runs over seeds, then figures, tables and a
 //! computed verdict.
 
+pub mod figures;
 pub mod gradflow;
 pub mod hierarchy;
 pub mod hypothesis1;

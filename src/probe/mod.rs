@@ -12,6 +12,7 @@ use crate::learn::rollout::{to_host, Episode};
 
 pub mod gradflow;
 pub mod messages;
+pub mod step1;
 
 /// Running statistics of gradient elements.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]

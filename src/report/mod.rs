@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod figure;
+pub mod rows;
 pub mod stats;
 pub mod table;
 

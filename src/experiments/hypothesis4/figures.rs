@@ -2,6 +2,8 @@
 //! Figure 4 (step-1 messages and their gradients by outcome) as rows, tables and panels.
 
 use super::*;
+use crate::report::rows::centre_spread;
+pub use crate::report::rows::FigRow;
 use crate::report::Band;
 
 /// Per-epoch statistic of one run, averaged over windows of `window` epochs: (x, value).
@@ -36,38 +38,11 @@ pub(super) fn at_checkpoint(
         .collect()
 }
 
-/// One point of a figure's CSV: for fractions the mean and std over seeds, for magnitudes the
-/// geometric mean and geometric std (a factor) over seeds.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FigRow {
-    pub series: String,
-    pub source: String,
-    pub epoch: f64,
-    pub centre: Option<f64>,
-    pub spread: Option<f64>,
-    pub n: usize,
-}
-
 /// Sources of the rows.
 pub const PAPER_SCOPE: &str = "paper scope (checkpoint probe)";
 pub const POOLED_PROBE: &str = "pooled (checkpoint probe)";
 pub const POOLED_BATCHES: &str = "pooled (training batches)";
 pub const PAPER: &str = "paper";
-
-pub(super) fn fig_table(rows: &[FigRow], magnitude: bool) -> Table {
-    let (c, sp) = if magnitude {
-        ("geo_mean", "geo_std")
-    } else {
-        ("mean", "std")
-    };
-    Table::new()
-        .col_str("series", rows.iter().map(|r| r.series.clone()).collect())
-        .col_str("source", rows.iter().map(|r| r.source.clone()).collect())
-        .col_f64("epoch", rows.iter().map(|r| r.epoch).collect())
-        .col_opt_f64(c, rows.iter().map(|r| r.centre).collect())
-        .col_opt_f64(sp, rows.iter().map(|r| r.spread).collect())
-        .col_u64("n", rows.iter().map(|r| r.n as u64).collect())
-}
 
 /// The paper's Figure 5/6 points: (epochs, dlg nonzero ratio, dlg avg, long-term avg).
 pub fn paper_points() -> Vec<PaperPoint> {
@@ -88,20 +63,6 @@ pub fn paper_points() -> Vec<PaperPoint> {
         .collect()
 }
 
-/// Centre and spread over seeds: mean ± std, or for magnitudes geometric mean x/÷ std.
-fn aggregate(vals: &[Option<f64>], magnitude: bool) -> (Option<f64>, Option<f64>, usize) {
-    if magnitude {
-        let v: Vec<f64> = vals.iter().flatten().copied().collect();
-        match crate::report::geometric_mean_std(&v) {
-            Some((g, s)) => (Some(g), Some(s), v.iter().filter(|x| **x > 0.0).count()),
-            None => (None, None, 0),
-        }
-    } else {
-        let ms = mean_std(vals);
-        (ms.map(|m| m.mean), ms.map(|m| m.std), ms.map_or(0, |m| m.n))
-    }
-}
-
 /// Rows of Figure 5 (`magnitude` false: non-zero share) or Figure 6 (magnitude) for every
 /// series and source: the paper scope first, then the pooled statistics, then the paper.
 pub fn figure_rows(h: &H4Runs, scope: &[ScopeRow], magnitude: bool) -> Vec<FigRow> {
@@ -114,7 +75,7 @@ pub fn figure_rows(h: &H4Runs, scope: &[ScopeRow], magnitude: bool) -> Vec<FigRo
         }
     };
     let mut push = |series: &str, source: &str, epoch: f64, vals: &[Option<f64>]| {
-        let (centre, spread, n) = aggregate(vals, magnitude);
+        let (centre, spread, n) = centre_spread(vals, magnitude);
         rows.push(FigRow {
             series: series.into(),
             source: source.into(),
@@ -395,105 +356,4 @@ pub fn success_panels(
         });
     }
     panels
-}
-
-/// Step-1 messages of a probe at `epoch`, one entry per (trial, receiver): the sender's two
-/// first logits, the gradient on them, the sender's lever and the outcome case.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MessagePoint {
-    pub trial: usize,
-    pub receiver: usize,
-    pub sender_lever: u32,
-    pub case: u8,
-    pub logit: [f64; 2],
-    pub gradient: [f64; 2],
-}
-
-pub fn message_points(records: &[TrialRecord], epoch: usize) -> Vec<MessagePoint> {
-    let mut map: BTreeMap<(usize, usize), MessagePoint> = BTreeMap::new();
-    for r in records
-        .iter()
-        .filter(|r| r.epoch == epoch && r.send_step == 1 && r.bit < 2)
-    {
-        let p = map.entry((r.trial, r.receiver)).or_insert(MessagePoint {
-            trial: r.trial,
-            receiver: r.receiver,
-            sender_lever: r.sender_lever,
-            case: r.case,
-            logit: [f64::NAN; 2],
-            gradient: [f64::NAN; 2],
-        });
-        p.logit[r.bit] = r.logit as f64;
-        p.gradient[r.bit] = r.gradient as f64;
-    }
-    map.into_values()
-        .filter(|p| p.logit.iter().all(|v| v.is_finite()))
-        .collect()
-}
-
-pub(super) fn scatter_table(points: &[MessagePoint], game: &str, seed: u64, epoch: usize) -> Table {
-    Table::new()
-        .col_str("game", vec![game.to_string(); points.len()])
-        .col_u64("seed", vec![seed; points.len()])
-        .col_u64("epoch", vec![epoch as u64; points.len()])
-        .col_u64("trial", points.iter().map(|p| p.trial as u64).collect())
-        .col_u64(
-            "receiver",
-            points.iter().map(|p| p.receiver as u64).collect(),
-        )
-        .col_u64(
-            "sender_lever",
-            points.iter().map(|p| p.sender_lever as u64).collect(),
-        )
-        .col_u64("case", points.iter().map(|p| p.case as u64).collect())
-        .col_f64("logit_bit1", points.iter().map(|p| p.logit[0]).collect())
-        .col_f64("logit_bit2", points.iter().map(|p| p.logit[1]).collect())
-        .col_f64(
-            "gradient_bit1",
-            points.iter().map(|p| p.gradient[0]).collect(),
-        )
-        .col_f64(
-            "gradient_bit2",
-            points.iter().map(|p| p.gradient[1]).collect(),
-        )
-}
-
-/// Figure 4's panels: success grouped by the sender's lever (intention), and the two failure
-/// kinds (reaction), each group with its std ellipse and the negative mean gradient.
-pub fn scatter_panels(points: &[MessagePoint]) -> Vec<ScatterPanel> {
-    let kinds = [
-        (3u8, "success: both pulled at the earliest step"),
-        (1u8, "failure: receiver pulled too early"),
-        (2u8, "failure: receiver waited too long"),
-    ];
-    kinds
-        .iter()
-        .map(|(case, title)| ScatterPanel {
-            title: title.to_string(),
-            x_label: "message bit 1 (logit)".into(),
-            y_label: "message bit 2 (logit)".into(),
-            groups: [2u32, 3, 4]
-                .iter()
-                .map(|&lever| {
-                    let pts: Vec<&MessagePoint> = points
-                        .iter()
-                        .filter(|p| p.case == *case && p.sender_lever == lever)
-                        .collect();
-                    let arrow = (!pts.is_empty()).then(|| {
-                        let n = pts.len() as f64;
-                        (
-                            -pts.iter().map(|p| p.gradient[0]).sum::<f64>() / n,
-                            -pts.iter().map(|p| p.gradient[1]).sum::<f64>() / n,
-                        )
-                    });
-                    ScatterGroup {
-                        label: format!("sender lever {lever}"),
-                        points: pts.iter().map(|p| (p.logit[0], p.logit[1])).collect(),
-                        arrow,
-                        color: lever as usize - 2,
-                    }
-                })
-                .collect(),
-        })
-        .collect()
 }

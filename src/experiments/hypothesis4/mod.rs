@@ -17,11 +17,11 @@ mod summary;
 mod table2;
 mod verdict;
 
-use figures::{at_checkpoint, fig_table, panels_table, scatter_table};
-pub use figures::{
-    figure_panels, figure_rows, message_points, paper_points, scatter_panels, success_panels,
-    FigRow, MessagePoint,
-};
+use crate::probe::step1::scatter_table;
+pub use crate::probe::step1::{message_points, scatter_panels, MessagePoint};
+use crate::report::rows::fig_table;
+use figures::{at_checkpoint, panels_table};
+pub use figures::{figure_panels, figure_rows, paper_points, success_panels, FigRow};
 pub use page::baseline_json;
 use page::index_md;
 pub use summary::{summarise, ProtocolCount, ScopeRow, SeedRow, Summary};
@@ -36,8 +36,7 @@ use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
     fmt_mean_std, line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file,
-    write_json, write_toml, LinePanel, Output, ScatterGroup, ScatterPanel, Series, SeriesStyle,
-    StagedDir, TTest, Table,
+    write_json, write_toml, LinePanel, Output, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
 

@@ -5,6 +5,9 @@
 use super::verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, VerdictInputs};
 use super::*;
 use crate::game::floor::{floors, Floors};
+use crate::probe::step1::{
+    share_above, step1_magnitudes, MagnitudeStats, PAPER_DIRECTION as PAPER_DIRECTION_AGENTS,
+};
 use crate::report::{clopper_pearson, quantile, Interval};
 use crate::run::FinalInfo;
 
@@ -130,32 +133,12 @@ fn yes_no(b: bool) -> String {
     if b { "yes" } else { "no" }.into()
 }
 
-/// |gradient| of the step-1 messages of one run at `epoch`, direction `(sender, receiver)`,
-/// per bit (`bit` None: all bits).
-fn step1_magnitudes(
-    r: &RunResult,
-    epoch: usize,
-    dir: (usize, usize),
-    bit: Option<usize>,
-) -> Vec<f64> {
-    r.probe_records
-        .iter()
-        .filter(|x| {
-            x.epoch == epoch
-                && x.send_step == 1
-                && (x.sender, x.receiver) == dir
-                && bit.is_none_or(|b| x.bit == b)
-        })
-        .map(|x| (x.gradient as f64).abs())
-        .collect()
-}
-
 /// The median |g| of the paper-direction step-1 messages of a series at `epoch`, pooled over
 /// its seeds: the bar of "above 1 % of the long-term test's median".
 pub(super) fn pooled_median(runs: &[RunResult], epoch: usize) -> Option<f64> {
     let all: Vec<f64> = runs
         .iter()
-        .flat_map(|r| step1_magnitudes(r, epoch, (1, 0), None))
+        .flat_map(|r| step1_magnitudes(&r.probe_records, epoch, PAPER_DIRECTION_AGENTS, None))
         .collect();
     quantile(&all, 0.5)
 }
@@ -192,25 +175,23 @@ pub(super) fn scope_rows(h: &H4Runs) -> Vec<ScopeRow> {
                 });
                 for &(s, rc, name) in &DIRECTIONS {
                     for bit in (0..bits).map(Some).chain([None]) {
-                        let g = step1_magnitudes(r, epoch, (s, rc), bit);
-                        if g.is_empty() {
+                        let g = step1_magnitudes(&r.probe_records, epoch, (s, rc), bit);
+                        let Some(stats) = MagnitudeStats::of(&g) else {
                             continue;
-                        }
-                        let n = g.len() as f64;
-                        let share = |t: f64| g.iter().filter(|&&x| x > t).count() as f64 / n;
-                        let nz: Vec<f64> = g.iter().copied().filter(|&x| x != 0.0).collect();
+                        };
+                        let share = |t: f64| share_above(&g, t);
                         rows.push(ScopeRow {
                             series: id.key().into(),
                             seed: r.config.seed,
                             epoch,
                             direction: name.into(),
                             bit,
-                            trials: g.len(),
-                            nonzero_frac: nz.len() as f64 / n,
+                            trials: stats.n,
+                            nonzero_frac: stats.nonzero_frac,
                             above_1e8: share(THRESHOLDS[0]),
                             above_1e6: share(THRESHOLDS[1]),
                             above_relative: bar.map(share),
-                            mean_abs_nonzero: (!nz.is_empty()).then(|| mean(&nz)),
+                            mean_abs_nonzero: stats.mean_abs_nonzero,
                             median_abs: quantile(&g, 0.5),
                         });
                     }
