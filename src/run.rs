@@ -653,10 +653,16 @@ fn read_probe_trials(path: &Path) -> std::result::Result<Vec<TrialRecord>, Strin
 // ---------------------------------------------------------------------------------------------
 // Reading a run directory back: complete or named as damaged, never half-read.
 
-/// The columns of `epochs.csv` that every row fills (the others are empty where not measured);
-/// a hierarchical run has two TD losses instead of `td_loss`.
+/// The columns of `epochs.csv` that every row fills (the others are empty where not measured).
 const REQUIRED_COLUMNS: [&str; 4] = ["epoch", "train_success", "td_loss", "grad_count"];
-const OPTIONAL_REQUIRED: &str = "td_loss";
+/// The same for a hierarchical run, which has a TD loss per level.
+const HIERARCHY_REQUIRED_COLUMNS: [&str; 5] = [
+    "epoch",
+    "train_success",
+    "upper_td_loss",
+    "lower_td_loss",
+    "grad_count",
+];
 
 /// A finished run directory as read back by [`read_run_dir`].
 #[derive(Debug, Clone)]
@@ -683,6 +689,11 @@ impl RunFiles {
 /// number is the one `run.json` records (the epochs run, an early stop included). A damaged
 /// run gives `Err` with a one-line reason naming the file and, where there is one, the line.
 pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
+    read_run_dir_with(dir, &REQUIRED_COLUMNS)
+}
+
+/// [`read_run_dir`] with the columns every row of `epochs.csv` must fill.
+fn read_run_dir_with(dir: &Path, required: &[&str]) -> std::result::Result<RunFiles, String> {
     let info_path = dir.join("run.json");
     let info_text = std::fs::read_to_string(&info_path)
         .map_err(|e| format!("`{}`: cannot read: {e}", info_path.display()))?;
@@ -692,8 +703,32 @@ pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
         .as_u64()
         .ok_or_else(|| format!("`{}`: no `epochs` count", info_path.display()))?;
     let csv = dir.join("epochs.csv");
+    let (columns, rows) = read_epochs_csv(&csv, required)?;
     let name = csv.display();
-    let text = std::fs::read_to_string(&csv).map_err(|e| format!("`{name}`: cannot read: {e}"))?;
+    if rows.len() as u64 != epochs {
+        return Err(format!(
+            "`{name}`: {} epoch rows, but `{}` records {epochs} epochs",
+            rows.len(),
+            info_path.display()
+        ));
+    }
+    Ok(RunFiles {
+        info,
+        columns,
+        rows,
+    })
+}
+
+/// The header of an `epochs.csv` and its rows, one value per column (None: empty field).
+pub type EpochsCsv = (Vec<String>, Vec<Vec<Option<f64>>>);
+
+/// The `epochs.csv` of a run (flat or hierarchical) parsed fully: every row as wide as the
+/// header, every field of a `required` column a number (the others a number or empty), the
+/// file ends with its last row's newline, its epochs count 1, 2, ... Returns the header and
+/// the rows; a damaged file gives a one-line reason naming the file and the line.
+pub fn read_epochs_csv(csv: &Path, required: &[&str]) -> std::result::Result<EpochsCsv, String> {
+    let name = csv.display();
+    let text = std::fs::read_to_string(csv).map_err(|e| format!("`{name}`: cannot read: {e}"))?;
     if !text.ends_with('\n') {
         return Err(format!(
             "`{name}` line {}: the file ends inside a row (cut short)",
@@ -707,18 +742,17 @@ pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
         .split(',')
         .map(str::to_string)
         .collect();
-    if let Some(c) = REQUIRED_COLUMNS
-        .iter()
-        .filter(|c| **c != OPTIONAL_REQUIRED || !columns.iter().any(|h| h == "upper_td_loss"))
-        .find(|c| !columns.iter().any(|h| h == *c))
-    {
+    if let Some(c) = required.iter().find(|c| !columns.iter().any(|h| h == *c)) {
         return Err(format!("`{name}` line 1: the header has no `{c}` column"));
     }
     let required: Vec<bool> = columns
         .iter()
-        .map(|c| REQUIRED_COLUMNS.contains(&c.as_str()))
+        .map(|c| required.contains(&c.as_str()))
         .collect();
-    let epoch_col = columns.iter().position(|c| c == "epoch").expect("checked");
+    let epoch_col = columns
+        .iter()
+        .position(|c| c == "epoch")
+        .ok_or_else(|| format!("`{name}` line 1: the header has no `epoch` column"))?;
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let line_no = i + 2;
@@ -759,18 +793,7 @@ pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
         }
         rows.push(row);
     }
-    if rows.len() as u64 != epochs {
-        return Err(format!(
-            "`{name}`: {} epoch rows, but `{}` records {epochs} epochs",
-            rows.len(),
-            info_path.display()
-        ));
-    }
-    Ok(RunFiles {
-        info,
-        columns,
-        rows,
-    })
+    Ok((columns, rows))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1055,7 +1078,7 @@ struct HierarchyRecordOwned {
 
 /// A finished hierarchical run directory read back (as [`load_run`] for flat runs).
 pub fn load_hierarchy_run(dir: &Path) -> std::result::Result<HierarchyRun, String> {
-    let files = read_run_dir(dir)?;
+    let files = read_run_dir_with(dir, &HIERARCHY_REQUIRED_COLUMNS)?;
     let cfg_path = dir.join("config.toml");
     let config = std::fs::read_to_string(&cfg_path)
         .map_err(|e| format!("`{}`: cannot read: {e}", cfg_path.display()))

@@ -4,6 +4,7 @@
 pub mod atomic;
 pub mod baseline;
 pub mod figure;
+pub mod rows;
 pub mod stats;
 pub mod table;
 
