@@ -2,6 +2,7 @@
 //! then write `config.toml`, `epochs.csv`, `grad_steps.csv`, `probe_trials.csv` and `run.json`
 //! into a staged directory that replaces the old one only when complete.
 
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 use std::time::Instant;
 
@@ -602,50 +603,88 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
     })
 }
 
-/// `probe_trials.csv` read back (the inverse of [`probe_table`]).
-fn read_probe_trials(path: &Path) -> std::result::Result<Vec<TrialRecord>, String> {
-    use crate::report::table::{column_f64, read_csv};
-    let df = read_csv(path).map_err(|e| e.to_string())?;
-    let names = [
-        "epoch",
-        "trial",
-        "sender",
-        "receiver",
-        "send_step",
-        "bit",
-        "logit",
-        "message",
-        "gradient",
-        "sender_lever",
-        "receiver_lever",
-        "case",
-    ];
-    let mut cols = Vec::with_capacity(names.len());
-    for n in names {
-        let c = column_f64(&df, n).map_err(|e| e.to_string())?;
-        if let Some(i) = c.iter().position(Option::is_none) {
-            return Err(format!("line {}: `{n}` is empty", i + 2));
-        }
-        cols.push(
-            c.into_iter()
-                .map(|v| v.unwrap_or(0.0))
-                .collect::<Vec<f64>>(),
-        );
+/// The columns of `probe_trials.csv`, in the order of [`probe_table`].
+pub const PROBE_COLUMNS: [&str; 12] = [
+    "epoch",
+    "trial",
+    "sender",
+    "receiver",
+    "send_step",
+    "bit",
+    "logit",
+    "message",
+    "gradient",
+    "sender_lever",
+    "receiver_lever",
+    "case",
+];
+
+/// Whether the file ends with a newline: a CSV cut inside its last row does not.
+fn ends_with_newline(path: &Path) -> std::result::Result<bool, String> {
+    let mut f =
+        std::fs::File::open(path).map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
+    let len = f
+        .metadata()
+        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?
+        .len();
+    if len == 0 {
+        return Ok(false);
     }
-    Ok((0..df.height())
+    let mut last = [0u8];
+    f.seek(SeekFrom::End(-1))
+        .and_then(|_| f.read_exact(&mut last))
+        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
+    Ok(last[0] == b'\n')
+}
+
+/// The columns `names` of a CSV file as floats, each checked: present, and (for `required`)
+/// a number in every row. Errors name the file and, for a missing value, its line.
+pub fn read_columns(
+    path: &Path,
+    names: &[&str],
+    required: &[&str],
+) -> std::result::Result<Vec<Vec<Option<f64>>>, String> {
+    let name = path.display();
+    if !ends_with_newline(path)? {
+        return Err(format!("`{name}`: the file ends inside a row (cut short)"));
+    }
+    let df = crate::report::table::read_csv(path).map_err(|e| format!("`{name}`: {e}"))?;
+    names
+        .iter()
+        .map(|c| {
+            if df.column(c).is_err() {
+                return Err(format!("`{name}` line 1: the header has no `{c}` column"));
+            }
+            let v =
+                crate::report::table::column_f64(&df, c).map_err(|e| format!("`{name}`: {e}"))?;
+            if required.contains(c) {
+                if let Some(i) = v.iter().position(Option::is_none) {
+                    return Err(format!("`{name}` line {}: `{c}` is empty", i + 2));
+                }
+            }
+            Ok(v)
+        })
+        .collect()
+}
+
+/// `probe_trials.csv` of [`probe_table`] back into records (every field checked).
+pub fn read_probe_trials(path: &Path) -> std::result::Result<Vec<TrialRecord>, String> {
+    let c = read_columns(path, &PROBE_COLUMNS, &PROBE_COLUMNS)?;
+    let v = |j: usize, i: usize| c[j][i].unwrap_or_default();
+    Ok((0..c[0].len())
         .map(|i| TrialRecord {
-            epoch: cols[0][i] as usize,
-            trial: cols[1][i] as usize,
-            sender: cols[2][i] as usize,
-            receiver: cols[3][i] as usize,
-            send_step: cols[4][i] as usize,
-            bit: cols[5][i] as usize,
-            logit: cols[6][i] as f32,
-            message: cols[7][i] as f32,
-            gradient: cols[8][i] as f32,
-            sender_lever: cols[9][i] as u32,
-            receiver_lever: cols[10][i] as u32,
-            case: cols[11][i] as u8,
+            epoch: v(0, i) as usize,
+            trial: v(1, i) as usize,
+            sender: v(2, i) as usize,
+            receiver: v(3, i) as usize,
+            send_step: v(4, i) as usize,
+            bit: v(5, i) as usize,
+            logit: v(6, i) as f32,
+            message: v(7, i) as f32,
+            gradient: v(8, i) as f32,
+            sender_lever: v(9, i) as u32,
+            receiver_lever: v(10, i) as u32,
+            case: v(11, i) as u8,
         })
         .collect())
 }

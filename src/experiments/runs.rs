@@ -542,6 +542,20 @@ fn in_plan_order(plan: &Plan, mut done: BTreeMap<String, RunOutput>) -> Result<V
         .collect()
 }
 
+/// `dlg-analyze report NAME --runs DIR`: every run of the plan read back for a report to be
+/// written to `out`, once `out` is known to be writable there (apart from the runs directory,
+/// and no directory but an earlier report of the same command).
+pub fn runs_for_report(
+    plan: &Plan,
+    runs: &Path,
+    out: &Path,
+    force: bool,
+) -> Result<Vec<RunOutput>> {
+    crate::report::atomic::check_apart(out, runs)?;
+    crate::report::atomic::check_writable(out, Output::Report(plan.report), force)?;
+    load_runs(plan, runs)
+}
+
 /// `s` quoted for a POSIX shell when it holds anything but safe characters.
 pub fn shell_quote(s: &str) -> String {
     let safe = |c: char| c.is_ascii_alphanumeric() || "._-/=:,+@%".contains(c);

@@ -3,14 +3,12 @@
 //! `hierarchy` report. A damaged or foreign directory is an error naming it and the damaged
 //! file, so it is never averaged in.
 
-use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
 use crate::report::atomic::MARKER;
-use crate::report::{column_f64, read_csv};
 use crate::run;
 
 /// What made a run directory.
@@ -70,22 +68,6 @@ impl LoadedRun {
         e
     }
 }
-
-/// The columns of `probe_trials.csv`, in the order of [`run::probe_table`].
-const PROBE_COLUMNS: [&str; 12] = [
-    "epoch",
-    "trial",
-    "sender",
-    "receiver",
-    "send_step",
-    "bit",
-    "logit",
-    "message",
-    "gradient",
-    "sender_lever",
-    "receiver_lever",
-    "case",
-];
 
 fn damaged(dir: &Path, reason: String) -> Error {
     Error::refused(
@@ -182,7 +164,7 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun> {
     }
     let pt = dir.join("probe_trials.csv");
     if run.kind == RunKind::Flat && pt.exists() {
-        run.records = Some(read_probe_trials(&pt).map_err(|r| damaged(dir, r))?);
+        run.records = Some(run::read_probe_trials(&pt).map_err(|r| damaged(dir, r))?);
     }
     Ok(run)
 }
@@ -228,53 +210,6 @@ fn tests_of(columns: &[String], rows: &[Vec<Option<f64>>]) -> Vec<(usize, f64)> 
         .collect()
 }
 
-/// Whether the file ends with a newline: a CSV cut inside its last row does not.
-fn ends_with_newline(path: &Path) -> std::result::Result<bool, String> {
-    let mut f =
-        std::fs::File::open(path).map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
-    let len = f
-        .metadata()
-        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?
-        .len();
-    if len == 0 {
-        return Ok(false);
-    }
-    let mut last = [0u8];
-    f.seek(SeekFrom::End(-1))
-        .and_then(|_| f.read_exact(&mut last))
-        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
-    Ok(last[0] == b'\n')
-}
-
-/// The columns `names` of a CSV file as floats, each checked: present, and (for `required`)
-/// a number in every row. Errors name the file and, for a missing value, its line.
-fn read_columns(
-    path: &Path,
-    names: &[&str],
-    required: &[&str],
-) -> std::result::Result<Vec<Vec<Option<f64>>>, String> {
-    let name = path.display();
-    if !ends_with_newline(path)? {
-        return Err(format!("`{name}`: the file ends inside a row (cut short)"));
-    }
-    let df = read_csv(path).map_err(|e| format!("`{name}`: {e}"))?;
-    names
-        .iter()
-        .map(|c| {
-            if df.column(c).is_err() {
-                return Err(format!("`{name}` line 1: the header has no `{c}` column"));
-            }
-            let v = column_f64(&df, c).map_err(|e| format!("`{name}`: {e}"))?;
-            if required.contains(c) {
-                if let Some(i) = v.iter().position(Option::is_none) {
-                    return Err(format!("`{name}` line {}: `{c}` is empty", i + 2));
-                }
-            }
-            Ok(v)
-        })
-        .collect()
-}
-
 /// `checkpoints.csv` of [`run::checkpoint_stats_table`].
 pub fn read_checkpoints(path: &Path) -> std::result::Result<Vec<Checkpoint>, String> {
     let names = [
@@ -284,7 +219,7 @@ pub fn read_checkpoints(path: &Path) -> std::result::Result<Vec<Checkpoint>, Str
         "grad_above_eps_frac",
         "grad_mean_abs_nonzero",
     ];
-    let c = read_columns(path, &names, &names[..2])?;
+    let c = run::read_columns(path, &names, &names[..2])?;
     Ok((0..c[0].len())
         .map(|i| Checkpoint {
             epoch: c[0][i].unwrap_or_default() as usize,
@@ -292,28 +227,6 @@ pub fn read_checkpoints(path: &Path) -> std::result::Result<Vec<Checkpoint>, Str
             nonzero_frac: c[2][i],
             above_eps_frac: c[3][i],
             mean_abs_nonzero: c[4][i],
-        })
-        .collect())
-}
-
-/// `probe_trials.csv` of [`run::probe_table`] back into records.
-pub fn read_probe_trials(path: &Path) -> std::result::Result<Vec<TrialRecord>, String> {
-    let c = read_columns(path, &PROBE_COLUMNS, &PROBE_COLUMNS)?;
-    let v = |j: usize, i: usize| c[j][i].unwrap_or_default();
-    Ok((0..c[0].len())
-        .map(|i| TrialRecord {
-            epoch: v(0, i) as usize,
-            trial: v(1, i) as usize,
-            sender: v(2, i) as usize,
-            receiver: v(3, i) as usize,
-            send_step: v(4, i) as usize,
-            bit: v(5, i) as usize,
-            logit: v(6, i) as f32,
-            message: v(7, i) as f32,
-            gradient: v(8, i) as f32,
-            sender_lever: v(9, i) as u32,
-            receiver_lever: v(10, i) as u32,
-            case: v(11, i) as u8,
         })
         .collect())
 }

@@ -513,9 +513,7 @@ pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
 pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
     let (cfg, routing) = H4Config::from_settings(&m.settings)?;
     let plan = cfg.plan(routing, m.quick);
-    crate::report::atomic::check_apart(out, runs)?;
-    check_writable(out, force)?;
-    let results = runs::load_runs(&plan, runs)?;
+    let results = runs::runs_for_report(&plan, runs, out, force)?;
     let h = group_runs(&cfg, &plan, results);
     write_report(&h, out, force, m.quick, runs)
 }
