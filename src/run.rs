@@ -13,6 +13,7 @@ use crate::config::HierarchyConfig;
 use crate::error::Result;
 use crate::learn::evaluate::evaluate_messages;
 use crate::learn::hierarchy::{GoalSample, HierarchyRow, HierarchyRun};
+use crate::learn::stop::StopRule;
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
@@ -76,11 +77,15 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     checkpoint(&mut trainer, false)?;
     let mut messages = MessageEvals::new(cfg);
     messages.at(&trainer, false)?;
-    // Set at the first test reaching `train.stop_at_success`; checkpoints after it are skipped.
-    let mut stop_after: Option<usize> = None;
-    // The last `train.stop_window` test results, for the stop rule.
-    let mut recent_tests = std::collections::VecDeque::new();
-    while trainer.epoch < stop_after.unwrap_or(cfg.epochs) {
+    // Checkpoints after the stop are skipped.
+    let t = &cfg.train;
+    let mut stop = StopRule::new(
+        t.stop_at_success,
+        t.stop_window,
+        t.stop_patience,
+        cfg.epochs,
+    );
+    while trainer.epoch < stop.last_epoch() {
         let stats = trainer.train_epoch()?;
         let test_success = if trainer.epoch % cfg.train.test_every == 0 {
             Some(trainer.test()?)
@@ -101,18 +106,8 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             }
             _ => false,
         };
-        if let (Some(level), Some(t)) = (cfg.train.stop_at_success, test_success) {
-            recent_tests.push_back(t);
-            if recent_tests.len() > cfg.train.stop_window {
-                recent_tests.pop_front();
-            }
-            let window_mean = recent_tests.iter().sum::<f64>() / recent_tests.len() as f64;
-            if recent_tests.len() == cfg.train.stop_window
-                && window_mean >= level
-                && stop_after.is_none()
-            {
-                stop_after = Some(cfg.epochs.min(trainer.epoch + cfg.train.stop_patience));
-            }
+        if let Some(t) = test_success {
+            stop.after_test(trainer.epoch, t);
         }
         on_epoch(&row);
         epochs.push(row);

@@ -16,6 +16,7 @@ use crate::config::{Algorithm, Config, HierarchyConfig, HierarchySchedule, Imita
 use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::hierarchy::{goal_of_action, repair_goals, Controller, MetaController};
+use crate::learn::stop::StopRule;
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::messages::{
     message_eval_of_counts, message_symbol, MessageEval, PERMUTATIONS, STREAM_FINAL,
@@ -517,18 +518,18 @@ pub fn train(
     if cfg.probe.checkpoints.contains(&0) {
         probe_summaries.push((0, t.probe()?));
     }
-    let mut stop_after: Option<usize> = None;
-    while t.epoch < stop_after.unwrap_or(cfg.epochs) {
+    // A single test reaching the level starts the countdown (a window of 1).
+    let tr = &cfg.train;
+    let mut stop = StopRule::new(tr.stop_at_success, 1, tr.stop_patience, cfg.epochs);
+    while t.epoch < stop.last_epoch() {
         let stats = t.train_epoch()?;
         let test = if t.epoch % cfg.train.test_every == 0 {
             Some(t.test()?)
         } else {
             None
         };
-        if let (Some(level), Some((s, _))) = (cfg.train.stop_at_success, test) {
-            if s >= level && stop_after.is_none() {
-                stop_after = Some(cfg.epochs.min(t.epoch + cfg.train.stop_patience));
-            }
+        if let Some((s, _)) = test {
+            stop.after_test(t.epoch, s);
         }
         let row = HierarchyRow { stats, test };
         on_epoch(&row);
