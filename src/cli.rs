@@ -206,24 +206,11 @@ pub enum Command {
         /// Tiny grid, few epochs, 2 seeds (well under a minute; for CI and a first look).
         #[arg(long)]
         quick: bool,
-        /// Runs directory, one run directory per cell plus sweep.toml
-        /// [default: reports/hypothesis1-runs, or reports/hypothesis1-quick-runs].
-        #[arg(long)]
-        runs: Option<PathBuf>,
         /// Report directory [default: reports/hypothesis1, or reports/hypothesis1-quick].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Do not train: write one `dlg-analyze train ...` command per unfinished run to FILE
-        /// (for a Slurm job array or GNU parallel), then merge with `dlg-analyze collect`.
-        #[arg(long, value_name = "FILE")]
-        emit_jobs: Option<PathBuf>,
-        /// Remove claims left in the runs directory by processes of this machine that no
-        /// longer run, and train those runs (by default they are reported and skipped).
-        #[arg(long)]
-        clear_stale_claims: bool,
-        /// Train even if the runs' estimated memory exceeds the memory available.
-        #[arg(long)]
-        no_memory_check: bool,
+        #[command(flatten)]
+        plan: PlanFlags,
         #[command(flatten)]
         flags: ReportFlags,
     },
@@ -267,8 +254,9 @@ pub enum Command {
         #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
         force: bool,
     },
-    /// Build a sweep's report from the finished run directories in DIR (made by
-    /// `hypothesis1 --emit-jobs` and the emitted commands); missing runs are listed as such.
+    /// The Hypothesis-1 report from the finished run directories in DIR (made by `hypothesis1`,
+    /// or by the commands of its `--emit-jobs`): the same as `dlg-analyze report hypothesis1
+    /// --runs DIR`; missing and damaged runs are listed as such.
     Collect {
         /// The runs directory (holds sweep.toml).
         dir: PathBuf,
@@ -785,7 +773,8 @@ pub fn run(cli: Cli) -> Result<()> {
                     );
                 }
                 "hypothesis1" => {
-                    let s = crate::experiments::hypothesis1::collect(&runs, &out, force)?;
+                    let s =
+                        crate::experiments::hypothesis1::report_from_runs(&m, &runs, &out, force)?;
                     print_h1(&s, &out, start.elapsed().as_secs_f64());
                 }
                 "hypothesis2" | "hypothesis3" => {
@@ -921,62 +910,38 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Hypothesis1 {
             seeds,
             quick,
-            runs,
             out,
-            emit_jobs,
-            clear_stale_claims,
-            no_memory_check,
+            plan,
             flags,
         } => {
-            use crate::experiments::hypothesis1::{self as h1, H1Options, H1Outcome};
-            let opts = H1Options {
-                seeds,
-                quick,
-                runs: runs.unwrap_or_else(|| h1::default_runs(quick)),
-                out: out.unwrap_or_else(|| default_report_dir("hypothesis1", quick)),
-                jobs: flags.jobs,
-                emit_jobs,
-                force: flags.force,
-                quiet: flags.quiet,
-                clear_stale_claims,
-                memory_check: !no_memory_check,
-            };
+            use crate::experiments::hypothesis1::{run_hypothesis1, H1Options};
             let start = std::time::Instant::now();
-            match h1::run_hypothesis1(&opts)? {
-                H1Outcome::Emitted {
-                    file,
-                    written,
-                    finished,
-                } => {
-                    println!(
-                        "wrote {written} commands to {} ({finished} runs already finished in {}); run them, then: dlg-analyze collect {}",
-                        file.display(),
-                        opts.runs.display(),
-                        opts.runs.display()
-                    );
-                }
-                H1Outcome::Report(summary) => {
-                    save_baseline(flags.write_baseline, &opts.out)?;
-                    print_h1(&summary, &opts.out, start.elapsed().as_secs_f64());
-                }
-            }
+            let out = out.unwrap_or_else(|| default_report_dir("hypothesis1", quick));
+            let opts = H1Options {
+                report: plan.options(&flags, seeds, quick, out),
+            };
+            let Some(summary) = finished("hypothesis1", &opts.report, run_hypothesis1(&opts)?)
+            else {
+                return Ok(());
+            };
+            save_baseline(flags.write_baseline, &opts.report.out)?;
+            print_h1(&summary, &opts.report.out, start.elapsed().as_secs_f64());
             Ok(())
         }
         Command::Collect { dir, out, force } => {
-            use crate::experiments::hypothesis1 as h1;
             let start = std::time::Instant::now();
             if !dir.is_dir() {
                 return Err(Error::config(
                     "DIR",
                     format!(
-                        "`{}` does not exist or is no directory; must be the runs directory of a sweep (made by `dlg-analyze hypothesis1`)",
+                        "`{}` does not exist or is no directory; must be the runs directory of a `hypothesis1` report",
                         dir.display()
                     ),
                 ));
             }
-            let quick = h1::read_manifest(&dir)?.quick;
-            let out = out.unwrap_or_else(|| default_report_dir("hypothesis1", quick));
-            let summary = h1::collect(&dir, &out, force)?;
+            let m = crate::experiments::runs::read_manifest(&dir)?;
+            let out = out.unwrap_or_else(|| default_report_dir("hypothesis1", m.quick));
+            let summary = crate::experiments::hypothesis1::report_from_runs(&m, &dir, &out, force)?;
             print_h1(&summary, &out, start.elapsed().as_secs_f64());
             Ok(())
         }

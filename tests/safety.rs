@@ -76,7 +76,11 @@ fn entries(dir: &Path) -> Vec<String> {
 
 /// An emitted (not trained) quick sweep in `runs`.
 fn emit_quick(runs: &Path, jobs: &Path) {
-    let (code, _, err) = run_bin(&[
+    emit_quick_with(runs, jobs, &[]);
+}
+
+fn emit_quick_with(runs: &Path, jobs: &Path, extra: &[&str]) {
+    let mut args = vec![
         "hypothesis1",
         "--quick",
         "--quiet",
@@ -84,7 +88,9 @@ fn emit_quick(runs: &Path, jobs: &Path) {
         s(runs),
         "--emit-jobs",
         s(jobs),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let (code, _, err) = run_bin(&args);
     assert_eq!(code, 0, "{err}");
 }
 
@@ -152,14 +158,27 @@ fn report_out_never_replaces_user_files_or_the_runs_directory() {
     );
     assert_eq!(entries(&runs), before, "the runs directory is untouched");
 
-    // An earlier report of the same command is replaced.
+    // An earlier report of the same command is replaced (`collect DIR` is
+    // `report hypothesis1 --runs DIR`).
     let report = d.path().join("report");
-    for _ in 0..2 {
-        let (code, out, err) = run_bin(&["collect", s(&runs), "--out", s(&report)]);
+    for args in [
+        vec!["collect", s(&runs), "--out", s(&report)],
+        vec![
+            "report",
+            "hypothesis1",
+            "--runs",
+            s(&runs),
+            "--out",
+            s(&report),
+        ],
+    ] {
+        let (code, out, err) = run_bin(&args);
         assert_eq!(code, 0, "{err}");
         assert!(out.contains("from 0 of 12 runs"), "{out}");
     }
     assert!(report.join("index.md").is_file() && report.join(MARKER).is_file());
+    let index = std::fs::read_to_string(report.join("index.md")).unwrap();
+    assert!(index.contains("wall times sum to 0 s"), "not -0 s");
 
     // train --force replaces only a run directory.
     refused(
@@ -296,7 +315,7 @@ fn collect_lists_a_damaged_run_and_does_not_average_it() {
     let text = std::fs::read_to_string(&jobs).unwrap();
     for l in text
         .lines()
-        .filter(|l| l.contains("train waiting") && l.contains("model.hidden=16"))
+        .filter(|l| l.contains("/plan/waiting-h16-l1-seed"))
     {
         run_line(l);
     }
@@ -333,6 +352,30 @@ fn collect_lists_a_damaged_run_and_does_not_average_it() {
         index.contains("- damaged: `waiting-h16-l1-seed1`"),
         "{index}"
     );
+    // Training the sweep neither trains over the damaged run nor averages it in: it stops,
+    // naming it, before any training.
+    let before = entries(&runs);
+    let (code, _, err) = run_bin(&[
+        "hypothesis1",
+        "--quick",
+        "--quiet",
+        "--runs",
+        s(&runs),
+        "--out",
+        s(&d.path().join("trained")),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    for n in [
+        "damaged run waiting-h16-l1-seed1",
+        s(&csv),
+        "line ",
+        "delete",
+    ] {
+        assert!(err.contains(n), "`{n}` missing in: {err}");
+    }
+    assert_eq!(entries(&runs), before);
+    assert_eq!(std::fs::read(&csv).unwrap(), &full[..full.len() / 2]);
 }
 
 // ---- 4. claims: sweeps share a runs directory ------------------------------------------------
@@ -384,39 +427,45 @@ fn dead_pid() -> u32 {
 }
 
 #[test]
-fn stale_claims_are_reported_and_their_runs_skipped() {
+fn stale_claims_stop_the_sweep_until_cleared() {
     let d = tempfile::tempdir().unwrap();
     let runs = d.path().join("runs");
-    emit_quick(&runs, &d.path().join("jobs.txt"));
+    let one_seed = ["--seeds", "1"];
+    emit_quick_with(&runs, &d.path().join("jobs.txt"), &one_seed);
     let pid = dead_pid();
     for e in ["no-limit", "memory", "waiting"] {
         for h in [16, 32] {
-            for seed in [1, 2] {
-                let dir = runs.join(format!("{e}-h{h}-l1-seed{seed}"));
-                std::fs::write(
-                    run::claim_path(&dir),
-                    format!(r#"{{"host":"{}","pid":{pid},"since":0}}"#, host_name()),
-                )
-                .unwrap();
-            }
+            let dir = runs.join(format!("{e}-h{h}-l1-seed1"));
+            std::fs::write(
+                run::claim_path(&dir),
+                format!(r#"{{"host":"{}","pid":{pid},"since":0}}"#, host_name()),
+            )
+            .unwrap();
         }
     }
     let out = d.path().join("report");
-    let (code, stdout, err) = run_bin(&[
-        "hypothesis1",
-        "--quick",
-        "--quiet",
-        "--runs",
-        s(&runs),
-        "--out",
-        s(&out),
-    ]);
+    let mut args = vec!["hypothesis1", "--quick", "--quiet", "--runs", s(&runs)];
+    args.extend_from_slice(&one_seed);
+    args.extend_from_slice(&["--out", s(&out)]);
+    // A run claimed by a process that no longer runs is refused, naming its claim: perhaps
+    // that process still writes elsewhere, so only the user may clear it.
+    let before = entries(&runs);
+    refused(
+        &args,
+        &["stale claim", "no longer runs", "--clear-stale-claims"],
+    );
+    assert_eq!(entries(&runs), before, "nothing trained");
+    assert!(!out.exists());
+    args.push("--clear-stale-claims");
+    let (code, stdout, err) = run_bin(&args);
     assert_eq!(code, 0, "{err}");
-    assert_eq!(err.matches("is stale").count(), 12, "{err}");
-    assert!(err.contains("--clear-stale-claims"), "{err}");
-    assert!(stdout.contains("from 0 of 12 runs"), "{stdout}");
-    let index = std::fs::read_to_string(out.join("index.md")).unwrap();
-    assert!(index.contains("wall times sum to 0 s"), "not -0 s");
+    assert_eq!(err.matches("removed the stale claim").count(), 6, "{err}");
+    assert!(stdout.contains("from 6 of 6 runs"), "{stdout}");
+    let left: Vec<String> = entries(&runs)
+        .into_iter()
+        .filter(|n| n.ends_with(".claim"))
+        .collect();
+    assert!(left.is_empty(), "claims left: {left:?}");
 }
 
 #[test]
@@ -481,6 +530,34 @@ fn a_run_too_large_for_the_machine_is_refused_with_its_estimate() {
         "refused before training"
     );
     assert!(!out.exists(), "{err}");
+    // A report whose runs (times the parallel workers) cannot fit stops before training too.
+    let runs = d.path().join("runs");
+    let t = Instant::now();
+    refused(
+        &[
+            "hypothesis1",
+            "--quick",
+            "--quiet",
+            "--set",
+            "hidden=[4096]",
+            "--set",
+            "layers=[8]",
+            "--seeds",
+            "64",
+            "--jobs",
+            "64",
+            "--runs",
+            s(&runs),
+            "--out",
+            s(&d.path().join("report")),
+        ],
+        &["needs about", "GiB", "available", "--no-memory-check"],
+    );
+    assert!(
+        t.elapsed() < Duration::from_secs(5),
+        "refused before training"
+    );
+    assert_eq!(entries(&runs), ["sweep.toml"], "no run started");
     // The estimate covers what a small run really uses (its peak in run.json).
     let small = tiny_run(d.path());
     let info: serde_json::Value =

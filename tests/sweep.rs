@@ -1,6 +1,8 @@
 //! The Hypothesis-1 sweep: `--emit-jobs` writes commands that the real binary runs into run
-//! directories that `collect` accepts; resuming skips finished runs; a run directory made with
-//! another config is refused; the `--quick` report's figures, tables and regression baseline.
+//! directories that `report hypothesis1` (`collect`) accepts, also for part of the grid;
+//! resuming skips finished runs; a run directory made with another config is refused; the
+//! `--quick` report's figures, tables and regression baseline, the same when rebuilt from the
+//! emitted jobs.
 
 mod common;
 
@@ -8,25 +10,37 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use dlg_analyze::experiments::hypothesis1::{
-    self as h1, CellStats, H1Config, H1Options, H1Outcome,
-};
+use dlg_analyze::experiments::hypothesis1::{self as h1, CellStats, H1Config, H1Options};
+use dlg_analyze::experiments::runs::{self, Outcome, ReportOptions, RunConfig};
 use dlg_analyze::report::{column_f64, read_csv};
 use dlg_analyze::Config;
 
 fn opts(dir: &Path) -> H1Options {
-    H1Options {
-        seeds: None,
-        quick: true,
-        runs: dir.join("runs"),
-        out: dir.join("report"),
-        jobs: 2,
-        emit_jobs: None,
-        force: true,
-        quiet: true,
-        clear_stale_claims: false,
-        memory_check: true,
+    let mut report = ReportOptions::new(dir.join("report"), true);
+    report.runs = Some(dir.join("runs"));
+    report.jobs = 2;
+    report.quiet = true;
+    H1Options { report }
+}
+
+/// `--emit-jobs` into `file`: what it wrote (it must not train).
+fn emit(o: &H1Options, file: PathBuf) -> runs::Emitted {
+    let mut o = o.clone();
+    o.report.emit_jobs = Some(file);
+    match h1::run_hypothesis1(&o).unwrap() {
+        Outcome::Emitted(e) => e,
+        Outcome::Report(_) => panic!("--emit-jobs must not train"),
     }
+}
+
+/// `dlg-analyze report hypothesis1 --runs RUNS` (and `collect RUNS`).
+fn collect(runs: &Path, out: &Path) -> dlg_analyze::Result<h1::Summary> {
+    h1::report_from_runs(&runs::read_manifest(runs)?, runs, out, false)
+}
+
+/// The emitted lines of the runs of waiting 16x1 (both seeds).
+fn is_waiting_16(line: &str) -> bool {
+    line.contains("/plan/waiting-h16-l1-seed")
 }
 
 /// Run one emitted line through a shell, with the real binary first on PATH.
@@ -57,21 +71,11 @@ fn emitted() -> &'static Emitted {
     static E: OnceLock<Emitted> = OnceLock::new();
     E.get_or_init(|| {
         let dir = common::static_tempdir();
-        let mut o = opts(dir.path());
-        o.emit_jobs = Some(dir.path().join("jobs.txt"));
-        match h1::run_hypothesis1(&o).unwrap() {
-            H1Outcome::Emitted {
-                written, finished, ..
-            } => assert_eq!((written, finished), (12, 0)),
-            H1Outcome::Report(_) => panic!("--emit-jobs must not train"),
-        }
+        let e = emit(&opts(dir.path()), dir.path().join("jobs.txt"));
+        assert_eq!((e.written, e.finished), (12, 0));
         let text = std::fs::read_to_string(dir.path().join("jobs.txt")).unwrap();
         let lines: Vec<String> = text.lines().map(str::to_string).collect();
-        let ran: Vec<String> = lines
-            .iter()
-            .filter(|l| l.contains("train waiting") && l.contains("model.hidden=16"))
-            .cloned()
-            .collect();
+        let ran: Vec<String> = lines.iter().filter(|l| is_waiting_16(l)).cloned().collect();
         assert_eq!(ran.len(), 2, "two seeds of waiting 16x1 in {lines:#?}");
         for l in &ran {
             let out = run_line(l);
@@ -88,19 +92,35 @@ fn emitted() -> &'static Emitted {
 #[test]
 fn emitted_jobs_run_through_the_binary_and_collect_into_a_partial_report() {
     let e = emitted();
-    assert!(e.lines.iter().all(|l| l.starts_with("dlg-analyze train ")));
-    assert!(
-        e.lines[0].contains("--set 'probe.checkpoints=[]'"),
-        "{}",
-        e.lines[0]
-    );
     let runs = e.dir.path().join("runs");
+    // Every line trains one cell from the config written for it, into its run directory.
+    let cfg = H1Config::load_default()
+        .unwrap()
+        .resolve(true, &[], None)
+        .unwrap();
+    for (line, cell) in e.lines.iter().zip(cfg.plan_cells()) {
+        let name = cell.dir_name();
+        let plan_file = runs.join("plan").join(format!("{name}.toml"));
+        assert_eq!(
+            line,
+            &format!(
+                "dlg-analyze train {} --quiet --out {}",
+                plan_file.display(),
+                runs.join(&name).display()
+            )
+        );
+        let text = std::fs::read_to_string(&plan_file).unwrap();
+        let written = Config::from_toml(&text, &name).unwrap();
+        assert_eq!(written, cfg.cell_config(&cell).unwrap(), "{name}");
+        assert!(written.probe.checkpoints.is_empty());
+    }
+    assert_eq!(e.lines.len(), 12);
     assert!(runs.join("sweep.toml").exists());
     assert!(runs.join("waiting-h16-l1-seed1/run.json").exists());
     let out = e.dir.path().join("collected");
-    // collect checks each run's config.toml against the cell it should be: the binary's run
+    // The report checks each run's config.toml against the cell it should be: the binary's run
     // matches the library's cell config exactly.
-    let s = h1::collect(&runs, &out, false).unwrap();
+    let s = collect(&runs, &out).unwrap();
     assert_eq!((s.runs_done, s.runs_expected), (2, 12));
     assert_eq!(s.runs_missing.len(), 10);
     assert!(s.runs_missing.contains(&"memory-h32-l1-seed2".to_string()));
@@ -129,14 +149,8 @@ fn emitted_jobs_run_through_the_binary_and_collect_into_a_partial_report() {
 fn re_emitting_skips_the_finished_runs() {
     let e = emitted();
     let d = tempfile::tempdir().unwrap();
-    let mut o = opts(e.dir.path());
-    o.emit_jobs = Some(d.path().join("again.txt"));
-    match h1::run_hypothesis1(&o).unwrap() {
-        H1Outcome::Emitted {
-            written, finished, ..
-        } => assert_eq!((written, finished), (10, 2)),
-        H1Outcome::Report(_) => panic!("--emit-jobs must not train"),
-    }
+    let again = emit(&opts(e.dir.path()), d.path().join("again.txt"));
+    assert_eq!((again.written, again.finished), (10, 2));
     let again = std::fs::read_to_string(d.path().join("again.txt")).unwrap();
     for l in &e.ran {
         assert!(!again.contains(l.as_str()), "finished run re-emitted: {l}");
@@ -158,20 +172,19 @@ fn a_run_directory_made_with_another_config_is_refused_by_name() {
         runs.join("sweep.toml"),
     )
     .unwrap();
-    for f in ["config.toml", "epochs.csv", "run.json"] {
-        let src = e.dir.path().join("runs/waiting-h16-l1-seed1").join(f);
-        let mut text = std::fs::read_to_string(src).unwrap();
+    for f in std::fs::read_dir(e.dir.path().join("runs/waiting-h16-l1-seed1")).unwrap() {
+        let src = f.unwrap().path();
+        let f = src.file_name().unwrap().to_str().unwrap().to_string();
+        let mut text = std::fs::read_to_string(&src).unwrap();
         if f == "config.toml" {
             text = text.replace("hidden = 16", "hidden = 17");
         }
-        std::fs::write(runs.join("waiting-h16-l1-seed1").join(f), text).unwrap();
+        std::fs::write(runs.join("waiting-h16-l1-seed1").join(&f), text).unwrap();
     }
-    let err = h1::collect(&runs, &d.path().join("r"), false)
-        .unwrap_err()
-        .to_string();
+    let err = collect(&runs, &d.path().join("r")).unwrap_err().to_string();
     assert!(err.contains("waiting-h16-l1-seed1"), "{err}");
     assert!(
-        err.contains("model.hidden is 17 (the sweep's cell has 16)"),
+        err.contains("model.hidden is 17 (the plan has 16)"),
         "{err}"
     );
     // A directory without run.json is no finished run: listed as damaged, not counted.
@@ -179,7 +192,7 @@ fn a_run_directory_made_with_another_config_is_refused_by_name() {
     let text = std::fs::read_to_string(&config).unwrap();
     std::fs::write(&config, text.replace("hidden = 17", "hidden = 16")).unwrap();
     std::fs::remove_file(runs.join("waiting-h16-l1-seed1/run.json")).unwrap();
-    let s = h1::collect(&runs, &d.path().join("r"), false).unwrap();
+    let s = collect(&runs, &d.path().join("r")).unwrap();
     assert_eq!(s.runs_done, 0);
     assert_eq!(s.runs_damaged.len(), 1);
     assert_eq!(s.runs_damaged[0].run, "waiting-h16-l1-seed1");
@@ -189,7 +202,7 @@ fn a_run_directory_made_with_another_config_is_refused_by_name() {
         s.runs_damaged
     );
     // And a directory without a manifest is no runs directory.
-    let err = h1::collect(d.path(), &d.path().join("r"), false)
+    let err = collect(d.path(), &d.path().join("r"))
         .unwrap_err()
         .to_string();
     assert!(err.contains("sweep.toml"), "{err}");
@@ -221,7 +234,7 @@ fn set_overrides_apply_typed_values_and_name_bad_keys() {
 }
 
 #[test]
-fn cell_commands_build_the_cell_config_and_bad_settings_fail_by_name() {
+fn the_plan_builds_every_cell_config_biggest_first_and_bad_settings_fail_by_name() {
     let cfg = H1Config::load_default().unwrap();
     assert_eq!(cfg.cells().len(), 3 * 4 * 2 * 3);
     let c = &cfg.cells()[5];
@@ -231,11 +244,43 @@ fn cell_commands_build_the_cell_config_and_bad_settings_fail_by_name() {
     assert_eq!(built.seed, c.seed);
     assert_eq!(built.train.stop_at_success, Some(cfg.success_level));
     assert!(built.probe.checkpoints.is_empty());
-    let line = cfg.command_line(c, Path::new("/tmp/r u"));
+    // One planned run per cell, named after it, with its config; the biggest runs first.
+    let plan = cfg.plan(false).unwrap();
+    assert_eq!(plan.runs.len(), cfg.cells().len());
+    let size = |r: &runs::PlannedRun| match &r.config {
+        RunConfig::Flat(c) => c.model.hidden * c.model.hidden * c.model.layers * c.epochs,
+        RunConfig::Hierarchy(_) => panic!("hypothesis1 runs are flat"),
+    };
+    assert!(plan.runs.windows(2).all(|w| size(&w[0]) >= size(&w[1])));
+    for (r, cell) in plan.runs.iter().zip(cfg.plan_cells()) {
+        assert_eq!(r.name, cell.dir_name());
+        assert!(r.config == RunConfig::Flat(cfg.cell_config(&cell).unwrap()));
+    }
+    // `--set` applies to the settings, and a bad key is named.
+    let set = |v: &[&str]| {
+        let sets: Vec<String> = v.iter().map(|s| s.to_string()).collect();
+        H1Config::load_default().unwrap().resolve(true, &sets, None)
+    };
+    assert_eq!(set(&["hidden=[8]"]).unwrap().cells().len(), 3 * 2);
+    assert!(set(&["hiden=[8]"])
+        .unwrap_err()
+        .to_string()
+        .contains("hiden"));
+    // The emitted lines quote a runs directory with a space.
+    let d = tempfile::tempdir().unwrap();
+    let mut o = opts(d.path());
+    o.report.runs = Some(d.path().join("r u"));
+    emit(&o, d.path().join("jobs.txt"));
+    let first = std::fs::read_to_string(d.path().join("jobs.txt")).unwrap();
+    let first = first.lines().next().unwrap().to_string();
+    let name = cfg.resolve(true, &[], None).unwrap().plan_cells()[0].dir_name();
+    let runs_dir = d.path().join("r u");
     assert!(
-        line.contains(&format!("'/tmp/r u/{}'", c.dir_name())),
-        "{line}"
+        first.contains(&format!("'{}/plan/{name}.toml'", runs_dir.display()))
+            && first.ends_with(&format!("--out '{}/{name}'", runs_dir.display())),
+        "{first}"
     );
+    let cfg = H1Config::load_default().unwrap();
     let bad = |edit: &dyn Fn(&mut H1Config)| {
         let mut b = cfg.clone();
         edit(&mut b);
@@ -310,11 +355,12 @@ fn quick() -> &'static Quick {
         let o = opts(dir.path());
         assert!(matches!(
             h1::run_hypothesis1(&o).unwrap(),
-            H1Outcome::Report(_)
+            Outcome::Report(_)
         ));
-        let summary =
-            serde_json::from_str(&std::fs::read_to_string(o.out.join("summary.json")).unwrap())
-                .unwrap();
+        let summary = serde_json::from_str(
+            &std::fs::read_to_string(o.report.out.join("summary.json")).unwrap(),
+        )
+        .unwrap();
         Quick { dir, summary }
     })
 }
@@ -389,7 +435,7 @@ fn running_the_sweep_again_trains_nothing() {
     let info = |p: &str| std::fs::read(runs.join(p).join("run.json")).unwrap();
     let before = info("waiting-h32-l1-seed2");
     let mut o = opts(q.dir.path());
-    o.out = q.dir.path().join("report2");
+    o.report.out = q.dir.path().join("report2");
     let t = std::time::Instant::now();
     h1::run_hypothesis1(&o).unwrap();
     // run.json holds the wall time, so a rerun would have rewritten it.
@@ -399,6 +445,27 @@ fn running_the_sweep_again_trains_nothing() {
         std::fs::read(q.dir.path().join("report/table1.csv")).unwrap(),
         std::fs::read(q.dir.path().join("report2/table1.csv")).unwrap()
     );
+}
+
+/// The runs trained by the commands `--emit-jobs` writes (run by `xargs -P 2`), then
+/// `dlg-analyze report hypothesis1`: the same CSVs and summary.json, byte for byte, as the
+/// report the command built itself.
+#[test]
+fn hypothesis1_report_from_emitted_jobs_is_byte_identical() {
+    let direct = quick().dir.path().join("report");
+    let r = common::rebuild_from_emitted_jobs("hypothesis1", &["--quick"], &direct);
+    assert_eq!(r.waves, 1, "no run waits for another");
+    for f in [
+        "configurations.csv",
+        "curves_memory.csv",
+        "curves_no-limit.csv",
+        "curves_waiting.csv",
+        "runs.csv",
+        "summary.json",
+        "table1.csv",
+    ] {
+        assert!(r.compared.iter().any(|c| c == f), "{f} not compared");
+    }
 }
 
 /// `fixtures/regression/hypothesis1-quick.json`: statistic -> {value, abs_tol}. Regenerate it

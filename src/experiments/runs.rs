@@ -497,28 +497,72 @@ fn train_claimed(
     Ok(())
 }
 
+/// What a runs directory holds of a plan, read without training: the finished runs (with their
+/// index in the plan, in plan order), the missing ones (also those whose need is missing), the
+/// damaged ones with the reason, and the directories that are no run of the plan.
+pub struct RunsFound {
+    pub done: Vec<(usize, RunOutput)>,
+    pub missing: Vec<String>,
+    pub damaged: Vec<(String, String)>,
+    pub strays: Vec<String>,
+}
+
+/// Read every run of the plan that the runs directory holds, in plan order; fails only on a
+/// run directory made with another config than its planned run (named, with the keys).
+pub fn scan_runs(plan: &Plan, runs: &Path) -> Result<RunsFound> {
+    plan.validate()?;
+    let mut s = scan(plan, runs)?;
+    let mut damaged = Vec::new();
+    let mut missing = Vec::new();
+    let mut done = Vec::new();
+    for (i, p) in plan.runs.iter().enumerate() {
+        if let Some(r) = s.done.remove(&p.name) {
+            done.push((i, r));
+        } else if let Some(j) = s.damaged.iter().position(|(n, _)| n == &p.name) {
+            damaged.push(s.damaged.swap_remove(j));
+        } else {
+            missing.push(p.name.clone());
+        }
+    }
+    Ok(RunsFound {
+        done,
+        missing,
+        damaged,
+        strays: strays(plan, runs),
+    })
+}
+
+/// Directories in the runs directory that are no run of the plan (the plan's configs,
+/// staging directories and claims aside), sorted.
+pub fn strays(plan: &Plan, runs: &Path) -> Vec<String> {
+    let names: BTreeSet<&str> = plan.runs.iter().map(|r| r.name.as_str()).collect();
+    let mut out: Vec<String> = std::fs::read_dir(runs)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.') && n != PLAN_DIR && !names.contains(n.as_str()))
+        .collect();
+    out.sort();
+    out
+}
+
 /// Every run of the plan read from the runs directory, without training: fails naming every
 /// missing and damaged run.
 pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunOutput>> {
-    plan.validate()?;
-    let s = scan(plan, runs)?;
-    let mut problems: Vec<String> = s
+    let found = scan_runs(plan, runs)?;
+    let mut problems: Vec<String> = found
         .damaged
         .iter()
         .map(|(n, why)| format!("damaged run {n}: {why}"))
         .collect();
-    let missing: Vec<&str> = s
-        .ready
-        .iter()
-        .map(|(i, _)| plan.runs[*i].name.as_str())
-        .chain(s.waiting.iter().map(String::as_str))
-        .collect();
-    if !missing.is_empty() {
+    if !found.missing.is_empty() {
         problems.push(format!(
             "{} of {} runs missing: {}",
-            missing.len(),
+            found.missing.len(),
             plan.runs.len(),
-            missing.join(", ")
+            found.missing.join(", ")
         ));
     }
     if !problems.is_empty() {
@@ -529,7 +573,7 @@ pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunOutput>> {
             problems.join("; ")
         )));
     }
-    in_plan_order(plan, s.done)
+    Ok(found.done.into_iter().map(|(_, r)| r).collect())
 }
 
 fn in_plan_order(plan: &Plan, mut done: BTreeMap<String, RunOutput>) -> Result<Vec<RunOutput>> {

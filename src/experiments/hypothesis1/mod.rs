@@ -1,12 +1,13 @@
 //! `dlg-analyze hypothesis1`: the paper's Hypothesis 1 (section 4.2.1, 5.1, Table 1), "the
 //! sub-tasks are learnable". A sweep of RNN size x layers x seeds over the derived games a)
-//! no-limit, b) memory and c) waiting; each cell is one independent `train` run with its own run
-//! directory, run here (`--jobs`), or written out as shell commands (`--emit-jobs`) for a cluster
-//! and merged afterwards (`dlg-analyze collect DIR`). Finished run directories are never redone.
+//! no-limit, b) memory and c) waiting; each cell is one run of the report's plan
+//! (`experiments::runs`) with its own run directory, trained here (`--jobs`) or written out as
+//! `dlg-analyze train` commands (`--emit-jobs`) for a cluster, and reported afterwards from the
+//! runs directory (`dlg-analyze report hypothesis1 --runs DIR`, or `collect DIR`), also from
+//! part of the grid. Finished run directories are never redone.
 
-use std::collections::BTreeSet;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -17,20 +18,16 @@ pub use report::{
     Table1Row,
 };
 
-use super::runs::{differing_keys, one_line, shell_quote, toml_of};
-use super::sweep::{self, Task};
+use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig};
 use crate::analyses;
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::report::atomic::check_apart;
-use crate::report::{write_file, write_toml, Output};
-use crate::run;
+use crate::report::Output;
+use crate::run::RunResult;
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/hypothesis1.toml");
-/// The file in a runs directory that says which sweep its runs belong to.
-pub const MANIFEST: &str = crate::report::atomic::RUNS_MANIFEST;
-/// The name of this sweep in a manifest.
-pub const SWEEP_NAME: &str = "hypothesis1";
+/// The command's name, of its report directory and runs directory.
+pub const REPORT: &str = "hypothesis1";
 
 /// `analyses/hypothesis1.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,33 +69,18 @@ pub struct H1Quick {
     pub set: Vec<String>,
 }
 
-/// `sweep.toml` in a runs directory: the resolved settings the runs were made with.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Manifest {
-    pub sweep: String,
-    pub quick: bool,
-    pub settings: H1Config,
-}
-
-/// Settings of one invocation, after flags are applied.
+/// Settings of one invocation, after flags are applied (`--set` keys are paths into
+/// `analyses/hypothesis1.toml`, e.g. `hidden=[16, 64]` or `stop_patience=50`).
 #[derive(Debug, Clone)]
 pub struct H1Options {
-    pub seeds: Option<usize>,
+    pub report: ReportOptions,
+}
+
+/// The sweep a report is built for: its resolved settings, and whether it is the quick one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct H1Sweep {
     pub quick: bool,
-    /// The runs directory (one run directory per cell, plus `sweep.toml`).
-    pub runs: PathBuf,
-    /// The report directory.
-    pub out: PathBuf,
-    pub jobs: usize,
-    /// Write the unfinished runs as commands to this file instead of running them.
-    pub emit_jobs: Option<PathBuf>,
-    pub force: bool,
-    pub quiet: bool,
-    /// Remove claims of dead processes of this machine and train their runs.
-    pub clear_stale_claims: bool,
-    /// Refuse runs whose estimated memory exceeds the memory available.
-    pub memory_check: bool,
+    pub settings: H1Config,
 }
 
 /// One run of the sweep.
@@ -137,8 +119,8 @@ impl H1Config {
         Ok(cfg)
     }
 
-    /// Apply `--quick` and `--seeds`, then check.
-    pub fn resolve(mut self, quick: bool, seeds: Option<usize>) -> Result<Self> {
+    /// Apply `--quick`, `--set` and `--seeds`, then check.
+    pub fn resolve(mut self, quick: bool, sets: &[String], seeds: Option<usize>) -> Result<Self> {
         if quick {
             let q = self.quick.clone();
             self.seeds = q.seeds;
@@ -150,6 +132,7 @@ impl H1Config {
                 g.set.extend(q.set.iter().cloned());
             }
         }
+        self = crate::config::with_sets(&self, sets)?;
         if let Some(s) = seeds {
             self.seeds = s;
         }
@@ -281,432 +264,165 @@ impl H1Config {
         Ok(cfg)
     }
 
-    /// The arguments of the cell's `dlg-analyze` command (without the program name).
-    pub fn train_args(&self, cell: &Cell, runs: &Path) -> Vec<String> {
-        let mut args = vec![
-            "train".to_string(),
-            cell.game.clone(),
-            "--seed".into(),
-            cell.seed.to_string(),
-            "--epochs".into(),
-            self.epochs_of(cell).to_string(),
-        ];
-        for s in self.cell_sets(cell) {
-            args.push("--set".into());
-            args.push(s);
-        }
-        args.push("--quiet".into());
-        args.push("--out".into());
-        args.push(runs.join(cell.dir_name()).display().to_string());
-        args
+    /// Every run in training order: the biggest networks and budgets first, so that the small
+    /// ones fill the gaps (`runs::ensure_runs` trains in plan order).
+    pub fn plan_cells(&self) -> Vec<Cell> {
+        let mut cells = self.cells();
+        cells.sort_by_key(|c| {
+            (
+                std::cmp::Reverse(c.hidden * c.hidden * c.layers * self.epochs_of(c)),
+                c.clone(),
+            )
+        });
+        cells
     }
 
-    /// The cell's command as one shell line.
-    pub fn command_line(&self, cell: &Cell, runs: &Path) -> String {
-        let mut line = String::from("dlg-analyze");
-        for a in self.train_args(cell, runs) {
-            line.push(' ');
-            line.push_str(&shell_quote(&a));
-        }
-        line
-    }
-}
-
-/// What is in a runs directory for one cell.
-#[derive(Debug)]
-pub enum RunState {
-    Missing,
-    /// A run directory that is incomplete or unreadable: why (path, file, line).
-    Damaged(String),
-    Done(Box<RunRecord>),
-}
-
-/// A finished run as read back from its run directory (what the report needs).
-#[derive(Debug, Clone)]
-pub struct RunRecord {
-    pub cell: Cell,
-    pub config: Config,
-    /// (epoch, greedy test success) of every test.
-    pub tests: Vec<(usize, f64)>,
-    pub epochs_run: usize,
-    pub wall_seconds: f64,
-    pub epochs_per_second: f64,
-}
-
-/// Read the run directory of `cell` and check that it was made with `expected`. A directory
-/// exists only once complete (runs are staged and moved into place), so one that is not
-/// (damaged afterwards, cut by a full disk or a copy) is [`RunState::Damaged`] with the reason;
-/// a complete one with a different config is an error naming the differing fields.
-pub fn read_run(dir: &Path, cell: &Cell, expected: &Config) -> Result<RunState> {
-    if !dir.exists() {
-        return Ok(RunState::Missing);
-    }
-    let cfg_path = dir.join("config.toml");
-    let config = match std::fs::read_to_string(&cfg_path)
-        .map_err(|e| format!("`{}`: cannot read: {e}", cfg_path.display()))
-        .and_then(|t| {
-            Config::from_toml(&t, &cfg_path.display().to_string()).map_err(|e| e.to_string())
-        }) {
-        Ok(c) => c,
-        Err(reason) => return Ok(RunState::Damaged(reason)),
-    };
-    if &config != expected {
-        let diff = differing_keys(
-            &toml_of(&config),
-            &toml_of(expected),
-            "the sweep's cell has {}",
-        );
-        return Err(Error::Other(format!(
-            "`{}` was made with another config than this sweep's cell {}: {}; delete it, or use another runs directory",
-            dir.display(),
-            cell.dir_name(),
-            diff.join("; ")
-        )));
-    }
-    let files = match run::read_run_dir(dir) {
-        Ok(f) => f,
-        Err(reason) => return Ok(RunState::Damaged(reason)),
-    };
-    let epochs = files.column("epoch").unwrap_or_default();
-    let tests_col = match files.column("test_success") {
-        Some(c) => c,
-        None => {
-            return Ok(RunState::Damaged(format!(
-                "`{}` line 1: the header has no `test_success` column",
-                dir.join("epochs.csv").display()
-            )))
-        }
-    };
-    let tests = epochs
-        .iter()
-        .zip(&tests_col)
-        .filter_map(|(e, t)| match (e, t) {
-            (Some(e), Some(t)) => Some((*e as usize, *t)),
-            _ => None,
+    /// The plan: one run per cell, named by [`Cell::dir_name`], in [`Self::plan_cells`] order.
+    pub fn plan(&self, quick: bool) -> Result<Plan> {
+        let runs = self
+            .plan_cells()
+            .iter()
+            .map(|c| {
+                Ok(PlannedRun {
+                    name: c.dir_name(),
+                    label: format!("{} h{} l{} s{}", c.game, c.hidden, c.layers, c.seed),
+                    config: RunConfig::Flat(self.cell_config(c)?),
+                    needs: None,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Plan {
+            report: REPORT,
+            quick,
+            settings: runs::toml_of(self),
+            runs,
         })
-        .collect();
-    Ok(RunState::Done(Box::new(RunRecord {
-        cell: cell.clone(),
-        config,
-        tests,
-        epochs_run: files.rows.len(),
-        wall_seconds: files.info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
-        epochs_per_second: files.info["epochs_per_second"].as_f64().unwrap_or(f64::NAN),
-    })))
-}
-
-/// The runs directory's manifest.
-pub fn read_manifest(runs: &Path) -> Result<Manifest> {
-    let path = runs.join(MANIFEST);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        if e.kind() == std::io::ErrorKind::NotFound {
-            Error::Other(format!(
-                "`{}` has no {MANIFEST}: it is not a sweep's runs directory (make one with `dlg-analyze hypothesis1 --emit-jobs FILE --runs {}`)",
-                runs.display(),
-                runs.display()
-            ))
-        } else {
-            Error::io(&path, e)
-        }
-    })?;
-    let m: Manifest =
-        toml::from_str(&text).map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
-    if m.sweep != SWEEP_NAME {
-        return Err(Error::config(
-            format!("{}: sweep", path.display()),
-            format!("must be `{SWEEP_NAME}`, not `{}`", m.sweep),
-        ));
     }
-    m.settings.validate()?;
-    Ok(m)
-}
 
-/// Every cell of the sweep with what its run directory holds; fails on a run directory made
-/// with another config.
-pub fn scan(cfg: &H1Config, runs: &Path) -> Result<Vec<(Cell, RunState)>> {
-    cfg.cells()
-        .into_iter()
-        .map(|c| {
-            let expected = cfg.cell_config(&c)?;
-            let state = read_run(&runs.join(c.dir_name()), &c, &expected)?;
-            Ok((c, state))
-        })
-        .collect()
-}
-
-/// Directories in `runs` that are no cell of the sweep (staging directories aside).
-pub fn strays(cfg: &H1Config, runs: &Path) -> Vec<String> {
-    let names: BTreeSet<String> = cfg.cells().iter().map(Cell::dir_name).collect();
-    let mut out: Vec<String> = std::fs::read_dir(runs)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter(|e| e.path().is_dir())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| !n.starts_with('.') && !names.contains(n))
-        .collect();
-    out.sort();
-    out
-}
-
-/// Write `sweep.toml` into the runs directory (creating it), or check that the one there was
-/// written with the same settings: a runs directory never changes its sweep, since its runs
-/// and `collect` go by it. A mismatch is refused with the differing keys.
-pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
-    let path = runs.join(MANIFEST);
-    match std::fs::read_to_string(&path) {
-        Ok(text) => {
-            let have: toml::Table = toml::from_str(&text).map_err(|e| {
-                Error::refused(
-                    &path,
-                    format!("is not valid TOML: {}", one_line(&e.to_string())),
+    /// The settings the `sweep.toml` of the runs directory `runs` holds.
+    pub fn from_settings(settings: &toml::Table, runs: &Path) -> Result<Self> {
+        let cfg: Self = toml::Value::Table(settings.clone())
+            .try_into()
+            .map_err(|e| {
+                Error::config(
+                    format!(
+                        "{}: settings",
+                        runs.join(crate::report::atomic::RUNS_MANIFEST).display()
+                    ),
+                    format!(
+                        "are no `{REPORT}` settings of this version ({}); use a new --runs directory",
+                        runs::one_line(&e.to_string())
+                    ),
                 )
             })?;
-            let diff = differing_keys(&have, &toml_of(m), "these flags give {}");
-            if diff.is_empty() {
-                return Ok(());
-            }
-            Err(Error::refused(
-                &path,
-                format!(
-                    "this runs directory holds a sweep with other settings: {}; use the flags it was made with (e.g. --quick, --seeds), or another --runs directory",
-                    diff.join("; ")
-                ),
-            ))
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            std::fs::create_dir_all(runs).map_err(|e| Error::io(runs, e))?;
-            write_toml(&path, m)
-        }
-        Err(e) => Err(Error::io(&path, e)),
+        cfg.validate()?;
+        Ok(cfg)
     }
 }
 
-/// What `hypothesis1` did.
-pub enum H1Outcome {
-    /// `--emit-jobs`: commands written for the unfinished runs.
-    Emitted {
-        file: PathBuf,
-        written: usize,
-        finished: usize,
-    },
-    /// Runs done here, report written.
-    Report(Box<Summary>),
-}
-
-/// The whole command: resolve, check or write the manifest, then emit the unfinished runs as
-/// commands or train them here (each written to its run directory as soon as it ends) and
-/// collect. Everything that could refuse the command is checked before any training.
-pub fn run_hypothesis1(opts: &H1Options) -> Result<H1Outcome> {
-    let cfg = H1Config::load_default()?.resolve(opts.quick, opts.seeds)?;
-    let manifest = Manifest {
-        sweep: SWEEP_NAME.into(),
-        quick: opts.quick,
-        settings: cfg.clone(),
-    };
-    if opts.emit_jobs.is_none() {
-        check_apart(&opts.out, &opts.runs)?;
-        check_writable(&opts.out, opts.force)?;
-        if opts.memory_check {
-            let unfinished: Vec<Cell> = cfg
-                .cells()
-                .into_iter()
-                .filter(|c| !opts.runs.join(c.dir_name()).exists())
-                .collect();
-            check_sweep_memory(&cfg, &unfinished, opts.jobs, &opts.runs)?;
-        }
-    }
-    write_manifest(&opts.runs, &manifest)?;
-    let cells = scan(&cfg, &opts.runs)?;
-    let todo: Vec<Cell> = cells
-        .iter()
-        .filter(|(_, s)| matches!(s, RunState::Missing))
-        .map(|(c, _)| c.clone())
-        .collect();
-    let finished = cells
-        .iter()
-        .filter(|(_, s)| matches!(s, RunState::Done(_)))
-        .count();
-    if let Some(file) = &opts.emit_jobs {
-        let mut text = String::new();
-        for c in &todo {
-            writeln!(text, "{}", cfg.command_line(c, &opts.runs)).expect("string");
-        }
-        if let Some(p) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
-        }
-        write_file(file, text.as_bytes())?;
-        return Ok(H1Outcome::Emitted {
-            file: file.clone(),
-            written: todo.len(),
-            finished,
-        });
-    }
-    train_cells(&cfg, &todo, &opts.runs, opts)?;
-    collect(&opts.runs, &opts.out, opts.force).map(|s| H1Outcome::Report(Box::new(s)))
-}
-
-/// Train `cells` in parallel, each written to its run directory when it ends (so an interrupted
-/// sweep keeps every finished run). Biggest networks first, so that the small ones fill the gaps.
-///
-/// Several processes may share one runs directory (a cluster, two terminals): a run is claimed
-/// (see [`run::try_claim`]) before it trains, and a run finished or claimed by another process
-/// is skipped; this process then waits until the runs claimed by others are finished, so that
-/// its report is complete. Claims of dead processes of this machine are reported and skipped
-/// (their runs stay missing) unless `opts.clear_stale_claims`.
-pub fn train_cells(cfg: &H1Config, cells: &[Cell], runs: &Path, opts: &H1Options) -> Result<()> {
-    let mut pending = cells.to_vec();
-    pending.sort_by_key(|c| {
-        (
-            std::cmp::Reverse(c.hidden * c.hidden * c.layers * cfg.epochs_of(c)),
-            c.clone(),
-        )
-    });
-    let mut waiting_for = BTreeSet::new();
-    loop {
-        pending.retain(|c| !runs.join(c.dir_name()).exists());
-        let mut mine = Vec::new();
-        let mut held = Vec::new();
-        for c in pending {
-            let dir = runs.join(c.dir_name());
-            match run::try_claim(&dir)? {
-                run::ClaimOutcome::Claimed(claim) => {
-                    // Finished by another process between the check above and the claim.
-                    if !dir.exists() {
-                        mine.push((c, claim));
-                    }
-                }
-                run::ClaimOutcome::Held(info, _) => held.push((c, info)),
-                run::ClaimOutcome::Stale(info, path) if opts.clear_stale_claims => {
-                    eprintln!(
-                        "note: removed the stale claim `{}` of {info}, which no longer runs",
-                        path.display()
-                    );
-                    std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
-                    match run::try_claim(&dir)? {
-                        run::ClaimOutcome::Claimed(claim) => mine.push((c, claim)),
-                        run::ClaimOutcome::Held(info, _) | run::ClaimOutcome::Stale(info, _) => {
-                            held.push((c, info))
-                        }
-                    }
-                }
-                run::ClaimOutcome::Stale(info, path) => eprintln!(
-                    "warning: skipping {}: its claim `{}` is stale ({info}, which no longer runs); pass --clear-stale-claims to train it",
-                    c.dir_name(),
-                    path.display()
-                ),
-            }
-        }
-        if !mine.is_empty() {
-            train_claimed(cfg, mine, runs, opts)?;
-        } else if held.is_empty() {
-            return Ok(());
-        } else {
-            let new: Vec<String> = held
-                .iter()
-                .filter(|(c, _)| waiting_for.insert(c.dir_name()))
-                .map(|(c, info)| format!("{} ({info})", c.dir_name()))
-                .collect();
-            if !new.is_empty() && !opts.quiet {
-                eprintln!(
-                    "waiting for runs claimed by other processes: {}",
-                    new.join(", ")
-                );
-            }
-            std::thread::sleep(std::time::Duration::from_millis(500));
-            crate::interrupt::check()?;
-        }
-        pending = held.into_iter().map(|(c, _)| c).collect();
-    }
-}
-
-/// Refuse a sweep whose largest run, times the parallel workers, would not fit in memory.
-fn check_sweep_memory(cfg: &H1Config, cells: &[Cell], jobs: usize, runs: &Path) -> Result<()> {
-    let workers = sweep::workers(jobs).min(cells.len());
-    let configs = cells
-        .iter()
-        .map(|c| cfg.cell_config(c))
-        .collect::<Result<Vec<_>>>()?;
-    match configs.into_iter().max_by_key(run::memory_estimate) {
-        Some(biggest) => run::check_memory(&biggest, workers, runs, "--no-memory-check"),
-        None => Ok(()),
-    }
-}
-
-/// Train the claimed cells on `opts.jobs` workers; each claim is released when its run is
-/// written (or has failed).
-fn train_claimed(
-    cfg: &H1Config,
-    mine: Vec<(Cell, run::Claim)>,
-    runs: &Path,
-    opts: &H1Options,
-) -> Result<()> {
-    let mut tasks = Vec::new();
-    for (c, claim) in mine {
-        let conf = cfg.cell_config(&c)?;
-        let dir = runs.join(c.dir_name());
-        let game = c.game.clone();
-        tasks.push(Task {
-            label: format!("{} h{} l{} s{}", c.game, c.hidden, c.layers, c.seed),
-            epochs: conf.epochs,
-            work: Box::new(move |tick: sweep::Tick<'_>| {
-                let r = run::train(&conf, &mut |row| tick(row.test_success))?;
-                run::write_run(&dir, &game, &r, false)?;
-                drop(claim);
-                Ok(())
-            }),
-        });
-    }
-    sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
-    Ok(())
-}
-
-/// `dlg-analyze collect DIR`: build the report from the finished run directories in `runs`
-/// (cells without one are reported as missing, damaged ones as damaged; neither is counted).
-pub fn collect(runs: &Path, out: &Path, force: bool) -> Result<Summary> {
-    let m = read_manifest(runs)?;
-    check_apart(out, runs)?;
-    check_writable(out, force)?;
-    let cells = scan(&m.settings, runs)?;
-    let strays = strays(&m.settings, runs);
-    let mut done = Vec::new();
-    let mut missing = Vec::new();
-    let mut damaged = Vec::new();
-    for (c, s) in cells {
-        match s {
-            RunState::Done(r) => done.push(*r),
-            RunState::Missing => missing.push(c),
-            RunState::Damaged(reason) => damaged.push((c, reason)),
-        }
-    }
-    let found = RunsFound {
-        done: &done,
-        missing: &missing,
-        damaged: &damaged,
-        strays: &strays,
-    };
-    write_report(&m, runs, &found, out, force)
-}
-
-/// What a runs directory holds, for the report.
-pub struct RunsFound<'a> {
-    pub done: &'a [RunRecord],
-    pub missing: &'a [Cell],
+/// A runs directory's content as the report reads it.
+pub struct H1Runs {
+    /// The finished runs, in plan order.
+    pub done: Vec<(Cell, RunResult)>,
+    pub missing: Vec<Cell>,
     /// Cells whose run directory is damaged, with the reason.
-    pub damaged: &'a [(Cell, String)],
-    pub strays: &'a [String],
+    pub damaged: Vec<(Cell, String)>,
+    /// Directories in the runs directory that are no cell of the sweep.
+    pub strays: Vec<String>,
 }
 
-/// The default runs directory.
-pub fn default_runs(quick: bool) -> PathBuf {
-    PathBuf::from(if quick {
-        "reports/hypothesis1-quick-runs"
-    } else {
-        "reports/hypothesis1-runs"
+impl H1Runs {
+    /// The runs directory's findings by cell; missing and damaged cells in the order of
+    /// [`H1Config::cells`].
+    fn of(settings: &H1Config, found: runs::RunsFound) -> Self {
+        let plan_cells = settings.plan_cells();
+        let rank: BTreeMap<String, (usize, Cell)> = settings
+            .cells()
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| (c.dir_name(), (i, c)))
+            .collect();
+        let mut missing: Vec<&(usize, Cell)> =
+            found.missing.iter().map(|n| &rank[n.as_str()]).collect();
+        missing.sort_by_key(|(i, _)| *i);
+        let mut damaged: Vec<(&(usize, Cell), String)> = found
+            .damaged
+            .into_iter()
+            .map(|(n, why)| (&rank[n.as_str()], why))
+            .collect();
+        damaged.sort_by_key(|((i, _), _)| *i);
+        Self {
+            done: found
+                .done
+                .into_iter()
+                .map(|(i, r)| (plan_cells[i].clone(), r.into_flat()))
+                .collect(),
+            missing: missing.into_iter().map(|(_, c)| c.clone()).collect(),
+            damaged: damaged
+                .into_iter()
+                .map(|((_, c), why)| (c.clone(), why))
+                .collect(),
+            strays: found.strays,
+        }
+    }
+}
+
+/// The whole command: resolve, then emit the unfinished runs as commands, or train them here
+/// (each written to its run directory as soon as it ends) and write the report. Everything
+/// that could refuse the command is checked before any training.
+pub fn run_hypothesis1(opts: &H1Options) -> Result<Outcome<Summary>> {
+    let r = &opts.report;
+    let settings = H1Config::load_default()?.resolve(r.quick, &r.sets, r.seeds)?;
+    let plan = settings.plan(r.quick)?;
+    let sweep = H1Sweep {
+        quick: r.quick,
+        settings,
+    };
+    let runs_dir = r.runs_dir();
+    runs::execute(&plan, r, |results| {
+        let found = runs::RunsFound {
+            done: results.into_iter().enumerate().collect(),
+            missing: Vec::new(),
+            damaged: Vec::new(),
+            strays: runs::strays(&plan, &runs_dir),
+        };
+        write_report(
+            &sweep,
+            &runs_dir,
+            &H1Runs::of(&sweep.settings, found),
+            &r.out,
+            r.force,
+        )
     })
+}
+
+/// `dlg-analyze report hypothesis1 --runs DIR` (also `dlg-analyze collect DIR`): the report
+/// from the finished run directories in `runs`; cells without one are reported as missing,
+/// damaged ones as damaged, and neither is counted.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    if m.sweep != REPORT {
+        return Err(Error::config(
+            format!(
+                "{}: sweep",
+                runs.join(crate::report::atomic::RUNS_MANIFEST).display()
+            ),
+            format!("must be `{REPORT}`, not `{}`", m.sweep),
+        ));
+    }
+    let settings = H1Config::from_settings(&m.settings, runs)?;
+    let plan = settings.plan(m.quick)?;
+    crate::report::atomic::check_apart(out, runs)?;
+    check_writable(out, force)?;
+    let found = runs::scan_runs(&plan, runs)?;
+    let sweep = H1Sweep {
+        quick: m.quick,
+        settings,
+    };
+    let found = H1Runs::of(&sweep.settings, found);
+    write_report(&sweep, runs, &found, out, force)
 }
 
 /// Fail before hours of training if the report could not be written.
 pub fn check_writable(out: &Path, force: bool) -> Result<()> {
-    crate::report::atomic::check_writable(out, Output::Report(SWEEP_NAME), force)
+    crate::report::atomic::check_writable(out, Output::Report(REPORT), force)
 }

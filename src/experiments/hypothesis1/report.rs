@@ -8,13 +8,14 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::{Cell, Manifest, RunRecord, RunsFound};
+use super::{Cell, H1Config, H1Runs, H1Sweep};
 use crate::error::Result;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{
     line_figure, mean, mean_std_by_index, std, write_file, write_json, write_toml, Band, LinePanel,
     Output, Series, SeriesStyle, StagedDir, Table,
 };
+use crate::run::RunResult;
 
 const PAPER_TABLE1: &str = include_str!("../../../fixtures/paper/table1.csv");
 
@@ -53,6 +54,9 @@ pub struct CellStats {
     pub final_test_success_spread: Option<Statistic>,
     /// Every expected seed finished and reached the level.
     pub all_reached: bool,
+    /// The runs' own mean wall time (index.md only: summary.json and the CSVs depend on the
+    /// runs' results only, so a report rebuilt from the same runs is byte for byte the same).
+    #[serde(skip)]
     pub mean_wall_seconds: Option<f64>,
 }
 
@@ -87,7 +91,8 @@ pub struct Summary {
     /// Run directories that are incomplete or unreadable (not counted anywhere else).
     pub runs_damaged: Vec<DamagedRun>,
     pub stray_directories: Vec<String>,
-    /// Sum over the finished runs of their wall time (as recorded in run.json).
+    /// Sum over the finished runs of their wall time (as recorded in run.json; index.md only).
+    #[serde(skip)]
     pub run_wall_seconds: f64,
     pub cells: Vec<CellStats>,
     pub table1: Vec<Table1Row>,
@@ -154,8 +159,35 @@ fn opt_mean(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| mean(v))
 }
 
+/// A finished run with the greedy tests the report reads of it.
+pub struct Done<'a> {
+    pub cell: &'a Cell,
+    pub run: &'a RunResult,
+    /// (epoch, greedy test success) of every test.
+    pub tests: Vec<(usize, f64)>,
+}
+
+/// The finished runs sorted by cell.
+fn done_runs(found: &H1Runs) -> Vec<Done<'_>> {
+    let mut done: Vec<Done<'_>> = found
+        .done
+        .iter()
+        .map(|(cell, run)| Done {
+            cell,
+            run,
+            tests: run
+                .epochs
+                .iter()
+                .filter_map(|e| e.test_success.map(|t| (e.stats.epoch, t)))
+                .collect(),
+        })
+        .collect();
+    done.sort_by(|a, b| a.cell.cmp(b.cell));
+    done
+}
+
 /// Statistics per configuration, in the manifest's order.
-pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
+pub fn cell_stats(m: &H1Sweep, done: &[Done<'_>]) -> Vec<CellStats> {
     let s = &m.settings;
     let (level, window) = (s.success_level, s.success_window);
     let mut nets: Vec<(String, usize, usize)> = Vec::new();
@@ -166,7 +198,7 @@ pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
     }
     nets.into_iter()
         .map(|(game, hidden, layers)| {
-            let mut runs: Vec<&RunRecord> = done
+            let mut runs: Vec<&Done<'_>> = done
                 .iter()
                 .filter(|r| r.cell.net() == (game.clone(), hidden, layers))
                 .collect();
@@ -186,7 +218,7 @@ pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
                 .iter()
                 .filter_map(|r| final_window(&r.tests, window))
                 .collect();
-            let walls: Vec<f64> = runs.iter().map(|r| r.wall_seconds).collect();
+            let walls: Vec<f64> = runs.iter().map(|r| r.run.wall_seconds).collect();
             let rnn = runs.first().map_or_else(
                 || {
                     s.cell_config(&Cell {
@@ -197,7 +229,7 @@ pub fn cell_stats(m: &Manifest, done: &[RunRecord]) -> Vec<CellStats> {
                     })
                     .map_or("?".into(), |c| rnn_name(&c))
                 },
-                |r| rnn_name(&r.config),
+                |r| rnn_name(&r.run.config),
             );
             CellStats {
                 epochs_budget: s.game(&game).map_or(0, |g| g.epochs),
@@ -269,7 +301,7 @@ fn row_of(game: &str, case: &str, c: Option<&CellStats>, ranked: String) -> Tabl
 }
 
 /// Table 1: per game our fastest and smallest rows, then the paper's.
-pub fn table1(m: &Manifest, cells: &[CellStats]) -> Vec<Table1Row> {
+pub fn table1(m: &H1Sweep, cells: &[CellStats]) -> Vec<Table1Row> {
     let paper = paper_table1();
     let mut rows = Vec::new();
     for g in &m.settings.games {
@@ -303,10 +335,11 @@ fn net(c: &CellStats) -> String {
 }
 
 /// Compute the summary and the verdict from the finished runs.
-pub fn summarise(m: &Manifest, found: &RunsFound<'_>) -> Summary {
-    let (done, missing, strays) = (found.done, found.missing, found.strays);
+pub fn summarise(m: &H1Sweep, found: &H1Runs) -> Summary {
+    let (missing, strays) = (&found.missing, &found.strays);
+    let done = done_runs(found);
     let s = &m.settings;
-    let cells = cell_stats(m, done);
+    let cells = cell_stats(m, &done);
     let table1 = table1(m, &cells);
     let mut headline = BTreeMap::new();
     let mut spread = HeadlineSpread::new("hypothesis1", m.quick, &s.seeds());
@@ -507,7 +540,7 @@ pub fn summarise(m: &Manifest, found: &RunsFound<'_>) -> Summary {
             .collect(),
         stray_directories: strays.to_vec(),
         // + 0.0: an empty sum of floats is -0.0, which would print as "-0 s".
-        run_wall_seconds: done.iter().map(|r| r.wall_seconds).sum::<f64>() + 0.0,
+        run_wall_seconds: done.iter().map(|r| r.run.wall_seconds).sum::<f64>() + 0.0,
         cells,
         table1,
         headline,
@@ -517,7 +550,7 @@ pub fn summarise(m: &Manifest, found: &RunsFound<'_>) -> Summary {
 }
 
 /// Per run: trailing mean over `window` tests. Returns (test epochs, smoothed values).
-fn smoothed(r: &RunRecord, window: usize) -> (Vec<f64>, Vec<f64>) {
+fn smoothed(r: &Done<'_>, window: usize) -> (Vec<f64>, Vec<f64>) {
     let v: Vec<f64> = r.tests.iter().map(|x| x.1).collect();
     let y = (0..v.len())
         .map(|i| mean(&v[i.saturating_sub(window - 1)..=i]))
@@ -538,12 +571,12 @@ pub struct CurveRow {
 }
 
 /// Mean ± std over seeds of the smoothed test success of every configuration of `game`.
-pub fn curve_rows(m: &Manifest, done: &[RunRecord], game: &str) -> Vec<CurveRow> {
+pub fn curve_rows(m: &H1Sweep, done: &[Done<'_>], game: &str) -> Vec<CurveRow> {
     let s = &m.settings;
     let mut rows = Vec::new();
     for &l in &s.layers {
         for &h in &s.hidden {
-            let runs: Vec<&RunRecord> = done
+            let runs: Vec<&Done<'_>> = done
                 .iter()
                 .filter(|r| r.cell.game == game && r.cell.hidden == h && r.cell.layers == l)
                 .collect();
@@ -583,7 +616,7 @@ fn curve_table(rows: &[CurveRow]) -> Table {
 
 /// One panel per layer count, one curve per RNN size, the level as a line, the paper's rows of
 /// that layer count as markers at (average epoch, average performance).
-pub fn curve_panels(m: &Manifest, rows: &[CurveRow], game: &str) -> Vec<LinePanel> {
+pub fn curve_panels(m: &H1Sweep, rows: &[CurveRow], game: &str) -> Vec<LinePanel> {
     let s = &m.settings;
     let paper = paper_table1();
     let max_x = rows.iter().map(|r| r.epoch).fold(10.0, f64::max);
@@ -646,7 +679,7 @@ pub fn curve_panels(m: &Manifest, rows: &[CurveRow], game: &str) -> Vec<LinePane
         .collect()
 }
 
-fn runs_table(done: &[RunRecord], level: f64, window: usize) -> Table {
+fn runs_table(done: &[Done<'_>], level: f64, window: usize) -> Table {
     Table::new()
         .col_str("game", done.iter().map(|r| r.cell.game.clone()).collect())
         .col_u64(
@@ -660,7 +693,7 @@ fn runs_table(done: &[RunRecord], level: f64, window: usize) -> Table {
         .col_u64("seed", done.iter().map(|r| r.cell.seed).collect())
         .col_u64(
             "epochs_run",
-            done.iter().map(|r| r.epochs_run as u64).collect(),
+            done.iter().map(|r| r.run.epochs.len() as u64).collect(),
         )
         .col_opt_f64(
             "first_epoch_reaching",
@@ -673,14 +706,6 @@ fn runs_table(done: &[RunRecord], level: f64, window: usize) -> Table {
             done.iter()
                 .map(|r| final_window(&r.tests, window))
                 .collect(),
-        )
-        .col_f64(
-            "wall_seconds",
-            done.iter().map(|r| r.wall_seconds).collect(),
-        )
-        .col_f64(
-            "epochs_per_second",
-            done.iter().map(|r| r.epochs_per_second).collect(),
         )
 }
 
@@ -720,10 +745,6 @@ fn cells_table(cells: &[CellStats]) -> Table {
                 .map(|x| if x.all_reached { "yes" } else { "no" })
                 .collect(),
         )
-        .col_opt_f64(
-            "mean_wall_seconds",
-            c.iter().map(|x| x.mean_wall_seconds).collect(),
-        )
 }
 
 fn table1_table(rows: &[Table1Row]) -> Table {
@@ -762,7 +783,7 @@ fn opt_usize(v: Option<usize>) -> String {
     v.map_or("-".into(), |x| x.to_string())
 }
 
-fn index_md(m: &Manifest, runs: &Path, sum: &Summary, figures: &[(String, String)]) -> String {
+fn index_md(m: &H1Sweep, runs: &Path, sum: &Summary, figures: &[(String, String)]) -> String {
     let s = &m.settings;
     let mut md = String::new();
     let w = &mut md;
@@ -897,23 +918,34 @@ fn index_md(m: &Manifest, runs: &Path, sum: &Summary, figures: &[(String, String
     md
 }
 
+/// The report's `config.toml`: the sweep's settings, as in its runs directory's `sweep.toml`.
+#[derive(Serialize)]
+struct ReportConfig<'a> {
+    sweep: &'a str,
+    quick: bool,
+    settings: &'a H1Config,
+}
+
 /// Write the report directory (staged; replaces an old one only when complete).
 pub fn write_report(
-    m: &Manifest,
+    m: &H1Sweep,
     runs: &Path,
-    found: &RunsFound<'_>,
+    found: &H1Runs,
     out: &Path,
     force: bool,
 ) -> Result<Summary> {
-    let done = found.done;
-    let staged = StagedDir::new(out, Output::Report(super::SWEEP_NAME), force)?;
+    let staged = StagedDir::new(out, Output::Report(super::REPORT), force)?;
     let dir = staged.path().to_path_buf();
     let sum = summarise(m, found);
-    write_toml(dir.join("config.toml"), m)?;
+    let config = ReportConfig {
+        sweep: super::REPORT,
+        quick: m.quick,
+        settings: &m.settings,
+    };
+    write_toml(dir.join("config.toml"), &config)?;
     table1_table(&sum.table1).write_csv(dir.join("table1.csv"))?;
     cells_table(&sum.cells).write_csv(dir.join("configurations.csv"))?;
-    let mut sorted: Vec<RunRecord> = done.to_vec();
-    sorted.sort_by(|a, b| a.cell.cmp(&b.cell));
+    let sorted = done_runs(found);
     runs_table(&sorted, m.settings.success_level, m.settings.success_window)
         .write_csv(dir.join("runs.csv"))?;
     let mut figures = Vec::new();
