@@ -8,5 +8,6 @@ pub mod hypothesis1;
 pub mod hypothesis4;
 pub mod imitation;
 pub mod runs;
+pub mod scaffold;
 pub mod sweep;
 pub mod switch;

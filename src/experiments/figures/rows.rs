@@ -5,6 +5,7 @@
 
 use super::load::LoadedRun;
 use super::series::SeriesRuns;
+use crate::experiments::scaffold::{self, curve_series, CurveColumn};
 use crate::probe::step1::{share_above, step1_magnitudes, MagnitudeStats, PAPER_DIRECTION};
 use crate::report::rows::{centre_spread, FigRow};
 use crate::report::{mean, Band, LinePanel, Series, SeriesStyle, Table};
@@ -168,17 +169,19 @@ pub fn magnitude_rows(all: &[LoadedRun], series: &[SeriesRuns]) -> Vec<FigRow> {
     rows
 }
 
-/// One point of a learning curve: the mean over runs of each run's mean test success in the
+/// A point of a learning curve is the mean over runs of each run's mean test success in the
 /// window of epochs ending at `epoch`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CurveRow {
-    pub series: String,
-    pub epoch: usize,
-    pub window: usize,
-    pub mean: f64,
-    pub std: f64,
-    pub n: usize,
-}
+pub use crate::experiments::scaffold::CurveRow;
+
+/// The columns of `learning_curves.csv`.
+const CURVE_COLUMNS: [CurveColumn; 6] = [
+    CurveColumn::Series("series"),
+    CurveColumn::Epoch,
+    CurveColumn::Window,
+    CurveColumn::Mean("mean"),
+    CurveColumn::Std("std"),
+    CurveColumn::N("n"),
+];
 
 /// The window of the learning curves: a multiple of the spacing of the tests (the gcd of
 /// their epochs, `train.test_every` for runs made alike), so that each window holds the same
@@ -240,9 +243,10 @@ pub fn curve_rows(all: &[LoadedRun], series: &[SeriesRuns], window: CurveWindow)
                 series: s.name.clone(),
                 epoch: end,
                 window,
-                mean,
-                std,
+                mean: Some(mean),
+                std: Some(std),
                 n,
+                ..CurveRow::default()
             });
         }
     }
@@ -250,13 +254,7 @@ pub fn curve_rows(all: &[LoadedRun], series: &[SeriesRuns], window: CurveWindow)
 }
 
 pub fn curve_table(rows: &[CurveRow]) -> Table {
-    Table::new()
-        .col_str("series", rows.iter().map(|r| r.series.clone()).collect())
-        .col_u64("epoch", rows.iter().map(|r| r.epoch as u64).collect())
-        .col_u64("window", rows.iter().map(|r| r.window as u64).collect())
-        .col_f64("mean", rows.iter().map(|r| r.mean).collect())
-        .col_f64("std", rows.iter().map(|r| r.std).collect())
-        .col_u64("n", rows.iter().map(|r| r.n as u64).collect())
+    scaffold::curve_table(rows, &CURVE_COLUMNS)
 }
 
 /// A series' legend label: its name and how many runs it averages.
@@ -375,14 +373,8 @@ pub fn curve_panels(
         .enumerate()
         .filter_map(|(i, s)| {
             let rs: Vec<&CurveRow> = rows.iter().filter(|r| r.series == s.name).collect();
-            (!rs.is_empty()).then(|| Series {
-                label: legend(s, "mean ± std"),
-                x: rs.iter().map(|r| r.epoch as f64).collect(),
-                y: rs.iter().map(|r| r.mean).collect(),
-                band: Some(Band::PlusMinus(rs.iter().map(|r| r.std).collect())),
-                style: SeriesStyle::Line,
-                color: i,
-            })
+            (!rs.is_empty())
+                .then(|| curve_series(rs, legend(s, "mean ± std"), SeriesStyle::Line, i))
         })
         .collect();
     let x_max = rows.iter().map(|r| r.epoch).max().unwrap_or(1) as f64;

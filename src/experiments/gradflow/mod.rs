@@ -14,6 +14,7 @@ mod summary;
 pub use summary::{summarise, verdict, Summary};
 
 use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
+use super::scaffold::{check_seeds, final_mean, test_points};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::probe::gradflow::FlowStats;
@@ -89,9 +90,7 @@ impl GradflowConfig {
         if let Some(s) = opts.seeds {
             self.seeds = s;
         }
-        if self.seeds == 0 || self.seeds > 1000 {
-            return Err(Error::config("--seeds", "must be an integer in 1..=1000"));
-        }
+        check_seeds(self.seeds)?;
         if self.directions == 0 {
             return Err(Error::config("directions", "must be at least 1"));
         }
@@ -168,17 +167,11 @@ pub struct GradflowRuns {
 impl SeedFlow {
     /// The flow measurements of a finished run of `game`.
     pub fn of(game: GameId, r: &RunResult) -> Self {
-        let tests: Vec<f64> = r.epochs.iter().filter_map(|e| e.test_success).collect();
-        let last = &tests[tests.len().saturating_sub(5)..];
         SeedFlow {
             game,
             seed: r.config.seed,
             checkpoints: r.flow.clone(),
-            final_test_success: if last.is_empty() {
-                0.0
-            } else {
-                last.iter().sum::<f64>() / last.len() as f64
-            },
+            final_test_success: final_mean(&test_points(r), 5).unwrap_or(0.0),
             wall_seconds: r.wall_seconds,
         }
     }

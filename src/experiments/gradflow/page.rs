@@ -7,6 +7,7 @@ use std::path::Path;
 use super::summary::{lag_means, Summary};
 use super::{GameId, GradflowRuns};
 use crate::error::Result;
+use crate::experiments::scaffold::{page_header, paper_section, seed_list, PageHeader};
 use crate::probe::gradflow::{FlowStats, Mean};
 use crate::report::{line_figure_grid, mean, sig, LinePanel, Series, SeriesStyle};
 
@@ -171,12 +172,19 @@ pub fn index_md(
     figures: &[(String, String)],
     runs: &std::path::Path,
 ) -> String {
-    let mut md = String::new();
-    let _ = writeln!(
-        md,
-        "# Gradient flow to the messages{}\n",
-        if s.quick { " (quick)" } else { "" }
-    );
+    let mut md = page_header(&PageHeader {
+        title: "Gradient flow to the messages",
+        reproduces: &format!(
+            "the message gradients of {} (its Hypothesis 4) and measures along their path why they are small",
+            paper_section("5.4")
+        ),
+        seeds: &seed_list(g.cfg.first_seed, g.cfg.seeds),
+        quick: s.quick,
+        runs,
+        n_runs: g.runs.len(),
+        run_seconds: s.run_seconds,
+        report: super::REPORT,
+    });
     let _ = writeln!(
         md,
         "Flat DIAL on the DLG and on the long-term test, {} seeds each, measured at the checkpoints {:?} (DLG) and {:?} (long-term test) on {} training-mode trials with frozen weights. Each delivered message's gradient is split into the contributions of the TD errors of the later steps (one backward pass per loss step); the receiver's hidden-state Jacobian norm is estimated from {} random directions per step and agent. Method: docs/results/gradflow.md.\n",
@@ -209,13 +217,5 @@ pub fn index_md(
         let _ = writeln!(md, "### {caption}\n\n![{caption}]({file}.png)\n");
     }
     md.push_str("## Files\n\n`gradient_by_lag.csv`, `td_error_by_step.csv` (with the loss share per step), `jacobian_norm.csv`, `gates.csv`, `totals.csv`, `summary.json`, `config.toml`.\n");
-    let _ = writeln!(
-        md,
-        "\nIts {} runs are in `{}` (they trained and were measured in {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report gradflow --runs {}`.",
-        g.runs.len(),
-        runs.display(),
-        s.run_seconds,
-        runs.display()
-    );
     md
 }

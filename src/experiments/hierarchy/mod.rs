@@ -8,16 +8,19 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-mod report;
+mod page;
+mod summary;
 
-pub use report::{batch_reaches, summarise, Summary};
+pub use summary::{batch_reaches, summarise, Summary, Table3Row};
 
 use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
+use super::scaffold::{apply_flags, check_seeds, curve_table, seed_list, test_points};
 use crate::config::{Config, HierarchyConfig, HierarchySchedule};
 use crate::error::{Error, Result};
-use crate::learn::hierarchy::{self as hier, GoalSample, HierarchyRun};
+use crate::learn::hierarchy::{GoalSample, HierarchyRun};
 use crate::probe::{EpisodeGrads, GradAccum};
-use crate::run::{self, RunResult};
+use crate::report::{line_figure, write_file, write_json, write_toml, Output, StagedDir};
+use crate::run::RunResult;
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/hierarchy.toml");
 const PAPER_TABLE3: &str = include_str!("../../../fixtures/paper/table3.csv");
@@ -103,9 +106,7 @@ impl HierarchyReportConfig {
         for c in [&self.upper, &self.lower, &self.dlg] {
             c.validate()?;
         }
-        if self.seeds == 0 || self.seeds > 1000 {
-            return Err(Error::config("--seeds", "must be an integer in 1..=1000"));
-        }
+        check_seeds(self.seeds)?;
         if self.window == 0 {
             return Err(Error::config("window", "must be at least 1"));
         }
@@ -117,28 +118,29 @@ impl HierarchyReportConfig {
 
     /// Apply `--quick`, `--set`, `--seeds` and `--schedule`, then check.
     pub fn resolve(mut self, opts: &HierarchyOptions) -> Result<Self> {
-        if opts.report.quick {
-            let q = self.quick.clone();
-            self.seeds = q.seeds;
-            let c = &mut self.combined;
-            c.epochs = q.epochs;
-            c.upper.hidden = q.hidden;
-            c.lower.hidden = q.hidden;
-            c.probe.probe_trials = q.probe_trials;
-            c.probe.checkpoints = q.checkpoints.clone();
-            for f in [&mut self.upper, &mut self.lower, &mut self.dlg] {
-                f.epochs = q.epochs;
-                f.model.hidden = q.hidden;
-                f.probe.probe_trials = q.probe_trials;
-                if !f.probe.checkpoints.is_empty() {
-                    f.probe.checkpoints = q.checkpoints.clone();
+        self = apply_flags(
+            self,
+            &opts.report,
+            |cfg| {
+                let q = cfg.quick.clone();
+                cfg.seeds = q.seeds;
+                let c = &mut cfg.combined;
+                c.epochs = q.epochs;
+                c.upper.hidden = q.hidden;
+                c.lower.hidden = q.hidden;
+                c.probe.probe_trials = q.probe_trials;
+                c.probe.checkpoints = q.checkpoints.clone();
+                for f in [&mut cfg.upper, &mut cfg.lower, &mut cfg.dlg] {
+                    f.epochs = q.epochs;
+                    f.model.hidden = q.hidden;
+                    f.probe.probe_trials = q.probe_trials;
+                    if !f.probe.checkpoints.is_empty() {
+                        f.probe.checkpoints = q.checkpoints.clone();
+                    }
                 }
-            }
-        }
-        self = crate::config::with_sets(&self, &opts.report.sets)?;
-        if let Some(s) = opts.report.seeds {
-            self.seeds = s;
-        }
+            },
+            |cfg| &mut cfg.seeds,
+        )?;
         if let Some(first) = opts
             .schedule
             .map(|c| c.schedules(self.combined.train.schedule)[0])
@@ -242,11 +244,7 @@ impl RunView {
         Self {
             seed: r.config.seed,
             budget: r.config.epochs,
-            tests: r
-                .epochs
-                .iter()
-                .filter_map(|e| e.test_success.map(|t| (e.stats.epoch, t)))
-                .collect(),
+            tests: test_points(r),
             grads: r
                 .epochs
                 .iter()
@@ -279,17 +277,6 @@ impl RunView {
             wall_seconds: r.wall_seconds,
         }
     }
-
-    /// The mean of the last `n` tests.
-    pub fn final_success(&self, n: usize) -> Option<f64> {
-        let last: Vec<f64> = self.tests.iter().rev().take(n).map(|t| t.1).collect();
-        (!last.is_empty()).then(|| last.iter().sum::<f64>() / last.len() as f64)
-    }
-
-    /// The first test epoch with success >= `level` (as `run::first_epoch_reaching`).
-    pub fn first_reaching(&self, level: f64) -> Option<usize> {
-        self.tests.iter().find(|t| t.1 >= level).map(|t| t.0)
-    }
 }
 
 /// All runs of the report.
@@ -317,9 +304,7 @@ impl HierarchyReportConfig {
     /// Every run of the report: the combined runs (per chosen schedule) first, as they take
     /// longest, then the stand-alone halves and flat DIAL on the DLG, each over the seeds.
     pub fn plan(&self, opts: &HierarchyOptions) -> Plan {
-        let seeds: Vec<u64> = (0..self.seeds as u64)
-            .map(|i| self.first_seed.wrapping_add(i))
-            .collect();
+        let seeds = seed_list(self.first_seed, self.seeds);
         let mut runs = Vec::new();
         let default = self.combined.train.schedule;
         let schedules = opts
@@ -423,9 +408,7 @@ impl HierarchyReportConfig {
 
 /// The runs in plan order, grouped by series.
 fn group_runs(cfg: &HierarchyReportConfig, plan: &Plan, results: Vec<RunOutput>) -> HierarchyRuns {
-    let seeds: Vec<u64> = (0..cfg.seeds as u64)
-        .map(|i| cfg.first_seed.wrapping_add(i))
-        .collect();
+    let seeds = seed_list(cfg.first_seed, cfg.seeds);
     let mut runs: BTreeMap<SeriesId, Vec<RunView>> = BTreeMap::new();
     for (p, r) in plan.runs.iter().zip(results) {
         let (seed, view) = match &r {
@@ -462,6 +445,55 @@ pub fn paper_table3() -> Vec<(String, f64, f64)> {
         .collect()
 }
 
+/// Write the report directory (staged; replaces an old one only when complete).
+pub fn write_report(
+    h: &HierarchyRuns,
+    out: &Path,
+    force: bool,
+    quick: bool,
+    runs: &Path,
+) -> Result<Summary> {
+    let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
+    let dir = staged.path().to_path_buf();
+    let summary = summarise(h, quick);
+    write_toml(dir.join("config.toml"), &h.cfg)?;
+    summary::table3_table(&summary.table3).write_csv(dir.join("table3_hierarchy.csv"))?;
+    let mut figures = Vec::new();
+    let curves = page::learning_curves(h);
+    curve_table(&curves, &page::CURVE_COLUMNS).write_csv(dir.join("learning_curves.csv"))?;
+    line_figure(
+        dir.join("learning_curves.png"),
+        "Greedy test success against epoch (mean ± std over seeds)",
+        &page::curve_panels(h, &curves),
+    )?;
+    figures.push(("learning_curves", "Learning curves"));
+    let frac = page::gradient_rows(h, false);
+    let mag = page::gradient_rows(h, true);
+    curve_table(&frac, &page::CURVE_COLUMNS)
+        .write_csv(dir.join("upper_channel_gradients_nonzero_fraction.csv"))?;
+    curve_table(&mag, &page::CURVE_COLUMNS)
+        .write_csv(dir.join("upper_channel_gradients_mean_nonzero.csv"))?;
+    line_figure(
+        dir.join("upper_channel_gradients.png"),
+        "Gradients reaching the communication: the hierarchy's upper channel vs flat DIAL on the DLG",
+        &page::gradient_panels(&frac, &mag),
+    )?;
+    figures.push((
+        "upper_channel_gradients",
+        "Gradients at the upper channel (data: the two upper_channel_gradients_*.csv)",
+    ));
+    let goals = summary::goal_rows(h);
+    summary::goal_table(&goals).write_csv(dir.join("goal_table.csv"))?;
+
+    write_file(
+        dir.join("index.md"),
+        page::index_md(h, &summary, &goals, &figures, runs).as_bytes(),
+    )?;
+    write_json(dir.join("summary.json"), &summary)?;
+    staged.commit()?;
+    Ok(summary)
+}
+
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Outcome<Summary>> {
@@ -470,7 +502,7 @@ pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Outcome<Summary>> {
     let r = &opts.report;
     runs::execute(&plan, r, |results| {
         let h = group_runs(&cfg, &plan, results);
-        report::write_report(&h, &r.out, r.force, r.quick, &r.runs_dir())
+        write_report(&h, &r.out, r.force, r.quick, &r.runs_dir())
     })
 }
 
@@ -489,5 +521,5 @@ pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> R
     crate::report::atomic::check_writable(out, crate::report::Output::Report(REPORT), force)?;
     let results = runs::load_runs(&plan, runs)?;
     let h = group_runs(&cfg, &plan, results);
-    report::write_report(&h, out, force, m.quick, runs)
+    write_report(&h, out, force, m.quick, runs)
 }

@@ -30,6 +30,7 @@ pub use verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, TestResult, Verd
 use super::runs::{
     self, Manifest, Need, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput,
 };
+use super::scaffold::{apply_flags, check_seeds, seed_list};
 use crate::config::{Config, Routing};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
@@ -118,21 +119,22 @@ impl H4Config {
 
     /// Apply `--quick`, `--set`, `--seeds` and `--epochs`, then check.
     pub fn resolve(mut self, opts: &H4Options) -> Result<Self> {
-        if opts.report.quick {
-            let q = self.quick.clone();
-            self.seeds = q.seeds;
-            self.key_epochs = q.key_epochs.clone();
-            for c in [&mut self.dlg, &mut self.waiting] {
-                c.epochs = q.epochs;
-                c.model.hidden = q.hidden;
-                c.probe.probe_trials = q.probe_trials;
-                c.probe.checkpoints = q.checkpoints.clone();
-            }
-        }
-        self = crate::config::with_sets(&self, &opts.report.sets)?;
-        if let Some(s) = opts.report.seeds {
-            self.seeds = s;
-        }
+        self = apply_flags(
+            self,
+            &opts.report,
+            |cfg| {
+                let q = cfg.quick.clone();
+                cfg.seeds = q.seeds;
+                cfg.key_epochs = q.key_epochs.clone();
+                for c in [&mut cfg.dlg, &mut cfg.waiting] {
+                    c.epochs = q.epochs;
+                    c.model.hidden = q.hidden;
+                    c.probe.probe_trials = q.probe_trials;
+                    c.probe.checkpoints = q.checkpoints.clone();
+                }
+            },
+            |cfg| &mut cfg.seeds,
+        )?;
         if let Some(e) = opts.epochs {
             if e == 0 {
                 return Err(Error::config("--epochs", "must be an integer >= 1"));
@@ -157,9 +159,7 @@ impl H4Config {
                 ));
             }
         }
-        if self.seeds == 0 || self.seeds > 1000 {
-            return Err(Error::config("--seeds", "must be an integer in 1..=1000"));
-        }
+        check_seeds(self.seeds)?;
         if self.window == 0 {
             return Err(Error::config("window", "must be at least 1"));
         }
@@ -263,9 +263,7 @@ impl H4Config {
     /// Every run of the report: per seed the long-term test (and its matched-cell twin), and
     /// the DLG with each chosen routing.
     pub fn plan(&self, routing: RoutingChoice, quick: bool) -> Plan {
-        let seeds: Vec<u64> = (0..self.seeds as u64)
-            .map(|i| self.first_seed + i)
-            .collect();
+        let seeds = seed_list(self.first_seed, self.seeds);
         let mut runs = Vec::new();
         let mut add = |id: SeriesId, seed: u64, config: Config, needs: Option<Need>| {
             runs.push(PlannedRun {
@@ -342,7 +340,7 @@ impl H4Config {
 
 /// The runs in plan order, grouped by series.
 fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> H4Runs {
-    let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|i| cfg.first_seed + i).collect();
+    let seeds = seed_list(cfg.first_seed, cfg.seeds);
     let mut runs: BTreeMap<SeriesId, Vec<RunResult>> = BTreeMap::new();
     for (p, r) in plan
         .runs

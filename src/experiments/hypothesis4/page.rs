@@ -3,6 +3,7 @@
 use super::summary::Summary;
 use super::table2::{paper_code, CodeRow};
 use super::*;
+use crate::experiments::scaffold::{page_header, paper_section, PageHeader};
 use crate::report::sig;
 
 /// The report page.
@@ -15,21 +16,19 @@ pub(super) fn index_md(
     runs: &std::path::Path,
 ) -> String {
     let mut m = String::new();
-    let _ = writeln!(
-        m,
-        "# Hypothesis 4: do the gradients reaching the communication vanish?\n"
-    );
-    let _ = writeln!(
-        m,
-        "Reproduces section 5.4 of Ossenkopf, Jorgensen, Geihs (SAC'19): flat DIAL on the Dungeon Lever Game (`dlg`) and on the long-term communication test (`waiting`), seeds {:?}{}. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report hypothesis4 --runs {}`. {}.\n",
-        s.seeds,
-        if s.quick { " (`--quick`: small networks, few epochs; not for conclusions)" } else { "" },
-        h.runs.values().map(Vec::len).sum::<usize>(),
-        runs.display(),
-        s.run_seconds,
-        runs.display(),
-        run::provenance()
-    );
+    m.push_str(&page_header(&PageHeader {
+        title: "Hypothesis 4: do the gradients reaching the communication vanish?",
+        reproduces: &format!(
+            "{}: flat DIAL on the Dungeon Lever Game (`dlg`) and on the long-term communication test (`waiting`)",
+            paper_section("5.4")
+        ),
+        seeds: &s.seeds,
+        quick: s.quick,
+        runs,
+        n_runs: h.runs.values().map(Vec::len).sum(),
+        run_seconds: s.run_seconds,
+        report: REPORT,
+    }));
     let _ = writeln!(m, "## Success bars\n");
     let _ = writeln!(
         m,

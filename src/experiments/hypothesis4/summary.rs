@@ -4,6 +4,7 @@
 
 use super::verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, VerdictInputs};
 use super::*;
+use crate::experiments::scaffold::{final_mean, test_points};
 use crate::game::floor::{floors, Floors};
 use crate::probe::step1::{
     share_above, step1_magnitudes, MagnitudeStats, PAPER_DIRECTION as PAPER_DIRECTION_AGENTS,
@@ -546,15 +547,6 @@ pub(super) fn cell_name(cfg: &Config) -> String {
 /// Per run: the mean of its last 10 greedy test batches (as the reference code's `te_r`).
 pub(super) fn final_test(runs: &[RunResult]) -> Vec<Option<f64>> {
     runs.iter()
-        .map(|r| {
-            let last: Vec<f64> = r
-                .epochs
-                .iter()
-                .rev()
-                .filter_map(|e| e.test_success)
-                .take(10)
-                .collect();
-            (!last.is_empty()).then(|| mean(&last))
-        })
+        .map(|r| final_mean(&test_points(r), 10))
         .collect()
 }

@@ -1,17 +1,18 @@
-//! The report of `dlg-analyze hierarchy`: Table 3, learning curves, the gradients at the
-//! meta-controller's channel, the goal table, the computed verdict, `index.md`, `summary.json`
-//! and the regression baseline.
+//! The report's numbers: Table 3 beside the paper's, the learned goals, the headline
+//! statistics with the gradients at every checkpoint, the computed verdict, and their CSV
+//! tables.
 
-use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
-use crate::report::sig;
-use std::fmt::Write as _;
+use std::collections::BTreeMap;
 
-use super::*;
+use serde::Serialize;
+
+use super::{paper_table3, HierarchyRuns, RunView, SeriesId};
+use crate::config::HierarchySchedule;
+use crate::experiments::scaffold::{final_mean, first_reaching};
 use crate::game::hierarchy::coordinating_goal;
-use crate::report::{
-    fmt_mean_std as fmt, line_figure, mean, mean_std, write_file, write_json, write_toml, Band,
-    LinePanel, MeanStd, Output, Series, SeriesStyle, StagedDir, Table,
-};
+use crate::learn::hierarchy::{self as hier, GoalSample};
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
+use crate::report::{fmt_mean_std as fmt, mean_std, sig, MeanStd, Table};
 
 /// Table 3 level.
 const LEVEL: f64 = 0.95;
@@ -60,9 +61,10 @@ fn table3_rows(h: &HierarchyRuns) -> Vec<Table3Row> {
             let p = paper.iter().find(|p| p.0 == policy);
             let finals: Vec<Option<f64>> = rs
                 .iter()
-                .map(|r| r.final_success(h.cfg.final_tests))
+                .map(|r| final_mean(&r.tests, h.cfg.final_tests))
                 .collect();
-            let firsts: Vec<Option<usize>> = rs.iter().map(|r| r.first_reaching(LEVEL)).collect();
+            let firsts: Vec<Option<usize>> =
+                rs.iter().map(|r| first_reaching(&r.tests, LEVEL)).collect();
             let floor = floor_of(*id);
             let evals: Vec<Option<f64>> = rs
                 .iter()
@@ -97,7 +99,7 @@ fn table3_rows(h: &HierarchyRuns) -> Vec<Table3Row> {
         .collect()
 }
 
-fn table3_table(rows: &[Table3Row]) -> Table {
+pub(super) fn table3_table(rows: &[Table3Row]) -> Table {
     Table::new()
         .col_str("series", rows.iter().map(|r| r.series.clone()).collect())
         .col_str("policy", rows.iter().map(|r| r.policy.clone()).collect())
@@ -164,149 +166,7 @@ fn table3_table(rows: &[Table3Row]) -> Table {
         )
 }
 
-/// One point of a curve CSV.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CurveRow {
-    pub series: String,
-    pub source: String,
-    pub epoch: usize,
-    pub mean: Option<f64>,
-    pub std: Option<f64>,
-    pub n: usize,
-    /// Runs still training at this epoch (the others count with their final performance).
-    pub n_running: usize,
-}
-
-fn curve_table(rows: &[CurveRow]) -> Table {
-    Table::new()
-        .col_str("series", rows.iter().map(|r| r.series.clone()).collect())
-        .col_str("source", rows.iter().map(|r| r.source.clone()).collect())
-        .col_u64("epoch", rows.iter().map(|r| r.epoch as u64).collect())
-        .col_opt_f64("mean", rows.iter().map(|r| r.mean).collect())
-        .col_opt_f64("std", rows.iter().map(|r| r.std).collect())
-        .col_u64("n", rows.iter().map(|r| r.n as u64).collect())
-        .col_u64(
-            "n_running",
-            rows.iter().map(|r| r.n_running as u64).collect(),
-        )
-}
-
-/// Test success against epoch, mean and std over seeds. A run that stopped early (it held 0.95
-/// for `stop_patience` epochs) counts from then on with its final performance.
-fn learning_curves(h: &HierarchyRuns) -> Vec<CurveRow> {
-    let mut rows = Vec::new();
-    for (id, rs) in &h.runs {
-        let test_epochs: std::collections::BTreeSet<usize> = rs
-            .iter()
-            .flat_map(|r| r.tests.iter().map(|t| t.0))
-            .collect();
-        let budget = rs.iter().map(|r| r.budget).max().unwrap_or(0);
-        let every = test_epochs.iter().next().copied().unwrap_or(10).max(1);
-        for e in (every..=budget).step_by(every) {
-            let mut running = 0;
-            let vals: Vec<Option<f64>> = rs
-                .iter()
-                .map(|r| match r.tests.iter().find(|t| t.0 == e) {
-                    Some(t) => {
-                        running += 1;
-                        Some(t.1)
-                    }
-                    None if r.tests.last().is_some_and(|t| t.0 < e) => {
-                        r.final_success(h.cfg.final_tests)
-                    }
-                    None => None,
-                })
-                .collect();
-            if running == 0 && !test_epochs.contains(&e) {
-                continue;
-            }
-            let ms = mean_std(&vals);
-            rows.push(CurveRow {
-                series: id.key().into(),
-                source: "greedy test".into(),
-                epoch: e,
-                mean: ms.map(|m| m.mean),
-                std: ms.map(|m| m.std),
-                n: ms.map_or(0, |m| m.n),
-                n_running: running,
-            });
-        }
-    }
-    rows
-}
-
-/// The gradients reaching the communication: per-epoch batch statistics (averaged over
-/// windows) and the checkpoint probes, for the combined runs' upper channel and flat DIAL.
-fn gradient_rows(h: &HierarchyRuns, magnitude: bool) -> Vec<CurveRow> {
-    let stat = |g: &GradAccum| {
-        if magnitude {
-            g.mean_abs_nonzero()
-        } else {
-            g.nonzero_frac()
-        }
-    };
-    let mut rows = Vec::new();
-    for id in [
-        SeriesId::Combined,
-        SeriesId::CombinedOther,
-        SeriesId::FlatDlg,
-    ] {
-        let Some(rs) = h.runs.get(&id) else { continue };
-        let budget = rs.iter().map(|r| r.budget).max().unwrap_or(0);
-        let w = h.cfg.window;
-        for end in (w..=budget).step_by(w) {
-            let mut running = 0;
-            let vals: Vec<Option<f64>> = rs
-                .iter()
-                .map(|r| {
-                    let v: Vec<f64> = r
-                        .grads
-                        .iter()
-                        .filter(|(e, _)| *e > end - w && *e <= end)
-                        .filter_map(|(_, g)| stat(g))
-                        .collect();
-                    (!v.is_empty()).then(|| {
-                        running += 1;
-                        mean(&v)
-                    })
-                })
-                .collect();
-            if running == 0 {
-                continue;
-            }
-            let ms = mean_std(&vals);
-            rows.push(CurveRow {
-                series: id.key().into(),
-                source: "training batches".into(),
-                epoch: end,
-                mean: ms.map(|m| m.mean),
-                std: ms.map(|m| m.std),
-                n: ms.map_or(0, |m| m.n),
-                n_running: running,
-            });
-        }
-        let epochs: std::collections::BTreeSet<usize> = rs
-            .iter()
-            .flat_map(|r| r.checkpoints.iter().map(|c| c.0))
-            .collect();
-        for e in epochs {
-            let vals = at_checkpoint(rs, e, magnitude);
-            let ms = mean_std(&vals);
-            rows.push(CurveRow {
-                series: id.key().into(),
-                source: "checkpoint probe".into(),
-                epoch: e,
-                mean: ms.map(|m| m.mean),
-                std: ms.map(|m| m.std),
-                n: ms.map_or(0, |m| m.n),
-                n_running: ms.map_or(0, |m| m.n),
-            });
-        }
-    }
-    rows
-}
-
-fn at_checkpoint(rs: &[RunView], epoch: usize, magnitude: bool) -> Vec<Option<f64>> {
+pub(super) fn at_checkpoint(rs: &[RunView], epoch: usize, magnitude: bool) -> Vec<Option<f64>> {
     rs.iter()
         .map(|r| {
             r.checkpoints
@@ -321,103 +181,6 @@ fn at_checkpoint(rs: &[RunView], epoch: usize, magnitude: bool) -> Vec<Option<f6
                 })
         })
         .collect()
-}
-
-fn series_of(rows: &[&CurveRow], label: String, style: SeriesStyle, color: usize) -> Series {
-    Series {
-        label,
-        x: rows.iter().map(|r| r.epoch as f64).collect(),
-        y: rows.iter().map(|r| r.mean.unwrap_or(f64::NAN)).collect(),
-        band: (style == SeriesStyle::Line)
-            .then(|| Band::PlusMinus(rows.iter().map(|r| r.std.unwrap_or(0.0)).collect())),
-        style,
-        color,
-    }
-}
-
-fn pick<'a>(rows: &'a [CurveRow], series: &str, source: &str) -> Vec<&'a CurveRow> {
-    rows.iter()
-        .filter(|r| r.series == series && r.source == source && r.mean.is_some())
-        .collect()
-}
-
-fn curve_panels(h: &HierarchyRuns, rows: &[CurveRow]) -> Vec<LinePanel> {
-    let series = h
-        .runs
-        .keys()
-        .map(|id| {
-            series_of(
-                &pick(rows, id.key(), "greedy test"),
-                format!("{} (mean ± std)", id.label()),
-                SeriesStyle::Line,
-                id.color(),
-            )
-        })
-        .filter(|s| !s.x.is_empty())
-        .collect();
-    vec![LinePanel {
-        title: "greedy test success".into(),
-        x_label: "training epoch (batches of 32 trials)".into(),
-        y_label: "test success".into(),
-        log_y: false,
-        y_range: Some((0.0, 1.05)),
-        x_range: None,
-        series,
-    }]
-}
-
-fn gradient_panels(frac: &[CurveRow], mag: &[CurveRow]) -> Vec<LinePanel> {
-    let mut panels = Vec::new();
-    for (rows, magnitude) in [(frac, false), (mag, true)] {
-        let mut series = Vec::new();
-        for id in [
-            SeriesId::FlatDlg,
-            SeriesId::CombinedOther,
-            SeriesId::Combined,
-        ] {
-            let what = if id == SeriesId::FlatDlg {
-                "flat DIAL on the DLG".to_string()
-            } else {
-                format!("{}, upper channel", id.label())
-            };
-            let train = pick(rows, id.key(), "training batches");
-            if !train.is_empty() {
-                series.push(series_of(
-                    &train,
-                    format!("{what} (batches)"),
-                    SeriesStyle::Line,
-                    id.color(),
-                ));
-            }
-            let ck = pick(rows, id.key(), "checkpoint probe");
-            if !ck.is_empty() {
-                series.push(series_of(
-                    &ck,
-                    format!("{what} (checkpoint probes)"),
-                    SeriesStyle::Markers,
-                    id.color(),
-                ));
-            }
-        }
-        panels.push(LinePanel {
-            title: if magnitude {
-                "mean non-zero |gradient| at the messages".into()
-            } else {
-                "non-zero fraction of message gradients".into()
-            },
-            x_label: "training epoch".into(),
-            y_label: if magnitude {
-                "mean |dL/dm| of non-zero gradients".into()
-            } else {
-                "fraction of message gradients ≠ 0".into()
-            },
-            log_y: magnitude,
-            y_range: if magnitude { None } else { Some((0.0, 1.05)) },
-            x_range: None,
-            series,
-        });
-    }
-    panels
 }
 
 /// One row of the goal table: one seed and lever pair.
@@ -435,7 +198,7 @@ pub struct GoalRow {
     pub share_success: f64,
 }
 
-fn goal_rows(h: &HierarchyRuns) -> Vec<GoalRow> {
+pub(super) fn goal_rows(h: &HierarchyRuns) -> Vec<GoalRow> {
     let mut out = Vec::new();
     let Some(rs) = h.runs.get(&SeriesId::Combined) else {
         return out;
@@ -480,7 +243,7 @@ fn goal_rows(h: &HierarchyRuns) -> Vec<GoalRow> {
     out
 }
 
-fn goal_table(rows: &[GoalRow]) -> Table {
+pub(super) fn goal_table(rows: &[GoalRow]) -> Table {
     Table::new()
         .col_u64("seed", rows.iter().map(|r| r.seed).collect())
         .col_u64("lever_1", rows.iter().map(|r| r.levers[0] as u64).collect())
@@ -558,7 +321,7 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
     if let Some(rs) = h.runs.get(&SeriesId::FlatDlg) {
         let f: Vec<Option<f64>> = rs
             .iter()
-            .map(|r| r.final_success(h.cfg.final_tests))
+            .map(|r| final_mean(&r.tests, h.cfg.final_tests))
             .collect();
         if let Some(m) = mean_std(&f) {
             headline.insert("flat-dlg/final_test_success".into(), m.mean);
@@ -854,196 +617,4 @@ fn verdict(
         ));
     }
     v
-}
-
-/// The report page.
-fn index_md(
-    h: &HierarchyRuns,
-    s: &Summary,
-    goals: &[GoalRow],
-    figures: &[(&str, &str)],
-    runs: &Path,
-) -> String {
-    let mut m = String::new();
-    let _ = writeln!(
-        m,
-        "# Table 3: hierarchical DIAL on the Dungeon Lever Game\n"
-    );
-    let _ = writeln!(
-        m,
-        "Reproduces section 5.5 of Ossenkopf, Jorgensen, Geihs (SAC'19): the meta-controller (upper level) exchanges messages and picks a goal, the controller (lower level) walks and pulls, rewarded by the internal critic (docs/reference-code.md §6). Seeds {:?}{}. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report hierarchy --runs {}`. {}.\n",
-        s.seeds,
-        if s.quick { " (`--quick`: small networks, few epochs; not for conclusions)" } else { "" },
-        s.run_seconds.len(),
-        runs.display(),
-        s.run_seconds.values().sum::<f64>(),
-        runs.display(),
-        run::provenance()
-    );
-    let _ = writeln!(m, "## Verdict\n");
-    for p in &s.verdict {
-        let _ = writeln!(m, "{p}\n");
-    }
-    let _ = writeln!(m, "## Table 3\n");
-    let _ = writeln!(
-        m,
-        "Average performance: the mean over seeds of each run's last {} greedy test batches (32 trials each). Average epoch: the first epoch whose test reached 0.95, averaged over the seeds that got there.\n",
-        h.cfg.final_tests
-    );
-    let _ = writeln!(m, "| policy | average performance (ours) | average epoch to 0.95 (ours) | seeds reaching 0.95 | seeds holding 0.95 (final performance) | final evaluation | no-communication floor | seeds with a protocol | paper performance | paper epoch |\n|---|---|---|---|---|---|---|---|---|---|");
-    for r in &s.table3 {
-        let _ = writeln!(
-            m,
-            "| {} | {} | {} | {} of {} | {} of {} | {} | {} | {} | {} | {} |",
-            r.policy,
-            fmt(r.final_success),
-            fmt(r.first_epoch_095),
-            r.reached,
-            r.seeds,
-            r.held,
-            r.seeds,
-            fmt(r.final_eval_success),
-            r.no_comm_floor.map_or("n/a".into(), sig),
-            r.protocol
-                .map_or("n/a".into(), |k| format!("{k} of {}", r.seeds)),
-            r.paper_performance.map_or("n/a".into(), sig),
-            r.paper_epoch.map_or("n/a".into(), |e| format!("{e}"))
-        );
-    }
-    let _ = writeln!(
-        m,
-        "\nWhy the Upper row stays below the paper's 1.0 with these settings, measured in `docs/results/upper-row.md`: not a rule or evaluation difference; flat DIAL gives one of the three lever values a weak step-1 code that the test's discretisation (each bit cut at 0) merges with another value or splits, while the same weights play 0.99-1.00 with the noisy training channel; with the reference script's settings and its effective sign-SGD every seed reaches 1.000."
-    );
-    let _ = writeln!(
-        m,
-        "\nPer seed (final performance, first epoch at 0.95):\n\n| policy | {} |\n|---|{}",
-        s.seeds
-            .iter()
-            .map(|x| format!("seed {x}"))
-            .collect::<Vec<_>>()
-            .join(" | "),
-        "---|".repeat(s.seeds.len())
-    );
-    for r in &s.table3 {
-        let cells: Vec<String> = r
-            .per_seed_final
-            .iter()
-            .zip(&r.per_seed_first_epoch)
-            .map(|(f, e)| {
-                format!(
-                    "{} @ {}",
-                    f.map_or("n/a".into(), sig),
-                    e.map_or("never".into(), |e| e.to_string())
-                )
-            })
-            .collect();
-        let _ = writeln!(m, "| {} | {} |", r.policy, cells.join(" | "));
-    }
-    let _ = writeln!(m, "\nData: [`table3_hierarchy.csv`](table3_hierarchy.csv); paper values from `fixtures/paper/table3.csv`.\n");
-    for (file, caption) in figures {
-        let _ = writeln!(
-            m,
-            "## {caption}\n\n![{caption}]({file}.png)\n\nData: [`{file}.csv`]({file}.csv)\n"
-        );
-    }
-    let _ = writeln!(m, "## Learned goals\n");
-    let _ = writeln!(m, "Greedy test trials after training ({} per seed). Goal g means \"pull at step g + 1\"; the coordinating goal is max(L) - 1. Cells: the most frequent goal of agent 1 / agent 2, and the share of trials in which both chose the coordinating goal.\n", hier::GOAL_TABLE_BATCHES * h.cfg.combined.batch);
-    let seeds: Vec<u64> = h.seeds.clone();
-    let _ = writeln!(
-        m,
-        "| levers | coordinating goal | {} |\n|---|---|{}",
-        seeds
-            .iter()
-            .map(|x| format!("seed {x}"))
-            .collect::<Vec<_>>()
-            .join(" | "),
-        "---|".repeat(seeds.len())
-    );
-    for a in 2..=4u32 {
-        for b in 2..=4u32 {
-            let cells: Vec<String> = seeds
-                .iter()
-                .map(|&sd| {
-                    goals
-                        .iter()
-                        .find(|g| g.seed == sd && g.levers == [a, b])
-                        .map_or("no trial".into(), |g| {
-                            format!(
-                                "{} / {}{} ({:.0} %)",
-                                g.goals[0],
-                                g.goals[1],
-                                if g.goals == [g.coordinating_goal; 2] {
-                                    " ✓"
-                                } else {
-                                    " ✗"
-                                },
-                                100.0 * g.share_both_coordinating
-                            )
-                        })
-                })
-                .collect();
-            let _ = writeln!(
-                m,
-                "| ({a}, {b}) | {} | {} |",
-                coordinating_goal([a, b]),
-                cells.join(" | ")
-            );
-        }
-    }
-    let _ = writeln!(
-        m,
-        "\nData: [`goal_table.csv`](goal_table.csv).\n\n## What was run\n"
-    );
-    let c = &h.cfg.combined;
-    let _ = writeln!(m, "All configurations are in [`config.toml`](config.toml); each run's files are in the runs directory named above. Combined: upper LSTM {}x{} (dropout {}), lower LSTM {}x{} (dropout {}), {} message bits, DRU sigma {}, batch {}, lr {} for both levels, schedule `{:?}`, at most {} epochs, stopping {} epochs after the first greedy test at {:?}. Upper and Lower rows: the stand-alone `upper` and `lower` games trained with the flat trainer (lower with the test-success schedule of the reference's commWith3States driver: `{:?}`). Settings that differ from the paper's scripts: network widths 128 instead of 512 (2x228 for the stand-alone upper), at most {} epochs instead of 31250, early stopping, standard RMSprop instead of the reference's effective sign-SGD (docs/reference-code.md §9.2). Message gradients are the exact d(sum of 1/2 TD errors)/d(message) at a zero probe on every delivered message; the checkpoint probes run {} ordinary training-mode trials with frozen weights. Learning curves: a run that stopped early counts from then on with its final performance (`n_running` in the CSV says how many were still training).",
-        c.upper.layers, c.upper.hidden, c.upper.dropout, c.lower.layers, c.lower.hidden, c.lower.dropout, c.comm_bits, c.dru.sigma, c.batch, c.upper.learning_rate, c.train.schedule, c.epochs, c.train.stop_patience, c.train.stop_at_success,
-        h.cfg.lower.train.schedule, c.epochs, c.probe.probe_trials);
-    m
-}
-
-/// Write the report directory (staged; replaces an old one only when complete).
-pub fn write_report(
-    h: &HierarchyRuns,
-    out: &Path,
-    force: bool,
-    quick: bool,
-    runs: &Path,
-) -> Result<Summary> {
-    let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
-    let dir = staged.path().to_path_buf();
-    let summary = summarise(h, quick);
-    write_toml(dir.join("config.toml"), &h.cfg)?;
-    table3_table(&summary.table3).write_csv(dir.join("table3_hierarchy.csv"))?;
-    let mut figures = Vec::new();
-    let curves = learning_curves(h);
-    curve_table(&curves).write_csv(dir.join("learning_curves.csv"))?;
-    line_figure(
-        dir.join("learning_curves.png"),
-        "Greedy test success against epoch (mean ± std over seeds)",
-        &curve_panels(h, &curves),
-    )?;
-    figures.push(("learning_curves", "Learning curves"));
-    let frac = gradient_rows(h, false);
-    let mag = gradient_rows(h, true);
-    curve_table(&frac).write_csv(dir.join("upper_channel_gradients_nonzero_fraction.csv"))?;
-    curve_table(&mag).write_csv(dir.join("upper_channel_gradients_mean_nonzero.csv"))?;
-    line_figure(
-        dir.join("upper_channel_gradients.png"),
-        "Gradients reaching the communication: the hierarchy's upper channel vs flat DIAL on the DLG",
-        &gradient_panels(&frac, &mag),
-    )?;
-    figures.push((
-        "upper_channel_gradients",
-        "Gradients at the upper channel (data: the two upper_channel_gradients_*.csv)",
-    ));
-    let goals = goal_rows(h);
-    goal_table(&goals).write_csv(dir.join("goal_table.csv"))?;
-
-    write_file(
-        dir.join("index.md"),
-        index_md(h, &summary, &goals, &figures, runs).as_bytes(),
-    )?;
-    write_json(dir.join("summary.json"), &summary)?;
-    staged.commit()?;
-    Ok(summary)
 }

@@ -1,0 +1,339 @@
+//! The report's numbers: each seed's outcome, the mean curve over seeds, the published
+//! points, the headline statistics and the computed verdict, and the CSV tables.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use super::{SwitchRuns, PUBLISHED};
+use crate::experiments::scaffold::{final_mean, first_reaching, test_points};
+use crate::game::switch::no_comm_floor;
+use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
+use crate::report::{mean, mean_std_by_index, std, Table};
+use crate::run::RunResult;
+
+/// One seed's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeedOutcome {
+    pub seed: u64,
+    pub epochs: usize,
+    /// First epoch whose greedy test batch reached the level (None: never within the budget).
+    pub epoch_reaching: Option<usize>,
+    /// Mean of the last `final_tests` tests.
+    pub final_mean: f64,
+    /// The run's own wall time (index.md only: summary.json depends on the runs only).
+    #[serde(skip)]
+    pub wall_seconds: f64,
+}
+
+/// A seed's outcome from its greedy test points (epoch, normalised reward).
+fn outcome(r: &RunResult, level: f64, final_tests: usize) -> SeedOutcome {
+    let tests = test_points(r);
+    SeedOutcome {
+        seed: r.config.seed,
+        epochs: r.epochs.len(),
+        epoch_reaching: first_reaching(&tests, level),
+        final_mean: final_mean(&tests, final_tests).unwrap_or(f64::NAN),
+        wall_seconds: r.wall_seconds,
+    }
+}
+
+/// Mean and std over seeds of the test curves (runs share their test epochs).
+pub struct MeanCurve {
+    pub epochs: Vec<f64>,
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+}
+
+pub fn mean_curve(runs: &[RunResult]) -> MeanCurve {
+    let curves: Vec<Vec<f64>> = runs
+        .iter()
+        .map(|r| test_points(r).iter().map(|x| x.1).collect())
+        .collect();
+    let longest = runs
+        .iter()
+        .map(test_points)
+        .max_by_key(Vec::len)
+        .unwrap_or_default();
+    let (mean, std) = mean_std_by_index(&curves);
+    MeanCurve {
+        epochs: longest.iter().map(|x| x.0 as f64).collect(),
+        mean,
+        std,
+    }
+}
+
+/// One row of the published curve fixture.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PublishedPoint {
+    pub method: String,
+    pub kind: String,
+    pub epoch: f64,
+    pub normalised_reward: f64,
+}
+
+/// The published n = 3 points (`fixtures/dial/switch3_published.csv`).
+pub fn published_points() -> Vec<PublishedPoint> {
+    PUBLISHED
+        .lines()
+        .skip(1)
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            PublishedPoint {
+                method: f[0].to_string(),
+                kind: f[1].to_string(),
+                epoch: f[2].parse().expect("fixture epoch"),
+                normalised_reward: f[3].parse().expect("fixture value"),
+            }
+        })
+        .collect()
+}
+
+/// Everything the verdict uses, for scripts and the regression test.
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchSummary {
+    pub quick: bool,
+    pub seeds: Vec<u64>,
+    /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
+    #[serde(skip)]
+    pub run_seconds: f64,
+    pub level: f64,
+    /// "n3/statistic" -> value (flat and sorted: easy to diff and to regress).
+    pub headline: BTreeMap<String, f64>,
+    /// The regression baseline's statistics: the final normalised reward and the exact
+    /// no-communication floors (seed counts and epochs are too coarse for two quick seeds)
+    /// (`report::baseline`).
+    pub headline_spread: HeadlineSpread,
+    /// n -> epochs of each run (the budget).
+    pub budget: BTreeMap<String, usize>,
+    pub per_seed: BTreeMap<String, Vec<SeedOutcome>>,
+    pub verdict: Vec<String>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    Some(if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        (v[m - 1] + v[m]) / 2.0
+    })
+}
+
+fn published_epoch(level: f64) -> Option<f64> {
+    published_points()
+        .into_iter()
+        .find(|p| p.method == "dial" && p.kind == "level_reached" && p.normalised_reward == level)
+        .map(|p| p.epoch)
+}
+
+/// Compute the summary and the verdict from the runs.
+pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
+    let s = &h.cfg.report;
+    let level = s.level;
+    let mut headline = BTreeMap::new();
+    let mut spread = HeadlineSpread::new("switch", h.quick, &h.cfg.seeds());
+    let mut per_seed = BTreeMap::new();
+    let mut budget = BTreeMap::new();
+    let mut verdict = Vec::new();
+    for (&n, runs) in &h.runs {
+        let key = format!("n{n}");
+        let cfg = h.cfg.config(n);
+        let outcomes: Vec<SeedOutcome> = runs
+            .iter()
+            .map(|r| outcome(r, level, s.final_tests))
+            .collect();
+        let reached: Vec<f64> = outcomes
+            .iter()
+            .filter_map(|o| o.epoch_reaching.map(|e| e as f64))
+            .collect();
+        let finals: Vec<f64> = outcomes.iter().map(|o| o.final_mean).collect();
+        let curve = mean_curve(runs);
+        let curve_epoch = curve
+            .epochs
+            .iter()
+            .zip(&curve.mean)
+            .find(|(_, &m)| m >= level)
+            .map(|(&e, _)| e);
+        let (floor_raw, floor) = no_comm_floor(n, cfg.nsteps());
+        let k = reached.len();
+        let total = outcomes.len();
+        headline.insert(format!("{key}/seeds_reaching"), k as f64);
+        headline.insert(format!("{key}/fraction_reaching"), k as f64 / total as f64);
+        headline.insert(format!("{key}/final_mean"), mean(&finals));
+        headline.insert(format!("{key}/final_std"), std(&finals));
+        headline.insert(format!("{key}/no_comm_floor"), floor);
+        headline.insert(format!("{key}/no_comm_floor_raw"), floor_raw);
+        spread.put(
+            format!("{key}/final_mean"),
+            Statistic::of(&finals, Kind::Share),
+        );
+        spread.put(
+            format!("{key}/no_comm_floor"),
+            Some(Statistic::exact(floor)),
+        );
+        spread.put(
+            format!("{key}/no_comm_floor_raw"),
+            Some(Statistic::exact(floor_raw)),
+        );
+        if let Some(m) = median(reached.clone()) {
+            headline.insert(format!("{key}/median_epoch_reaching"), m);
+        }
+        if let Some(e) = curve_epoch {
+            headline.insert(format!("{key}/mean_curve_epoch_reaching"), e);
+        }
+        budget.insert(key.clone(), cfg.epochs);
+
+        let epochs_list = outcomes
+            .iter()
+            .map(|o| match o.epoch_reaching {
+                Some(e) => format!("seed {} at epoch {e}", o.seed),
+                None => format!("seed {} never", o.seed),
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        let most = 2 * k > total;
+        let mut p = format!(
+            "n = {n} (T = {}, {} epochs per run): {k} of {total} seeds reach {level} of the oracle in a greedy test batch ({epochs_list}){}.",
+            cfg.nsteps(),
+            cfg.epochs,
+            median(reached.clone())
+                .map_or(String::new(), |m| format!("; median epoch {m:.0}")),
+        );
+        match curve_epoch {
+            Some(e) => write!(
+                p,
+                " The mean curve over seeds first reaches {level} at epoch {e:.0}."
+            ),
+            None => write!(
+                p,
+                " The mean curve over seeds never reaches {level} within the budget."
+            ),
+        }
+        .expect("string write");
+        if n == 3 {
+            if let Some(pe) = published_epoch(level) {
+                let cmp = match curve_epoch {
+                    Some(e) if e <= pe * 1.5 => "in line with",
+                    Some(e) if e <= pe * 3.0 => "slower than, but within 3x of,",
+                    _ => "clearly slower than",
+                };
+                write!(
+                    p,
+                    " That is {cmp} the published DIAL curve (PyTorch port, 20 seeds, smoothed: {level} at epoch ≈{pe:.0})."
+                )
+                .expect("string write");
+            }
+            write!(
+                p,
+                " Must-show check (\"≥ {level} within {} epochs in most seeds\"): {}.",
+                cfg.epochs,
+                if most { "passed" } else { "NOT passed" }
+            )
+            .expect("string write");
+        } else {
+            write!(
+                p,
+                " The DIAL paper trains n = 4 for 50,000 epochs; this report's budget is {} epochs, so a seed that has not reached the level is not a failure to reproduce the paper.",
+                cfg.epochs
+            )
+            .expect("string write");
+        }
+        let final_m = mean(&finals);
+        let beats = final_m > floor + 0.05;
+        write!(
+            p,
+            " Mean of the last {} tests: {:.3} ± {:.3} of the oracle, {} the no-communication floor of {floor:.3} (the best \"tell on the last day if likely\" rule without messages).",
+            s.final_tests,
+            final_m,
+            std(&finals),
+            if beats {
+                "above"
+            } else if final_m >= floor - 0.05 {
+                "at"
+            } else {
+                "below"
+            }
+        )
+        .expect("string write");
+        verdict.push(p);
+        per_seed.insert(key, outcomes);
+    }
+    if h.quick {
+        verdict.push(
+            "This is the --quick report (small networks, few epochs, 2 seeds): a smoke test of the pipeline, not a benchmark result.".into(),
+        );
+    }
+    SwitchSummary {
+        quick: h.quick,
+        seeds: h.cfg.seeds(),
+        run_seconds: h.runs.values().flatten().map(|r| r.wall_seconds).sum(),
+        level,
+        headline,
+        headline_spread: spread,
+        budget,
+        per_seed,
+        verdict,
+    }
+}
+
+/// `curves.csv`: every greedy test of every run.
+pub(super) fn curves_table(h: &SwitchRuns) -> Table {
+    let mut rows: Vec<(u64, u64, u64, f64)> = Vec::new();
+    for (&n, runs) in &h.runs {
+        for r in runs {
+            for (e, v) in test_points(r) {
+                rows.push((n as u64, r.config.seed, e as u64, v));
+            }
+        }
+    }
+    Table::new()
+        .col_u64("agents", rows.iter().map(|x| x.0).collect())
+        .col_u64("seed", rows.iter().map(|x| x.1).collect())
+        .col_u64("epoch", rows.iter().map(|x| x.2).collect())
+        .col_f64("normalised_reward", rows.iter().map(|x| x.3).collect())
+}
+
+/// `curve_mean.csv`: the plotted mean and std over seeds.
+pub(super) fn mean_table(h: &SwitchRuns) -> Table {
+    let mut rows: Vec<(u64, f64, f64, f64)> = Vec::new();
+    for (&n, runs) in &h.runs {
+        let c = mean_curve(runs);
+        for i in 0..c.epochs.len() {
+            rows.push((n as u64, c.epochs[i], c.mean[i], c.std[i]));
+        }
+    }
+    Table::new()
+        .col_u64("agents", rows.iter().map(|x| x.0).collect())
+        .col_f64("epoch", rows.iter().map(|x| x.1).collect())
+        .col_f64("mean", rows.iter().map(|x| x.2).collect())
+        .col_f64("std", rows.iter().map(|x| x.3).collect())
+}
+
+/// `seeds.csv`: one row per run.
+pub(super) fn seeds_table(summary: &SwitchSummary) -> Table {
+    let rows: Vec<(&String, &SeedOutcome)> = summary
+        .per_seed
+        .iter()
+        .flat_map(|(k, v)| v.iter().map(move |o| (k, o)))
+        .collect();
+    Table::new()
+        .col_str(
+            "agents",
+            rows.iter().map(|x| x.0.trim_start_matches('n')).collect(),
+        )
+        .col_u64("seed", rows.iter().map(|x| x.1.seed).collect())
+        .col_u64("epochs", rows.iter().map(|x| x.1.epochs as u64).collect())
+        .col_opt_f64(
+            "epoch_reaching_level",
+            rows.iter()
+                .map(|x| x.1.epoch_reaching.map(|e| e as f64))
+                .collect(),
+        )
+        .col_f64("final_mean", rows.iter().map(|x| x.1.final_mean).collect())
+}
