@@ -10,11 +10,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-mod report;
+mod page;
+mod summary;
 
-pub use report::{
-    first_reaching, ours, paper_table1, summarise, write_report, CellStats, DamagedRun, Summary,
-    Table1Row,
+pub use page::write_report;
+pub use summary::{
+    first_reaching, ours, paper_table1, summarise, CellStats, DamagedRun, Summary, Table1Row,
 };
 
 use super::runs::{differing_keys, one_line, shell_quote, toml_of};
