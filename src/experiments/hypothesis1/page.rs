@@ -9,9 +9,10 @@ use serde::Serialize;
 use super::summary::*;
 use super::{Cell, H1Config, H1Runs, H1Sweep};
 use crate::error::Result;
+use crate::experiments::scaffold::{curve_series, curve_table, CurveColumn, CurveRow};
 use crate::report::{
-    line_figure, mean, mean_std_by_index, write_file, write_json, write_toml, Band, LinePanel,
-    Output, Series, SeriesStyle, StagedDir, Table,
+    line_figure, mean, mean_std_by_index, write_file, write_json, write_toml, LinePanel, Output,
+    Series, SeriesStyle, StagedDir, Table,
 };
 
 /// Per run: trailing mean over `window` tests. Returns (test epochs, smoothed values).
@@ -21,18 +22,6 @@ fn smoothed(r: &Done<'_>, window: usize) -> (Vec<f64>, Vec<f64>) {
         .map(|i| mean(&v[i.saturating_sub(window - 1)..=i]))
         .collect();
     (r.tests.iter().map(|x| x.0 as f64).collect(), y)
-}
-
-/// One row of a learning-curve CSV.
-#[derive(Debug, Clone)]
-pub struct CurveRow {
-    pub game: String,
-    pub hidden: usize,
-    pub layers: usize,
-    pub epoch: f64,
-    pub mean: f64,
-    pub std: f64,
-    pub n: usize,
 }
 
 /// Mean ± std over seeds of the smoothed test success of every configuration of `game`.
@@ -54,13 +43,15 @@ pub fn curve_rows(m: &H1Sweep, done: &[Done<'_>], game: &str) -> Vec<CurveRow> {
             let (mu, sd) = mean_std_by_index(&ys);
             for (i, &x) in xs.iter().enumerate() {
                 rows.push(CurveRow {
-                    game: game.into(),
+                    series: game.into(),
                     hidden: h,
                     layers: l,
-                    epoch: x,
-                    mean: mu[i],
-                    std: sd[i],
+                    // Test epochs are whole numbers; the CSV writes them as floats.
+                    epoch: x as usize,
+                    mean: Some(mu[i]),
+                    std: Some(sd[i]),
                     n: ys.iter().filter(|y| y.len() > i).count(),
+                    ..CurveRow::default()
                 });
             }
         }
@@ -68,15 +59,20 @@ pub fn curve_rows(m: &H1Sweep, done: &[Done<'_>], game: &str) -> Vec<CurveRow> {
     rows
 }
 
-fn curve_table(rows: &[CurveRow]) -> Table {
-    Table::new()
-        .col_str("game", rows.iter().map(|r| r.game.clone()).collect())
-        .col_u64("hidden", rows.iter().map(|r| r.hidden as u64).collect())
-        .col_u64("layers", rows.iter().map(|r| r.layers as u64).collect())
-        .col_f64("epoch", rows.iter().map(|r| r.epoch).collect())
-        .col_f64("mean_test_success", rows.iter().map(|r| r.mean).collect())
-        .col_f64("std_test_success", rows.iter().map(|r| r.std).collect())
-        .col_u64("seeds", rows.iter().map(|r| r.n as u64).collect())
+fn curve_csv(rows: &[CurveRow]) -> Table {
+    use CurveColumn as C;
+    curve_table(
+        rows,
+        &[
+            C::Series("game"),
+            C::Hidden,
+            C::Layers,
+            C::EpochFloat,
+            C::Mean("mean_test_success"),
+            C::Std("std_test_success"),
+            C::N("seeds"),
+        ],
+    )
 }
 
 /// One panel per layer count, one curve per RNN size, the level as a line, the paper's rows of
@@ -84,7 +80,7 @@ fn curve_table(rows: &[CurveRow]) -> Table {
 pub fn curve_panels(m: &H1Sweep, rows: &[CurveRow], game: &str) -> Vec<LinePanel> {
     let s = &m.settings;
     let paper = paper_table1();
-    let max_x = rows.iter().map(|r| r.epoch).fold(10.0, f64::max);
+    let max_x = rows.iter().map(|r| r.epoch as f64).fold(10.0, f64::max);
     s.layers
         .iter()
         .map(|&l| {
@@ -97,14 +93,12 @@ pub fn curve_panels(m: &H1Sweep, rows: &[CurveRow], game: &str) -> Vec<LinePanel
                 if rs.is_empty() {
                     continue;
                 }
-                series.push(Series {
-                    label: format!("RNN {h}x{l} (mean ± std over seeds)"),
-                    x: rs.iter().map(|r| r.epoch).collect(),
-                    y: rs.iter().map(|r| r.mean).collect(),
-                    band: Some(Band::PlusMinus(rs.iter().map(|r| r.std).collect())),
-                    style: SeriesStyle::Line,
-                    color: i,
-                });
+                series.push(curve_series(
+                    rs,
+                    format!("RNN {h}x{l} (mean ± std over seeds)"),
+                    SeriesStyle::Line,
+                    i,
+                ));
             }
             series.push(Series {
                 label: format!("success level {}", s.success_level),
@@ -417,7 +411,7 @@ pub fn write_report(
     for g in &m.settings.games {
         let rows = curve_rows(m, &sorted, &g.analysis);
         let file = format!("curves_{}", g.analysis);
-        curve_table(&rows).write_csv(dir.join(format!("{file}.csv")))?;
+        curve_csv(&rows).write_csv(dir.join(format!("{file}.csv")))?;
         let title = format!(
             "Learning curves, {} (RNN size x layers)",
             game_title(&g.analysis)
