@@ -460,25 +460,44 @@ fn print_report(verdict: &[String], out: &std::path::Path, seconds: f64, content
     println!("wrote {} in {seconds:.0} s ({contents})", out.display());
 }
 
-fn run_imitation_report(
-    h: crate::experiments::imitation::Hypothesis,
-    a: ImitationArgs,
-) -> Result<()> {
+/// `hypothesis2` or `hypothesis3`.
+fn imitation_command(h: crate::experiments::imitation::Hypothesis, a: ImitationArgs) -> Result<()> {
     use crate::experiments::imitation::{run_imitation, ImitationOptions};
+    report_command(
+        h.name(),
+        a.seeds,
+        a.quick,
+        a.out,
+        a.plan,
+        a.flags,
+        |report| Ok(run_imitation(h, &ImitationOptions { report })?.map(|s| s.verdict)),
+    )
+}
+
+/// A report command: its options from the shared flags, then `run`, which trains (or emits the
+/// runs' commands) and gives the report's verdict; the baseline when asked for, and where the
+/// report went.
+fn report_command(
+    name: &str,
+    seeds: Option<usize>,
+    quick: bool,
+    out: Option<PathBuf>,
+    plan: PlanFlags,
+    flags: ReportFlags,
+    run: impl FnOnce(
+        crate::experiments::runs::ReportOptions,
+    ) -> Result<crate::experiments::runs::Outcome<Vec<String>>>,
+) -> Result<()> {
     let start = std::time::Instant::now();
-    let out = a
-        .out
-        .unwrap_or_else(|| default_report_dir(h.name(), a.quick));
-    let opts = ImitationOptions {
-        report: a.plan.options(&a.flags, a.seeds, a.quick, out),
-    };
-    let Some(summary) = finished(h.name(), &opts.report, run_imitation(h, &opts)?) else {
+    let out = out.unwrap_or_else(|| default_report_dir(name, quick));
+    let report = plan.options(&flags, seeds, quick, out);
+    let Some(verdict) = finished(name, &report, run(report.clone())?) else {
         return Ok(());
     };
-    save_baseline(a.flags.write_baseline, &opts.report.out)?;
+    save_baseline(flags.write_baseline, &report.out)?;
     print_report(
-        &summary.verdict,
-        &opts.report.out,
+        &verdict,
+        &report.out,
         start.elapsed().as_secs_f64(),
         "index.md, figures, tables, summary.json",
     );
@@ -701,28 +720,15 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             plan,
             flags,
-        } => {
+        } => report_command("hypothesis4", seeds, quick, out, plan, flags, |report| {
             use crate::experiments::hypothesis4::{run_hypothesis4, H4Options};
-            let start = std::time::Instant::now();
-            let out = out.unwrap_or_else(|| default_report_dir("hypothesis4", quick));
             let opts = H4Options {
-                report: plan.options(&flags, seeds, quick, out),
+                report,
                 epochs,
                 routing,
             };
-            let Some(summary) = finished("hypothesis4", &opts.report, run_hypothesis4(&opts)?)
-            else {
-                return Ok(());
-            };
-            save_baseline(flags.write_baseline, &opts.report.out)?;
-            print_report(
-                &summary.verdict,
-                &opts.report.out,
-                start.elapsed().as_secs_f64(),
-                "index.md, figures, tables, summary.json",
-            );
-            Ok(())
-        }
+            Ok(run_hypothesis4(&opts)?.map(|s| s.verdict))
+        }),
         Command::Report {
             name,
             runs,
@@ -814,25 +820,10 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             plan,
             flags,
-        } => {
+        } => report_command("gradflow", seeds, quick, out, plan, flags, |report| {
             use crate::experiments::gradflow::{run_gradflow, GradflowOptions};
-            let start = std::time::Instant::now();
-            let out = out.unwrap_or_else(|| default_report_dir("gradflow", quick));
-            let opts = GradflowOptions {
-                report: plan.options(&flags, seeds, quick, out),
-            };
-            let Some(summary) = finished("gradflow", &opts.report, run_gradflow(&opts)?) else {
-                return Ok(());
-            };
-            save_baseline(flags.write_baseline, &opts.report.out)?;
-            print_report(
-                &summary.verdict,
-                &opts.report.out,
-                start.elapsed().as_secs_f64(),
-                "index.md, figures, tables, summary.json",
-            );
-            Ok(())
-        }
+            Ok(run_gradflow(&GradflowOptions { report })?.map(|s| s.verdict))
+        }),
         Command::Switch {
             seeds,
             quick,
@@ -840,31 +831,15 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             plan,
             flags,
-        } => {
+        } => report_command("switch", seeds, quick, out, plan, flags, |report| {
             use crate::experiments::switch::{run_switch, SwitchOptions};
-            let start = std::time::Instant::now();
-            let out = out.unwrap_or_else(|| default_report_dir("switch", quick));
-            let opts = SwitchOptions {
-                report: plan.options(&flags, seeds, quick, out),
-                agents,
-            };
-            let Some(summary) = finished("switch", &opts.report, run_switch(&opts)?) else {
-                return Ok(());
-            };
-            save_baseline(flags.write_baseline, &opts.report.out)?;
-            print_report(
-                &summary.verdict,
-                &opts.report.out,
-                start.elapsed().as_secs_f64(),
-                "index.md, figure, tables, summary.json",
-            );
-            Ok(())
-        }
+            Ok(run_switch(&SwitchOptions { report, agents })?.map(|s| s.verdict))
+        }),
         Command::Hypothesis2(a) => {
-            run_imitation_report(crate::experiments::imitation::Hypothesis::Two, a)
+            imitation_command(crate::experiments::imitation::Hypothesis::Two, a)
         }
         Command::Hypothesis3(a) => {
-            run_imitation_report(crate::experiments::imitation::Hypothesis::Three, a)
+            imitation_command(crate::experiments::imitation::Hypothesis::Three, a)
         }
         Command::Hierarchy {
             seeds,
@@ -874,27 +849,15 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             plan,
             flags,
-        } => {
+        } => report_command("hierarchy", seeds, quick, out, plan, flags, |report| {
             use crate::experiments::hierarchy::{run_hierarchy, HierarchyOptions};
-            let start = std::time::Instant::now();
-            let out = out.unwrap_or_else(|| default_report_dir("hierarchy", quick));
             let opts = HierarchyOptions {
-                report: plan.options(&flags, seeds, quick, out),
+                report,
                 schedule,
                 series,
             };
-            let Some(summary) = finished("hierarchy", &opts.report, run_hierarchy(&opts)?) else {
-                return Ok(());
-            };
-            save_baseline(flags.write_baseline, &opts.report.out)?;
-            print_report(
-                &summary.verdict,
-                &opts.report.out,
-                start.elapsed().as_secs_f64(),
-                "index.md, figures, tables, summary.json",
-            );
-            Ok(())
-        }
+            Ok(run_hierarchy(&opts)?.map(|s| s.verdict))
+        }),
         Command::Check {
             paths,
             junit,

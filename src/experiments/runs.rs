@@ -738,6 +738,16 @@ pub enum Outcome<S> {
     Report(Box<S>),
 }
 
+impl<S> Outcome<S> {
+    /// The same outcome with the report's summary mapped (e.g. to its verdict).
+    pub fn map<T>(self, f: impl FnOnce(S) -> T) -> Outcome<T> {
+        match self {
+            Outcome::Emitted(e) => Outcome::Emitted(e),
+            Outcome::Report(s) => Outcome::Report(Box::new(f(*s))),
+        }
+    }
+}
+
 /// The steps every report command takes with its plan: emit the unfinished runs' commands, or
 /// check that the report can be written, train what is missing and hand every run (read back
 /// from its run directory) to `report`.
