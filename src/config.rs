@@ -7,6 +7,9 @@ use crate::error::{Error, Result};
 use crate::game::GameKind;
 use crate::model::RnnKind;
 
+/// The most tiles a config may add in front of the waiting game's levers.
+pub const MAX_EXTRA_TILES: usize = 16;
+
 /// One training run of flat DIAL (or recurrent DQN for single-agent games).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -19,6 +22,11 @@ pub struct Config {
     /// Number of agents, for the switch riddle only (default 3); the DLG games have fixed ones.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agents: Option<usize>,
+    /// The waiting game only: every lever stands this many tiles further, so the step-1
+    /// message is followed by this many more steps before the earliest joint pull, and the
+    /// episode limit grows by as much (`nsteps` counts the steps of the unshifted game).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub extra_tiles: usize,
     #[serde(with = "seed_serde")]
     pub seed: u64,
     /// Training epochs (one epoch = one batch of trials, as in the paper).
@@ -154,6 +162,10 @@ impl Imitation {
 
 fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 fn is_one(v: &usize) -> bool {
@@ -435,11 +447,28 @@ impl Config {
         toml::to_string(self).expect("config serialises")
     }
 
+    /// The episode limit as played: `nsteps` (or the game's default) plus `extra_tiles`.
     pub fn nsteps(&self) -> usize {
+        self.base_nsteps() + self.extra_tiles
+    }
+
+    /// The episode limit of the unshifted game: `nsteps`, or the game's default.
+    fn base_nsteps(&self) -> usize {
         self.nsteps.unwrap_or_else(|| match self.game {
             GameKind::Switch => crate::game::switch::default_nsteps(self.agents()),
             other => other.default_nsteps(),
         })
+    }
+
+    /// A fresh game of this config (its limit, agents and extra tiles); reset it before use.
+    pub fn make_game(&self) -> Box<dyn crate::game::Game> {
+        crate::game::make_game_with_options(self.game, self.nsteps(), self.agents, self.extra_tiles)
+    }
+
+    /// The success floors of this config's game ([`crate::game::floor`]), None for games
+    /// without a lever-pull success.
+    pub fn floors(&self) -> Option<crate::game::Floors> {
+        crate::game::floor::floors_with_extra_tiles(self.game, self.nsteps(), self.extra_tiles)
     }
 
     /// The number of agents of the switch riddle (its default where the config names none).
@@ -475,11 +504,33 @@ impl Config {
             )?;
         }
         check(
-            (min_steps..=32).contains(&self.nsteps()),
+            self.extra_tiles == 0 || self.game == GameKind::Waiting,
+            "extra_tiles",
+            &format!(
+                "0 (or left out) for game {}: only the waiting game has extra tiles",
+                self.game.name()
+            ),
+        )?;
+        check(
+            self.extra_tiles <= MAX_EXTRA_TILES,
+            "extra_tiles",
+            &format!("an integer in 0..={MAX_EXTRA_TILES}"),
+        )?;
+        check(
+            (min_steps..=32).contains(&self.base_nsteps()),
             "nsteps",
             &format!(
                 "an integer in {min_steps}..=32 for game {}",
                 self.game.name()
+            ),
+        )?;
+        check(
+            self.nsteps() <= 32,
+            "nsteps",
+            &format!(
+                "at most {} with extra_tiles = {} (the limit as played, nsteps + extra_tiles, is at most 32)",
+                32usize.saturating_sub(self.extra_tiles),
+                self.extra_tiles
             ),
         )?;
         check(
@@ -635,7 +686,7 @@ impl Config {
             "an integer in 1..=1000",
         )?;
         if t.imitation != Imitation::None {
-            let mut game = crate::game::make_game(self.game, self.nsteps());
+            let mut game = self.make_game();
             game.reset(1, &mut crate::rng::rng_for(0, 0));
             let has_expert = game.expert_action(0, 0).is_some()
                 && (t.imitation != Imitation::ActionsMessages
@@ -858,6 +909,7 @@ impl HierarchyConfig {
             },
             nsteps: None,
             agents: None,
+            extra_tiles: 0,
             seed: self.seed,
             epochs: self.epochs,
             batch: self.batch,

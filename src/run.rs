@@ -141,7 +141,7 @@ pub fn final_evaluation(trainer: &Trainer, cfg: &Config) -> Result<Option<Messag
     if cfg.probe.final_trials == 0 {
         return Ok(None);
     }
-    let mut game = crate::game::make_game(cfg.game, cfg.nsteps());
+    let mut game = cfg.make_game();
     let mut rng = crate::rng::rng_for(cfg.seed, STREAM_FINAL);
     evaluate_messages(
         trainer,
@@ -166,7 +166,7 @@ impl MessageEvals {
         Self {
             every: cfg.probe.message_every,
             trials: cfg.probe.message_trials,
-            game: crate::game::make_game(cfg.game, cfg.nsteps()),
+            game: cfg.make_game(),
             rng: crate::rng::rng_for(cfg.seed, STREAM_MESSAGES),
             evals: Vec::new(),
         }
@@ -934,9 +934,7 @@ pub fn memory_estimate(cfg: &Config) -> u64 {
     let l = cfg.model.layers as u64;
     let b = cfg.batch as u64;
     let steps = cfg.nsteps() as u64;
-    let agents = crate::game::make_game_with_agents(cfg.game, cfg.nsteps(), cfg.agents)
-        .info()
-        .n_agents as u64;
+    let agents = cfg.make_game().info().n_agents as u64;
     let base = 32 << 20;
     let weights = 240 * l * h * h;
     let activations = 80 * b * steps * agents * l * h;

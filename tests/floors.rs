@@ -8,7 +8,8 @@ use std::collections::{BTreeMap, HashMap};
 
 use approx::assert_abs_diff_eq;
 use dlg_analyze::game::floor::{
-    dlg_optimum, floors, hierarchy_floors, hierarchy_optimum, optimum, Floors,
+    dlg_optimum, floors, floors_with_extra_tiles, hierarchy_floors, hierarchy_optimum, optimum,
+    optimum_with_extra_tiles, Floors,
 };
 use dlg_analyze::game::GameKind;
 
@@ -429,6 +430,47 @@ fn waiting_floor_matches_brute_force_and_hand_values() {
         oracle: 1.0,
     };
     assert_floors(floors(GameKind::Waiting, 8).unwrap(), want);
+}
+
+/// The waiting game with k extra tiles: levers (2, 2, 3, 4) + k, the limit as played
+/// `nsteps + k`; the brute force plays the shifted levers with the same rules.
+#[test]
+fn waiting_floor_with_extra_tiles_matches_brute_force() {
+    for k in [1usize, 2, 4] {
+        let shifted: Vec<(u32, f64)> = LEVERS.iter().map(|&(l, p)| (l + k as u32, p)).collect();
+        for base in [2usize, 3, 8] {
+            let nsteps = base + k;
+            let options = |l: u32| -> Vec<Option<usize>> {
+                (l as usize..=nsteps).map(Some).chain([None]).collect()
+            };
+            let brute = best_pair(&shifted, &options, &|la, lb, a, b| {
+                waiting_wins(nsteps, la, lb, a, b)
+            });
+            let f = floors_with_extra_tiles(GameKind::Waiting, nsteps, k).unwrap();
+            assert_abs_diff_eq!(f.no_comm, brute, epsilon = 1e-12);
+            // Shifting every lever and the limit by k changes nothing but the step numbers.
+            assert_floors(f, floors(GameKind::Waiting, base).unwrap());
+        }
+        let o = optimum_with_extra_tiles(GameKind::Waiting, 8 + k, k).unwrap();
+        assert!(
+            o.policy.contains(&format!("lever {}: ", 4 + k)),
+            "k = {k}: {}",
+            o.policy
+        );
+    }
+    // The config's floors are those of the game it builds.
+    let mut cfg = dlg_analyze::config::Config::from_toml(
+        "game = \"waiting\"\nseed = 1\nepochs = 1\nbatch = 2\nextra_tiles = 2\n",
+        "test",
+    )
+    .unwrap();
+    assert_eq!(cfg.nsteps(), 10);
+    assert_floors(
+        cfg.floors().unwrap(),
+        floors_with_extra_tiles(GameKind::Waiting, 10, 2).unwrap(),
+    );
+    cfg.extra_tiles = 0;
+    assert_floors(cfg.floors().unwrap(), floors(GameKind::Waiting, 8).unwrap());
 }
 
 #[test]

@@ -1330,6 +1330,208 @@ fn waiting_and_upper_deliver_only_the_step_1_messages() {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Waiting with extra tiles (the lag sweep): every lever k tiles further, the limit k longer.
+
+/// What a trainer sees of one agent: observation, legal actions, channel, sender, lever and
+/// whether the trial has ended.
+type Visible = (Vec<u32>, ActionMask, bool, Option<usize>, u32, bool);
+
+/// Everything a trainer can see of a game at the current step, for every trial and agent.
+fn visible(g: &dyn Game) -> Vec<Visible> {
+    (0..g.batch())
+        .flat_map(|b| (0..g.info().n_agents).map(move |i| (b, i)))
+        .map(|(b, i)| {
+            (
+                obs(g, b, i),
+                g.legal_actions(b, i),
+                g.comm_available(b, i),
+                g.message_sender(b, i),
+                g.lever(b, i),
+                g.is_terminal(b),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn waiting_with_no_extra_tiles_is_the_waiting_game_bit_for_bit() {
+    for seed in 0..50 {
+        let mut a = make_game(GameKind::Waiting, 8);
+        let mut b = make_game_with_options(GameKind::Waiting, 8, None, 0);
+        let mut c: Box<dyn Game> = Box::new(Waiting::with_extra_tiles(8, 0));
+        assert_eq!(a.info(), b.info());
+        assert_eq!(a.info(), c.info());
+        let (mut ra, mut rb, mut rc) = (rng(seed), rng(seed), rng(seed));
+        a.reset(16, &mut ra);
+        b.reset(16, &mut rb);
+        c.reset(16, &mut rc);
+        // The same draws from the stream, so training streams stay aligned.
+        let next: [u64; 3] = [ra.random(), rb.random(), rc.random()];
+        assert!(next[0] == next[1] && next[1] == next[2]);
+        let mut choose = rng_for(seed, 1);
+        for _ in 0..8 {
+            assert_eq!(visible(a.as_ref()), visible(b.as_ref()));
+            assert_eq!(visible(a.as_ref()), visible(c.as_ref()));
+            assert_eq!(a.step_count(), c.step_count());
+            for t in 0..16 {
+                assert_eq!(a.earliest_joint_step(t), c.earliest_joint_step(t));
+            }
+            let actions: Vec<usize> = (0..32)
+                .map(|k| {
+                    let l = legal(a.as_ref(), k / 2, k % 2);
+                    l[choose.random_range(0..l.len())]
+                })
+                .collect();
+            let sa = step(a.as_mut(), &actions);
+            assert_eq!(sa, step(b.as_mut(), &actions));
+            assert_eq!(sa, step(c.as_mut(), &actions));
+        }
+    }
+}
+
+#[test]
+fn waiting_extra_tiles_shift_the_levers_of_the_same_draws() {
+    for seed in 0..20 {
+        let mut a = Waiting::new(8);
+        let mut b = Waiting::with_extra_tiles(10, 2);
+        a.reset(64, &mut rng(seed));
+        b.reset(64, &mut rng(seed));
+        for t in 0..64 {
+            for i in 0..2 {
+                assert_eq!(b.lever(t, i), a.lever(t, i) + 2);
+                assert_eq!(obs(&b, t, i), vec![a.lever(t, i) + 2, 1]);
+            }
+            assert_eq!(b.earliest_joint_step(t), a.earliest_joint_step(t) + 2);
+        }
+    }
+    // Lever values up to 6 and positions up to 6 are observed.
+    assert_eq!(
+        Waiting::with_extra_tiles(10, 2).info().state_rows,
+        vec![7, 7]
+    );
+    assert_eq!(
+        Waiting::with_extra_tiles(3, 2).info().state_rows,
+        vec![7, 5]
+    );
+}
+
+#[test]
+fn waiting_with_two_extra_tiles_pays_the_joint_pull_at_max_lever_plus_two() {
+    for l0 in 2..=4u32 {
+        for l1 in 2..=4u32 {
+            let m = l0.max(l1) as usize + 2;
+            let mut g = Waiting::with_extra_tiles(10, 2);
+            g.reset_with_levers(&[[l0 + 2, l1 + 2]]);
+            assert_eq!(g.earliest_joint_step(0), m);
+            for t in 1..m {
+                for i in 0..2 {
+                    let x = (t as u32).min([l0, l1][i] + 2);
+                    assert_eq!(
+                        obs(&g, 0, i),
+                        vec![[l0, l1][i] + 2, x],
+                        "{l0} {l1} step {t}"
+                    );
+                }
+                let (r, term) = step(&mut g, &[WAIT, WAIT]);
+                assert_eq!((r, term[0]), (vec![0.0; 2], false), "{l0} {l1} step {t}");
+            }
+            assert_eq!(g.step_count(), m);
+            let (r, term) = step(&mut g, &[WAIT_PULL, WAIT_PULL]);
+            assert_eq!((r, term[0]), (vec![1.0; 2], true), "{l0} {l1}");
+        }
+    }
+}
+
+#[test]
+fn waiting_with_two_extra_tiles_forbids_and_punishes_pulling_too_early() {
+    // Levers 2 and 4 of the reference stand on tiles 4 and 6: pull is legal from steps 4 and 6.
+    let mut g = Waiting::with_extra_tiles(10, 2);
+    g.reset_with_levers(&[[4, 6]]);
+    for t in 1..=7 {
+        let want = |l: usize| {
+            if t >= l {
+                vec![WAIT, WAIT_PULL]
+            } else {
+                vec![WAIT]
+            }
+        };
+        assert_eq!(legal(&g, 0, 0), want(4), "step {t}");
+        assert_eq!(legal(&g, 0, 1), want(6), "step {t}");
+        if t < 6 {
+            step(&mut g, &[WAIT, WAIT]);
+        }
+    }
+    // A single pull on the nearer lever before step 6 ends the trial with nothing.
+    for pull_at in [4usize, 5] {
+        let mut g = Waiting::with_extra_tiles(10, 2);
+        g.reset_with_levers(&[[4, 6], [4, 6]]);
+        for _ in 1..pull_at {
+            assert_eq!(step(&mut g, &[WAIT; 4]).1, vec![false, false]);
+        }
+        let (r, t) = step(&mut g, &[WAIT_PULL, WAIT, WAIT, WAIT]);
+        assert_eq!(
+            (r, t),
+            (vec![0.0; 4], vec![true, false]),
+            "pull at {pull_at}"
+        );
+    }
+    // The step-1 messages are still the only ones delivered, at step 2.
+    let mut g = Waiting::with_extra_tiles(10, 2);
+    g.reset_with_levers(&[[6, 6]]);
+    for t in 1..=6 {
+        assert_eq!(g.comm_available(0, 0), t == 2, "step {t}");
+        step(&mut g, &[WAIT, WAIT]);
+    }
+}
+
+#[test]
+fn waiting_with_two_extra_tiles_keeps_the_episode_limit_as_tight() {
+    // The reference game with limit 2 cuts a (4, 4) trial at step 2; with two extra tiles the
+    // limit as played is 4 and cuts the (6, 6) trial at step 4.
+    let mut g = Waiting::with_extra_tiles(4, 2);
+    g.reset_with_levers(&[[6, 6]]);
+    for t in 1..=4 {
+        assert_eq!(step(&mut g, &[WAIT, WAIT]).1, vec![t == 4], "step {t}");
+    }
+    // Both on their levers ends the trial at max(L) + 2 within a limit of 8 + 2.
+    let mut g = Waiting::with_extra_tiles(10, 2);
+    g.reset_with_levers(&[[5, 5], [4, 6]]);
+    let ends: Vec<Vec<bool>> = (0..6).map(|_| step(&mut g, &[WAIT; 4]).1).collect();
+    assert_eq!(ends[3], vec![false, false]);
+    assert_eq!(ends[4], vec![true, false]);
+    assert_eq!(ends[5], vec![true, true]);
+    // A config's limit as played: its nsteps (or the default 8) plus the extra tiles.
+    let cfg = |text: &str| dlg_analyze::config::Config::from_toml(text, "test");
+    let base = "game = \"waiting\"\nseed = 1\nepochs = 1\nbatch = 2\n";
+    let c = cfg(&format!("{base}extra_tiles = 2\n")).unwrap();
+    assert_eq!(c.nsteps(), 10);
+    assert_eq!(c.make_game().info().nsteps, 10);
+    assert_eq!(c.make_game().info().state_rows, vec![7, 7]);
+    let c = cfg(&format!("{base}nsteps = 6\nextra_tiles = 3\n")).unwrap();
+    assert_eq!(c.nsteps(), 9);
+    assert_eq!(cfg(base).unwrap().nsteps(), 8);
+    // Written back only when set.
+    assert!(!cfg(base).unwrap().to_toml().contains("extra_tiles"));
+    assert!(c.to_toml().contains("extra_tiles = 3"));
+    // Only the waiting game has extra tiles, and the limit as played stays within 32.
+    let e = cfg("game = \"dlg\"\nseed = 1\nepochs = 1\nbatch = 2\nextra_tiles = 1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("extra_tiles"), "{e}");
+    let e = cfg(&format!("{base}nsteps = 30\nextra_tiles = 4\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nsteps"), "{e}");
+}
+
+#[test]
+#[should_panic(expected = "levers lie in")]
+fn waiting_with_extra_tiles_rejects_unshifted_levers() {
+    let mut g = Waiting::with_extra_tiles(10, 2);
+    g.reset_with_levers(&[[2, 4]]);
+}
+
+// ---------------------------------------------------------------------------------------------
 // Memory (docs/reference-code.md §1.3)
 
 #[test]

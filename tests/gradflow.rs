@@ -51,6 +51,7 @@ fn quick_report_has_its_figures_and_tables() {
         "jacobian_norm",
         "td_error_by_step",
         "gates",
+        "lag_sweep",
     ] {
         let img = image::open(q.out.join(format!("{f}.png")))
             .unwrap_or_else(|e| panic!("{f}.png: {e}"))
@@ -107,8 +108,9 @@ fn quick_report_has_its_figures_and_tables() {
         .all(|x| x.is_some_and(|v| v.is_finite() && v >= 0.0)));
 }
 
-/// The cells' gates: the DLG's GRU update gate and the long-term test's LSTM input and
-/// forget gates, values and shares in [0, 1].
+/// The cells' gates: the DLG's GRU update gate, the long-term test's LSTM input and forget
+/// gates (with extra tiles too), the matched long-term test's GRU update gate; values and
+/// shares in [0, 1].
 #[test]
 fn quick_report_has_the_gates_of_each_cell() {
     let q = quick();
@@ -126,6 +128,9 @@ fn quick_report_has_the_gates_of_each_cell() {
         ("dlg", "gru_update"),
         ("waiting", "lstm_forget"),
         ("waiting", "lstm_input"),
+        ("waiting-lag2", "lstm_forget"),
+        ("waiting-lag2", "lstm_input"),
+        ("waiting-matched", "gru_update"),
     ]
     .iter()
     .map(|(a, b)| (a.to_string(), b.to_string()))
@@ -141,6 +146,10 @@ fn quick_report_split_adds_up_and_has_a_verdict() {
         gap < 1e-4,
         "per-lag contributions vs total gradient: gap {gap}"
     );
+    // One value per seed and statistic (the sweep's k = 0 point is not counted again).
+    for (k, v) in q.summary["per_seed"].as_object().unwrap() {
+        assert_eq!(v.as_array().unwrap().len(), 3, "{k}");
+    }
     let verdict = q.summary["verdict"].as_array().unwrap();
     assert!(verdict.len() >= 2);
     let last = verdict.last().unwrap().as_str().unwrap();
@@ -153,6 +162,108 @@ fn quick_report_split_adds_up_and_has_a_verdict() {
     ] {
         assert!(q.summary["ratios"][k].as_f64().is_some(), "ratio {k}");
     }
+}
+
+/// The lag sweep of `--quick` (k = 0, 2): k = 0 is the `waiting` runs themselves, k = 2 runs
+/// of its own whose gradient reaches lags the unshifted game cannot have; the table agrees
+/// with the per-run totals, and the fit has a slope with an interval over the 3 seeds.
+#[test]
+fn quick_report_has_the_lag_sweep() {
+    let q = quick();
+    let runs = PathBuf::from(format!("{}-runs", q.out.display()));
+    for s in 1..=3 {
+        assert!(runs.join(format!("waiting-lag2-seed{s}")).is_dir());
+        assert!(runs.join(format!("waiting-matched-seed{s}")).is_dir());
+        assert!(!runs.join(format!("waiting-lag0-seed{s}")).exists());
+    }
+    let cfg = std::fs::read_to_string(runs.join("waiting-lag2-seed1/config.toml")).unwrap();
+    assert!(cfg.contains("extra_tiles = 2"), "{cfg}");
+    let matched = std::fs::read_to_string(runs.join("waiting-matched-seed1/config.toml")).unwrap();
+    assert!(matched.contains("rnn = \"gru\""), "{matched}");
+
+    let sweep = read_csv(q.out.join("lag_sweep.csv")).unwrap();
+    let col = |c: &str| -> Vec<f64> {
+        column_f64(&sweep, c)
+            .unwrap()
+            .into_iter()
+            .map(|x| x.unwrap())
+            .collect()
+    };
+    assert_eq!(col("extra_tiles"), vec![0.0, 2.0]);
+    // E[max(L)] - 2 + k for levers (2, 2, 3, 4).
+    assert_eq!(col("reward_lag"), vec![1.1875, 3.1875]);
+    assert_eq!(col("seeds"), vec![3.0, 3.0]);
+    for c in [
+        "reward_step_share_mean",
+        "final_test_success_mean",
+        "protocol_share",
+    ] {
+        assert!(col(c).iter().all(|v| (0.0..=1.0).contains(v)), "{c}");
+    }
+    // The k = 0 point is the mean over the `waiting` runs' totals at the key epoch.
+    let text = std::fs::read_to_string(q.out.join("totals.csv")).unwrap();
+    let waiting: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[0] == "waiting" && f[2] == "400")
+        .map(|f| f[3].parse().unwrap())
+        .collect();
+    assert_eq!(waiting.len(), 3);
+    let m = waiting.iter().sum::<f64>() / 3.0;
+    let got = col("mean_abs_gradient_mean")[0];
+    assert!((got - m).abs() <= 1e-12 * m, "{got} vs {m}");
+    // Only the shifted game's messages see TD errors 3 or more steps after delivery.
+    let lags = std::fs::read_to_string(q.out.join("gradient_by_lag.csv")).unwrap();
+    let max_lag = |game: &str| {
+        lags.lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[0] == game)
+            .map(|f| f[3].parse::<u64>().unwrap())
+            .max()
+            .unwrap()
+    };
+    assert!(max_lag("waiting") <= 2);
+    assert!(max_lag("waiting-lag2") >= 3);
+
+    let fit = &q.summary["lag_fit"];
+    assert_eq!(fit["seeds"].as_u64(), Some(3));
+    let slope = fit["slope"].as_f64().unwrap();
+    let ci = fit["ci"].as_array().unwrap();
+    let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    assert!(lo < slope && slope < hi, "{lo} {slope} {hi}");
+    let ratios = &q.summary["ratios"];
+    assert_eq!(
+        ratios["lag_sweep/reward_lag_difference"].as_f64(),
+        Some(1.0)
+    );
+    for k in [
+        "matched/mean_abs_gradient",
+        "matched/jacobian_norm",
+        "lag_sweep/predicted_lag_factor",
+    ] {
+        assert!(ratios[k].as_f64().is_some(), "ratio {k}");
+    }
+    let verdict: Vec<&str> = q.summary["verdict"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(
+        verdict.iter().any(|v| v.starts_with("Lag sweep")),
+        "{verdict:?}"
+    );
+    assert!(verdict
+        .iter()
+        .any(|v| v.starts_with("With the DLG's GRU in both games")));
+    assert!(
+        verdict.last().unwrap().contains("The lag sweep"),
+        "{verdict:?}"
+    );
+    let index = std::fs::read_to_string(q.out.join("index.md")).unwrap();
+    assert!(index.contains("lag_sweep.png") && index.contains("| pair |"));
 }
 
 #[test]

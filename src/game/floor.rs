@@ -74,25 +74,48 @@ pub fn floors(game: GameKind, nsteps: usize) -> Option<Floors> {
     optimum(game, nsteps).map(|o| o.floors)
 }
 
+/// [`floors`] of a game with `extra_tiles` in front of every lever (the waiting game's option,
+/// [`Waiting::with_extra_tiles`]; `nsteps` the limit as played).
+pub fn floors_with_extra_tiles(
+    game: GameKind,
+    nsteps: usize,
+    extra_tiles: usize,
+) -> Option<Floors> {
+    optimum_with_extra_tiles(game, nsteps, extra_tiles).map(|o| o.floors)
+}
+
 /// The floors and the optimal no-message joint policy of `game` with episode limit `nsteps`
 /// (None for memory, lower and switch). Computed once per game and limit, then cached.
 pub fn optimum(game: GameKind, nsteps: usize) -> Option<Optimum> {
-    static CACHE: OnceLock<Mutex<HashMap<(GameKind, usize), Optimum>>> = OnceLock::new();
+    optimum_with_extra_tiles(game, nsteps, 0)
+}
+
+/// [`optimum`] of a game with `extra_tiles` in front of every lever (only the waiting game has
+/// them; any other game with extra tiles panics).
+pub fn optimum_with_extra_tiles(
+    game: GameKind,
+    nsteps: usize,
+    extra_tiles: usize,
+) -> Option<Optimum> {
+    type Key = (GameKind, usize, usize);
+    static CACHE: OnceLock<Mutex<HashMap<Key, Optimum>>> = OnceLock::new();
+    assert!(
+        extra_tiles == 0 || game == GameKind::Waiting,
+        "extra_tiles is an option of the waiting game"
+    );
     let cache = CACHE.get_or_init(Default::default);
-    if let Some(o) = cache.lock().expect("floor cache").get(&(game, nsteps)) {
+    let key = (game, nsteps, extra_tiles);
+    if let Some(o) = cache.lock().expect("floor cache").get(&key) {
         return Some(o.clone());
     }
     let o = match game {
         GameKind::Dlg => dlg_solution(nsteps, true),
         GameKind::NoLimit => dlg_solution(nsteps, false),
-        GameKind::Waiting => waiting_solution(nsteps),
+        GameKind::Waiting => waiting_solution(nsteps, extra_tiles),
         GameKind::Upper => upper_solution(nsteps),
         GameKind::Memory | GameKind::Lower | GameKind::Switch => return None,
     };
-    cache
-        .lock()
-        .expect("floor cache")
-        .insert((game, nsteps), o.clone());
+    cache.lock().expect("floor cache").insert(key, o.clone());
     Some(o)
 }
 
@@ -640,10 +663,17 @@ fn dlg_solution(nsteps: usize, comm_limited: bool) -> Optimum {
 // ---------------------------------------------------------------------------------------------
 // Waiting game: the plan is the pull step.
 
-fn waiting_solution(nsteps: usize) -> Optimum {
+fn waiting_solution(nsteps: usize, extra_tiles: usize) -> Optimum {
     const PULL: usize = 1;
-    let levers = levers_of(&DLG_LEVERS);
-    let h = horizon(&Waiting::from_levers(nsteps, &lever_pairs(&levers)), nsteps);
+    // The lever list as played: every lever `extra_tiles` further (same probabilities).
+    let list: Vec<u32> = DLG_LEVERS.iter().map(|l| l + extra_tiles as u32).collect();
+    let levers = levers_of(&list);
+    let game_of = |levers: &[[u32; 2]]| {
+        let mut g = Waiting::with_extra_tiles(nsteps, extra_tiles);
+        g.reset_with_levers(levers);
+        g
+    };
+    let h = horizon(&game_of(&lever_pairs(&levers)), nsteps);
     // Pull is legal from step L on (the game walks the agent to its lever).
     let plans: Vec<Vec<Option<usize>>> = levers
         .iter()
@@ -652,7 +682,7 @@ fn waiting_solution(nsteps: usize) -> Optimum {
     let n = levers.len();
     let success = outcomes(&plans, |la, lb| {
         let (na, nb) = (plans[la].len(), plans[lb].len());
-        let mut game = Waiting::from_levers(nsteps, &vec![[levers[la], levers[lb]]; na * nb]);
+        let mut game = game_of(&vec![[levers[la], levers[lb]]; na * nb]);
         play(&mut game, nsteps, |trial, agent, g| {
             let pull = if agent == 0 {
                 plans[la][trial / nb]
@@ -666,7 +696,7 @@ fn waiting_solution(nsteps: usize) -> Optimum {
             }
         })
     });
-    let table = Table::new(&DLG_LEVERS, success);
+    let table = Table::new(&list, success);
     let solved = table.solve();
     let naive: Vec<Option<usize>> = levers
         .iter()

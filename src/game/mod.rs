@@ -220,6 +220,27 @@ pub fn make_game_with_agents(
     }
 }
 
+/// A fresh game of `kind` with episode limit `nsteps`, `agents` agents (the switch riddle
+/// only, as in [`make_game_with_agents`]) and `extra_tiles` tiles in front of every lever (the
+/// waiting game only, [`Waiting::with_extra_tiles`]; must be 0 for the others).
+pub fn make_game_with_options(
+    kind: GameKind,
+    nsteps: usize,
+    agents: Option<usize>,
+    extra_tiles: usize,
+) -> Box<dyn Game> {
+    match kind {
+        GameKind::Waiting => Box::new(Waiting::with_extra_tiles(nsteps, extra_tiles)),
+        other => {
+            assert_eq!(
+                extra_tiles, 0,
+                "extra_tiles is an option of the waiting game"
+            );
+            make_game_with_agents(other, nsteps, agents)
+        }
+    }
+}
+
 /// A fresh game of `kind` with episode limit `nsteps` (call [`Game::reset`] before use).
 pub fn make_game(kind: GameKind, nsteps: usize) -> Box<dyn Game> {
     match kind {

@@ -1,6 +1,10 @@
 //! Derived game c) "long-term communication test" (paper Table 1, docs/reference-code.md
 //! §1.5, WaitingPlan): the game walks both agents to their levers, only the step-1 messages are
 //! delivered (at step 2), and the agents must remember them to pull together at step max(L).
+//!
+//! `extra_tiles` k lengthens the walk (the lag sweep of `dlg-analyze gradflow`): every lever
+//! stands k tiles further, so the message still goes out at step 1 but the earliest joint pull
+//! comes k steps later; with k = 0 it is the game of the reference code.
 
 use super::batch::TrialState;
 use super::{check_step, draw_dlg_lever, mask_of, ActionMask, Game, GameInfo};
@@ -9,7 +13,9 @@ use crate::rng::Rng;
 const N_AGENTS: usize = 2;
 const WAIT: usize = 0;
 const PULL: usize = 1;
-/// The largest lever position of the distribution (2, 2, 3, 4).
+/// The smallest and largest lever positions of the distribution (2, 2, 3, 4), before the
+/// extra tiles.
+const MIN_LEVER: u32 = 2;
 const MAX_LEVER: u32 = 4;
 
 /// A batch of waiting-game trials.
@@ -18,14 +24,25 @@ pub struct Waiting {
     info: GameInfo,
     /// Levers and positions (always min(step, lever)) of both agents, terminal flags, step.
     trials: TrialState,
+    /// Tiles added in front of every lever.
+    extra_tiles: u32,
 }
 
 impl Waiting {
     /// An empty game (batch 0).
     pub fn new(nsteps: usize) -> Self {
+        Self::with_extra_tiles(nsteps, 0)
+    }
+
+    /// An empty game (batch 0) whose levers stand `extra_tiles` tiles further than the
+    /// reference's (each in (2..=4) + extra_tiles). `nsteps` is the episode limit as played:
+    /// a config adds the extra tiles to its own limit (`Config::nsteps`).
+    pub fn with_extra_tiles(nsteps: usize, extra_tiles: usize) -> Self {
         assert!(nsteps >= 1, "nsteps must be at least 1");
+        let extra_tiles = u32::try_from(extra_tiles).expect("extra_tiles fits u32");
+        let max_lever = MAX_LEVER + extra_tiles;
         // x = min(t, L) with t <= nsteps + 1 (the state after the last step is observed too).
-        let max_x = (nsteps + 1).min(MAX_LEVER as usize);
+        let max_x = (nsteps + 1).min(max_lever as usize);
         Self {
             info: GameInfo {
                 name: "waiting",
@@ -34,10 +51,11 @@ impl Waiting {
                 action_names: &["wait", "pull"],
                 communicates: true,
                 nsteps,
-                state_rows: vec![MAX_LEVER as usize + 1, max_x + 1],
+                state_rows: vec![max_lever as usize + 1, max_x + 1],
                 pull_action: Some(PULL),
             },
             trials: TrialState::new(N_AGENTS),
+            extra_tiles,
         }
     }
 
@@ -48,11 +66,18 @@ impl Waiting {
         game
     }
 
-    /// Start `levers.len()` fresh trials with the given lever positions `[trial][agent]`.
+    /// The tiles added in front of every lever.
+    pub fn extra_tiles(&self) -> usize {
+        self.extra_tiles as usize
+    }
+
+    /// Start `levers.len()` fresh trials with the given lever positions `[trial][agent]`
+    /// (each in (2..=4) + extra tiles: the positions as played).
     pub fn reset_with_levers(&mut self, levers: &[[u32; 2]]) {
+        let range = MIN_LEVER + self.extra_tiles..=MAX_LEVER + self.extra_tiles;
         assert!(
-            levers.iter().flatten().all(|l| (2..=MAX_LEVER).contains(l)),
-            "waiting-game levers lie in 2..=4"
+            levers.iter().flatten().all(|l| range.contains(l)),
+            "waiting-game levers lie in {range:?}"
         );
         self.trials.start(levers.iter().flatten().copied());
     }
@@ -69,8 +94,9 @@ impl Game for Waiting {
     }
 
     fn reset(&mut self, batch: usize, rng: &mut Rng) {
+        let k = self.extra_tiles;
         self.trials
-            .start((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
+            .start((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng) + k));
     }
 
     fn batch(&self) -> usize {

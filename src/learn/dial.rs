@@ -9,7 +9,7 @@ use super::rollout::{rollout, target_max_q, Perturb, RolloutSettings};
 use crate::config::{Algorithm, Config, Imitation};
 use crate::episode::{Episode, Mode};
 use crate::error::Result;
-use crate::game::{make_game_with_agents, Game};
+use crate::game::Game;
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::gradflow::{episode_flow, EpisodeFlow, FlowStats, StepTd};
 use crate::probe::{
@@ -88,8 +88,8 @@ impl Trainer {
         cfg.validate()?;
         crate::alloc::retain_freed_memory();
         let device = Device::Cpu;
-        let game = make_game_with_agents(cfg.game, cfg.nsteps(), cfg.agents);
-        let test_game = make_game_with_agents(cfg.game, cfg.nsteps(), cfg.agents);
+        let game = cfg.make_game();
+        let test_game = cfg.make_game();
         let qnet_cfg = qnet_config(cfg, game.as_ref());
         let mut params = ParamSet::new(rng_for(cfg.seed, STREAM_INIT), &device, dtype);
         let net = QNet::new(&qnet_cfg, &mut params)?;

@@ -202,6 +202,10 @@ pub struct FlowStats {
     /// |contribution| per delivered message element and lag (loss step - delivery step),
     /// over the loss steps at which the receiver's trial still runs.
     pub by_lag: BTreeMap<usize, Mean>,
+    /// The part of `by_lag` whose loss step is the last step of the receiver's trial, where its
+    /// reward (or its failure) comes: per element, the |contribution| of that step's TD error.
+    #[serde(default)]
+    pub at_end: Mean,
     /// |d loss / d message| of the same elements (the total gradient).
     pub total: Mean,
     /// Sum over the same elements of |sum of contributions - total gradient| (a numerical
@@ -246,6 +250,9 @@ impl FlowStats {
                                 .entry(t + 1 - delivery)
                                 .or_default()
                                 .add(x.abs());
+                            if t + 1 == end {
+                                self.at_end.add(x.abs());
+                            }
                         }
                     }
                     let tot = g[i] as f64;
@@ -301,6 +308,7 @@ impl FlowStats {
         for (k, v) in &o.by_lag {
             self.by_lag.entry(*k).or_default().merge(v);
         }
+        self.at_end.merge(&o.at_end);
         self.total.merge(&o.total);
         self.sum_gap += o.sum_gap;
         for (k, v) in &o.abs_delta {
@@ -329,6 +337,13 @@ impl FlowStats {
             .iter()
             .map(|(k, m)| (*k, if all > 0.0 { m.sum / all } else { 0.0 }))
             .collect()
+    }
+
+    /// The share of the summed |contribution| that comes from the TD error of the trial's last
+    /// step (the reward's step; see `at_end`).
+    pub fn end_share(&self) -> Option<f64> {
+        let all: f64 = self.by_lag.values().map(|m| m.sum).sum();
+        (all > 0.0).then(|| self.at_end.sum / all)
     }
 
     /// Each loss step's share of the loss.

@@ -2,7 +2,10 @@
 //! their path (the mechanism of the paper's Hypothesis 4, section 5.4). Flat DIAL on `dlg`
 //! and `waiting` over seeds; at the checkpoints every message gradient is split by the loss
 //! step whose TD error it carries (`probe::gradflow`), the TD errors are located, and the
-//! receiver's hidden-state Jacobian is measured; a computed verdict names the factor.
+//! receiver's hidden-state Jacobian is measured; a computed verdict names the factor. Two
+//! controls: the long-term test with the DLG's recurrent cell (`matched_cell`), so that the
+//! recurrence is compared with the same cell, and the lag sweep (`lag_sweep`), the long-term
+//! test with its walk lengthened, which varies the lag between message and reward directly.
 
 use std::path::Path;
 
@@ -10,8 +13,10 @@ use serde::{Deserialize, Serialize};
 
 mod page;
 mod summary;
+mod sweep;
 
 pub use summary::{summarise, verdict, Summary};
+pub use sweep::{LagFit, SweepRow};
 
 use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
 use crate::config::Config;
@@ -30,6 +35,14 @@ pub struct GradflowConfig {
     pub first_seed: u64,
     pub directions: usize,
     pub key_epoch: usize,
+    /// Also run the long-term test with the DLG's recurrent cell (`waiting-matched-seed{s}`),
+    /// and compare the receiver's recurrence on that pair.
+    #[serde(default)]
+    pub matched_cell: bool,
+    /// The lag sweep: the long-term test with this many extra tiles in front of every lever
+    /// (`extra_tiles`; `waiting-lag{k}-seed{s}`, the `waiting` runs where the config is theirs).
+    #[serde(default)]
+    pub lag_sweep: Vec<usize>,
     pub dlg: Config,
     pub waiting: Config,
     pub quick: QuickOverrides,
@@ -46,6 +59,8 @@ pub struct QuickOverrides {
     pub directions: usize,
     pub checkpoints: Vec<usize>,
     pub key_epoch: usize,
+    #[serde(default)]
+    pub lag_sweep: Vec<usize>,
 }
 
 /// Settings of one invocation, after flags are applied.
@@ -78,6 +93,7 @@ impl GradflowConfig {
             self.seeds = q.seeds;
             self.directions = q.directions;
             self.key_epoch = q.key_epoch;
+            self.lag_sweep = q.lag_sweep.clone();
             for c in [&mut self.dlg, &mut self.waiting] {
                 c.epochs = q.epochs;
                 c.model.hidden = q.hidden;
@@ -95,6 +111,7 @@ impl GradflowConfig {
         if self.directions == 0 {
             return Err(Error::config("directions", "must be at least 1"));
         }
+        check_sweep(&self.lag_sweep, &self.waiting)?;
         for c in [&self.dlg, &self.waiting] {
             c.validate()?;
             if c.train.algorithm != crate::config::Algorithm::Dial {
@@ -122,40 +139,76 @@ impl GradflowConfig {
     }
 }
 
-/// The two games of the report.
+/// The lag sweep's extra tiles: ascending without repeats, each a valid `extra_tiles` of the
+/// long-term test's config.
+fn check_sweep(sweep: &[usize], waiting: &Config) -> Result<()> {
+    if !sweep.windows(2).all(|w| w[0] < w[1]) {
+        return Err(Error::config(
+            "lag_sweep",
+            format!("must be extra tiles sorted ascending without repeats, got {sweep:?}"),
+        ));
+    }
+    for &k in sweep {
+        let mut c = waiting.clone();
+        c.extra_tiles = k;
+        c.validate().map_err(|e| {
+            Error::config(
+                "lag_sweep",
+                format!("{k} extra tiles do not give a valid long-term test: {e}"),
+            )
+        })?;
+    }
+    Ok(())
+}
+
+/// The series of the report: the two games, the long-term test with the DLG's cell, and the
+/// long-term test with extra tiles (the lag sweep).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GameId {
     Dlg,
     Waiting,
+    WaitingMatched,
+    /// The long-term test with this many extra tiles (and its own config otherwise).
+    WaitingLag(usize),
 }
 
 impl GameId {
-    pub const ALL: [GameId; 2] = [GameId::Dlg, GameId::Waiting];
+    /// The series compared checkpoint by checkpoint (the sweep has its own table).
+    pub const MAIN: [GameId; 3] = [GameId::Dlg, GameId::Waiting, GameId::WaitingMatched];
 
-    pub fn key(self) -> &'static str {
+    pub fn key(self) -> String {
         match self {
-            Self::Dlg => "dlg",
-            Self::Waiting => "waiting",
+            Self::Dlg => "dlg".into(),
+            Self::Waiting => "waiting".into(),
+            Self::WaitingMatched => "waiting-matched".into(),
+            Self::WaitingLag(k) => format!("waiting-lag{k}"),
         }
     }
 
-    pub fn label(self) -> &'static str {
+    pub fn label(self) -> String {
         match self {
-            Self::Dlg => "DLG",
-            Self::Waiting => "long-term test (waiting)",
+            Self::Dlg => "DLG".into(),
+            Self::Waiting => "long-term test (waiting)".into(),
+            Self::WaitingMatched => "long-term test, the DLG's cell".into(),
+            Self::WaitingLag(k) => format!("long-term test, {k} extra tiles"),
         }
     }
 }
 
-/// One trained seed of one game, with its checkpoint measurements.
+/// One trained seed of one series, with its checkpoint measurements.
 #[derive(Debug, Clone, Serialize)]
 pub struct SeedFlow {
     pub game: GameId,
     pub seed: u64,
+    /// The run's `extra_tiles` (0 but in the lag sweep).
+    pub extra_tiles: usize,
     pub checkpoints: Vec<(usize, FlowStats)>,
     /// Mean greedy test success of the last (up to) 5 tests.
     pub final_test_success: f64,
+    /// Whether the final evaluation shows a protocol (`MessageEval::shows_protocol` against
+    /// the game's no-communication floor); None without a final evaluation.
+    pub shows_protocol: Option<bool>,
     pub wall_seconds: f64,
 }
 
@@ -170,10 +223,17 @@ impl SeedFlow {
     pub fn of(game: GameId, r: &RunResult) -> Self {
         let tests: Vec<f64> = r.epochs.iter().filter_map(|e| e.test_success).collect();
         let last = &tests[tests.len().saturating_sub(5)..];
+        let floor = r.config.floors().map(|f| f.no_comm);
         SeedFlow {
             game,
             seed: r.config.seed,
+            extra_tiles: r.config.extra_tiles,
             checkpoints: r.flow.clone(),
+            shows_protocol: r
+                .final_eval
+                .as_ref()
+                .zip(floor)
+                .map(|(f, floor)| f.shows_protocol(floor)),
             final_test_success: if last.is_empty() {
                 0.0
             } else {
@@ -189,25 +249,80 @@ fn run_name(game: GameId, seed: u64) -> String {
 }
 
 impl GradflowConfig {
-    /// Every run of the report: each game over the seeds, its checkpoints measuring the flow.
-    pub fn plan(&self, quick: bool) -> Plan {
-        let mut runs = Vec::new();
-        for game in GameId::ALL {
-            for i in 0..self.seeds as u64 {
-                let mut c = match game {
-                    GameId::Dlg => self.dlg.clone(),
-                    GameId::Waiting => self.waiting.clone(),
-                };
-                c.seed = self.first_seed + i;
-                c.probe.flow_directions = self.directions;
-                runs.push(PlannedRun {
-                    name: run_name(game, c.seed),
-                    label: format!("{} s{}", game.key(), c.seed),
-                    config: RunConfig::Flat(c),
-                    needs: None,
-                });
+    /// The long-term test with the DLG's cell, when `matched_cell` asks for it and the cells
+    /// differ.
+    fn matched_config(&self) -> Option<Config> {
+        (self.matched_cell && self.waiting.model.rnn != self.dlg.model.rnn).then(|| {
+            let mut c = self.waiting.clone();
+            c.model.rnn = self.dlg.model.rnn;
+            c
+        })
+    }
+
+    /// The series whose long-term test has the DLG's cell: the `waiting` runs themselves
+    /// when the cells agree, the matched runs when they were asked for, else none.
+    pub fn matched_series(&self) -> Option<GameId> {
+        if self.waiting.model.rnn == self.dlg.model.rnn {
+            Some(GameId::Waiting)
+        } else {
+            self.matched_cell.then_some(GameId::WaitingMatched)
+        }
+    }
+
+    /// The long-term test with `k` extra tiles, all else as `waiting`.
+    pub fn sweep_config(&self, k: usize) -> Config {
+        let mut c = self.waiting.clone();
+        c.extra_tiles = k;
+        c
+    }
+
+    /// The series of sweep point `k`: the `waiting` runs when its config is theirs.
+    pub fn sweep_series(&self, k: usize) -> GameId {
+        if self.sweep_config(k) == self.waiting {
+            GameId::Waiting
+        } else {
+            GameId::WaitingLag(k)
+        }
+    }
+
+    /// Every run of the report in plan order, with its series: each series over the seeds,
+    /// its checkpoints measuring the flow.
+    fn planned(&self) -> Vec<(GameId, Config)> {
+        let mut series = vec![
+            (GameId::Dlg, self.dlg.clone()),
+            (GameId::Waiting, self.waiting.clone()),
+        ];
+        series.extend(self.matched_config().map(|c| (GameId::WaitingMatched, c)));
+        for &k in &self.lag_sweep {
+            let id = self.sweep_series(k);
+            if id != GameId::Waiting {
+                series.push((id, self.sweep_config(k)));
             }
         }
+        let mut out = Vec::new();
+        for (id, base) in series {
+            for i in 0..self.seeds as u64 {
+                let mut c = base.clone();
+                c.seed = self.first_seed + i;
+                c.probe.flow_directions = self.directions;
+                out.push((id, c));
+            }
+        }
+        out
+    }
+
+    /// Every run of the report.
+    pub fn plan(&self, quick: bool) -> Plan {
+        let runs = self
+            .planned()
+            .into_iter()
+            .map(|(id, c)| PlannedRun {
+                name: run_name(id, c.seed),
+                label: format!("{} s{}", id.key(), c.seed),
+                config: RunConfig::Flat(c),
+                needs: None,
+            })
+            .collect();
         Plan {
             report: REPORT,
             quick,
@@ -223,12 +338,10 @@ fn flows(cfg: &GradflowConfig, plan: &Plan, results: Vec<RunOutput>) -> Gradflow
     let runs = plan
         .runs
         .iter()
+        .zip(cfg.planned())
         .zip(&results)
-        .map(|(p, r)| {
-            let game = GameId::ALL
-                .into_iter()
-                .find(|g| p.name == run_name(*g, r.config.seed))
-                .expect("every planned run is of a game");
+        .map(|((p, (game, _)), r)| {
+            assert_eq!(p.name, run_name(game, r.config.seed), "runs in plan order");
             SeedFlow::of(game, r)
         })
         .collect();
@@ -255,7 +368,8 @@ pub fn write_report(
     summary::jacobian_table(g).write_csv(dir.join("jacobian_norm.csv"))?;
     summary::totals_table(g).write_csv(dir.join("totals.csv"))?;
     summary::gates_table(g).write_csv(dir.join("gates.csv"))?;
-    let figures = page::figures(g, &dir)?;
+    sweep::sweep_table(&summary.lag_sweep).write_csv(dir.join("lag_sweep.csv"))?;
+    let figures = page::figures(g, &summary.lag_sweep, &dir)?;
     write_file(
         dir.join("index.md"),
         page::index_md(g, &summary, &figures, runs).as_bytes(),

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+use super::sweep::{self, LagFit, SweepRow};
 use super::{GameId, GradflowRuns, SeedFlow};
 use crate::probe::gradflow::{FlowStats, Mean};
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
@@ -22,8 +23,13 @@ pub struct Summary {
     pub per_seed: BTreeMap<String, Vec<f64>>,
     /// The regression baseline's statistics: every per-seed statistic (`report::baseline`).
     pub headline_spread: HeadlineSpread,
-    /// Ratios waiting / DLG at the key epoch (geometric means over seeds).
+    /// Ratios long-term test / DLG at the key epoch (geometric means over seeds): plain keys
+    /// for the long-term test with its own cell, `matched/...` with the DLG's cell; and the lag
+    /// sweep's fit (`lag_sweep/...`).
     pub ratios: BTreeMap<String, f64>,
+    /// The lag sweep's points at the key epoch (empty without a sweep).
+    pub lag_sweep: Vec<SweepRow>,
+    pub lag_fit: Option<LagFit>,
     pub verdict: Vec<String>,
     /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
     #[serde(skip)]
@@ -43,7 +49,7 @@ pub fn mean_lag(s: &FlowStats) -> Option<f64> {
     (all > 0.0).then(|| s.by_lag.iter().map(|(l, m)| *l as f64 * m.sum).sum::<f64>() / all)
 }
 
-fn at(r: &SeedFlow, epoch: usize) -> Option<&FlowStats> {
+pub(super) fn at(r: &SeedFlow, epoch: usize) -> Option<&FlowStats> {
     r.checkpoints
         .iter()
         .find(|(e, _)| *e == epoch)
@@ -88,6 +94,11 @@ pub fn seed_stats(r: &SeedFlow, epoch: usize) -> Vec<(String, Option<f64>, Kind)
         ),
         (name("mean_lag"), s.and_then(mean_lag), Kind::Magnitude),
         (
+            name("reward_step_share"),
+            s.and_then(FlowStats::end_share),
+            Kind::Share,
+        ),
+        (
             format!("{}/final_test_success", r.game.key()),
             Some(r.final_test_success),
             Kind::Share,
@@ -125,10 +136,26 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
     let e = g.cfg.key_epoch;
     let mut per_seed: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut kinds: BTreeMap<String, Kind> = BTreeMap::new();
-    for game in GameId::ALL {
+    // The sweep's own runs add the statistics of its table only.
+    const SWEEP_STATS: [&str; 4] = [
+        "mean_abs_gradient@",
+        "reward_step_share@",
+        "mean_lag@",
+        "final_test_success",
+    ];
+    let mut series: Vec<GameId> = GameId::MAIN.to_vec();
+    for &k in &g.cfg.lag_sweep {
+        let id = g.cfg.sweep_series(k);
+        if !series.contains(&id) {
+            series.push(id);
+        }
+    }
+    for game in series {
+        let main = GameId::MAIN.contains(&game);
         for r in runs_of(g, game) {
             for (k, v, kind) in seed_stats(r, e) {
-                if let Some(v) = v.filter(|v| v.is_finite()) {
+                let wanted = main || SWEEP_STATS.iter().any(|w| k.contains(w));
+                if let Some(v) = v.filter(|v| v.is_finite() && wanted) {
                     kinds.insert(k.clone(), kind);
                     per_seed.entry(k).or_default().push(v);
                 }
@@ -154,7 +181,9 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
     let mut headline: BTreeMap<String, f64> =
         per_seed.iter().map(|(k, v)| (k.clone(), mean(v))).collect();
     headline.insert("max_sum_gap".into(), gap);
-    let (ratios, verdict) = verdict(g);
+    let lag_sweep = sweep::sweep_rows(g);
+    let lag_fit = sweep::lag_fit(g, &lag_sweep);
+    let (ratios, verdict) = verdict(g, &lag_sweep, lag_fit.as_ref());
     Summary {
         quick,
         seeds: g.cfg.seeds,
@@ -163,15 +192,24 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         per_seed,
         headline_spread: spread,
         ratios,
+        lag_sweep,
+        lag_fit,
         verdict,
         run_seconds: g.runs.iter().map(|r| r.wall_seconds).sum(),
     }
 }
 
-/// The ratios waiting / DLG at the key epoch and the verdict they give. A factor accounts for
-/// the deficit if its own ratio reaches half of the total's on a log scale; the lag factor is
-/// the part of the deficit left when contributions are compared at equal lags.
-pub fn verdict(g: &GradflowRuns) -> (BTreeMap<String, f64>, Vec<String>) {
+/// The ratios of one pair (a long-term test series against the DLG) at the key epoch:
+/// (ratio, DLG's value, long-term test's value) of the magnitudes, and the lag factor.
+struct PairRatios {
+    total: (f64, f64, f64),
+    td: (f64, f64, f64),
+    jac: (f64, f64, f64),
+    same_lag: f64,
+    lag: f64,
+}
+
+fn pair_ratios(g: &GradflowRuns, other: GameId) -> Option<PairRatios> {
     let e = g.cfg.key_epoch;
     let stat = |game: GameId, f: &dyn Fn(&FlowStats) -> Option<f64>| -> Option<f64> {
         let v: Vec<f64> = runs_of(g, game)
@@ -180,39 +218,81 @@ pub fn verdict(g: &GradflowRuns) -> (BTreeMap<String, f64>, Vec<String>) {
             .collect();
         gm(&v)
     };
-    let total = |s: &FlowStats| s.total.mean();
-    let td = |s: &FlowStats| pooled(&s.abs_delta);
-    let jac = |s: &FlowStats| pooled(&s.jacobian);
     let ratio = |f: &dyn Fn(&FlowStats) -> Option<f64>| -> Option<(f64, f64, f64)> {
-        let (d, w) = (stat(GameId::Dlg, f)?, stat(GameId::Waiting, f)?);
+        let (d, w) = (stat(GameId::Dlg, f)?, stat(other, f)?);
         (d > 0.0).then(|| (w / d, d, w))
     };
-    let mut ratios = BTreeMap::new();
-    let mut out = Vec::new();
-    let (Some((r_total, d_total, w_total)), Some((r_td, d_td, w_td)), Some((r_jac, d_jac, w_jac))) =
-        (ratio(&total), ratio(&td), ratio(&jac))
-    else {
-        out.push(format!(
-            "At epoch {e} the probes of one game have no delivered message with a gradient: the data do not decide."
-        ));
-        return (ratios, out);
-    };
-    let (ld, lw) = (
-        lag_means(g, GameId::Dlg, e),
-        lag_means(g, GameId::Waiting, e),
-    );
+    let total = ratio(&|s| s.total.mean())?;
+    let td = ratio(&|s| pooled(&s.abs_delta))?;
+    let jac = ratio(&|s| pooled(&s.jacobian))?;
+    let (ld, lw) = (lag_means(g, GameId::Dlg, e), lag_means(g, other, e));
     let same: Vec<f64> = ld
         .iter()
         .filter_map(|(l, d)| lw.get(l).filter(|_| *d > 0.0).map(|w| w / d))
         .filter(|x| *x > 0.0)
         .collect();
-    let r_same = gm(&same).unwrap_or(f64::NAN);
-    let r_lag = r_total / r_same;
-    ratios.insert("mean_abs_gradient".into(), r_total);
-    ratios.insert("mean_abs_td_error".into(), r_td);
-    ratios.insert("jacobian_norm".into(), r_jac);
-    ratios.insert("same_lag_gradient".into(), r_same);
-    ratios.insert("lag".into(), r_lag);
+    let same_lag = gm(&same).unwrap_or(f64::NAN);
+    Some(PairRatios {
+        total,
+        td,
+        jac,
+        same_lag,
+        lag: total.0 / same_lag,
+    })
+}
+
+fn insert_ratios(out: &mut BTreeMap<String, f64>, prefix: &str, p: &PairRatios) {
+    for (k, v) in [
+        ("mean_abs_gradient", p.total.0),
+        ("mean_abs_td_error", p.td.0),
+        ("jacobian_norm", p.jac.0),
+        ("same_lag_gradient", p.same_lag),
+        ("lag", p.lag),
+    ] {
+        if v.is_finite() {
+            out.insert(format!("{prefix}{k}"), v);
+        }
+    }
+}
+
+/// The ratios long-term test / DLG at the key epoch and the verdict they give. A factor
+/// accounts for the deficit if its own ratio reaches half of the total's on a log scale; the
+/// lag factor is the part of the deficit left when contributions are compared at equal lags.
+/// The receiver's recurrence is compared on the pair with the same cell where there is one
+/// (`matched_cell`), the rest on the games as the paper runs them; the lag sweep tests the lag
+/// factor directly.
+pub fn verdict(
+    g: &GradflowRuns,
+    rows: &[SweepRow],
+    fit: Option<&LagFit>,
+) -> (BTreeMap<String, f64>, Vec<String>) {
+    let e = g.cfg.key_epoch;
+    let mut ratios = BTreeMap::new();
+    let mut out = Vec::new();
+    if let Some(f) = fit {
+        ratios.insert("lag_sweep/slope".into(), f.slope);
+        ratios.insert("lag_sweep/factor_per_step".into(), f.factor_per_step());
+        if let Some((lo, hi)) = f.ci {
+            ratios.insert("lag_sweep/slope_ci_lo".into(), lo);
+            ratios.insert("lag_sweep/slope_ci_hi".into(), hi);
+        }
+    }
+    let Some(paper) = pair_ratios(g, GameId::Waiting) else {
+        out.push(format!(
+            "At epoch {e} the probes of one game have no delivered message with a gradient: the data do not decide."
+        ));
+        if let Some(t) = sweep::test_lag_claim(g, rows, fit, None) {
+            out.push(t.description);
+            out.push(t.conclusion);
+        }
+        return (ratios, out);
+    };
+    insert_ratios(&mut ratios, "", &paper);
+    let matched_id = g.cfg.matched_series();
+    let matched = matched_id.and_then(|id| pair_ratios(g, id));
+    if let Some(m) = &matched {
+        insert_ratios(&mut ratios, "matched/", m);
+    }
     let mean_lag_of = |game| {
         let v: Vec<f64> = runs_of(g, game)
             .iter()
@@ -221,37 +301,104 @@ pub fn verdict(g: &GradflowRuns) -> (BTreeMap<String, f64>, Vec<String>) {
         (!v.is_empty()).then(|| mean(&v))
     };
     let fmt_lag = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
+    let cell = |c: &crate::config::Config| match c.model.rnn {
+        crate::model::RnnKind::Lstm => "LSTM",
+        crate::model::RnnKind::Gru => "GRU",
+    };
+    let (dlg_cell, waiting_cell) = (cell(&g.cfg.dlg), cell(&g.cfg.waiting));
     out.push(format!(
-        "At epoch {e} ({} seeds per game; geometric means over seeds) the mean |d loss / d message| is {} in the DLG and {} in the long-term test (ratio {}). \
+        "At epoch {e} ({} seeds per game; geometric means over seeds; the DLG with its {dlg_cell} against the long-term test with its {waiting_cell}) the mean |d loss / d message| is {} in the DLG and {} in the long-term test (ratio {}). \
          TD errors: mean |delta| {} vs {} (ratio {}). Receiver's carry: mean ||d h_t / d message|| {} vs {} (ratio {}). \
          Lag: the gradient sits on average {} steps after delivery in the DLG, {} in the long-term test; compared at equal lags the long-term test's contributions are {}x the DLG's, which leaves a factor {} to the lags.",
         g.cfg.seeds,
-        sig(d_total),
-        sig(w_total),
-        sig(r_total),
-        sig(d_td),
-        sig(w_td),
-        sig(r_td),
-        sig(d_jac),
-        sig(w_jac),
-        sig(r_jac),
+        sig(paper.total.1),
+        sig(paper.total.2),
+        sig(paper.total.0),
+        sig(paper.td.1),
+        sig(paper.td.2),
+        sig(paper.td.0),
+        sig(paper.jac.1),
+        sig(paper.jac.2),
+        sig(paper.jac.0),
         fmt_lag(mean_lag_of(GameId::Dlg)),
         fmt_lag(mean_lag_of(GameId::Waiting)),
-        sig(r_same),
-        sig(r_lag),
+        sig(paper.same_lag),
+        sig(paper.lag),
     ));
+    // The recurrence on the pair with one cell where there is one.
+    let (r_jac, jac_pair) = match (&matched, matched_id) {
+        (Some(m), Some(GameId::WaitingMatched)) => {
+            out.push(format!(
+                "With the DLG's {dlg_cell} in both games (the long-term test run with it too): mean |d loss / d message| {} vs {} (ratio {}), mean |delta| ratio {}, receiver's carry {} vs {} (ratio {}); the gradient sits on average {} steps after delivery; at equal lags the ratio is {}, which leaves a factor {} to the lags.",
+                sig(m.total.1),
+                sig(m.total.2),
+                sig(m.total.0),
+                sig(m.td.0),
+                sig(m.jac.1),
+                sig(m.jac.2),
+                sig(m.jac.0),
+                fmt_lag(mean_lag_of(GameId::WaitingMatched)),
+                sig(m.same_lag),
+                sig(m.lag),
+            ));
+            (
+                m.jac.0,
+                format!("compared with the {dlg_cell} in both games"),
+            )
+        }
+        (Some(m), Some(_)) => (m.jac.0, format!("both games run the {dlg_cell}")),
+        _ => (
+            paper.jac.0,
+            format!("compared across cells, {dlg_cell} against {waiting_cell}: no matched run"),
+        ),
+    };
+    let test = sweep::test_lag_claim(g, rows, fit, paper.lag.is_finite().then_some(paper.lag));
+    if let Some(t) = &test {
+        out.push(t.description.clone());
+        if let Some(p) = &t.prediction {
+            ratios.insert(
+                "lag_sweep/reward_lag_difference".into(),
+                p.reward_lag_difference,
+            );
+            ratios.insert("lag_sweep/predicted_lag_factor".into(), p.factor);
+            if let Some((lo, hi)) = p.ci {
+                ratios.insert("lag_sweep/predicted_lag_factor_ci_lo".into(), lo);
+                ratios.insert("lag_sweep/predicted_lag_factor_ci_hi".into(), hi);
+            }
+        }
+    }
+    let mut sweep_says = String::new();
+    if let (Some(m), Some(GameId::WaitingMatched)) = (&matched, matched_id) {
+        sweep_says.push_str(&if m.total.0 < 2.0 {
+            format!(
+                " With the DLG's {dlg_cell} in both games, though, the DLG's message gradients are not markedly smaller (the long-term test's are {}x): the deficit comes with the cell, not with the game.",
+                sig(m.total.0)
+            )
+        } else {
+            format!(
+                " With the DLG's {dlg_cell} in both games the deficit remains (the long-term test's gradients are {}x the DLG's).",
+                sig(m.total.0)
+            )
+        });
+    }
+    if let Some(t) = test {
+        sweep_says.push(' ');
+        sweep_says.push_str(&t.conclusion);
+    }
+    let r_total = paper.total.0;
     if r_total < 2.0 {
         out.push(format!(
-            "Verdict: the DLG's message gradients are not markedly smaller here (the long-term test's are {}x, below a factor of 2), so there is no deficit for lag, TD error or recurrence to account for.",
+            "Verdict: the DLG's message gradients are not markedly smaller here (the long-term test's are {}x, below a factor of 2), so there is no deficit for lag, TD error or recurrence to account for.{sweep_says}",
             sig(r_total)
         ));
         return (ratios, out);
     }
     let half = 0.5 * r_total.ln();
+    let jac_name = format!("the receiver's recurrence ({jac_pair})");
     let named: Vec<String> = [
-        ("the lag between message and TD error", r_lag),
-        ("the TD-error magnitude", r_td),
-        ("the receiver's recurrence", r_jac),
+        ("the lag between message and TD error", paper.lag),
+        ("the TD-error magnitude", paper.td.0),
+        (jac_name.as_str(), r_jac),
     ]
     .iter()
     .filter(|(_, r)| r.is_finite() && r.ln() >= half)
@@ -259,12 +406,12 @@ pub fn verdict(g: &GradflowRuns) -> (BTreeMap<String, f64>, Vec<String>) {
     .collect();
     out.push(if named.is_empty() {
         format!(
-            "Verdict: the data do not decide: none of lag, TD-error magnitude or the receiver's Jacobian reaches half of the total deficit (factor {}) on a log scale.",
+            "Verdict: the data do not decide: none of lag, TD-error magnitude or the receiver's Jacobian ({jac_pair}) reaches half of the total deficit (factor {}) on a log scale.{sweep_says}",
             sig(r_total)
         )
     } else {
         format!(
-            "Verdict: of the DLG's {}x smaller message gradients, {} {} for at least half on a log scale.",
+            "Verdict: of the DLG's {}x smaller message gradients, {} {} for at least half on a log scale.{sweep_says}",
             sig(r_total),
             named.join(" and "),
             if named.len() == 1 { "accounts" } else { "account" }
