@@ -400,8 +400,6 @@ pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> R
             ))
         })?;
     let plan = cfg.plan(m.quick);
-    crate::report::atomic::check_apart(out, runs)?;
-    crate::report::atomic::check_writable(out, Output::Report(REPORT), force)?;
-    let results = runs::load_runs(&plan, runs)?;
+    let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&flows(&cfg, &plan, results), out, force, m.quick, runs)
 }

@@ -517,9 +517,7 @@ pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> R
         series,
     };
     let plan = cfg.plan(&opts);
-    crate::report::atomic::check_apart(out, runs)?;
-    crate::report::atomic::check_writable(out, crate::report::Output::Report(REPORT), force)?;
-    let results = runs::load_runs(&plan, runs)?;
+    let results = runs::runs_for_report(&plan, runs, out, force)?;
     let h = group_runs(&cfg, &plan, results);
     write_report(&h, out, force, m.quick, runs)
 }

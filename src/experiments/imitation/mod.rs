@@ -305,8 +305,6 @@ pub fn report_from_runs(
     })?;
     let cfg = ImitationConfig::from_settings(&m.settings)?;
     let plan = cfg.plan(h, m.quick);
-    crate::report::atomic::check_apart(out, runs)?;
-    crate::report::atomic::check_writable(out, Output::Report(h.name()), force)?;
-    let results = runs::load_runs(&plan, runs)?;
+    let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&cfg.runs_of(h, results), out, force, m.quick, runs)
 }

@@ -295,8 +295,6 @@ pub fn report_from_runs(
 ) -> Result<SwitchSummary> {
     let (cfg, agents) = SwitchConfig::from_settings(&m.settings)?;
     let plan = cfg.plan(&agents, m.quick);
-    crate::report::atomic::check_apart(out, runs)?;
-    crate::report::atomic::check_writable(out, Output::Report(REPORT), force)?;
-    let results = runs::load_runs(&plan, runs)?;
+    let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&group_runs(&cfg, &plan, results), out, force, runs)
 }
