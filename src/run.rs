@@ -13,7 +13,7 @@ use crate::config::HierarchyConfig;
 use crate::error::Result;
 use crate::learn::evaluate::evaluate_messages;
 use crate::learn::hierarchy::{GoalSample, HierarchyRow, HierarchyRun};
-use crate::learn::stop::StopRule;
+use crate::learn::stop::{train_loop, StopRule};
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
@@ -79,41 +79,34 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     messages.at(&trainer, false)?;
     // Checkpoints after the stop are skipped.
     let t = &cfg.train;
-    let mut stop = StopRule::new(
+    let stop = StopRule::new(
         t.stop_at_success,
         t.stop_window,
         t.stop_patience,
         cfg.epochs,
     );
-    while trainer.epoch < stop.last_epoch() {
-        let stats = trainer.train_epoch()?;
-        let test_success = if trainer.epoch % cfg.train.test_every == 0 {
-            Some(trainer.test()?)
-        } else {
-            None
-        };
-        if let Some(te) = test_success {
-            trainer.after_test(te);
-        }
-        let row = EpochRow {
-            stats,
-            test_success,
-        };
-        let reached = match (cfg.probe.at_test_success, test_success) {
-            (Some(level), Some(t)) if success_probe_epoch.is_none() && t >= level => {
-                success_probe_epoch = Some(trainer.epoch);
-                true
-            }
-            _ => false,
-        };
-        if let Some(t) = test_success {
-            stop.after_test(trainer.epoch, t);
-        }
-        on_epoch(&row);
-        epochs.push(row);
-        checkpoint(&mut trainer, reached)?;
-        messages.at(&trainer, false)?;
-    }
+    train_loop(
+        &mut trainer,
+        t.test_every,
+        stop,
+        |trainer, stats, test_success| {
+            let reached = match (cfg.probe.at_test_success, test_success) {
+                (Some(level), Some(t)) if success_probe_epoch.is_none() && t >= level => {
+                    success_probe_epoch = Some(trainer.epoch);
+                    true
+                }
+                _ => false,
+            };
+            let row = EpochRow {
+                stats,
+                test_success,
+            };
+            on_epoch(&row);
+            epochs.push(row);
+            checkpoint(trainer, reached)?;
+            messages.at(trainer, false)
+        },
+    )?;
     messages.at(&trainer, true)?;
     let final_eval = final_evaluation(&trainer, cfg)?;
     let wall = start.elapsed().as_secs_f64();

@@ -38,6 +38,31 @@ pub struct EpochStats {
     pub steps: usize,
 }
 
+/// The shared loop's view of a flat trainer: a test is followed by the trainer's test-driven
+/// schedule (`after_test`).
+impl crate::learn::stop::Learner for Trainer {
+    type Stats = EpochStats;
+    type Test = f64;
+
+    fn epochs_done(&self) -> usize {
+        self.epoch
+    }
+
+    fn train_one_epoch(&mut self) -> Result<EpochStats> {
+        self.train_epoch()
+    }
+
+    fn greedy_test(&mut self) -> Result<f64> {
+        let te = self.test()?;
+        self.after_test(te);
+        Ok(te)
+    }
+
+    fn success(test: &f64) -> f64 {
+        *test
+    }
+}
+
 pub struct Trainer {
     pub cfg: Config,
     pub qnet_cfg: QNetConfig,

@@ -16,7 +16,7 @@ use crate::config::{Algorithm, Config, HierarchyConfig, HierarchySchedule, Imita
 use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::hierarchy::{goal_of_action, repair_goals, Controller, MetaController};
-use crate::learn::stop::StopRule;
+use crate::learn::stop::{train_loop, Learner, StopRule};
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::messages::{
     message_eval_of_counts, message_symbol, MessageEval, PERMUTATIONS, STREAM_FINAL,
@@ -502,6 +502,28 @@ pub struct HierarchyRun {
     pub wall_seconds: f64,
 }
 
+impl Learner for HierarchyTrainer {
+    type Stats = HierarchyEpoch;
+    /// (combined success, internal-critic return)
+    type Test = (f64, f64);
+
+    fn epochs_done(&self) -> usize {
+        self.epoch
+    }
+
+    fn train_one_epoch(&mut self) -> Result<HierarchyEpoch> {
+        self.train_epoch()
+    }
+
+    fn greedy_test(&mut self) -> Result<(f64, f64)> {
+        self.test()
+    }
+
+    fn success(test: &(f64, f64)) -> f64 {
+        test.0
+    }
+}
+
 /// Test batches of the goal table (32 trials each by default: 3200 trials).
 pub const GOAL_TABLE_BATCHES: usize = 100;
 
@@ -520,24 +542,16 @@ pub fn train(
     }
     // A single test reaching the level starts the countdown (a window of 1).
     let tr = &cfg.train;
-    let mut stop = StopRule::new(tr.stop_at_success, 1, tr.stop_patience, cfg.epochs);
-    while t.epoch < stop.last_epoch() {
-        let stats = t.train_epoch()?;
-        let test = if t.epoch % cfg.train.test_every == 0 {
-            Some(t.test()?)
-        } else {
-            None
-        };
-        if let Some((s, _)) = test {
-            stop.after_test(t.epoch, s);
-        }
+    let stop = StopRule::new(tr.stop_at_success, 1, tr.stop_patience, cfg.epochs);
+    train_loop(&mut t, cfg.train.test_every, stop, |t, stats, test| {
         let row = HierarchyRow { stats, test };
         on_epoch(&row);
         epochs.push(row);
         if cfg.probe.checkpoints.contains(&t.epoch) {
             probe_summaries.push((t.epoch, t.probe()?));
         }
-    }
+        Ok(())
+    })?;
     let goals = t.goal_samples(GOAL_TABLE_BATCHES)?;
     let final_eval = t.final_evaluation(cfg.probe.final_trials)?;
     Ok(HierarchyRun {

@@ -1,8 +1,49 @@
-//! The early-stop rule every training loop shares (flat `run::train` and hierarchical
-//! `learn::hierarchy::train`): once the mean of the last `window` greedy tests reaches
-//! `level`, the run ends `patience` epochs later (or at its budget).
+//! The training loop every run shares (flat `run::train` and hierarchical
+//! `learn::hierarchy::train`): an epoch, a greedy test every `test_every` epochs, and the
+//! early-stop rule: once the mean of the last `window` tests reaches `level`, the run ends
+//! `patience` epochs later (or at its budget).
 
 use std::collections::VecDeque;
+
+use crate::error::Result;
+
+/// What the shared loop needs of a trainer.
+pub trait Learner {
+    /// One epoch's statistics.
+    type Stats;
+    /// One greedy test's result.
+    type Test;
+    /// Updates done so far.
+    fn epochs_done(&self) -> usize;
+    fn train_one_epoch(&mut self) -> Result<Self::Stats>;
+    /// A greedy test (and whatever the trainer does after one, e.g. its schedule).
+    fn greedy_test(&mut self) -> Result<Self::Test>;
+    /// The test's success, for the stop rule.
+    fn success(test: &Self::Test) -> f64;
+}
+
+/// Train until the budget or the stop rule ends the run; `after_epoch` gets every epoch's
+/// statistics and test (checkpoints, records, progress bars).
+pub fn train_loop<L: Learner>(
+    t: &mut L,
+    test_every: usize,
+    mut stop: StopRule,
+    mut after_epoch: impl FnMut(&mut L, L::Stats, Option<L::Test>) -> Result<()>,
+) -> Result<()> {
+    while t.epochs_done() < stop.last_epoch() {
+        let stats = t.train_one_epoch()?;
+        let test = if t.epochs_done() % test_every == 0 {
+            Some(t.greedy_test()?)
+        } else {
+            None
+        };
+        if let Some(x) = &test {
+            stop.after_test(t.epochs_done(), L::success(x));
+        }
+        after_epoch(t, stats, test)?;
+    }
+    Ok(())
+}
 
 /// The stop rule's state over one run.
 #[derive(Debug, Clone)]
