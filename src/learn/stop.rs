@@ -32,7 +32,7 @@ pub fn train_loop<L: Learner>(
 ) -> Result<()> {
     while t.epochs_done() < stop.last_epoch() {
         let stats = t.train_one_epoch()?;
-        let test = if t.epochs_done() % test_every == 0 {
+        let test = if t.epochs_done().is_multiple_of(test_every) {
             Some(t.greedy_test()?)
         } else {
             None
