@@ -236,8 +236,14 @@ struct Scan {
 }
 
 fn scan(plan: &Plan, runs: &Path) -> Result<Scan> {
+    scan_from(plan, runs, BTreeMap::new())
+}
+
+/// [`scan`], given runs already read back (`done`): a finished run directory never changes,
+/// so a loop that scans again after training reads only the runs that are new.
+fn scan_from(plan: &Plan, runs: &Path, done: BTreeMap<String, RunOutput>) -> Result<Scan> {
     let mut s = Scan {
-        done: BTreeMap::new(),
+        done,
         damaged: Vec::new(),
         ready: Vec::new(),
         waiting: Vec::new(),
@@ -249,6 +255,9 @@ fn scan(plan: &Plan, runs: &Path) -> Result<Scan> {
         .collect();
     for i in order {
         let name = &plan.runs[i].name;
+        if s.done.contains_key(name) {
+            continue;
+        }
         let Some(cfg) = plan.config_of(i, &s.done) else {
             s.waiting.push(name.clone());
             continue;
@@ -380,12 +389,14 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
     plan.validate()?;
     write_manifest(&opts.runs, &plan.manifest())?;
     let mut announced = BTreeSet::new();
+    let mut known = BTreeMap::new();
     loop {
-        let s = scan(plan, &opts.runs)?;
+        let mut s = scan_from(plan, &opts.runs, std::mem::take(&mut known))?;
         refuse_damaged(&s.damaged)?;
         if s.ready.is_empty() && s.waiting.is_empty() {
             return in_plan_order(plan, s.done);
         }
+        known = std::mem::take(&mut s.done);
         if opts.memory_check {
             let biggest = s
                 .ready
