@@ -661,10 +661,11 @@ pub fn run(cli: Cli) -> Result<()> {
             drop(claim);
             let info = run::run_info(&name, &result);
             println!(
-                "{name} seed {}: {} epochs in {:.1} s ({:.1} epochs/s); final test success {}; first epoch with test success >= 0.95: {}; wrote {}",
+                "{name} seed {}: {} epochs in {:.1} s (the epochs themselves {:.1} s, {:.1} epochs/s; see run.json's seconds); final test success {}; first epoch with test success >= 0.95: {}; wrote {}",
                 cfg.seed,
                 result.epochs.len(),
                 result.wall_seconds,
+                result.seconds.epochs,
                 info.epochs_per_second,
                 info.final_test_success.map_or("-".into(), |v| format!("{v:.3}")),
                 info.first_epoch_test_success_095.map_or("never".into(), |e| e.to_string()),

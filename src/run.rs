@@ -13,7 +13,7 @@ use crate::config::HierarchyConfig;
 use crate::error::Result;
 use crate::learn::evaluate::evaluate_messages;
 use crate::learn::hierarchy::{GoalSample, HierarchyRow, HierarchyRun};
-use crate::learn::stop::{train_loop, StopRule};
+use crate::learn::stop::{timed, train_loop, RunSeconds, StopRule};
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
@@ -36,7 +36,8 @@ pub struct RunResult {
     pub probe_summaries: Vec<(usize, EpisodeGrads)>,
     pub probe_records: Vec<TrialRecord>,
     pub wall_seconds: f64,
-    pub train_seconds: f64,
+    /// Where the wall time went (`run.json`; `writing` is filled in by [`write_run_files`]).
+    pub seconds: RunSeconds,
     /// The epoch of the `probe.at_test_success` probe, if the level was reached.
     pub success_probe_epoch: Option<usize>,
     /// The message evaluations of `probe.message_every` (empty when off).
@@ -50,6 +51,7 @@ pub struct RunResult {
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
 pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunResult> {
     let start = Instant::now();
+    let mut seconds = RunSeconds::default();
     let mut trainer = Trainer::new(cfg)?;
     let mut epochs = Vec::with_capacity(cfg.epochs);
     let mut probe_summaries = Vec::new();
@@ -60,23 +62,23 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     let mut checkpoint = |t: &mut Trainer, reached: bool| -> Result<()> {
         if cfg.probe.flow_directions > 0 {
             if cfg.probe.checkpoints.contains(&t.epoch) {
-                let s = Instant::now();
                 let trials = cfg.probe.probe_trials;
-                flow.push((t.epoch, t.probe_flow(trials, cfg.probe.flow_directions)?));
-                probe_seconds += s.elapsed().as_secs_f64();
+                let f = timed(&mut probe_seconds, || {
+                    t.probe_flow(trials, cfg.probe.flow_directions)
+                })?;
+                flow.push((t.epoch, f));
             }
         } else if cfg.probe.checkpoints.contains(&t.epoch) || reached {
-            let s = Instant::now();
-            let (records, summary) = t.probe()?;
+            let (records, summary) = timed(&mut probe_seconds, || t.probe())?;
             probe_records.extend(records);
             probe_summaries.push((t.epoch, summary));
-            probe_seconds += s.elapsed().as_secs_f64();
         }
         Ok(())
     };
     checkpoint(&mut trainer, false)?;
     let mut messages = MessageEvals::new(cfg);
-    messages.at(&trainer, false)?;
+    let mut eval_seconds = 0.0;
+    timed(&mut eval_seconds, || messages.at(&trainer, false))?;
     // Checkpoints after the stop are skipped.
     let t = &cfg.train;
     let stop = StopRule::new(
@@ -89,6 +91,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         &mut trainer,
         t.test_every,
         stop,
+        &mut seconds,
         |trainer, stats, test_success| {
             let reached = match (cfg.probe.at_test_success, test_success) {
                 (Some(level), Some(t)) if success_probe_epoch.is_none() && t >= level => {
@@ -104,19 +107,22 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             on_epoch(&row);
             epochs.push(row);
             checkpoint(trainer, reached)?;
-            messages.at(trainer, false)
+            timed(&mut eval_seconds, || messages.at(trainer, false))
         },
     )?;
-    messages.at(&trainer, true)?;
-    let final_eval = final_evaluation(&trainer, cfg)?;
+    timed(&mut eval_seconds, || messages.at(&trainer, true))?;
+    let final_eval = timed(&mut eval_seconds, || final_evaluation(&trainer, cfg))?;
     let wall = start.elapsed().as_secs_f64();
+    seconds.probes = probe_seconds;
+    seconds.evaluations = eval_seconds;
+    seconds.other = wall - seconds.total();
     Ok(RunResult {
         config: cfg.clone(),
         epochs,
         probe_summaries,
         probe_records,
         wall_seconds: wall,
-        train_seconds: wall - probe_seconds,
+        seconds,
         success_probe_epoch,
         message_evals: messages.evals,
         final_eval,
@@ -419,6 +425,9 @@ pub struct RunInfo {
     pub peak_rss_bytes: Option<u64>,
     pub first_epoch_test_success_095: Option<usize>,
     pub final_test_success: Option<f64>,
+    /// Where the wall time went (absent in run directories of earlier versions).
+    #[serde(default)]
+    pub seconds: RunSeconds,
 }
 
 pub const CANDLE_VERSION: &str = "0.11";
@@ -469,11 +478,12 @@ pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
         candle_version: CANDLE_VERSION,
         git_commit: git_commit(),
         wall_seconds: r.wall_seconds,
-        epochs_per_second: r.epochs.len() as f64 / r.train_seconds.max(1e-9),
+        epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
         threads: candle_core::utils::get_num_threads(),
         peak_rss_bytes: peak_rss_bytes(),
         first_epoch_test_success_095: first_epoch_reaching(r, 0.95),
         final_test_success: r.epochs.iter().rev().find_map(|e| e.test_success),
+        seconds: r.seconds,
     }
 }
 
@@ -486,6 +496,7 @@ pub fn write_run(dir: &Path, analysis: &str, r: &RunResult, force: bool) -> Resu
 
 /// The files of a run directory, into an existing directory.
 pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> {
+    let start = Instant::now();
     write_file(dir.join("config.toml"), r.config.to_toml().as_bytes())?;
     epochs_table(r).write_csv(dir.join("epochs.csv"))?;
     grad_steps_table(r).write_csv(dir.join("grad_steps.csv"))?;
@@ -513,7 +524,9 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
     let bytes = serde_json::to_vec(&record)
         .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
     write_file(dir.join(RECORD), &bytes)?;
-    write_json(dir.join("run.json"), &run_info(analysis, r))
+    let mut info = run_info(analysis, r);
+    info.seconds.writing = start.elapsed().as_secs_f64();
+    write_json(dir.join("run.json"), &info)
 }
 
 /// The file of a run directory that holds its statistics exactly (the CSVs round them for
@@ -577,9 +590,10 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
     };
     let num = |k: &str| files.info[k].as_f64().unwrap_or(f64::NAN);
     let wall_seconds = num("wall_seconds");
+    let seconds = serde_json::from_value(files.info["seconds"].clone()).unwrap_or_default();
     Ok(RunResult {
         config,
-        train_seconds: rec.epochs.len() as f64 / num("epochs_per_second"),
+        seconds,
         epochs: rec.epochs,
         probe_summaries: rec.probe_summaries,
         probe_records,
@@ -1040,6 +1054,7 @@ pub fn check_memory(cfg: &Config, parallel: usize, what: &Path, override_flag: &
 /// `epochs.csv`, `checkpoints.csv`, `final.json` and `final_messages.csv`, [`RECORD`] and
 /// `run.json`.
 pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -> Result<()> {
+    let start = Instant::now();
     write_file(dir.join("config.toml"), r.config.to_toml().as_bytes())?;
     hierarchy_epochs_table(r).write_csv(dir.join("epochs.csv"))?;
     if !r.probe_summaries.is_empty() {
@@ -1072,7 +1087,7 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         candle_version: CANDLE_VERSION,
         git_commit: git_commit(),
         wall_seconds: r.wall_seconds,
-        epochs_per_second: r.epochs.len() as f64 / r.wall_seconds.max(1e-9),
+        epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
         threads: candle_core::utils::get_num_threads(),
         peak_rss_bytes: peak_rss_bytes(),
         first_epoch_test_success_095: r
@@ -1081,6 +1096,10 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
             .find(|e| e.test.is_some_and(|t| t.0 >= 0.95))
             .map(|e| e.stats.epoch),
         final_test_success: tests.last().copied(),
+        seconds: RunSeconds {
+            writing: start.elapsed().as_secs_f64(),
+            ..r.seconds
+        },
     };
     write_json(dir.join("run.json"), &info)
 }
@@ -1135,6 +1154,7 @@ pub fn load_hierarchy_run(dir: &Path) -> std::result::Result<HierarchyRun, Strin
         goals: rec.goals,
         final_eval: rec.final_eval,
         wall_seconds: files.info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+        seconds: serde_json::from_value(files.info["seconds"].clone()).unwrap_or_default(),
     })
 }
 

@@ -218,6 +218,29 @@ fn run_directory_has_every_file_and_is_byte_identical_across_threads() {
             serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
         assert_eq!(json["seed"], 3);
         assert!(json["epochs_per_second"].as_f64().unwrap() > 0.0);
+        // Where the time went: every part measured, and together the run's wall time (plus the
+        // writing, which the wall time does not include).
+        let part = |k: &str| json["seconds"][k].as_f64().unwrap_or(-1.0);
+        for k in [
+            "epochs",
+            "tests",
+            "probes",
+            "evaluations",
+            "writing",
+            "other",
+        ] {
+            assert!(part(k) >= 0.0, "run.json's seconds.{k}: {json}");
+        }
+        assert!(part("epochs") > 0.0 && part("probes") > 0.0, "{json}");
+        let wall = json["wall_seconds"].as_f64().unwrap();
+        let parts: f64 = ["epochs", "tests", "probes", "evaluations", "other"]
+            .iter()
+            .map(|k| part(k))
+            .sum();
+        assert!(
+            (parts - wall).abs() < 1e-6 * wall.max(1.0),
+            "{parts} vs {wall}"
+        );
         outputs.push((
             epochs,
             std::fs::read(out.join("probe_trials.csv")).unwrap(),

@@ -16,7 +16,7 @@ use crate::config::{Algorithm, Config, HierarchyConfig, HierarchySchedule, Imita
 use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::hierarchy::{goal_of_action, repair_goals, Controller, MetaController};
-use crate::learn::stop::{train_loop, Learner, StopRule};
+use crate::learn::stop::{timed, train_loop, Learner, RunSeconds, StopRule};
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::messages::{
     message_eval_of_counts, message_symbol, MessageEval, PERMUTATIONS, STREAM_FINAL,
@@ -500,6 +500,8 @@ pub struct HierarchyRun {
     /// The final evaluation of `probe.final_trials` trials (None when 0).
     pub final_eval: Option<MessageEval>,
     pub wall_seconds: f64,
+    /// Where the wall time went (`run.json`).
+    pub seconds: RunSeconds,
 }
 
 impl Learner for HierarchyTrainer {
@@ -534,32 +536,48 @@ pub fn train(
     on_epoch: &mut dyn FnMut(&HierarchyRow),
 ) -> Result<HierarchyRun> {
     let start = Instant::now();
+    let mut seconds = RunSeconds::default();
     let mut t = HierarchyTrainer::new(cfg)?;
     let mut epochs = Vec::with_capacity(cfg.epochs);
     let mut probe_summaries = Vec::new();
+    let mut probe_seconds = 0.0;
     if cfg.probe.checkpoints.contains(&0) {
-        probe_summaries.push((0, t.probe()?));
+        probe_summaries.push((0, timed(&mut probe_seconds, || t.probe())?));
     }
     // A single test reaching the level starts the countdown (a window of 1).
     let tr = &cfg.train;
     let stop = StopRule::new(tr.stop_at_success, 1, tr.stop_patience, cfg.epochs);
-    train_loop(&mut t, cfg.train.test_every, stop, |t, stats, test| {
-        let row = HierarchyRow { stats, test };
-        on_epoch(&row);
-        epochs.push(row);
-        if cfg.probe.checkpoints.contains(&t.epoch) {
-            probe_summaries.push((t.epoch, t.probe()?));
-        }
-        Ok(())
+    train_loop(
+        &mut t,
+        cfg.train.test_every,
+        stop,
+        &mut seconds,
+        |t, stats, test| {
+            let row = HierarchyRow { stats, test };
+            on_epoch(&row);
+            epochs.push(row);
+            if cfg.probe.checkpoints.contains(&t.epoch) {
+                probe_summaries.push((t.epoch, timed(&mut probe_seconds, || t.probe())?));
+            }
+            Ok(())
+        },
+    )?;
+    let mut eval_seconds = 0.0;
+    let goals = timed(&mut eval_seconds, || t.goal_samples(GOAL_TABLE_BATCHES))?;
+    let final_eval = timed(&mut eval_seconds, || {
+        t.final_evaluation(cfg.probe.final_trials)
     })?;
-    let goals = t.goal_samples(GOAL_TABLE_BATCHES)?;
-    let final_eval = t.final_evaluation(cfg.probe.final_trials)?;
+    let wall = start.elapsed().as_secs_f64();
+    seconds.probes = probe_seconds;
+    seconds.evaluations = eval_seconds;
+    seconds.other = wall - seconds.total();
     Ok(HierarchyRun {
         config: cfg.clone(),
         epochs,
         probe_summaries,
         goals,
         final_eval,
-        wall_seconds: start.elapsed().as_secs_f64(),
+        seconds,
+        wall_seconds: wall,
     })
 }

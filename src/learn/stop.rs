@@ -4,6 +4,9 @@
 //! `patience` epochs later (or at its budget).
 
 use std::collections::VecDeque;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 
@@ -22,18 +25,52 @@ pub trait Learner {
     fn success(test: &Self::Test) -> f64;
 }
 
+/// Where a run's wall time went, in seconds on its own thread (`run.json`'s `seconds`; the
+/// timing table of `benches/NOTES.md` sets the epochs against the rest).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunSeconds {
+    /// Training epochs: rollouts of the online and target networks, backward, optimiser step.
+    pub epochs: f64,
+    /// The greedy tests every `test_every` epochs.
+    pub tests: f64,
+    /// Checkpoint probes (message gradients, gradient flow).
+    pub probes: f64,
+    /// Message evaluations, the final evaluation, the goal table.
+    pub evaluations: f64,
+    /// Writing the run directory (all its files but `run.json`).
+    pub writing: f64,
+    /// Everything else: setup, per-epoch records, progress.
+    pub other: f64,
+}
+
+impl RunSeconds {
+    pub fn total(&self) -> f64 {
+        self.epochs + self.tests + self.probes + self.evaluations + self.writing + self.other
+    }
+}
+
+/// Time spent in `f`, added to `*acc`.
+pub fn timed<T>(acc: &mut f64, f: impl FnOnce() -> T) -> T {
+    let s = Instant::now();
+    let out = f();
+    *acc += s.elapsed().as_secs_f64();
+    out
+}
+
 /// Train until the budget or the stop rule ends the run; `after_epoch` gets every epoch's
-/// statistics and test (checkpoints, records, progress bars).
+/// statistics and test (checkpoints, records, progress bars). Adds the epochs' and the tests'
+/// time to `seconds`.
 pub fn train_loop<L: Learner>(
     t: &mut L,
     test_every: usize,
     mut stop: StopRule,
+    seconds: &mut RunSeconds,
     mut after_epoch: impl FnMut(&mut L, L::Stats, Option<L::Test>) -> Result<()>,
 ) -> Result<()> {
     while t.epochs_done() < stop.last_epoch() {
-        let stats = t.train_one_epoch()?;
+        let stats = timed(&mut seconds.epochs, || t.train_one_epoch())?;
         let test = if t.epochs_done().is_multiple_of(test_every) {
-            Some(t.greedy_test()?)
+            Some(timed(&mut seconds.tests, || t.greedy_test())?)
         } else {
             None
         };

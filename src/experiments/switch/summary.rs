@@ -237,12 +237,44 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
             )
             .expect("string write");
         } else {
-            write!(
-                p,
-                " The DIAL paper trains n = 4 for 50,000 epochs; this report's budget is {} epochs, so a seed that has not reached the level is not a failure to reproduce the paper.",
-                cfg.epochs
-            )
-            .expect("string write");
+            let t = &cfg.train;
+            match t.stop_at_success {
+                Some(stop) => {
+                    // A run ends before its budget only once the stop rule held.
+                    let converged: Vec<String> = outcomes
+                        .iter()
+                        .filter(|o| o.epochs < cfg.epochs)
+                        .map(|o| format!("seed {} by epoch {}", o.seed, o.epochs))
+                        .collect();
+                    let c = converged.len();
+                    headline.insert(format!("{key}/seeds_converged"), c as f64);
+                    write!(
+                        p,
+                        " {c} of {total} seeds converged by the DIAL paper's rule, the mean of the last {} greedy tests at {stop} of the oracle or more, within {} epochs ({}). The DIAL paper (Fig. 4b) has DIAL with parameter sharing converge on n = 4 within 50,000 epochs: {}.",
+                        t.stop_window,
+                        cfg.epochs,
+                        if converged.is_empty() { "none".into() } else { converged.join(", ") },
+                        if c == total {
+                            "reproduced in every seed".to_string()
+                        } else if 2 * c > total {
+                            format!("reproduced in most seeds, not in {} of {total}", total - c)
+                        } else {
+                            format!("NOT reproduced ({c} of {total} seeds)")
+                        }
+                    )
+                    .expect("string write");
+                    if c > 0 {
+                        write!(p, " A run's curve ends where it stopped: the mean curve at an epoch is over the runs still training then.")
+                            .expect("string write");
+                    }
+                }
+                None => write!(
+                    p,
+                    " The DIAL paper trains n = 4 for 50,000 epochs; this report's budget is {} epochs without its stop rule, so a seed that has not reached the level is not a failure to reproduce the paper.",
+                    cfg.epochs
+                )
+                .expect("string write"),
+            }
         }
         let final_m = mean(&finals);
         let beats = final_m > floor + 0.05;
