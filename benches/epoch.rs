@@ -29,6 +29,7 @@ fn options(games: &[&str], kernels: Vec<bool>) -> BenchOptions {
         games: games.iter().map(|g| g.to_string()).collect(),
         hidden: HIDDEN.to_vec(),
         rnn: RnnKind::Lstm,
+        layers: 1,
         batch: 32,
         epochs: if quick() { 5 } else { 30 },
         kernels,

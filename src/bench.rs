@@ -299,12 +299,14 @@ fn kernels_name(fused: bool) -> &'static str {
     }
 }
 
-/// What to time: every game x hidden size x kernel choice, 1-layer networks.
+/// What to time: every game x hidden size x kernel choice.
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
     pub games: Vec<String>,
     pub hidden: Vec<usize>,
     pub rnn: RnnKind,
+    /// Recurrent layers (1 for the table of `benches/NOTES.md`; the switch riddle's net has 2).
+    pub layers: usize,
     pub batch: usize,
     pub epochs: usize,
     /// `true` = fused kernels, `false` = tensor ops; both for a before/after table.
@@ -316,7 +318,7 @@ pub fn bench_config(game: &str, hidden: usize, opts: &BenchOptions, fused: bool)
     let (_, mut cfg) = crate::analyses::load(game)?;
     cfg.model.hidden = hidden;
     cfg.model.rnn = opts.rnn;
-    cfg.model.layers = 1;
+    cfg.model.layers = opts.layers;
     cfg.model.fused = fused;
     cfg.batch = opts.batch;
     cfg.validate()?;

@@ -175,6 +175,9 @@ pub enum Command {
         /// Recurrent cell: lstm or gru.
         #[arg(long, value_enum, default_value_t = crate::model::RnnKind::Lstm)]
         rnn: crate::model::RnnKind,
+        /// Recurrent layers (the switch riddle's network has 2).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=8))]
+        layers: u64,
         /// Trials per batch.
         #[arg(long, default_value_t = 32)]
         batch: usize,
@@ -677,6 +680,7 @@ pub fn run(cli: Cli) -> Result<()> {
             games,
             hidden,
             rnn,
+            layers,
             batch,
             epochs,
             kernels,
@@ -690,6 +694,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 games,
                 hidden,
                 rnn,
+                layers: layers as usize,
                 batch,
                 epochs,
                 kernels,

@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use super::runs::ReportOptions;
 use crate::error::{Error, Result};
+use crate::learn::stop::RunSeconds;
 use crate::report::{mean, Band, Series, SeriesStyle, Table};
 use crate::run::{self, RunResult};
 
@@ -31,8 +32,8 @@ pub struct PageHeader<'a> {
     /// The runs directory.
     pub runs: &'a Path,
     pub n_runs: usize,
-    /// The runs' own wall time, summed.
-    pub run_seconds: f64,
+    /// Where the runs' own time went, summed over runs.
+    pub run_seconds: RunSeconds,
     /// The report's command name (`dlg-analyze report NAME`).
     pub report: &'a str,
 }
@@ -41,7 +42,7 @@ pub struct PageHeader<'a> {
 /// `--quick` warning, where its runs are and how to rebuild it from them, what made it.
 pub fn page_header(h: &PageHeader<'_>) -> String {
     format!(
-        "# {}\n\nReproduces {}. Seeds {:?}{}. Its {} runs are in `{}` (they trained for {:.0} s, summed over runs); rebuild this report from them with `dlg-analyze report {} --runs {}`. {}.\n\n",
+        "# {}\n\nReproduces {}. Seeds {:?}{}. Its {} runs are in `{}` (they took {}; each run's `run.json` has its own); rebuild this report from them with `dlg-analyze report {} --runs {}`. {}.\n\n",
         h.title,
         h.reproduces,
         h.seeds,
@@ -52,7 +53,7 @@ pub fn page_header(h: &PageHeader<'_>) -> String {
         },
         h.n_runs,
         h.runs.display(),
-        h.run_seconds,
+        h.run_seconds.account(),
         h.report,
         h.runs.display(),
         run::provenance()
@@ -272,7 +273,12 @@ mod tests {
                 quick,
                 runs: Path::new("/r"),
                 n_runs: 4,
-                run_seconds: 2.4,
+                run_seconds: RunSeconds {
+                    epochs: 1.8,
+                    tests: 0.2,
+                    probes: 0.4,
+                    ..Default::default()
+                },
                 report: "hypothesis4",
             })
         };
@@ -283,7 +289,7 @@ mod tests {
         );
         assert!(q.contains("Seeds [1, 2] (`--quick`"), "{q}");
         assert!(
-            q.contains("Its 4 runs are in `/r` (they trained for 2 s"),
+            q.contains("Its 4 runs are in `/r` (they took 2 s summed over runs: 75 % in training epochs, 8 % in greedy tests, 17 % in probes and evaluations, 0 % writing"),
             "{q}"
         );
         assert!(

@@ -47,6 +47,40 @@ impl RunSeconds {
     pub fn total(&self) -> f64 {
         self.epochs + self.tests + self.probes + self.evaluations + self.writing + self.other
     }
+
+    /// "N s summed over runs, X % of it in training epochs, ...": the page header's account.
+    pub fn account(&self) -> String {
+        let t = self.total().max(1e-9);
+        let pct = |x: f64| 100.0 * x / t;
+        format!(
+            "{:.0} s summed over runs: {:.0} % in training epochs, {:.0} % in greedy tests, {:.0} % in probes and evaluations, {:.0} % writing run directories and the rest",
+            self.total(),
+            pct(self.epochs),
+            pct(self.tests),
+            pct(self.probes + self.evaluations),
+            pct(self.writing + self.other),
+        )
+    }
+}
+
+impl std::ops::Add for RunSeconds {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            epochs: self.epochs + o.epochs,
+            tests: self.tests + o.tests,
+            probes: self.probes + o.probes,
+            evaluations: self.evaluations + o.evaluations,
+            writing: self.writing + o.writing,
+            other: self.other + o.other,
+        }
+    }
+}
+
+impl std::iter::Sum for RunSeconds {
+    fn sum<I: Iterator<Item = Self>>(iter: I) -> Self {
+        iter.fold(Self::default(), |a, b| a + b)
+    }
 }
 
 /// Time spent in `f`, added to `*acc`.

@@ -22,6 +22,7 @@ use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunC
 use super::scaffold::{check_seeds, final_mean, test_points};
 use crate::config::Config;
 use crate::error::{Error, Result};
+use crate::learn::stop::RunSeconds;
 use crate::probe::gradflow::FlowStats;
 use crate::report::{write_file, write_json, write_toml, Output, StagedDir};
 use crate::run::RunResult;
@@ -208,7 +209,7 @@ pub struct SeedFlow {
     /// Whether the final evaluation shows a protocol (`MessageEval::shows_protocol` against
     /// the game's no-communication floor); None without a final evaluation.
     pub shows_protocol: Option<bool>,
-    pub wall_seconds: f64,
+    pub seconds: RunSeconds,
 }
 
 /// All runs of the report.
@@ -232,7 +233,7 @@ impl SeedFlow {
                 .zip(floor)
                 .map(|(f, floor)| f.shows_protocol(floor)),
             final_test_success: final_mean(&test_points(r), 5).unwrap_or(0.0),
-            wall_seconds: r.wall_seconds,
+            seconds: r.seconds,
         }
     }
 }

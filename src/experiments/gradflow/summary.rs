@@ -7,6 +7,7 @@ use serde::Serialize;
 
 use super::sweep::{self, LagFit, SweepRow};
 use super::{GameId, GradflowRuns, SeedFlow};
+use crate::learn::stop::RunSeconds;
 use crate::probe::gradflow::{FlowStats, Mean};
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{geometric_mean_std, mean, sig, Table};
@@ -33,7 +34,7 @@ pub struct Summary {
     pub verdict: Vec<String>,
     /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
     #[serde(skip)]
-    pub run_seconds: f64,
+    pub run_seconds: RunSeconds,
 }
 
 fn pooled(m: &BTreeMap<usize, Mean>) -> Option<f64> {
@@ -195,7 +196,7 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         lag_sweep,
         lag_fit,
         verdict,
-        run_seconds: g.runs.iter().map(|r| r.wall_seconds).sum(),
+        run_seconds: g.runs.iter().map(|r| r.seconds).sum(),
     }
 }
 

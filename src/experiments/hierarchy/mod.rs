@@ -18,6 +18,7 @@ use super::scaffold::{apply_flags, check_seeds, curve_table, seed_list, test_poi
 use crate::config::{Config, HierarchyConfig, HierarchySchedule};
 use crate::error::{Error, Result};
 use crate::learn::hierarchy::{GoalSample, HierarchyRun};
+use crate::learn::stop::RunSeconds;
 use crate::probe::{EpisodeGrads, GradAccum};
 use crate::report::{line_figure, write_file, write_json, write_toml, Output, StagedDir};
 use crate::run::RunResult;
@@ -237,6 +238,7 @@ pub struct RunView {
     /// The final evaluation (success over at least 3000 greedy trials, message information).
     pub final_eval: Option<crate::probe::messages::MessageEval>,
     pub wall_seconds: f64,
+    pub seconds: RunSeconds,
 }
 
 impl RunView {
@@ -254,6 +256,7 @@ impl RunView {
             goals: Vec::new(),
             final_eval: r.final_eval.clone(),
             wall_seconds: r.wall_seconds,
+            seconds: r.seconds,
         }
     }
 
@@ -275,6 +278,7 @@ impl RunView {
             goals: r.goals.clone(),
             final_eval: r.final_eval.clone(),
             wall_seconds: r.wall_seconds,
+            seconds: r.seconds,
         }
     }
 }

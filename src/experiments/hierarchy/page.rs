@@ -247,7 +247,7 @@ pub(super) fn index_md(
         quick: s.quick,
         runs,
         n_runs: s.run_seconds.len(),
-        run_seconds: s.run_seconds.values().sum(),
+        run_seconds: s.seconds,
         report: super::REPORT,
     }));
     let _ = writeln!(m, "## Verdict\n");

@@ -11,6 +11,7 @@ use crate::config::HierarchySchedule;
 use crate::experiments::scaffold::{final_mean, first_reaching};
 use crate::game::hierarchy::coordinating_goal;
 use crate::learn::hierarchy::{self as hier, GoalSample};
+use crate::learn::stop::RunSeconds;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{fmt_mean_std as fmt, mean_std, sig, MeanStd, Table};
 
@@ -282,6 +283,9 @@ pub struct Summary {
     /// runs only).
     #[serde(skip)]
     pub run_seconds: BTreeMap<String, f64>,
+    /// Where the runs' time went, summed (not in summary.json either).
+    #[serde(skip)]
+    pub seconds: RunSeconds,
     pub table3: Vec<Table3Row>,
     /// "series/statistic" -> mean over seeds (flat, sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
@@ -394,6 +398,7 @@ pub fn summarise(h: &HierarchyRuns, quick: bool) -> Summary {
         quick,
         seeds: h.seeds.clone(),
         run_seconds,
+        seconds: h.runs.values().flatten().map(|r| r.seconds).sum(),
         table3,
         headline,
         headline_spread: spread,

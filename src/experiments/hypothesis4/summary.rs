@@ -6,6 +6,7 @@ use super::verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, VerdictInputs
 use super::*;
 use crate::experiments::scaffold::{final_mean, test_points};
 use crate::game::floor::{floors, Floors};
+use crate::learn::stop::RunSeconds;
 use crate::probe::step1::{
     share_above, step1_magnitudes, MagnitudeStats, PAPER_DIRECTION as PAPER_DIRECTION_AGENTS,
 };
@@ -300,7 +301,7 @@ pub struct Summary {
     pub seeds: Vec<u64>,
     /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
     #[serde(skip)]
-    pub run_seconds: f64,
+    pub run_seconds: RunSeconds,
     pub key_epochs: Vec<usize>,
     /// The success bars per game: pull on arrival, the exact best without message content,
     /// and the oracle.
@@ -521,7 +522,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     Summary {
         quick,
         seeds: h.seeds.clone(),
-        run_seconds: h.runs.values().flatten().map(|r| r.wall_seconds).sum(),
+        run_seconds: h.runs.values().flatten().map(|r| r.seconds).sum(),
         key_epochs: h.cfg.key_epochs.clone(),
         floors: floor_map,
         protocol,

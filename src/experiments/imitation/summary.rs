@@ -9,6 +9,7 @@ use super::{Hypothesis, ImitationRuns};
 use crate::config::Config;
 use crate::experiments::scaffold::{final_mean, first_reaching, test_points};
 use crate::game::make_game;
+use crate::learn::stop::RunSeconds;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{mean, sig, std, Table};
 use crate::rng::rng_for;
@@ -78,7 +79,7 @@ pub struct ImitationSummary {
     pub verdict: Vec<String>,
     /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
     #[serde(skip)]
-    pub run_seconds: f64,
+    pub run_seconds: RunSeconds,
 }
 
 /// The success of the game's expert on `trials` trials (the oracle line).
@@ -216,7 +217,7 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
         per_seed,
         solutions,
         verdict: Vec::new(),
-        run_seconds: r.runs.iter().map(|x| x.wall_seconds).sum(),
+        run_seconds: r.runs.iter().map(|x| x.seconds).sum(),
     };
     summary.verdict = verdict(&summary);
     summary

@@ -3,20 +3,31 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::summary::{mean_curve, published_points, PublishedPoint, SwitchSummary};
+use super::summary::{mean_curve, published_points, rolling_mean, PublishedPoint, SwitchSummary};
 use super::SwitchRuns;
+use crate::experiments::scaffold::test_points;
 use crate::experiments::scaffold::{page_header, PageHeader};
 use crate::game::switch::no_comm_floor;
 use crate::report::{Band, LinePanel, Series, SeriesStyle};
 
 /// One panel per number of prisoners: mean ± std over seeds, the published points (n = 3),
-/// the no-communication floor and the oracle.
+/// the no-communication floor and the oracle. Runs with a stop rule (n = 4) end at different
+/// epochs, where a mean over seeds would be over the runs still training: their panel draws
+/// each seed's mean of its last `final_tests` tests (the rule's statistic) instead.
 pub fn figure_panels(h: &SwitchRuns) -> Vec<LinePanel> {
     let mut panels = Vec::new();
     for (&n, runs) in &h.runs {
         let cfg = h.cfg.config(n);
         let c = mean_curve(runs);
-        let x_max = cfg.epochs as f64;
+        // Runs that stop early are drawn up to the longest one, not to the budget.
+        let x_max = if cfg.train.stop_at_success.is_some() {
+            runs.iter()
+                .map(|r| r.epochs.len())
+                .max()
+                .unwrap_or(cfg.epochs) as f64
+        } else {
+            cfg.epochs as f64
+        };
         let flat = |label: &str, y: f64, color: usize| Series {
             label: label.to_string(),
             x: vec![0.0, x_max],
@@ -25,14 +36,33 @@ pub fn figure_panels(h: &SwitchRuns) -> Vec<LinePanel> {
             style: SeriesStyle::Line,
             color,
         };
-        let mut series = vec![Series {
-            label: format!("ours, mean ± std over {} seeds", runs.len()),
-            x: c.epochs.clone(),
-            y: c.mean.clone(),
-            band: Some(Band::PlusMinus(c.std.clone())),
-            style: SeriesStyle::Line,
-            color: 0,
-        }];
+        let w = h.cfg.report.final_tests;
+        let mut series = if cfg.train.stop_at_success.is_some() {
+            runs.iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    let m = rolling_mean(&test_points(r), w);
+                    Series {
+                        label: format!("seed {}, mean of last {w} tests", r.config.seed),
+                        x: m.iter().map(|p| p.0 as f64).collect(),
+                        y: m.iter().map(|p| p.1).collect(),
+                        band: None,
+                        style: SeriesStyle::Line,
+                        // Palette 2, 3 and 7 are the oracle, the published points, the floor.
+                        color: [0, 1, 4, 5, 6, 8, 9][i % 7],
+                    }
+                })
+                .collect()
+        } else {
+            vec![Series {
+                label: format!("ours, mean ± std over {} seeds", runs.len()),
+                x: c.epochs.clone(),
+                y: c.mean.clone(),
+                band: Some(Band::PlusMinus(c.std.clone())),
+                style: SeriesStyle::Line,
+                color: 0,
+            }]
+        };
         if n == 3 {
             let pts: Vec<PublishedPoint> = published_points()
                 .into_iter()
@@ -89,7 +119,8 @@ pub(super) fn index_md(h: &SwitchRuns, s: &SwitchSummary, runs: &Path) -> String
     let _ = writeln!(md, "![normalised reward](switch_normalised_reward.png)\n");
     let _ = writeln!(
         md,
-        "Each point is one greedy test batch of 32 episodes (discretised messages), its mean reward divided by the mean oracle reward of the same batch (1 where all prisoners visit, else 0), as in the DIAL code; the band is ± one std over seeds. Markers: the published DIAL curve for n = 3 (`fixtures/dial/`). Grey: the no-communication floor computed exactly by `game::switch::no_comm_floor`. Data: `curve_mean.csv`, `curves.csv`.\n"
+        "Each point is one greedy test batch of 32 episodes (discretised messages), its mean reward divided by the mean oracle reward of the same batch (1 where all prisoners visit, else 0), as in the DIAL code; the band is ± one std over seeds. A panel whose runs end at the DIAL paper's stop rule (n = 4) draws each seed's mean of its last {} tests instead, the rule's statistic, ending where the run stopped. Markers: the published DIAL curve for n = 3 (`fixtures/dial/`). Grey: the no-communication floor computed exactly by `game::switch::no_comm_floor`. Data: `curve_mean.csv`, `curves.csv`.\n",
+        h.cfg.report.final_tests
     );
     let _ = writeln!(md, "## Per seed\n");
     let _ = writeln!(

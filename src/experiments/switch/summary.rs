@@ -9,6 +9,7 @@ use serde::Serialize;
 use super::{SwitchRuns, PUBLISHED};
 use crate::experiments::scaffold::{final_mean, first_reaching, test_points};
 use crate::game::switch::no_comm_floor;
+use crate::learn::stop::RunSeconds;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{mean, mean_std_by_index, std, Table};
 use crate::run::RunResult;
@@ -37,6 +38,22 @@ fn outcome(r: &RunResult, level: f64, final_tests: usize) -> SeedOutcome {
         final_mean: final_mean(&tests, final_tests).unwrap_or(f64::NAN),
         wall_seconds: r.wall_seconds,
     }
+}
+
+/// Each test point with the mean of the last `w` tests up to it (fewer at the start): the
+/// statistic of the DIAL paper's stop rule and of the report's final score.
+pub fn rolling_mean(tests: &[(usize, f64)], w: usize) -> Vec<(usize, f64)> {
+    let w = w.max(1);
+    (0..tests.len())
+        .map(|i| {
+            let from = (i + 1).saturating_sub(w);
+            let xs = &tests[from..=i];
+            (
+                tests[i].0,
+                xs.iter().map(|x| x.1).sum::<f64>() / xs.len() as f64,
+            )
+        })
+        .collect()
 }
 
 /// Mean and std over seeds of the test curves (runs share their test epochs).
@@ -98,7 +115,7 @@ pub struct SwitchSummary {
     pub seeds: Vec<u64>,
     /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
     #[serde(skip)]
-    pub run_seconds: f64,
+    pub run_seconds: RunSeconds,
     pub level: f64,
     /// "n3/statistic" -> value (flat and sorted: easy to diff and to regress).
     pub headline: BTreeMap<String, f64>,
@@ -205,7 +222,10 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
             median(reached.clone())
                 .map_or(String::new(), |m| format!("; median epoch {m:.0}")),
         );
+        // With a stop rule the mean over seeds is, after the first stop, over the runs still
+        // training: the convergence sentence below replaces it.
         match curve_epoch {
+            _ if cfg.train.stop_at_success.is_some() => Ok(()),
             Some(e) => write!(
                 p,
                 " The mean curve over seeds first reaches {level} at epoch {e:.0}."
@@ -304,7 +324,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
     SwitchSummary {
         quick: h.quick,
         seeds: h.cfg.seeds(),
-        run_seconds: h.runs.values().flatten().map(|r| r.wall_seconds).sum(),
+        run_seconds: h.runs.values().flatten().map(|r| r.seconds).sum(),
         level,
         headline,
         headline_spread: spread,
@@ -314,13 +334,16 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
     }
 }
 
-/// `curves.csv`: every greedy test of every run.
+/// `curves.csv`: every greedy test of every run, with the mean of its last `final_tests`
+/// tests up to it.
 pub(super) fn curves_table(h: &SwitchRuns) -> Table {
-    let mut rows: Vec<(u64, u64, u64, f64)> = Vec::new();
+    let w = h.cfg.report.final_tests;
+    let mut rows: Vec<(u64, u64, u64, f64, f64)> = Vec::new();
     for (&n, runs) in &h.runs {
         for r in runs {
-            for (e, v) in test_points(r) {
-                rows.push((n as u64, r.config.seed, e as u64, v));
+            let tests = test_points(r);
+            for ((e, v), (_, m)) in tests.iter().zip(rolling_mean(&tests, w)) {
+                rows.push((n as u64, r.config.seed, *e as u64, *v, m));
             }
         }
     }
@@ -329,6 +352,10 @@ pub(super) fn curves_table(h: &SwitchRuns) -> Table {
         .col_u64("seed", rows.iter().map(|x| x.1).collect())
         .col_u64("epoch", rows.iter().map(|x| x.2).collect())
         .col_f64("normalised_reward", rows.iter().map(|x| x.3).collect())
+        .col_f64(
+            &format!("mean_of_last_{w}_tests"),
+            rows.iter().map(|x| x.4).collect(),
+        )
 }
 
 /// `curve_mean.csv`: the plotted mean and std over seeds.
@@ -368,4 +395,75 @@ pub(super) fn seeds_table(summary: &SwitchSummary) -> Table {
                 .collect(),
         )
         .col_f64("final_mean", rows.iter().map(|x| x.1.final_mean).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiments::switch::SwitchConfig;
+    use crate::learn::dial::EpochStats;
+    use crate::run::EpochRow;
+
+    /// A run of `epochs` epochs whose every 10th epoch has a test of `success`.
+    fn run(cfg: &crate::config::Config, seed: u64, epochs: usize, success: f64) -> RunResult {
+        let mut config = cfg.clone();
+        config.seed = seed;
+        RunResult {
+            config,
+            epochs: (1..=epochs)
+                .map(|e| EpochRow {
+                    stats: EpochStats {
+                        epoch: e,
+                        train_success: 0.0,
+                        td_loss: 0.0,
+                        grads: Default::default(),
+                        steps: 10,
+                    },
+                    test_success: e.is_multiple_of(10).then_some(success),
+                })
+                .collect(),
+            probe_summaries: Vec::new(),
+            probe_records: Vec::new(),
+            wall_seconds: 0.0,
+            seconds: RunSeconds::default(),
+            success_probe_epoch: None,
+            message_evals: Vec::new(),
+            final_eval: None,
+            flow: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn rolling_mean_is_over_the_last_w_tests() {
+        let t = [(10, 0.0), (20, 1.0), (30, 0.5)];
+        assert_eq!(rolling_mean(&t, 2), vec![(10, 0.0), (20, 0.5), (30, 0.75)]);
+        assert_eq!(rolling_mean(&t, 1), t.to_vec());
+    }
+
+    /// A run that ended before its budget met the stop rule; the verdict counts those.
+    #[test]
+    fn n4_verdict_counts_the_runs_the_stop_rule_ended() {
+        let mut cfg = SwitchConfig::load_default().unwrap();
+        cfg.n4.epochs = 400;
+        cfg.report.seeds = 2;
+        let verdict = |a: usize, b: usize| {
+            let runs =
+                BTreeMap::from([(4, vec![run(&cfg.n4, 1, a, 0.96), run(&cfg.n4, 2, b, 0.96)])]);
+            let h = SwitchRuns {
+                cfg: cfg.clone(),
+                quick: false,
+                runs,
+            };
+            let s = summarise(&h);
+            (s.verdict[0].clone(), s.headline["n4/seeds_converged"])
+        };
+        let (v, c) = verdict(100, 400);
+        assert_eq!(c, 1.0);
+        assert!(v.contains("1 of 2 seeds converged"), "{v}");
+        assert!(v.contains("seed 1 by epoch 100"), "{v}");
+        assert!(v.contains("NOT reproduced (1 of 2 seeds)"), "{v}");
+        let (v, c) = verdict(100, 250);
+        assert_eq!(c, 2.0);
+        assert!(v.contains("reproduced in every seed"), "{v}");
+    }
 }
