@@ -682,3 +682,60 @@ fn ellipse_of_points_with_known_covariance() {
 
     assert!(Ellipse::from_points(&[(1.0, 1.0), (f64::NAN, 0.0)]).is_none());
 }
+
+/// A dense, jagged series (a run's test curve over thousands of epochs) stays within its data:
+/// thick mitred joins once drew spikes far above it.
+#[test]
+fn dense_jagged_series_draws_no_spikes_beyond_its_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = figure_path(tmp.path(), "dense.png");
+    let n = 3000;
+    let x: Vec<f64> = (0..n).map(|i| i as f64).collect();
+    let jagged: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { 0.0 } else { 0.3 }).collect();
+    let flat = |label: &str, y: f64, color: usize| Series {
+        label: label.into(),
+        x: vec![0.0, n as f64],
+        y: vec![y, y],
+        band: None,
+        style: SeriesStyle::Line,
+        color,
+    };
+    let panel = LinePanel {
+        title: "dense".into(),
+        x_label: "epoch".into(),
+        y_label: "value".into(),
+        log_y: false,
+        y_range: Some((0.0, 1.0)),
+        x_range: Some((0.0, n as f64)),
+        series: vec![
+            Series {
+                label: "jagged".into(),
+                x: x.clone(),
+                y: jagged,
+                band: None,
+                style: SeriesStyle::Line,
+                color: 1,
+            },
+            flat("level 0.5", 0.5, 2),
+        ],
+    };
+    line_figure(&path, "dense", &[panel]).unwrap();
+    let img = image::open(&path).unwrap().to_rgb8();
+    let close = |p: &image::Rgb<u8>, c: (u8, u8, u8)| {
+        let d = |a: u8, b: u8| (a as i32 - b as i32).abs();
+        d(p.0[0], c.0) + d(p.0[1], c.1) + d(p.0[2], c.2) < 60
+    };
+    // Rows holding the series' colour, and the row of the 0.5 line (legends sit below the plot).
+    let rows_of = |c: (u8, u8, u8)| -> Vec<u32> {
+        (0..img.height())
+            .filter(|&y| (0..img.width()).any(|x| close(img.get_pixel(x, y), c)))
+            .collect()
+    };
+    let orange = rows_of(dlg_analyze::report::palette(1));
+    let green = rows_of(dlg_analyze::report::palette(2));
+    let (top_orange, level_row) = (orange[0], green[0]);
+    assert!(
+        top_orange > level_row,
+        "the series (0 to 0.3) reaches row {top_orange}, above the 0.5 line at row {level_row}"
+    );
+}

@@ -821,6 +821,9 @@ fn clip_polygon(poly: Vec<(f64, f64)>, r: [f64; 4]) -> Vec<(f64, f64)> {
     out
 }
 
+/// Series with more points than this are drawn with thin lines (see `line_chart`).
+const DENSE_SERIES: usize = 400;
+
 /// The polylines of a series inside the frame: broken at invalid points, clipped at the edges.
 /// Also returns isolated points (no valid neighbour), which a pure line would not show.
 fn polylines(s: &Series, f: &Frame) -> (Vec<Vec<Pt>>, Vec<Pt>) {
@@ -1087,9 +1090,23 @@ where
     for s in p.series.iter().filter(|s| s.style != SeriesStyle::Markers) {
         let col = color(s.color);
         let (lines, singles) = polylines(s, &frame);
-        for l in lines {
-            plot.draw(&PathElement::new(l, col.stroke_width(px(3) as u32)))
-                .map_err(perr)?;
+        // A polyline's joins are mitred: on a dense, jagged series (thousands of test points)
+        // they spike far beyond the data, so such a series is drawn thin, segment by segment.
+        if s.x.len() > DENSE_SERIES {
+            for l in lines {
+                for seg in l.windows(2) {
+                    plot.draw(&PathElement::new(
+                        seg.to_vec(),
+                        col.stroke_width(px(1) as u32),
+                    ))
+                    .map_err(perr)?;
+                }
+            }
+        } else {
+            for l in lines {
+                plot.draw(&PathElement::new(l, col.stroke_width(px(3) as u32)))
+                    .map_err(perr)?;
+            }
         }
         for pt in singles {
             root.draw(&Circle::new(chart.backend_coord(&pt), px(3), col.filled()))
