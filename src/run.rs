@@ -17,7 +17,7 @@ use crate::learn::stop::{timed, train_loop, RunSeconds, StopRule};
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
-use crate::probe::{EpisodeGrads, TrialRecord};
+use crate::probe::{EpisodeGrads, GradAccum, TrialRecord};
 use crate::report::atomic::{write_file, write_json, Output, StagedDir};
 use crate::report::table::Table;
 
@@ -248,46 +248,54 @@ pub fn messages_columns(t: Table, evals: &[MessageEval]) -> Table {
 /// `epochs.csv`: one row per epoch.
 pub fn epochs_table(r: &RunResult) -> Table {
     let e = &r.epochs;
-    Table::new()
+    let t = Table::new()
         .col_u64("epoch", e.iter().map(|x| x.stats.epoch as u64).collect())
         .col_f64(
             "train_success",
             e.iter().map(|x| x.stats.train_success).collect(),
         )
         .col_opt_f64("test_success", e.iter().map(|x| x.test_success).collect())
-        .col_f64("td_loss", e.iter().map(|x| x.stats.td_loss).collect())
-        .col_u64(
-            "grad_count",
-            e.iter().map(|x| x.stats.grads.all.count).collect(),
-        )
+        .col_f64("td_loss", e.iter().map(|x| x.stats.td_loss).collect());
+    let grads: Vec<&GradAccum> = e.iter().map(|x| &x.stats.grads.all).collect();
+    grad_columns(t, "grad_", &grads, true)
+}
+
+/// The columns of one gradient statistic per row, named `prefix` + `count`, `nonzero_frac`,
+/// (`full`: `above_eps_frac`), `mean_abs_nonzero`, (`full`: `std_abs_nonzero`).
+fn grad_columns(t: Table, prefix: &str, g: &[&GradAccum], full: bool) -> Table {
+    let name = |c: &str| format!("{prefix}{c}");
+    let t = t
+        .col_u64(&name("count"), g.iter().map(|x| x.count).collect())
         .col_opt_f64(
-            "grad_nonzero_frac",
-            e.iter().map(|x| x.stats.grads.all.nonzero_frac()).collect(),
+            &name("nonzero_frac"),
+            g.iter().map(|x| x.nonzero_frac()).collect(),
+        );
+    let t = if full {
+        t.col_opt_f64(
+            &name("above_eps_frac"),
+            g.iter().map(|x| x.above_eps_frac()).collect(),
         )
-        .col_opt_f64(
-            "grad_above_eps_frac",
-            e.iter()
-                .map(|x| x.stats.grads.all.above_eps_frac())
-                .collect(),
+    } else {
+        t
+    };
+    let t = t.col_opt_f64(
+        &name("mean_abs_nonzero"),
+        g.iter().map(|x| x.mean_abs_nonzero()).collect(),
+    );
+    if full {
+        t.col_opt_f64(
+            &name("std_abs_nonzero"),
+            g.iter().map(|x| x.std_abs_nonzero()).collect(),
         )
-        .col_opt_f64(
-            "grad_mean_abs_nonzero",
-            e.iter()
-                .map(|x| x.stats.grads.all.mean_abs_nonzero())
-                .collect(),
-        )
-        .col_opt_f64(
-            "grad_std_abs_nonzero",
-            e.iter()
-                .map(|x| x.stats.grads.all.std_abs_nonzero())
-                .collect(),
-        )
+    } else {
+        t
+    }
 }
 
 /// `grad_steps.csv`: the epoch statistics split by the step at which the message was sent.
 pub fn grad_steps_table(r: &RunResult) -> Table {
     // (epoch, send step, statistics) for every epoch and send step that delivered messages
-    let rows: Vec<(u64, u64, &crate::probe::GradAccum)> = r
+    let rows: Vec<(u64, u64, &GradAccum)> = r
         .epochs
         .iter()
         .flat_map(|row| {
@@ -298,26 +306,11 @@ pub fn grad_steps_table(r: &RunResult) -> Table {
                 .map(move |(step, g)| (row.stats.epoch as u64, *step as u64, g))
         })
         .collect();
-    Table::new()
+    let t = Table::new()
         .col_u64("epoch", rows.iter().map(|x| x.0).collect())
-        .col_u64("send_step", rows.iter().map(|x| x.1).collect())
-        .col_u64("count", rows.iter().map(|x| x.2.count).collect())
-        .col_opt_f64(
-            "nonzero_frac",
-            rows.iter().map(|x| x.2.nonzero_frac()).collect(),
-        )
-        .col_opt_f64(
-            "above_eps_frac",
-            rows.iter().map(|x| x.2.above_eps_frac()).collect(),
-        )
-        .col_opt_f64(
-            "mean_abs_nonzero",
-            rows.iter().map(|x| x.2.mean_abs_nonzero()).collect(),
-        )
-        .col_opt_f64(
-            "std_abs_nonzero",
-            rows.iter().map(|x| x.2.std_abs_nonzero()).collect(),
-        )
+        .col_u64("send_step", rows.iter().map(|x| x.1).collect());
+    let grads: Vec<&GradAccum> = rows.iter().map(|x| x.2).collect();
+    grad_columns(t, "", &grads, true)
 }
 
 /// `probe_trials.csv`: one row per delivered message element at each checkpoint.
@@ -1168,7 +1161,7 @@ pub fn is_hierarchy_toml(text: &str) -> bool {
 /// `epochs.csv` of a combined run: one row per epoch.
 pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
     let e = &r.epochs;
-    Table::new()
+    let t = Table::new()
         .col_u64("epoch", e.iter().map(|x| x.stats.epoch as u64).collect())
         .col_f64(
             "train_success",
@@ -1213,19 +1206,7 @@ pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
         .col_f64(
             "lower_epsilon",
             e.iter().map(|x| x.stats.rates.lower_eps as f64).collect(),
-        )
-        .col_u64(
-            "grad_count",
-            e.iter().map(|x| x.stats.grads.all.count).collect(),
-        )
-        .col_opt_f64(
-            "grad_nonzero_frac",
-            e.iter().map(|x| x.stats.grads.all.nonzero_frac()).collect(),
-        )
-        .col_opt_f64(
-            "grad_mean_abs_nonzero",
-            e.iter()
-                .map(|x| x.stats.grads.all.mean_abs_nonzero())
-                .collect(),
-        )
+        );
+    let grads: Vec<&GradAccum> = e.iter().map(|x| &x.stats.grads.all).collect();
+    grad_columns(t, "grad_", &grads, false)
 }
