@@ -113,9 +113,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     timed(&mut eval_seconds, || messages.at(&trainer, true))?;
     let final_eval = timed(&mut eval_seconds, || final_evaluation(&trainer, cfg))?;
     let wall = start.elapsed().as_secs_f64();
-    seconds.probes = probe_seconds;
-    seconds.evaluations = eval_seconds;
-    seconds.other = wall - seconds.total();
+    let seconds = seconds.finish(probe_seconds, eval_seconds, wall);
     Ok(RunResult {
         config: cfg.clone(),
         epochs,

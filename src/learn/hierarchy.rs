@@ -568,9 +568,7 @@ pub fn train(
         t.final_evaluation(cfg.probe.final_trials)
     })?;
     let wall = start.elapsed().as_secs_f64();
-    seconds.probes = probe_seconds;
-    seconds.evaluations = eval_seconds;
-    seconds.other = wall - seconds.total();
+    let seconds = seconds.finish(probe_seconds, eval_seconds, wall);
     Ok(HierarchyRun {
         config: cfg.clone(),
         epochs,

@@ -48,6 +48,18 @@ impl RunSeconds {
         self.epochs + self.tests + self.probes + self.evaluations + self.writing + self.other
     }
 
+    /// The loop's epochs and tests with the run's probes and evaluations; `other` is what is
+    /// left of the run's `wall` time.
+    pub fn finish(self, probes: f64, evaluations: f64, wall: f64) -> Self {
+        let mut s = Self {
+            probes,
+            evaluations,
+            ..self
+        };
+        s.other = wall - s.total();
+        s
+    }
+
     /// "N s summed over runs, X % of it in training epochs, ...": the page header's account.
     pub fn account(&self) -> String {
         let t = self.total().max(1e-9);
