@@ -102,6 +102,17 @@ pub enum OptimizerKind {
     SignSgd,
 }
 
+impl OptimizerKind {
+    /// The name in settings files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rmsprop => "rmsprop",
+            Self::Adam => "adam",
+            Self::SignSgd => "sign-sgd",
+        }
+    }
+}
+
 /// How message gradients are routed back to the sender (docs/reference-code.md §9.1). Config
 /// files name it through serde, flags through clap, both as `correct` and `paper`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]

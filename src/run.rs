@@ -142,6 +142,7 @@ pub fn final_evaluation(trainer: &Trainer, cfg: &Config) -> Result<Option<Messag
         cfg.probe.final_trials,
         PERMUTATIONS,
         &mut rng,
+        true,
     )
 }
 
@@ -172,7 +173,9 @@ impl MessageEvals {
         if self.every == 0 || !due || done {
             return Ok(());
         }
-        if let Some(e) = evaluate_messages(t, self.game.as_mut(), self.trials, 0, &mut self.rng)? {
+        if let Some(e) =
+            evaluate_messages(t, self.game.as_mut(), self.trials, 0, &mut self.rng, false)?
+        {
             self.evals.push(e);
         }
         Ok(())
@@ -379,6 +382,8 @@ pub struct FinalInfo {
     pub success_equal: Option<f64>,
     pub success_unequal: Option<f64>,
     pub early_pull_rate: Option<f64>,
+    /// The same trials played again with the messages intervened on.
+    pub listening: Option<crate::probe::listening::Listening>,
 }
 
 impl FinalInfo {
@@ -396,6 +401,7 @@ impl FinalInfo {
             success_equal: e.success_equal,
             success_unequal: e.success_unequal,
             early_pull_rate: e.early_pull_rate,
+            listening: e.listening.clone(),
         }
     }
 }

@@ -138,6 +138,7 @@ impl Trainer {
             perturb: None,
             algorithm: t.algorithm,
             imitate: Imitation::None,
+            intervention: None,
         };
         Ok(Self {
             cfg: cfg.clone(),

@@ -5,18 +5,20 @@ use std::collections::BTreeMap;
 
 use candle_core::Device;
 
-use super::rollout::rollout;
+use super::rollout::{rollout, Intervention, RolloutSettings};
 use super::Trainer;
-use crate::episode::{to_host, Mode};
+use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::Game;
 use crate::model::QNet;
+use crate::probe::listening::{InterventionOutcome, Listening, TrialPlay};
 use crate::probe::messages::{message_eval_of_counts, message_symbol, MessageEval};
 use crate::rng::Rng;
 
 /// Play at least `trials` greedy test trials (whole batches of the config's size) of `game`
 /// with the trainer's current weights and summarise the step-1 messages; with
-/// `permutations > 0` also test their lever information by permutation. None if the game
+/// `permutations > 0` also test their lever information by permutation, and with `listen`
+/// play the same trials again under each [`Intervention`] ([`Listening`]). None if the game
 /// has no channel or not two agents.
 pub fn evaluate_messages(
     trainer: &Trainer,
@@ -24,6 +26,7 @@ pub fn evaluate_messages(
     trials: usize,
     permutations: usize,
     rng: &mut Rng,
+    listen: bool,
 ) -> Result<Option<MessageEval>> {
     let c = trainer.qnet_cfg.comm_bits;
     let n = game.info().n_agents;
@@ -31,13 +34,13 @@ pub fn evaluate_messages(
         return Ok(None);
     }
     let pull = game.info().pull_action;
-    let device = Device::Cpu;
     let net = QNet::new(&trainer.qnet_cfg, &mut trainer.params.detached())?;
+    // The interventions replay the same trials from the same random state; the real play's
+    // stream goes on to the permutation test as before.
+    let replay = rng.clone();
     let mut counts = vec![BTreeMap::new(); n];
-    let (mut played, mut wins) = (0usize, 0usize);
     let (mut eq_n, mut eq_win, mut ne_n, mut ne_win, mut early) = (0, 0, 0, 0, 0);
-    while played < trials {
-        let ep = rollout(&net, game, &trainer.settings, Mode::Test, rng, &device)?;
+    let real = play(&net, game, &trainer.settings, trials, rng, |ep| {
         let b = ep.batch;
         let sent = to_host(ep.steps[0].sent.as_ref().expect("a channel has messages"))?;
         for trial in 0..b {
@@ -48,7 +51,6 @@ pub fn evaluate_messages(
                 *table.entry((levers[agent], symbol)).or_insert(0u64) += 1;
             }
             let win = ep.returns[trial] > 0.0;
-            wins += usize::from(win);
             if levers[0] == levers[1] {
                 eq_n += 1;
                 eq_win += usize::from(win);
@@ -65,10 +67,12 @@ pub fn evaluate_messages(
                 early += usize::from(pulled);
             }
         }
-        played += b;
-    }
+        Ok(())
+    })?;
+    let wins = real.iter().filter(|p| p.won).count();
     let frac = |k: usize, m: usize| (m > 0).then(|| k as f64 / m as f64);
-    let mut eval = message_eval_of_counts(trainer.epoch, played, wins, counts, permutations, rng);
+    let mut eval =
+        message_eval_of_counts(trainer.epoch, real.len(), wins, counts, permutations, rng);
     eval.success_equal = frac(eq_win, eq_n);
     eval.success_unequal = frac(ne_win, ne_n);
     eval.early_pull_rate = if pull.is_some() {
@@ -76,5 +80,71 @@ pub fn evaluate_messages(
     } else {
         None
     };
+    if listen {
+        let symbol = most_sent_symbol(&eval.counts);
+        let mut under = |i: Intervention| -> Result<InterventionOutcome> {
+            let settings = RolloutSettings {
+                intervention: Some(i),
+                ..trainer.settings
+            };
+            let played = play(&net, game, &settings, trials, &mut replay.clone(), |_| {
+                Ok(())
+            })?;
+            Ok(InterventionOutcome::compare(&real, &played))
+        };
+        eval.listening = Some(Listening {
+            trials: real.len(),
+            shuffled: under(Intervention::Shuffled)?,
+            constant: under(Intervention::Constant(symbol))?,
+            constant_symbol: symbol,
+            flipped: under(Intervention::Flipped)?,
+        });
+    }
     Ok(Some(eval))
+}
+
+/// Play whole test batches until at least `trials` trials are played; `each` sees every
+/// episode. Returns every trial as played.
+fn play(
+    net: &QNet,
+    game: &mut dyn Game,
+    settings: &RolloutSettings,
+    trials: usize,
+    rng: &mut Rng,
+    mut each: impl FnMut(&Episode) -> Result<()>,
+) -> Result<Vec<TrialPlay>> {
+    let device = Device::Cpu;
+    let mut plays = Vec::with_capacity(trials);
+    while plays.len() < trials {
+        let ep = rollout(net, game, settings, Mode::Test, rng, &device)?;
+        each(&ep)?;
+        let rows = ep.n_agents * ep.batch;
+        for trial in 0..ep.batch {
+            let actions = ep
+                .steps
+                .iter()
+                .filter(|s| s.alive[trial])
+                .flat_map(|s| (trial..rows).step_by(ep.batch).map(|row| s.actions[row]))
+                .collect();
+            plays.push(TrialPlay {
+                won: ep.returns[trial] > 0.0,
+                actions,
+            });
+        }
+    }
+    Ok(plays)
+}
+
+/// The step-1 message pattern sent most often, over both senders (the smallest on a tie).
+fn most_sent_symbol(counts: &[BTreeMap<(u32, u32), u64>]) -> u32 {
+    let mut by_symbol: BTreeMap<u32, u64> = BTreeMap::new();
+    for table in counts {
+        for (&(_, symbol), &k) in table {
+            *by_symbol.entry(symbol).or_insert(0) += k;
+        }
+    }
+    by_symbol
+        .into_iter()
+        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
+        .map_or(0, |(symbol, _)| symbol)
 }

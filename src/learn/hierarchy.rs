@@ -204,6 +204,7 @@ impl HierarchyTrainer {
             perturb: None,
             algorithm: Algorithm::Dial,
             imitate: Imitation::None,
+            intervention: None,
         }
     }
 

@@ -30,6 +30,52 @@ pub struct RolloutSettings {
     pub algorithm: Algorithm,
     /// What this (training) episode takes from the expert; ignored in test mode.
     pub imitate: Imitation,
+    /// Test mode only: replace every delivered message (the listening measures).
+    pub intervention: Option<Intervention>,
+}
+
+/// What a listening test does to the messages the receivers get (Lowe et al., "On the
+/// Pitfalls of Measuring Emergent Communication", AAMAS 2019: causal influence by
+/// intervention). Applied at every delivery, in test mode, before the delivery mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Intervention {
+    /// Each trial's receiver gets the message of the same sender in the next trial of the
+    /// batch (a cyclic shift): the batch's messages, each delivered to the wrong trial. The
+    /// trials' levers are independent, so the message says nothing about this trial's sender,
+    /// while its marginal (and the batch's normalisation statistics) stay as they were.
+    Shuffled,
+    /// Every receiver gets one fixed message: the bit pattern `symbol` (bit k set = bit k on).
+    Constant(u32),
+    /// Every bit of every delivered message is flipped.
+    Flipped,
+}
+
+impl Intervention {
+    /// `m`: the routed messages `[rows, C]`, rows agent-major in blocks of `batch`.
+    fn apply(self, net: &QNet, m: &Tensor, batch: usize, device: &Device) -> Result<Tensor> {
+        let (rows, c) = m.dims2()?;
+        Ok(match self {
+            Self::Shuffled => {
+                let idx: Vec<u32> = (0..rows)
+                    .map(|row| ((row / batch) * batch + (row % batch + 1) % batch) as u32)
+                    .collect();
+                m.index_select(&Tensor::from_vec(idx, rows, device)?, 0)?
+            }
+            Self::Constant(symbol) => {
+                let bits: Vec<f32> = (0..rows * c)
+                    .map(|i| {
+                        if symbol >> (i % c) & 1 == 1 {
+                            dru::SATURATED
+                        } else {
+                            -dru::SATURATED
+                        }
+                    })
+                    .collect();
+                net.tensor(bits, &[rows, c], device)?
+            }
+            Self::Flipped => m.neg()?,
+        })
+    }
 }
 
 /// One received message element shifted by `delta` (for finite differences).
@@ -171,6 +217,9 @@ pub fn rollout(
                             // RIAL: the channel carries no gradient back to the sender.
                             m = m.detach();
                         }
+                    }
+                    if let Some(i) = s.intervention.filter(|_| mode == Mode::Test) {
+                        m = i.apply(net, &m, b, device)?;
                     }
                     if let Some(p) = s.perturb.filter(|p| p.step == t) {
                         let mut d = vec![0f32; rows * c];

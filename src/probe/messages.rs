@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+use super::listening::{Grade, Listening};
 use crate::rng::Rng;
 
 /// The random stream of a seed used for message evaluations (training uses 0-3, see
@@ -49,6 +50,7 @@ pub fn message_eval_of_counts(
         success_equal: None,
         success_unequal: None,
         early_pull_rate: None,
+        listening: None,
     }
 }
 
@@ -93,6 +95,10 @@ pub struct MessageEval {
     /// pulled at step L + 1, the first step at which it can stand on its lever ("pull on
     /// arrival"). 1 for the naive solution, 0 for the expert.
     pub early_pull_rate: Option<f64>,
+    /// The final evaluation's trials played again with the messages intervened on (None for
+    /// periodic evaluations, and in run directories of earlier versions).
+    #[serde(default)]
+    pub listening: Option<Listening>,
 }
 
 /// JSON maps need string keys: the (lever, message) counts are written as
@@ -140,6 +146,18 @@ impl MessageEval {
         self.success_interval()
             .is_some_and(|ci| ci.lo > no_comm_floor)
             && self.mi_p_value.is_some_and(|p| p < PROTOCOL_MI_ALPHA)
+    }
+
+    /// Whether the receivers act on the messages (false without the listening measures).
+    pub fn listening(&self) -> bool {
+        self.listening.as_ref().is_some_and(Listening::listening)
+    }
+
+    /// The seed's grade against `no_comm_floor` (the best success without message content).
+    pub fn grade(&self, no_comm_floor: f64) -> Grade {
+        let lo = self.success_interval().map_or(0.0, |ci| ci.lo);
+        let informative = self.mi_p_value.is_some_and(|p| p < PROTOCOL_MI_ALPHA);
+        Grade::of(lo, no_comm_floor, informative, self.listening())
     }
 
     /// The 95 % Wilson interval of the success rate.

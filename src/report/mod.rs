@@ -15,8 +15,9 @@ pub use figure::{
     LINE_PANEL_SIZE, SCATTER_PANEL_SIZE, TITLE_HEIGHT,
 };
 pub use stats::{
-    clopper_pearson, fmt_mean_std, geometric_mean_std, mean, mean_std, mean_std_by_index, quantile,
-    std, welch_t_test, wilson_interval, Ellipse, Interval, MeanStd, TTest,
+    bootstrap_log_ratio, clopper_pearson, fmt_mean_std, geometric_mean_std, mean, mean_std,
+    mean_std_by_index, quantile, std, welch_t_test, wilson_interval, Ellipse, Interval, MeanStd,
+    TTest,
 };
 pub use table::{column_f64, read_csv, Table};
 

@@ -267,3 +267,42 @@ impl Ellipse {
         )
     }
 }
+
+/// Resamples of [`bootstrap_log_ratio`]: enough for a 95 % percentile interval to settle to
+/// about a percent of its width.
+pub const BOOTSTRAP_RESAMPLES: usize = 4000;
+
+/// The ratio 10^(mean(a) - mean(b)) of two groups of log10 values (e.g. per-seed log
+/// magnitudes: the ratio of their geometric means) with a 95 % percentile bootstrap interval,
+/// seeds resampled with replacement within each group from a fixed stream (so a report is
+/// reproducible). None when a group is empty.
+pub fn bootstrap_log_ratio(a: &[f64], b: &[f64]) -> Option<(f64, Interval)> {
+    use rand::Rng as _;
+    if a.is_empty() || b.is_empty() {
+        return None;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let point = 10f64.powf(mean(a) - mean(b));
+    let mut rng = crate::rng::rng_for(0, 0);
+    let resample = |v: &[f64], rng: &mut crate::rng::Rng| {
+        (0..v.len())
+            .map(|_| v[rng.random_range(0..v.len())])
+            .sum::<f64>()
+            / v.len() as f64
+    };
+    let mut draws: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            let d = resample(a, &mut rng) - resample(b, &mut rng);
+            10f64.powf(d)
+        })
+        .collect();
+    draws.sort_by(f64::total_cmp);
+    let at = |q: f64| draws[((q * (draws.len() - 1) as f64).round()) as usize];
+    Some((
+        point,
+        Interval {
+            lo: at(0.025),
+            hi: at(0.975),
+        },
+    ))
+}

@@ -7,6 +7,7 @@ use super::*;
 use crate::experiments::scaffold::{final_mean, test_points};
 use crate::game::floor::{floors, Floors};
 use crate::learn::stop::RunSeconds;
+use crate::probe::listening::{Grade, Listening};
 use crate::probe::step1::{
     share_above, step1_magnitudes, MagnitudeStats, PAPER_DIRECTION as PAPER_DIRECTION_AGENTS,
 };
@@ -44,8 +45,39 @@ pub struct SeedRow {
     pub informative: bool,
     /// Above the floor and informative: the seed learned a protocol.
     pub protocol: bool,
+    /// Full, partial or no protocol ([`Grade`]): success, information and listening.
+    pub grade: Grade,
+    /// The final evaluation's trials played again with the messages intervened on.
+    pub listening: Option<ListeningRow>,
     /// Mean of the last 10 test batches during training (the reference code's measure).
     pub last_tests_mean: Option<f64>,
+}
+
+/// A seed's listening measures, as `summary.json` and `seeds.csv` give them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ListeningRow {
+    /// Shuffling the messages lowers success on the same trials (sign test at 1 %).
+    pub listening: bool,
+    pub shuffled_success: f64,
+    pub constant_success: f64,
+    pub flipped_success: f64,
+    /// The share of trials in which some agent acts differently with shuffled messages.
+    pub action_change_share: f64,
+    /// The one-sided sign test's p-value of "shuffling does not lower success".
+    pub shuffled_p_drop: f64,
+}
+
+impl ListeningRow {
+    pub fn of(l: &Listening) -> Self {
+        Self {
+            listening: l.listening(),
+            shuffled_success: l.shuffled.success,
+            constant_success: l.constant.success,
+            flipped_success: l.flipped.success,
+            action_change_share: l.shuffled.action_change_share,
+            shuffled_p_drop: l.shuffled.p_drop,
+        }
+    }
 }
 
 /// The paper-scope statistic of one run at one checkpoint, one direction and one bit (`bit`
@@ -94,6 +126,8 @@ pub(super) fn seed_rows(id: SeriesId, runs: &[RunResult], floor: &Floors) -> Vec
                 above_floor,
                 informative,
                 protocol: above_floor && informative,
+                grade: eval.grade(floor.no_comm),
+                listening: eval.listening.as_ref().map(ListeningRow::of),
                 last_tests_mean: final_test(std::slice::from_ref(r))[0],
             })
         })
@@ -126,10 +160,48 @@ pub(super) fn seeds_table(rows: &[SeedRow]) -> Table {
             "protocol",
             rows.iter().map(|r| yes_no(r.protocol)).collect(),
         )
+        .col_str(
+            "grade",
+            rows.iter().map(|r| r.grade.name().to_string()).collect(),
+        )
+        .col_str(
+            "listening",
+            rows.iter()
+                .map(|r| {
+                    r.listening
+                        .as_ref()
+                        .map_or("n/a".into(), |l| yes_no(l.listening))
+                })
+                .collect(),
+        )
+        .col_opt_f64(
+            "shuffled_success",
+            listening_col(rows, |l| l.shuffled_success),
+        )
+        .col_opt_f64(
+            "constant_success",
+            listening_col(rows, |l| l.constant_success),
+        )
+        .col_opt_f64(
+            "flipped_success",
+            listening_col(rows, |l| l.flipped_success),
+        )
+        .col_opt_f64(
+            "action_change_share",
+            listening_col(rows, |l| l.action_change_share),
+        )
+        .col_opt_f64(
+            "shuffled_p_drop",
+            listening_col(rows, |l| l.shuffled_p_drop),
+        )
         .col_opt_f64(
             "last_tests_mean",
             rows.iter().map(|r| r.last_tests_mean).collect(),
         )
+}
+
+fn listening_col(rows: &[SeedRow], f: fn(&ListeningRow) -> f64) -> Vec<Option<f64>> {
+    rows.iter().map(|r| r.listening.as_ref().map(f)).collect()
 }
 
 fn yes_no(b: bool) -> String {
@@ -407,6 +479,8 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
                         },
                         mi_bits: r.mi_bits,
                         p_value: r.mi_p_value,
+                        grade: r.grade,
+                        listening: r.listening.clone(),
                     })
                     .collect(),
             },
@@ -516,6 +590,8 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         matched_reference: matched,
         dlg_cell,
         outcomes,
+        dlg_settings: settings_text(&h.cfg.dlg),
+        quick,
     };
     let (verdict, verdict_tests) = verdict(&inputs);
     tests.extend(verdict_tests);
@@ -538,6 +614,26 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
             .collect(),
         verdict,
     }
+}
+
+/// A run's settings in words, for the sentences that hold only under them.
+pub fn settings_text(cfg: &Config) -> String {
+    let m = &cfg.model;
+    let t = &cfg.train;
+    format!(
+        "{} {} x {}, batch norm {}, dropout {}, sigma {}, lr {}, epsilon {}, {}, {} epochs of batch {}",
+        cell_name(cfg),
+        m.layers,
+        m.hidden,
+        if m.batch_norm { "on" } else { "off" },
+        m.dropout,
+        cfg.dru.sigma,
+        t.learning_rate,
+        t.epsilon,
+        t.optimizer.name(),
+        cfg.epochs,
+        cfg.batch
+    )
 }
 
 /// "GRU" or "LSTM", for sentences.

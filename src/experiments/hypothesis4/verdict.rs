@@ -1,9 +1,10 @@
 //! The verdict: sentences computed from the measured numbers only, each branch with its
 //! opposite tested on synthetic inputs (below).
 
-use super::summary::{MI_ALPHA, RELATIVE_BAR};
+use super::summary::{ListeningRow, MI_ALPHA, RELATIVE_BAR};
 use super::*;
 use crate::game::floor::Floors;
+use crate::probe::listening::Grade;
 use crate::report::{sig, Interval};
 
 /// A Welch t-test as written to `summary.json`.
@@ -37,6 +38,9 @@ pub struct SeedOutcome {
     pub mi_bits: f64,
     /// Permutation p-value of that MI.
     pub p_value: f64,
+    pub grade: Grade,
+    /// None: the run has no listening measures.
+    pub listening: Option<ListeningRow>,
 }
 
 impl SeedOutcome {
@@ -86,6 +90,10 @@ pub struct VerdictInputs {
     pub matched_reference: Option<SeriesId>,
     pub dlg_cell: Option<String>,
     pub outcomes: Vec<(SeriesId, SeriesOutcome)>,
+    /// The DLG's settings in words ("GRU 1 x 128, sigma 2, ..."), for the claim.
+    pub dlg_settings: String,
+    /// A `--quick` run: the numbers are given, no conclusion is drawn.
+    pub quick: bool,
 }
 
 fn pct(x: f64) -> String {
@@ -210,22 +218,44 @@ fn magnitude_paragraph(
             t.into(),
         );
     }
-    let ratio =
-        (!d_log.is_empty() && !w_log.is_empty()).then(|| 10f64.powf(mean(&d_log) - mean(&w_log)));
-    let significant = t_share.is_some_and(|t| t.p_two_sided < 0.05);
+    let ratio = crate::report::bootstrap_log_ratio(&d_log, &w_log);
+    let share_sig = t_share.is_some_and(|t| t.p_two_sided < 0.05);
+    let mag_sig = t_mag.is_some_and(|t| t.p_two_sided < 0.05);
     let (dm, wm) = (mean(&d_rel), mean(&w_rel));
-    let judgement = if significant && dm < wm && dm < 0.5 {
-        "most of the DLG's message gradients are negligible next to the long-term test's: in magnitude they vanish"
-    } else if significant && dm < wm {
-        "fewer of the DLG's message gradients reach the long-term test's scale, but most do: they shrink without vanishing"
-    } else if significant {
-        "more of the DLG's message gradients reach that scale than the long-term test's own: they do not vanish"
+    let size = match ratio {
+        Some((r, ci)) => {
+            let (how, x, lo, hi) = if r < 1.0 {
+                ("smaller", 1.0 / r, 1.0 / ci.hi, 1.0 / ci.lo)
+            } else {
+                ("larger", r, ci.lo, ci.hi)
+            };
+            format!(
+                "the DLG's step-1 message gradients are {}x {how} than the long-term test's (ratio of the across-seed geometric means of per-seed mean non-zero magnitudes; 95 % bootstrap interval over seeds {}-{}x {how}; Welch t-test on log10: {})",
+                sig(x),
+                sig(lo),
+                sig(hi),
+                test_text(t_mag)
+            )
+        }
+        None => "the magnitudes cannot be compared (no non-zero gradient in a group)".into(),
+    };
+    let smaller = ratio.is_some_and(|(r, _)| r < 1.0);
+    let judgement = if mag_sig && smaller && share_sig && dm < wm && dm < 0.5 {
+        "most of the DLG's message gradients are negligible next to the long-term test's: in magnitude they vanish".to_string()
+    } else if mag_sig && smaller {
+        format!(
+            "they are smaller, but {} of them still exceed {} of the long-term test's median: they shrink without vanishing",
+            pct(dm),
+            pct(RELATIVE_BAR)
+        )
+    } else if mag_sig {
+        "they are larger than the long-term test's: they do not vanish".to_string()
     } else {
-        "the shares do not differ significantly at the 5 % level: these data show no vanishing"
+        "the magnitudes do not differ significantly at the 5 % level: no evidence of vanishing at this epoch, and the interval above bounds how large a difference these seeds can exclude".to_string()
     };
     let cell = inp.dlg_cell.clone().unwrap_or_default();
     Some(format!(
-        "Magnitude at epoch {e}, correct routing, both games with the {cell} cell: of the DLG's message gradients {} exceed 1e-8, {} exceed 1e-6 and {} exceed {} of the long-term test's median magnitude (long-term test: {}, {} and {}); Welch t-test of the last share across seeds: {}. The geometric mean of the non-zero magnitudes is {} times the long-term test's (t-test on log10: {}). So {judgement}. The paper's own measure, the exactly non-zero share, is {} against {}; it counts a gradient of 1e-30 as non-zero, so it cannot show vanishing.",
+        "Magnitude at epoch {e}, correct routing, both games with the {cell} cell: {size}. Of the DLG's message gradients {} exceed 1e-8, {} exceed 1e-6 and {} exceed {} of the long-term test's median magnitude (long-term test: {}, {} and {}; Welch t-test of the last share across seeds: {}). So {judgement}. The paper's own measure, the exactly non-zero share, is {} against {}; it counts a gradient of 1e-30 as non-zero, so it cannot show vanishing.",
         ms(&col(d, |s| Some(s.above_1e8))),
         ms(&col(d, |s| Some(s.above_1e6))),
         ms(&d_rel),
@@ -234,22 +264,80 @@ fn magnitude_paragraph(
         ms(&col(w, |s| Some(s.above_1e6))),
         ms(&w_rel),
         test_text(t_share),
-        ratio.map_or("n/a".into(), sig),
-        test_text(t_mag),
         ms(&col(d, |s| Some(s.nonzero_frac))),
         ms(&col(w, |s| Some(s.nonzero_frac))),
     ))
 }
 
-/// What was learned, per series, against the exact floors; then what it means for the claim.
+/// Seeds per grade of a series, in [`Grade::ALL`] order.
+pub fn grade_counts(o: &SeriesOutcome) -> [usize; 3] {
+    Grade::ALL.map(|g| o.seeds.iter().filter(|s| s.grade == g).count())
+}
+
+/// "full 6, partial 4, none 0 of 10 (full 0.26-0.88)": the grades with the exact 95 %
+/// interval of each non-empty grade's share.
+fn grades_text(o: &SeriesOutcome) -> String {
+    let n = o.seeds.len();
+    let counts = grade_counts(o);
+    let parts: Vec<String> = Grade::ALL
+        .iter()
+        .zip(counts)
+        .map(|(g, k)| format!("{} {k}", g.name()))
+        .collect();
+    let cis: Vec<String> = Grade::ALL
+        .iter()
+        .zip(counts)
+        .filter(|(_, k)| *k > 0)
+        .filter_map(|(g, k)| {
+            crate::report::clopper_pearson(k as u64, n as u64, 0.05)
+                .map(|c| format!("{} {}-{}", g.name(), sig(c.lo), sig(c.hi)))
+        })
+        .collect();
+    format!(
+        "{} of {n} seeds (95 % Clopper-Pearson intervals of the shares: {})",
+        parts.join(", "),
+        cis.join(", ")
+    )
+}
+
+/// Every seed's final success, best first: a bimodal set is shown as it is, not as a mean.
+fn per_seed_success(o: &SeriesOutcome) -> String {
+    let mut v: Vec<&SeedOutcome> = o.seeds.iter().collect();
+    v.sort_by(|a, b| b.success.total_cmp(&a.success).then(a.seed.cmp(&b.seed)));
+    v.iter()
+        .map(|s| format!("{:.3} ({})", s.success, s.grade.name()))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The listening measures of a series in one clause.
+fn listening_text(o: &SeriesOutcome) -> String {
+    let l: Vec<&ListeningRow> = o
+        .seeds
+        .iter()
+        .filter_map(|s| s.listening.as_ref())
+        .collect();
+    if l.is_empty() {
+        return "no listening measures were recorded".into();
+    }
+    let k = l.iter().filter(|x| x.listening).count();
+    let col = |f: fn(&ListeningRow) -> f64| ms(&l.iter().map(|x| f(x)).collect::<Vec<_>>());
+    format!(
+        "receivers act on the messages in {k} of {} seeds (shuffling the messages across trials lowers success on the same trials, one-sided sign test at 1 %); success with shuffled messages {}, with one constant message {}, with every bit flipped {}; share of trials in which an agent acts differently when the messages are shuffled {}",
+        l.len(),
+        col(|x| x.shuffled_success),
+        col(|x| x.constant_success),
+        col(|x| x.flipped_success),
+        col(|x| x.action_change_share),
+    )
+}
+
+/// What was learned, per series, against the exact floors and by listening; then what it
+/// means for the claim.
 fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
     let mut v = Vec::new();
-    let count = |o: &SeriesOutcome| o.seeds.iter().filter(|s| s.protocol(&o.floors)).count();
     let mut lines = Vec::new();
     for (_, o) in &inp.outcomes {
-        let n = o.seeds.len();
-        let k = count(o);
-        let ci = crate::report::clopper_pearson(k as u64, n as u64, 0.05);
         let only_floor = o
             .seeds
             .iter()
@@ -261,18 +349,23 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
             .filter(|s| !s.above_floor(&o.floors) && s.informative())
             .count();
         lines.push(format!(
-            "{} ({}): final success {} over seeds; {k} of {n} seeds learned a protocol (95 % Clopper-Pearson interval of the share {}){}{}",
+            "{} ({}): grades {}; final success per seed {}; {}{}{}",
             o.label,
             o.cell,
-            ms(&o.seeds.iter().map(|s| s.success).collect::<Vec<_>>()),
-            ci.map_or("n/a".into(), |c| format!("{}-{}", sig(c.lo), sig(c.hi))),
+            grades_text(o),
+            per_seed_success(o),
+            listening_text(o),
             if only_floor > 0 {
                 format!("; {only_floor} beat the floor without informative step-1 messages")
             } else {
                 String::new()
             },
             if only_info > 0 {
-                format!("; {only_info} have informative messages but do not beat the floor")
+                format!(
+                    "; {only_info} {} informative messages but {} not beat the floor",
+                    if only_info == 1 { "has" } else { "have" },
+                    if only_info == 1 { "does" } else { "do" }
+                )
             } else {
                 String::new()
             },
@@ -280,12 +373,13 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
     }
     if let Some((_, o)) = inp.outcomes.first() {
         v.push(format!(
-            "Final evaluation of every run: {} greedy test trials from a random stream of their own. A seed learned a protocol only if the lower end of its 95 % Wilson interval of success lies above the exact best success without message content (the no-communication floor, computed by enumerating all such policies: DLG {}, long-term test {}; pull on arrival {}, oracle {}) and its step-1 messages carry lever information at the 1 % level (permutation test of the Miller-Madow corrected mutual information). {}.",
+            "Final evaluation of every run: {} greedy test trials from a random stream of their own, then the same trials again with the delivered messages shuffled across trials, replaced by one constant message, and with every bit flipped. Grades per seed: full = the lower end of the 95 % Wilson interval of success at least {} and the receivers listen; partial = that lower end above the exact best success without message content (the no-communication floor, computed by enumerating all such policies: DLG {}, long-term test {}; pull on arrival {}, oracle {}), step-1 messages with lever information at the 1 % level (permutation test of the plug-in mutual information summed over senders) and listening, but not full; none = anything else. {}.",
             inp.outcomes
                 .iter()
                 .flat_map(|(_, o)| o.seeds.iter().map(|s| s.trials))
                 .min()
                 .map_or("no".into(), |t| format!("at least {t}")),
+            sig(crate::probe::listening::FULL_SUCCESS),
             floor_of(inp, &[SeriesId::DlgCorrect, SeriesId::DlgPaper]).map_or("n/a".into(), sig),
             floor_of(inp, &[SeriesId::Waiting, SeriesId::WaitingMatched]).map_or("n/a".into(), sig),
             sig(o.floors.naive),
@@ -294,39 +388,56 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
         ));
     }
     let find = |id: SeriesId| inp.outcomes.iter().find(|(s, _)| *s == id).map(|(_, o)| o);
+    if inp.quick {
+        v.push(format!(
+            "This is a `--quick` run ({} seeds, small networks, few epochs): too short and too few seeds for a conclusion about the paper's claim; the numbers above are for checking the engine. The default report (`dlg-analyze hypothesis4`) draws the conclusion.",
+            inp.outcomes.first().map_or(0, |(_, o)| o.seeds.len())
+        ));
+        return v;
+    }
+    let full = |o: &SeriesOutcome| grade_counts(o)[0];
     let waiting_ok = [SeriesId::WaitingMatched, SeriesId::Waiting]
         .into_iter()
         .filter_map(find)
-        .map(count)
+        .map(full)
         .max();
     if let Some(d) = find(SeriesId::DlgCorrect) {
-        let (k, n) = (count(d), d.seeds.len());
-        let claim = if k == 0 {
+        let [f, p, z] = grade_counts(d);
+        let n = d.seeds.len();
+        let paper = find(SeriesId::DlgPaper).map_or(String::new(), |o| {
+            let [pf, pp, _] = grade_counts(o);
             format!(
-                "No correct-routing DLG seed learned a protocol within these epochs (0 of {n}), so this report does not refute the paper's claim that flat DIAL cannot learn the DLG."
+                "; with the paper's routing {pf} full and {pp} partial of {}",
+                o.seeds.len()
+            )
+        });
+        let settings = &inp.dlg_settings;
+        let claim = if f >= MIN_FULL_FOR_CAN_LEARN {
+            format!(
+                "Under these settings ({settings}) flat DIAL can learn the DLG, against the paper's claim: {f} of {n} correct-routing seeds reach a full protocol, {p} a partial one, {z} none{paper}. This holds for these settings only; how it changes with them is the robustness section's question."
+            )
+        } else if f + p > 0 {
+            format!(
+                "Under these settings ({settings}) flat DIAL learns the DLG only in part: {f} of {n} correct-routing seeds reach a full protocol (at least {MIN_FULL_FOR_CAN_LEARN} are needed to say it can learn the game), {p} a partial one, {z} none{paper}."
             )
         } else {
-            let paper = find(SeriesId::DlgPaper).map_or(String::new(), |p| {
-                format!(
-                    ", against {} of {} with the paper's routing",
-                    count(p),
-                    p.seeds.len()
-                )
-            });
             format!(
-                "{k} of {n} correct-routing DLG seeds learned a protocol{paper}: flat DIAL can learn the DLG, against the paper's claim{}.",
-                if k < n { ", though not in every seed" } else { "" }
+                "No correct-routing DLG seed learned a protocol under these settings ({settings}; 0 of {n} full or partial{paper}), so this report does not refute the paper's claim that flat DIAL cannot learn the DLG."
             )
         };
         let control = match waiting_ok {
-            Some(0) => " The control failed: no long-term test seed learned a protocol either, so these runs cannot tell the DLG's difficulty from a failure of the learner.".to_string(),
-            Some(kw) => format!(" The control works: {kw} long-term test seeds learned a protocol."),
+            Some(0) => " The control failed: no long-term test seed reached a full protocol either, so these runs cannot tell the DLG's difficulty from a failure of the learner.".to_string(),
+            Some(kw) => format!(" The control works: {kw} long-term test seeds reached a full protocol."),
             None => String::new(),
         };
         v.push(format!("{claim}{control}"));
     }
     v
 }
+
+/// Full-grade seeds needed before the report says flat DIAL "can learn" a game: one seed can
+/// be luck at the 5 % level of ten tries, two rarely are.
+pub const MIN_FULL_FOR_CAN_LEARN: usize = 2;
 
 fn floor_of(inp: &VerdictInputs, ids: &[SeriesId]) -> Option<f64> {
     inp.outcomes
@@ -356,6 +467,8 @@ mod tests {
             },
             mi_bits: 0.5,
             p_value: p,
+            grade: Grade::of(success - half, FLOORS.no_comm, p < MI_ALPHA, true),
+            listening: None,
         }
     }
 
@@ -403,22 +516,68 @@ mod tests {
     }
 
     #[test]
-    fn the_claim_stands_when_no_dlg_seed_learns_and_falls_when_one_does() {
-        let good = || seed(0.95, 0.01, 0.001);
+    fn the_claim_needs_two_full_seeds_and_names_its_settings() {
+        let good = || seed(0.97, 0.01, 0.001);
+        let partial = || seed(0.7, 0.02, 0.001);
         let naive = || seed(0.45, 0.02, 0.3);
-        let none = text(&outcomes(vec![naive(), naive()], vec![good(), good()]));
+        let mut inp = outcomes(vec![naive(), naive()], vec![good(), good()]);
+        inp.dlg_settings = "GRU 1 x 128".into();
+        let none = text(&inp);
         assert!(none.contains("does not refute the paper's claim"), "{none}");
+        assert!(none.contains("(GRU 1 x 128;"), "{none}");
         assert!(none.contains("The control works: 2"), "{none}");
-        let some = text(&outcomes(vec![good(), naive()], vec![good(), good()]));
+        let one = text(&outcomes(vec![good(), partial(), naive()], vec![good()]));
+        assert!(one.contains("learns the DLG only in part"), "{one}");
         assert!(
-            some.contains("1 of 2 correct-routing DLG seeds learned a protocol"),
-            "{some}"
+            one.contains("1 of 3 correct-routing seeds reach a full"),
+            "{one}"
+        );
+        assert!(!one.contains("can learn the DLG"), "{one}");
+        let two = text(&outcomes(vec![good(), good(), naive()], vec![good()]));
+        assert!(two.contains("flat DIAL can learn the DLG"), "{two}");
+        assert!(
+            two.contains(
+                "2 of 3 correct-routing seeds reach a full protocol, 0 a partial one, 1 none"
+            ),
+            "{two}"
+        );
+        assert!(!two.contains("does not refute"), "{two}");
+    }
+
+    #[test]
+    fn grades_are_counted_and_seeds_listed_not_averaged() {
+        let t = text(&outcomes(
+            vec![
+                seed(0.97, 0.01, 0.001),
+                seed(0.6, 0.02, 0.001),
+                seed(0.3, 0.02, 0.5),
+            ],
+            vec![],
+        ));
+        assert!(
+            t.contains("grades full 1, partial 1, none 1 of 3 seeds"),
+            "{t}"
         );
         assert!(
-            some.contains("against the paper's claim, though not in every seed"),
-            "{some}"
+            t.contains("final success per seed 0.970 (full), 0.600 (partial), 0.300 (none)"),
+            "{t}"
         );
-        assert!(!some.contains("does not refute"), "{some}");
+        assert!(!t.contains(" ± "), "no mean for a mixed set: {t}");
+    }
+
+    #[test]
+    fn a_quick_run_draws_no_conclusion() {
+        let good = || seed(0.97, 0.01, 0.001);
+        let mut inp = outcomes(vec![good(), good()], vec![good()]);
+        inp.quick = true;
+        let t = text(&inp);
+        assert!(
+            t.contains("too short and too few seeds for a conclusion"),
+            "{t}"
+        );
+        assert!(!t.contains("can learn"), "{t}");
+        inp.quick = false;
+        assert!(!text(&inp).contains("too few seeds for a conclusion"));
     }
 
     #[test]
@@ -426,7 +585,7 @@ mod tests {
         let naive = || seed(0.45, 0.02, 0.3);
         let t = text(&outcomes(vec![naive()], vec![naive()]));
         assert!(t.contains("The control failed"), "{t}");
-        let t = text(&outcomes(vec![naive()], vec![seed(0.95, 0.01, 0.001)]));
+        let t = text(&outcomes(vec![naive()], vec![seed(0.97, 0.01, 0.001)]));
         assert!(!t.contains("The control failed"), "{t}");
     }
 
@@ -439,7 +598,7 @@ mod tests {
         );
         let t = text(&outcomes(vec![seed(0.3, 0.02, 0.001)], vec![]));
         assert!(
-            t.contains("1 have informative messages but do not beat the floor"),
+            t.contains("1 has informative messages but does not beat the floor"),
             "{t}"
         );
     }
@@ -463,21 +622,38 @@ mod tests {
         let small = vec![at(1.0, 0.1, 1e-4), at(1.0, 0.12, 2e-4), at(1.0, 0.08, 1e-4)];
         let t = text(&magnitudes(small, w.clone()));
         assert!(t.contains("in magnitude they vanish"), "{t}");
+        assert!(t.contains("x smaller than the long-term test's"), "{t}");
         let shrunk = vec![at(1.0, 0.8, 0.05), at(1.0, 0.82, 0.04), at(1.0, 0.79, 0.05)];
         let t = text(&magnitudes(shrunk, w.clone()));
         assert!(t.contains("shrink without vanishing"), "{t}");
+        // Same size: not significant, which is never read as "no vanishing".
         let same = vec![
             at(1.0, 0.97, 0.1),
             at(1.0, 0.995, 0.11),
-            at(1.0, 0.985, 0.1),
+            at(1.0, 0.985, 0.09),
         ];
-        let t = text(&magnitudes(same, w));
-        assert!(t.contains("show no vanishing"), "{t}");
-        // A larger DLG share, significantly.
-        let w_low = vec![at(1.0, 0.5, 0.1), at(1.0, 0.52, 0.1), at(1.0, 0.49, 0.1)];
-        let big = vec![at(1.0, 0.9, 0.1), at(1.0, 0.92, 0.1), at(1.0, 0.91, 0.1)];
-        let t = text(&magnitudes(big, w_low));
+        let t = text(&magnitudes(same, w.clone()));
+        assert!(t.contains("do not differ significantly"), "{t}");
+        assert!(!t.contains("they do not vanish"), "{t}");
+        assert!(!t.contains("shrink without"), "{t}");
+        // Larger magnitudes, significantly.
+        let big = vec![at(1.0, 0.99, 1.0), at(1.0, 0.99, 1.2), at(1.0, 0.99, 0.9)];
+        let t = text(&magnitudes(big, w));
         assert!(t.contains("they do not vanish"), "{t}");
+        assert!(t.contains("x larger than the long-term test's"), "{t}");
+    }
+
+    #[test]
+    fn the_bootstrap_interval_holds_the_ratio_and_shrinks_with_agreement() {
+        let (r, ci) =
+            crate::report::bootstrap_log_ratio(&[-2.0, -2.1, -1.9], &[-1.0, -1.1, -0.9]).unwrap();
+        assert!((r - 0.1).abs() < 1e-12, "{r}");
+        assert!(ci.lo < r && r < ci.hi, "{ci:?}");
+        assert!(ci.hi < 1.0, "clearly smaller: {ci:?}");
+        let (_, wide) =
+            crate::report::bootstrap_log_ratio(&[-3.0, -1.0, -2.0], &[-1.0, -1.1, -0.9]).unwrap();
+        assert!(wide.hi - wide.lo > ci.hi - ci.lo, "{wide:?} vs {ci:?}");
+        assert!(crate::report::bootstrap_log_ratio(&[], &[1.0]).is_none());
     }
 
     #[test]
