@@ -100,7 +100,13 @@ pub enum Command {
         /// Routing of the DLG message gradients: correct, paper or both.
         #[arg(long, value_enum, default_value_t = crate::experiments::hypothesis4::RoutingChoice::Both)]
         routing: crate::experiments::hypothesis4::RoutingChoice,
-        /// Report directory [default: reports/hypothesis4, or reports/hypothesis4-quick].
+        /// Built-in settings: `default` (analyses/hypothesis4.toml, GRU-128, minutes) or
+        /// `paper` (analyses/hypothesis4-paper.toml: the paper's GRU-512 DLG with sign-SGD and
+        /// RMSprop, the long-term test of its gradient script; hours on 2 cores).
+        #[arg(long, value_enum, default_value_t = crate::experiments::hypothesis4::H4Settings::Default)]
+        settings: crate::experiments::hypothesis4::H4Settings,
+        /// Report directory [default: reports/hypothesis4 (reports/hypothesis4-paper with
+        /// --settings paper), with -quick for --quick].
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
@@ -723,18 +729,25 @@ pub fn run(cli: Cli) -> Result<()> {
             epochs,
             quick,
             routing,
+            settings,
             out,
             plan,
             flags,
-        } => report_command("hypothesis4", seeds, quick, out, plan, flags, |report| {
-            use crate::experiments::hypothesis4::{run_hypothesis4, H4Options};
-            let opts = H4Options {
-                report,
-                epochs,
-                routing,
-            };
-            Ok(run_hypothesis4(&opts)?.map(|s| s.verdict))
-        }),
+        } => {
+            use crate::experiments::hypothesis4::{run_hypothesis4, H4Config, H4Options};
+            // Each settings file has its own report directory.
+            let dir = H4Config::load(settings)?.report_name;
+            let out = out.or_else(|| Some(default_report_dir(&dir, quick)));
+            report_command("hypothesis4", seeds, quick, out, plan, flags, |report| {
+                let opts = H4Options {
+                    report,
+                    epochs,
+                    routing,
+                    settings,
+                };
+                Ok(run_hypothesis4(&opts)?.map(|s| s.verdict))
+            })
+        }
         Command::Report {
             name,
             runs,
@@ -753,7 +766,14 @@ pub fn run(cli: Cli) -> Result<()> {
                     ),
                 ));
             }
-            let out = out.unwrap_or_else(|| default_report_dir(&name, m.quick));
+            // A report of other built-in settings has its own directory (`report_name`).
+            let dir_name = m
+                .settings
+                .get("report_name")
+                .and_then(toml::Value::as_str)
+                .unwrap_or(&name)
+                .to_string();
+            let out = out.unwrap_or_else(|| default_report_dir(&dir_name, m.quick));
             match name.as_str() {
                 "hypothesis4" => {
                     let s =

@@ -34,6 +34,7 @@ fn quick() -> &'static Quick {
             report,
             epochs: None,
             routing: RoutingChoice::Both,
+            settings: Default::default(),
         };
         assert!(matches!(
             run_hypothesis4(&opts).expect("quick report runs"),
@@ -214,31 +215,57 @@ fn summary_has_floors_headline_numbers_and_a_verdict() {
     ] {
         assert!(h.contains_key(k), "headline lacks {k}");
     }
+    let rows = s["seed_rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 8);
+    for r in rows {
+        let g = r["grade"].as_str().unwrap();
+        assert!(["full", "partial", "none"].contains(&g), "{r}");
+        let l = &r["listening"];
+        for k in [
+            "shuffled_success",
+            "constant_success",
+            "flipped_success",
+            "action_change_share",
+        ] {
+            let x = l[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+            assert!((0.0..=1.0).contains(&x), "{k} = {x}");
+        }
+        assert!(l["listening"].is_boolean());
+    }
+    assert!(
+        text.contains("too short and too few seeds for a conclusion"),
+        "{text}"
+    );
 }
 
-/// The per-seed table applies the stated rule to every run's final evaluation, and its numbers
-/// are the run directories' `final.json`.
+/// Exact binomial P(X >= k) for X ~ Binomial(n, 1/2), summed term by term (independent of
+/// the product's log-gamma version).
+fn upper_tail_half(k: u64, n: u64) -> f64 {
+    let mut term = 0.5f64.powi(n as i32); // C(n, 0) / 2^n
+    let mut sum = 0.0;
+    for j in 0..=n {
+        if j >= k {
+            sum += term;
+        }
+        term *= (n - j) as f64 / (j + 1) as f64;
+    }
+    sum
+}
+
+/// The grade of every seed in `seeds.csv` from the raw counts of its run directory's
+/// `final.json` (wins, trials, the permutation p-value, the trials won and lost when the
+/// messages are shuffled), with the Wilson bound and the sign test computed here.
 #[test]
-fn protocol_rule_is_applied_to_every_seed() {
+fn grades_follow_from_each_runs_raw_counts() {
     let q = quick();
     let df = read_csv(q.out.join("seeds.csv")).unwrap();
     let series = df.column("series").unwrap().str().unwrap().clone();
-    let protocol = df.column("protocol").unwrap().str().unwrap().clone();
+    let grade = df.column("grade").unwrap().str().unwrap().clone();
     let seed = column_f64(&df, "seed").unwrap();
-    let lo = column_f64(&df, "success_lo95").unwrap();
-    let hi = column_f64(&df, "success_hi95").unwrap();
-    let success = column_f64(&df, "success").unwrap();
     let floor = column_f64(&df, "no_comm_floor").unwrap();
-    let p = column_f64(&df, "mi_p_value").unwrap();
     assert_eq!(df.height(), 8, "4 series x 2 seeds");
+    let mut graded = std::collections::BTreeSet::new();
     for i in 0..df.height() {
-        let (lo, hi, x) = (lo[i].unwrap(), hi[i].unwrap(), success[i].unwrap());
-        assert!(
-            lo <= x && x <= hi && hi - lo < 0.05,
-            "row {i}: {lo} {x} {hi}"
-        );
-        let want = lo > floor[i].unwrap() && p[i].unwrap() < 0.01;
-        assert_eq!(protocol.get(i) == Some("yes"), want, "row {i}");
         let run = q.runs.join(format!(
             "{}-seed{}/final.json",
             series.get(i).unwrap(),
@@ -246,10 +273,29 @@ fn protocol_rule_is_applied_to_every_seed() {
         ));
         let f: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&run).unwrap()).unwrap();
-        let json = f["success"].as_f64().unwrap();
-        assert!((json - x).abs() < 1e-12, "{}: {json} vs {x}", run.display());
-        assert!(f["trials"].as_u64().unwrap() >= 3000);
+        let (k, n) = (f["wins"].as_f64().unwrap(), f["trials"].as_f64().unwrap());
+        assert!(n >= 3000.0);
+        let (z, p) = (1.959_963_984_540_054f64, k / n);
+        let lo = (p + z * z / (2.0 * n) - z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt())
+            / (1.0 + z * z / n);
+        let informative = f["mi_p_value"].as_f64().unwrap() < 0.01;
+        let sh = &f["listening"]["shuffled"];
+        let (lost, gained) = (sh["lost"].as_u64().unwrap(), sh["gained"].as_u64().unwrap());
+        let listening = lost > gained && upper_tail_half(lost, lost + gained) < 0.01;
+        let want = if !listening {
+            "none"
+        } else if lo >= 0.95 {
+            "full"
+        } else if lo > floor[i].unwrap() && informative {
+            "partial"
+        } else {
+            "none"
+        };
+        assert_eq!(grade.get(i), Some(want), "{}", run.display());
+        graded.insert(want);
     }
+    // The quick report's seeds are not all of one grade, so the rule is exercised both ways.
+    assert!(graded.len() >= 2, "{graded:?}");
 }
 
 /// The paper-scope statistic at the last epoch, recomputed from a run's per-trial records.
@@ -323,6 +369,7 @@ fn epochs_override_keeps_the_plan_consistent() {
             report,
             epochs: Some(epochs),
             routing: RoutingChoice::Both,
+            settings: Default::default(),
         }
     };
     let c = H4Config::load_default()
@@ -433,4 +480,81 @@ fn check_fails_on_a_report_with_a_changed_learning_rate() {
     );
     let said = String::from_utf8_lossy(&checked.stderr);
     assert!(drifted.iter().all(|s| said.contains(s)), "{said}");
+}
+
+/// `--settings paper` plans the paper's runs: the DLG of run_simpleplan_2-grad.sh with both
+/// routings and both optimisers, the long-term test of run_waitingplan_2-grad.sh, 10 seeds;
+/// its jobs are emitted into their own runs directory.
+#[test]
+fn paper_settings_plan_the_papers_runs() {
+    use dlg_analyze::config::{OptimizerKind, Routing};
+    use dlg_analyze::experiments::hypothesis4::{H4Config, H4Settings};
+    use dlg_analyze::game::GameKind;
+    use dlg_analyze::model::RnnKind;
+    let c = H4Config::load(H4Settings::Paper).unwrap();
+    assert_eq!(c.report_name, "hypothesis4-paper");
+    assert_eq!(c.seeds, 10);
+    let d = &c.dlg;
+    assert_eq!(
+        (d.model.rnn, d.model.layers, d.model.hidden),
+        (RnnKind::Gru, 1, 512)
+    );
+    assert_eq!((d.model.dropout, d.dru.sigma), (0.6, 3.0));
+    assert_eq!((d.train.epsilon, d.train.learning_rate), (0.01, 5e-4));
+    assert_eq!((d.epochs, d.batch), (4500, 32));
+    assert_eq!(d.train.optimizer, OptimizerKind::SignSgd);
+    assert_eq!(c.alt_optimizer, Some(OptimizerKind::Rmsprop));
+    let w = &c.waiting;
+    assert_eq!(
+        (w.model.rnn, w.model.layers, w.model.hidden, w.batch),
+        (RnnKind::Lstm, 2, 512, 10)
+    );
+    assert_eq!((w.model.dropout, w.model.comm_bits), (0.5, 3));
+    let plan = c.plan(RoutingChoice::Both, false);
+    let dlg: Vec<_> = plan
+        .runs
+        .iter()
+        .filter_map(|r| match &r.config {
+            dlg_analyze::experiments::runs::RunConfig::Flat(cfg) if cfg.game == GameKind::Dlg => {
+                Some((cfg.train.routing, cfg.train.optimizer))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(dlg.len(), 40, "2 routings x 2 optimisers x 10 seeds");
+    for arm in [
+        (Routing::Correct, OptimizerKind::SignSgd),
+        (Routing::Paper, OptimizerKind::SignSgd),
+        (Routing::Correct, OptimizerKind::Rmsprop),
+        (Routing::Paper, OptimizerKind::Rmsprop),
+    ] {
+        assert_eq!(dlg.iter().filter(|a| **a == arm).count(), 10, "{arm:?}");
+    }
+    // The matched long-term test takes the DLG's cell and depth.
+    assert_eq!(plan.runs.len(), 60);
+
+    let dir = tempfile::tempdir().unwrap();
+    let jobs = dir.path().join("jobs.txt");
+    let runs = dir.path().join("runs");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
+        .args(["hypothesis4", "--settings", "paper", "--runs"])
+        .arg(&runs)
+        .arg("--emit-jobs")
+        .arg(&jobs)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&jobs).unwrap();
+    // The correct-routing sign-SGD runs wait for their seed's long-term test (Figure 4's epoch).
+    assert_eq!(text.lines().count(), 50, "{text}");
+    assert!(text.contains("dlg-paper-alt-seed10"), "{text}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("dlg-analyze report hypothesis4 --runs"),
+        "{stdout}"
+    );
 }

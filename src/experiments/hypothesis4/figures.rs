@@ -178,7 +178,12 @@ pub fn figure_panels(rows: &[FigRow], magnitude: bool) -> Vec<LinePanel> {
         "mean ± std"
     };
     let mut panels = Vec::new();
-    for dlg in [SeriesId::DlgCorrect, SeriesId::DlgPaper] {
+    for dlg in [
+        SeriesId::DlgCorrect,
+        SeriesId::DlgPaper,
+        SeriesId::DlgCorrectAlt,
+        SeriesId::DlgPaperAlt,
+    ] {
         if pick(dlg.key(), PAPER_SCOPE).is_empty() {
             continue;
         }

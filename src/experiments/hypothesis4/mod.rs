@@ -31,7 +31,7 @@ use super::runs::{
     self, Manifest, Need, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput,
 };
 use super::scaffold::{apply_flags, check_seeds, seed_list};
-use crate::config::{Config, Routing};
+use crate::config::{Config, OptimizerKind, Routing};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
@@ -45,12 +45,21 @@ use crate::run::{self, RunResult};
 pub const REPORT: &str = "hypothesis4";
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/hypothesis4.toml");
+/// The paper's own settings (`--settings paper`).
+pub const PAPER_ANALYSIS: &str = include_str!("../../../analyses/hypothesis4-paper.toml");
 const PAPER_FIG56: &str = include_str!("../../../fixtures/paper/shrinkingGrads_tidy.csv");
 
 /// `analyses/hypothesis4.toml`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct H4Config {
+    /// The report's directory name (`reports/NAME`): one per settings file, so that the
+    /// reports of two settings never replace each other.
+    #[serde(default = "default_report_name")]
+    pub report_name: String,
+    /// A second arm of each DLG series with this optimiser instead of `dlg.train.optimizer`.
+    #[serde(default)]
+    pub alt_optimizer: Option<OptimizerKind>,
     pub seeds: usize,
     pub first_seed: u64,
     pub fig4_success: f64,
@@ -62,6 +71,20 @@ pub struct H4Config {
     pub dlg: Config,
     pub waiting: Config,
     pub quick: QuickOverrides,
+}
+
+fn default_report_name() -> String {
+    REPORT.into()
+}
+
+/// Which built-in settings the report runs (`--settings`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum H4Settings {
+    /// `analyses/hypothesis4.toml`: GRU-128, sized to run in minutes.
+    #[default]
+    Default,
+    /// `analyses/hypothesis4-paper.toml`: the paper's networks and hyperparameters.
+    Paper,
 }
 
 /// What `--quick` changes (both games).
@@ -102,11 +125,19 @@ pub struct H4Options {
     /// DLG epochs (`--epochs`).
     pub epochs: Option<usize>,
     pub routing: RoutingChoice,
+    pub settings: H4Settings,
 }
 
 impl H4Config {
     pub fn load_default() -> Result<Self> {
-        Self::from_toml(ANALYSIS, "analyses/hypothesis4.toml")
+        Self::load(H4Settings::Default)
+    }
+
+    pub fn load(settings: H4Settings) -> Result<Self> {
+        match settings {
+            H4Settings::Default => Self::from_toml(ANALYSIS, "analyses/hypothesis4.toml"),
+            H4Settings::Paper => Self::from_toml(PAPER_ANALYSIS, "analyses/hypothesis4-paper.toml"),
+        }
     }
 
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
@@ -187,6 +218,9 @@ impl H4Config {
 pub enum SeriesId {
     DlgCorrect,
     DlgPaper,
+    /// The DLG with `alt_optimizer`, each routing.
+    DlgCorrectAlt,
+    DlgPaperAlt,
     /// The long-term test with its own (the paper's) cell.
     Waiting,
     /// The long-term test with the DLG's cell (`matched_cell`).
@@ -194,9 +228,11 @@ pub enum SeriesId {
 }
 
 impl SeriesId {
-    pub const ALL: [SeriesId; 4] = [
+    pub const ALL: [SeriesId; 6] = [
         Self::DlgCorrect,
         Self::DlgPaper,
+        Self::DlgCorrectAlt,
+        Self::DlgPaperAlt,
         Self::Waiting,
         Self::WaitingMatched,
     ];
@@ -205,6 +241,8 @@ impl SeriesId {
         match self {
             Self::DlgCorrect => "dlg-correct",
             Self::DlgPaper => "dlg-paper",
+            Self::DlgCorrectAlt => "dlg-correct-alt",
+            Self::DlgPaperAlt => "dlg-paper-alt",
             Self::Waiting => "waiting",
             Self::WaitingMatched => "waiting-matched",
         }
@@ -214,6 +252,8 @@ impl SeriesId {
         match self {
             Self::DlgCorrect => "DLG, correct routing",
             Self::DlgPaper => "DLG, paper's routing",
+            Self::DlgCorrectAlt => "DLG, correct routing, other optimiser",
+            Self::DlgPaperAlt => "DLG, paper's routing, other optimiser",
             Self::Waiting => "long-term test (waiting)",
             Self::WaitingMatched => "long-term test, the DLG's cell",
         }
@@ -223,6 +263,8 @@ impl SeriesId {
         match self {
             Self::DlgCorrect => 0,
             Self::DlgPaper => 3,
+            Self::DlgCorrectAlt => 1,
+            Self::DlgPaperAlt => 4,
             Self::Waiting => 2,
             Self::WaitingMatched => 5,
         }
@@ -284,25 +326,34 @@ impl H4Config {
                 let mut w = self.waiting.clone();
                 w.seed = seed;
                 w.model.rnn = self.dlg.model.rnn;
+                w.model.layers = self.dlg.model.layers;
                 add(SeriesId::WaitingMatched, seed, w, None);
             }
         }
-        for r in routing.routings() {
-            for &seed in &seeds {
-                let mut d = self.dlg.clone();
-                d.seed = seed;
-                d.train.routing = r;
-                let (id, needs) = match r {
-                    Routing::Correct => (
-                        SeriesId::DlgCorrect,
-                        Some(Need {
-                            run: run_name(SeriesId::Waiting, seed),
-                            complete: probe_at_fig4_epoch,
-                        }),
-                    ),
-                    Routing::Paper => (SeriesId::DlgPaper, None),
-                };
-                add(id, seed, d, needs);
+        let arms = [(self.dlg.train.optimizer, false)]
+            .into_iter()
+            .chain(self.alt_optimizer.map(|o| (o, true)));
+        for (optimizer, alt) in arms {
+            for r in routing.routings() {
+                for &seed in &seeds {
+                    let mut d = self.dlg.clone();
+                    d.seed = seed;
+                    d.train.routing = r;
+                    d.train.optimizer = optimizer;
+                    let (id, needs) = match (r, alt) {
+                        (Routing::Correct, false) => (
+                            SeriesId::DlgCorrect,
+                            Some(Need {
+                                run: run_name(SeriesId::Waiting, seed),
+                                complete: probe_at_fig4_epoch,
+                            }),
+                        ),
+                        (Routing::Paper, false) => (SeriesId::DlgPaper, None),
+                        (Routing::Correct, true) => (SeriesId::DlgCorrectAlt, None),
+                        (Routing::Paper, true) => (SeriesId::DlgPaperAlt, None),
+                    };
+                    add(id, seed, d, needs);
+                }
             }
         }
         let mut settings = runs::toml_of(self);
@@ -498,7 +549,7 @@ pub fn write_report(
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
-    let cfg = H4Config::load_default()?.resolve(opts)?;
+    let cfg = H4Config::load(opts.settings)?.resolve(opts)?;
     let plan = cfg.plan(opts.routing, opts.report.quick);
     let r = &opts.report;
     runs::execute(&plan, r, |results| {

@@ -464,7 +464,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         outcomes.push((
             id,
             SeriesOutcome {
-                label: id.label().into(),
+                label: series_label(h, id, cfg),
                 cell: cell_name(cfg),
                 floors: fl,
                 seeds: rows
@@ -613,6 +613,23 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
             .map(|(s, e)| (s.to_string(), *e))
             .collect(),
         verdict,
+    }
+}
+
+/// The series' label, with its optimiser where the report compares two.
+pub(super) fn series_label(h: &H4Runs, id: SeriesId, cfg: &Config) -> String {
+    let dlg = matches!(
+        id,
+        SeriesId::DlgCorrect | SeriesId::DlgPaper | SeriesId::DlgCorrectAlt | SeriesId::DlgPaperAlt
+    );
+    if h.cfg.alt_optimizer.is_some() && dlg {
+        let routing = match cfg.train.routing {
+            Routing::Correct => "correct routing",
+            Routing::Paper => "paper's routing",
+        };
+        format!("DLG, {routing}, {}", cfg.train.optimizer.name())
+    } else {
+        id.label().into()
     }
 }
 
