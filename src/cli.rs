@@ -245,12 +245,17 @@ pub enum Command {
         #[command(flatten)]
         flags: ReportFlags,
     },
+    /// How a result depends on its settings: from a base configuration, one variant per
+    /// `--vary KEY=VALUE` (one factor at a time), each over the same seeds; every seed graded
+    /// full, partial or none (success, lever information, listening); grade shares per
+    /// variant with exact intervals, Fisher's test against the base, a computed verdict.
+    Sensitivity(SensitivityArgs),
     /// Rebuild a report from its runs directory alone, without training (the runs made by the
     /// report command itself, or by the commands of its `--emit-jobs`). Missing and damaged
     /// runs are named.
     Report {
-        /// The report: gradflow, hierarchy, hypothesis1, hypothesis2, hypothesis3, hypothesis4
-        /// or switch.
+        /// The report: gradflow, hierarchy, hypothesis1, hypothesis2, hypothesis3, hypothesis4,
+        /// sensitivity or switch.
         name: String,
         /// The runs directory (holds sweep.toml).
         #[arg(long)]
@@ -416,15 +421,95 @@ fn save_baseline(path: Option<PathBuf>, out: &std::path::Path) -> Result<()> {
 }
 
 /// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 7] = [
+const REPORTS_FROM_RUNS: [&str; 8] = [
     "gradflow",
     "hierarchy",
     "hypothesis1",
     "hypothesis2",
     "hypothesis3",
     "hypothesis4",
+    "sensitivity",
     "switch",
 ];
+
+/// The flags of `dlg-analyze sensitivity`.
+#[derive(Debug, clap::Args)]
+pub struct SensitivityArgs {
+    /// The base: a named analysis (`dlg-analyze analyses`), a TOML file, or a report's game
+    /// section: `hypothesis4:dlg` (the default Hypothesis-4 report's DLG), `hypothesis4-paper:dlg`
+    /// (the paper's), `hypothesis4:waiting`, `hypothesis4-paper:waiting`.
+    base: String,
+    /// One variant: the base with KEY=VALUE (a TOML value), e.g. `--vary model.rnn=lstm`
+    /// (repeatable: one variant each).
+    #[arg(long, value_name = "KEY=VALUE", required = true)]
+    vary: Vec<String>,
+    /// Seeds per variant [default: 10].
+    #[arg(long)]
+    seeds: Option<usize>,
+    /// At most 64 units and 300 epochs, 2 seeds (a check of the pipeline).
+    #[arg(long)]
+    quick: bool,
+    /// Report directory [default: reports/sensitivity, or reports/sensitivity-quick].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    plan: PlanFlags,
+    #[command(flatten)]
+    flags: ReportFlags,
+}
+
+/// The base configuration of `sensitivity BASE`: `REPORT:GAME` names a game section of a
+/// built-in Hypothesis-4 settings file, anything else is an analysis or a file.
+fn sensitivity_base(base: &str) -> Result<crate::config::Config> {
+    use crate::experiments::hypothesis4::{H4Config, H4Settings};
+    let Some((report, game)) = base.split_once(':') else {
+        return Ok(analyses::load(base)?.1);
+    };
+    let settings = match report {
+        "hypothesis4" => H4Settings::Default,
+        "hypothesis4-paper" => H4Settings::Paper,
+        _ => {
+            return Err(Error::config(
+                "BASE",
+                format!(
+                    "`{report}` in `{base}`: allowed reports are hypothesis4 and hypothesis4-paper"
+                ),
+            ))
+        }
+    };
+    let h = H4Config::load(settings)?;
+    match game {
+        "dlg" => Ok(h.dlg),
+        "waiting" => Ok(h.waiting),
+        _ => Err(Error::config(
+            "BASE",
+            format!("`{game}` in `{base}`: allowed sections are dlg and waiting"),
+        )),
+    }
+}
+
+/// `dlg-analyze sensitivity`.
+fn sensitivity_command(a: SensitivityArgs) -> Result<()> {
+    let base = sensitivity_base(&a.base)?;
+    report_command(
+        "sensitivity",
+        a.seeds,
+        a.quick,
+        a.out,
+        a.plan,
+        a.flags,
+        |report| {
+            use crate::experiments::sensitivity::{run_sensitivity, SensitivityOptions};
+            let opts = SensitivityOptions {
+                report,
+                base_name: a.base,
+                base,
+                vary: a.vary,
+            };
+            Ok(run_sensitivity(&opts)?.map(|s| s.verdict))
+        },
+    )
+}
 
 /// A report command's outcome: the summary of the report it wrote, or None after it emitted
 /// its runs' commands (said here).
@@ -819,6 +904,16 @@ pub fn run(cli: Cli) -> Result<()> {
                         "index.md, figures, tables, summary.json",
                     );
                 }
+                "sensitivity" => {
+                    let s =
+                        crate::experiments::sensitivity::report_from_runs(&m, &runs, &out, force)?;
+                    print_report(
+                        &s.verdict,
+                        &out,
+                        start.elapsed().as_secs_f64(),
+                        "index.md, figure, tables, summary.json",
+                    );
+                }
                 "switch" => {
                     let s = crate::experiments::switch::report_from_runs(&m, &runs, &out, force)?;
                     print_report(
@@ -861,6 +956,7 @@ pub fn run(cli: Cli) -> Result<()> {
             use crate::experiments::switch::{run_switch, SwitchOptions};
             Ok(run_switch(&SwitchOptions { report, agents })?.map(|s| s.verdict))
         }),
+        Command::Sensitivity(a) => sensitivity_command(a),
         Command::Hypothesis2(a) => {
             imitation_command(crate::experiments::imitation::Hypothesis::Two, a)
         }

@@ -9,5 +9,6 @@ pub mod hypothesis4;
 pub mod imitation;
 pub mod runs;
 pub mod scaffold;
+pub mod sensitivity;
 pub mod sweep;
 pub mod switch;

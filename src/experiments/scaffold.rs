@@ -112,6 +112,35 @@ pub fn first_reaching(tests: &[(usize, f64)], level: f64) -> Option<usize> {
     tests.iter().find(|t| t.1 >= level).map(|t| t.0)
 }
 
+/// A run's settings in words, for the sentences that hold only under them.
+pub fn settings_text(cfg: &crate::config::Config) -> String {
+    let m = &cfg.model;
+    let t = &cfg.train;
+    format!(
+        "{} {} x {}, batch norm {}, dropout {}, sigma {}, lr {}, epsilon {}, {}, {} epochs of batch {}",
+        format!("{:?}", m.rnn).to_uppercase(),
+        m.layers,
+        m.hidden,
+        if m.batch_norm { "on" } else { "off" },
+        m.dropout,
+        cfg.dru.sigma,
+        t.learning_rate,
+        t.epsilon,
+        t.optimizer.name(),
+        cfg.epochs,
+        cfg.batch
+    )
+}
+
+/// A run's grade against its game's exact no-communication floor (0 for a game without one),
+/// with that floor; None without a final evaluation.
+pub fn run_grade(r: &RunResult) -> Option<(crate::probe::listening::Grade, f64)> {
+    let eval = r.final_eval.as_ref()?;
+    let floor =
+        crate::game::floor::floors(r.config.game, r.config.nsteps()).map_or(0.0, |f| f.no_comm);
+    Some((eval.grade(floor), floor))
+}
+
 /// The mean of the last `n` tests (None without tests). Summed from the last test back, so
 /// every report gets the same bits for the same tests.
 pub fn final_mean(tests: &[(usize, f64)], n: usize) -> Option<f64> {

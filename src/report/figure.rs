@@ -18,6 +18,8 @@ use crate::error::{Error, Result};
 use crate::report::atomic::write_file;
 use crate::report::stats::Ellipse;
 
+pub mod bars;
+
 /// Width and height of one line panel in the final image, in pixels.
 pub const LINE_PANEL_SIZE: (u32, u32) = (800, 550);
 /// Width and height of one scatter panel in the final image, in pixels.

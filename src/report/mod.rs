@@ -9,15 +9,16 @@ pub mod stats;
 pub mod table;
 
 pub use atomic::{write_file, write_json, write_toml, Output, StagedDir};
+pub use figure::bars::{stacked_bars, Bar};
 pub use figure::{
     line_figure, line_figure_grid, line_figure_size, line_grid_size, palette, scatter_figure,
     scatter_figure_size, Band, LinePanel, ScatterGroup, ScatterPanel, Series, SeriesStyle,
     LINE_PANEL_SIZE, SCATTER_PANEL_SIZE, TITLE_HEIGHT,
 };
 pub use stats::{
-    bootstrap_log_ratio, clopper_pearson, fmt_mean_std, geometric_mean_std, mean, mean_std,
-    mean_std_by_index, quantile, std, welch_t_test, wilson_interval, Ellipse, Interval, MeanStd,
-    TTest,
+    bootstrap_log_ratio, clopper_pearson, fisher_exact, fmt_mean_std, geometric_mean_std, mean,
+    mean_std, mean_std_by_index, quantile, std, welch_t_test, wilson_interval, Ellipse, Interval,
+    MeanStd, TTest,
 };
 pub use table::{column_f64, read_csv, Table};
 

@@ -306,3 +306,30 @@ pub fn bootstrap_log_ratio(a: &[f64], b: &[f64]) -> Option<(f64, Interval)> {
         },
     ))
 }
+
+/// Fisher's exact test of a 2 x 2 table [[a, b], [c, d]] (e.g. full-grade and other seeds of
+/// two settings): the two-sided p-value, summing the probabilities of every table with the
+/// same margins that is no more likely than the observed one.
+pub fn fisher_exact(a: u64, b: u64, c: u64, d: u64) -> f64 {
+    use statrs::function::gamma::ln_gamma;
+    let lnf = |x: u64| ln_gamma(x as f64 + 1.0);
+    let (row1, row2, col1) = (a + b, c + d, a + c);
+    let n = row1 + row2;
+    let ln_p = |x: u64| {
+        lnf(row1) + lnf(row2) + lnf(col1) + lnf(n - col1)
+            - lnf(n)
+            - lnf(x)
+            - lnf(row1 - x)
+            - lnf(col1 - x)
+            - lnf(row2 + x - col1)
+    };
+    let lo = col1.saturating_sub(row2);
+    let hi = row1.min(col1);
+    let observed = ln_p(a);
+    (lo..=hi)
+        .map(ln_p)
+        .filter(|&l| l <= observed + 1e-7)
+        .map(f64::exp)
+        .sum::<f64>()
+        .min(1.0)
+}

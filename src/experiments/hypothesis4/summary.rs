@@ -4,7 +4,7 @@
 
 use super::verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, VerdictInputs};
 use super::*;
-use crate::experiments::scaffold::{final_mean, test_points};
+use crate::experiments::scaffold::{final_mean, settings_text, test_points};
 use crate::game::floor::{floors, Floors};
 use crate::learn::stop::RunSeconds;
 use crate::probe::listening::{Grade, Listening};
@@ -631,26 +631,6 @@ pub(super) fn series_label(h: &H4Runs, id: SeriesId, cfg: &Config) -> String {
     } else {
         id.label().into()
     }
-}
-
-/// A run's settings in words, for the sentences that hold only under them.
-pub fn settings_text(cfg: &Config) -> String {
-    let m = &cfg.model;
-    let t = &cfg.train;
-    format!(
-        "{} {} x {}, batch norm {}, dropout {}, sigma {}, lr {}, epsilon {}, {}, {} epochs of batch {}",
-        cell_name(cfg),
-        m.layers,
-        m.hidden,
-        if m.batch_norm { "on" } else { "off" },
-        m.dropout,
-        cfg.dru.sigma,
-        t.learning_rate,
-        t.epsilon,
-        t.optimizer.name(),
-        cfg.epochs,
-        cfg.batch
-    )
 }
 
 /// "GRU" or "LSTM", for sentences.
