@@ -125,6 +125,17 @@ fn figure_csvs_have_their_columns_and_match_the_runs() {
             .map(|s| s.to_string())
             .collect();
         assert_eq!(names, ["series", "source", "epoch", centre, spread, "n"]);
+        if f == "fig5_nonzero_fraction" {
+            // Every point of a mean curve averages all seeds (a checkpoint of one seed only,
+            // the DLG's probe at its Figure-4 epoch, is not drawn as the series mean).
+            let source = df.column("source").unwrap().str().unwrap().clone();
+            let n = column_f64(&df, "n").unwrap();
+            for i in 0..df.height() {
+                if source.get(i) != Some("paper") {
+                    assert_eq!(n[i], Some(2.0), "row {i} of {f}.csv");
+                }
+            }
+        }
         let series = df.column("series").unwrap().str().unwrap().clone();
         for s in [
             "dlg-correct",

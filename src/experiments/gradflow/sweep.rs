@@ -180,10 +180,15 @@ pub fn lag_fit(g: &GradflowRuns, rows: &[SweepRow]) -> Option<LagFit> {
             ols_slope(&points)
         })
         .collect();
+    fit_of_slopes(&slopes)
+}
+
+/// The mean of per-seed slopes with its 95 % t interval (None without slopes).
+fn fit_of_slopes(slopes: &[f64]) -> Option<LagFit> {
     if slopes.is_empty() {
         return None;
     }
-    let (slope, sd, n) = (mean(&slopes), std(&slopes), slopes.len());
+    let (slope, sd, n) = (mean(slopes), std(slopes), slopes.len());
     let ci = (n >= 2).then(|| {
         let t = StudentsT::new(0.0, 1.0, (n - 1) as f64)
             .expect("t distribution with n - 1 >= 1 degrees of freedom")
@@ -374,4 +379,34 @@ pub fn sweep_table(rows: &[SweepRow]) -> Table {
             "protocol_share",
             rows.iter().map(|r| r.protocol_share).collect(),
         )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_slope_is_least_squares() {
+        // y = 1, 3, 2 at x = 0, 1, 2: slope (sum (x - 1)(y - 2)) / 2 = 0.5.
+        assert_eq!(ols_slope(&[(0.0, 1.0), (1.0, 3.0), (2.0, 2.0)]), Some(0.5));
+        assert_eq!(ols_slope(&[(1.0, 1.0), (1.0, 3.0)]), None, "one distinct x");
+        assert_eq!(ols_slope(&[(1.0, 1.0)]), None);
+    }
+
+    #[test]
+    fn the_fit_is_the_mean_slope_with_a_t_interval() {
+        let f = fit_of_slopes(&[-0.5, -0.3, -0.4]).unwrap();
+        assert!((f.slope + 0.4).abs() < 1e-12);
+        assert!((f.slope_std - 0.1).abs() < 1e-12);
+        // t(0.975, 2) = 4.302653: half-width 4.302653 * 0.1 / sqrt(3) = 0.248414.
+        let (lo, hi) = f.ci.unwrap();
+        assert!((lo + 0.648_414).abs() < 1e-6, "{lo}");
+        assert!((hi + 0.151_586).abs() < 1e-6, "{hi}");
+        assert!((f.factor_per_step() - (-0.4f64).exp()).abs() < 1e-12);
+        assert!(
+            fit_of_slopes(&[0.2]).unwrap().ci.is_none(),
+            "one seed: no interval"
+        );
+        assert!(fit_of_slopes(&[]).is_none());
+    }
 }

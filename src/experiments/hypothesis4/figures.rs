@@ -86,8 +86,18 @@ pub fn figure_rows(h: &H4Runs, scope: &[ScopeRow], magnitude: bool) -> Vec<FigRo
         });
     };
     for (id, runs) in &h.runs {
-        let cfg = &runs[0].config;
-        for &e in &cfg.probe.checkpoints {
+        // A mean over seeds averages the same seeds at every point: a checkpoint only some
+        // seeds have (the correct-routing DLG's probe at its own seed's Figure-4 epoch) is in
+        // Figure 4, not in these curves.
+        let common: Vec<usize> = runs[0]
+            .config
+            .probe
+            .checkpoints
+            .iter()
+            .copied()
+            .filter(|e| runs.iter().all(|r| r.config.probe.checkpoints.contains(e)))
+            .collect();
+        for &e in &common {
             let vals: Vec<Option<f64>> = summary::scope_of(scope, *id, e)
                 .iter()
                 .map(|r| {
@@ -100,7 +110,7 @@ pub fn figure_rows(h: &H4Runs, scope: &[ScopeRow], magnitude: bool) -> Vec<FigRo
                 .collect();
             push(id.key(), PAPER_SCOPE, e as f64, &vals);
         }
-        for &e in &cfg.probe.checkpoints {
+        for &e in &common {
             push(
                 id.key(),
                 POOLED_PROBE,

@@ -194,42 +194,57 @@ pub(super) fn findings_md(h: &H4Runs, s: &Summary) -> String {
     let last = s.key_epochs.iter().max().copied().unwrap_or(0);
     let _ = writeln!(
         m,
-        "| series | cell | final success (mean ± std over seeds) | seeds with a protocol | step-1 gradients above 1 % of the long-term median, epoch {last} |\n|---|---|---|---|---|"
+        "| series | cell | grades (full / partial / none) | final success per seed, best first | seeds whose receivers listen | step-1 gradients above 1 % of the long-term median, epoch {last} (mean ± std) |\n|---|---|---|---|---|---|"
     );
     for (id, runs) in &h.runs {
         let key = id.key();
-        let stat = |name: &str| -> String {
-            match (
-                s.headline.get(&format!("{key}/{name}")),
-                s.headline_std.get(&format!("{key}/{name}")),
-            ) {
-                (Some(a), Some(b)) => format!("{} ± {}", sig(*a), sig(*b)),
-                _ => "n/a".into(),
-            }
+        let rows: Vec<&summary::SeedRow> = s.seed_rows.iter().filter(|r| r.series == key).collect();
+        let grades = crate::probe::listening::Grade::ALL
+            .map(|g| rows.iter().filter(|r| r.grade == g).count().to_string())
+            .join(" / ");
+        let mut success: Vec<f64> = rows.iter().map(|r| r.success).collect();
+        success.sort_by(|a, b| b.total_cmp(a));
+        let success = success
+            .iter()
+            .map(|x| format!("{x:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let listening = rows
+            .iter()
+            .filter(|r| r.listening.as_ref().is_some_and(|l| l.listening))
+            .count();
+        let share = match (
+            s.headline
+                .get(&format!("{key}/paper_above_1pct_longterm_median@{last}")),
+            s.headline_std
+                .get(&format!("{key}/paper_above_1pct_longterm_median@{last}")),
+        ) {
+            (Some(a), Some(b)) => format!("{} ± {}", sig(*a), sig(*b)),
+            _ => "n/a".into(),
         };
-        let protocol = s.protocol.get(key).map_or("n/a".into(), |p| {
-            format!("{} of {}", p.seeds_with_protocol, p.seeds)
+        let label = runs.first().map_or(id.label().to_string(), |r| {
+            summary::series_label(h, *id, &r.config)
         });
         let _ = writeln!(
             m,
-            "| {} | {} | {} | {protocol} | {} |",
-            id.label(),
+            "| {label} | {} | {grades} of {} | {success} | {listening} of {} | {share} |",
             runs.first()
                 .map_or(String::new(), |r| summary::cell_name(&r.config)),
-            stat("final_success"),
-            stat(&format!("paper_above_1pct_longterm_median@{last}")),
+            rows.len(),
+            rows.len(),
         );
     }
     let floors: Vec<String> = s
         .floors
         .iter()
-        .map(|(g, f)| format!("{g} {}", sig(f.no_comm)))
+        .map(|(g, f)| format!("{g} {} (pull on arrival {})", sig(f.no_comm), sig(f.naive)))
         .collect();
     let _ = writeln!(
         m,
-        "\nNo-communication floors (exact): {}; pull on arrival 0.375. {} seeds.",
+        "\nNo-communication floors (exact): {}. {} seeds. DLG settings: {}.",
         floors.join(", "),
-        s.seeds.len()
+        s.seeds.len(),
+        crate::experiments::scaffold::settings_text(&h.cfg.dlg),
     );
     m
 }
