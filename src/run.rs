@@ -384,6 +384,12 @@ pub struct FinalInfo {
     pub early_pull_rate: Option<f64>,
     /// The same trials played again with the messages intervened on.
     pub listening: Option<crate::probe::listening::Listening>,
+    /// Trials won per test batch, the batch size, the 95 % t interval over batch means and
+    /// the design effect of batch normalisation's coupling (`MessageEval::design_effect`).
+    pub batch_size: usize,
+    pub batch_wins: Vec<u32>,
+    pub success_interval_batches: Option<crate::report::Interval>,
+    pub design_effect: Option<f64>,
 }
 
 impl FinalInfo {
@@ -402,6 +408,10 @@ impl FinalInfo {
             success_unequal: e.success_unequal,
             early_pull_rate: e.early_pull_rate,
             listening: e.listening.clone(),
+            batch_size: e.batch_size,
+            batch_wins: e.batch_wins.clone(),
+            success_interval_batches: e.batch_interval(),
+            design_effect: e.design_effect(),
         }
     }
 }

@@ -287,8 +287,22 @@ fn grades_follow_from_each_runs_raw_counts() {
         let (k, n) = (f["wins"].as_f64().unwrap(), f["trials"].as_f64().unwrap());
         assert!(n >= 3000.0);
         let (z, p) = (1.959_963_984_540_054f64, k / n);
-        let lo = (p + z * z / (2.0 * n) - z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt())
+        let wilson = (p + z * z / (2.0 * n)
+            - z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt())
             / (1.0 + z * z / n);
+        // Batch normalisation couples a batch's trials: the bound over batch means counts too.
+        let b = f["batch_size"].as_f64().unwrap();
+        let means: Vec<f64> = f["batch_wins"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_f64().unwrap() / b)
+            .collect();
+        assert_eq!(means.len() as f64 * b, n, "whole batches");
+        let m = means.iter().sum::<f64>() / means.len() as f64;
+        let var = means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (means.len() - 1) as f64;
+        let t = dlg_analyze::report::t_quantile_975(means.len() - 1);
+        let lo = wilson.min((m - t * (var / means.len() as f64).sqrt()).max(0.0));
         let informative = f["mi_p_value"].as_f64().unwrap() < 0.01;
         let sh = &f["listening"]["shuffled"];
         let (lost, gained) = (sh["lost"].as_u64().unwrap(), sh["gained"].as_u64().unwrap());

@@ -146,3 +146,25 @@ fn shuffled_messages_hurt_a_listener_and_a_deaf_receiver_is_graded_none() {
     assert!(!l.listening());
     assert_eq!(deaf.grade(floor), Grade::None);
 }
+
+#[test]
+fn batch_coupling_widens_the_success_interval() {
+    use dlg_analyze::probe::messages::message_eval_of_counts;
+    let mut rng = dlg_analyze::rng::rng_for(1, 0);
+    let mut e = message_eval_of_counts(0, 16, 8, vec![Default::default(); 2], 0, &mut rng);
+    e.batch_size = 4;
+    // Whole batches won or lost: the batch means vary as much as they can.
+    e.batch_wins = vec![4, 0, 4, 0];
+    // Batch means 1, 0, 1, 0: sample variance 1/3 against p (1 - p) / 4 = 1/16.
+    close(e.design_effect().unwrap(), 16.0 / 3.0, 1e-12);
+    let ci = e.batch_interval().unwrap();
+    close(ci.lo, 0.0, 0.0);
+    close(ci.hi, 1.0, 0.0);
+    assert!(e.success_lo() <= e.success_interval().unwrap().lo);
+    // Every batch like the whole: no spread between batches.
+    e.batch_wins = vec![2, 2, 2, 2];
+    close(e.design_effect().unwrap(), 0.0, 0.0);
+    let ci = e.batch_interval().unwrap();
+    close(ci.lo, 0.5, 1e-12);
+    close(e.success_lo(), e.success_interval().unwrap().lo, 0.0);
+}

@@ -80,6 +80,12 @@ pub fn evaluate_messages(
     } else {
         None
     };
+    let b = trainer.settings.batch;
+    eval.batch_size = b;
+    eval.batch_wins = real
+        .chunks(b)
+        .map(|c| c.iter().filter(|p| p.won).count() as u32)
+        .collect();
     if listen {
         let symbol = most_sent_symbol(&eval.counts);
         let mut under = |i: Intervention| -> Result<InterventionOutcome> {

@@ -51,6 +51,8 @@ pub fn message_eval_of_counts(
         success_unequal: None,
         early_pull_rate: None,
         listening: None,
+        batch_size: 0,
+        batch_wins: Vec::new(),
     }
 }
 
@@ -99,6 +101,13 @@ pub struct MessageEval {
     /// periodic evaluations, and in run directories of earlier versions).
     #[serde(default)]
     pub listening: Option<Listening>,
+    /// Trials won in each test batch of the evaluation, in order, and the batch size. Batch
+    /// normalisation couples a batch's trials, so the trials are not independent draws: the
+    /// spread of the batch means shows by how much ([`MessageEval::design_effect`]).
+    #[serde(default)]
+    pub batch_size: usize,
+    #[serde(default)]
+    pub batch_wins: Vec<u32>,
 }
 
 /// JSON maps need string keys: the (lever, message) counts are written as
@@ -155,9 +164,46 @@ impl MessageEval {
 
     /// The seed's grade against `no_comm_floor` (the best success without message content).
     pub fn grade(&self, no_comm_floor: f64) -> Grade {
-        let lo = self.success_interval().map_or(0.0, |ci| ci.lo);
+        let lo = self.success_lo();
         let informative = self.mi_p_value.is_some_and(|p| p < PROTOCOL_MI_ALPHA);
         Grade::of(lo, no_comm_floor, informative, self.listening())
+    }
+
+    /// The 95 % t interval of the success rate over the evaluation's batch means (None with
+    /// fewer than two batches).
+    pub fn batch_interval(&self) -> Option<crate::report::Interval> {
+        let b = self.batch_size as f64;
+        let means: Vec<f64> = self.batch_wins.iter().map(|&w| f64::from(w) / b).collect();
+        let n = means.len();
+        if n < 2 || self.batch_size == 0 {
+            return None;
+        }
+        let m = crate::report::mean(&means);
+        let half =
+            crate::report::t_quantile_975(n - 1) * crate::report::std(&means) / (n as f64).sqrt();
+        Some(crate::report::Interval {
+            lo: (m - half).max(0.0),
+            hi: (m + half).min(1.0),
+        })
+    }
+
+    /// The variance of the batch means over the variance they would have if the trials were
+    /// independent, p (1 - p) / batch (1: independent trials; None without batches or
+    /// without spread in p).
+    pub fn design_effect(&self) -> Option<f64> {
+        let b = self.batch_size as f64;
+        let means: Vec<f64> = self.batch_wins.iter().map(|&w| f64::from(w) / b).collect();
+        let p = crate::report::mean(&means);
+        let binomial = p * (1.0 - p) / b;
+        (means.len() >= 2 && binomial > 0.0).then(|| crate::report::std(&means).powi(2) / binomial)
+    }
+
+    /// The lower end of success that the grades use: the lower of the Wilson bound and the
+    /// bound over batch means, so that batch normalisation's coupling of trials cannot make a
+    /// seed look surer than it is.
+    pub fn success_lo(&self) -> f64 {
+        let wilson = self.success_interval().map_or(0.0, |ci| ci.lo);
+        self.batch_interval().map_or(wilson, |ci| ci.lo.min(wilson))
     }
 
     /// The 95 % Wilson interval of the success rate.

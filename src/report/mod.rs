@@ -17,8 +17,8 @@ pub use figure::{
 };
 pub use stats::{
     bootstrap_log_ratio, clopper_pearson, fisher_exact, fmt_mean_std, geometric_mean_std, mean,
-    mean_std, mean_std_by_index, quantile, std, welch_t_test, wilson_interval, Ellipse, Interval,
-    MeanStd, TTest,
+    mean_std, mean_std_by_index, quantile, std, t_quantile_975, welch_t_test, wilson_interval,
+    Ellipse, Interval, MeanStd, TTest,
 };
 pub use table::{column_f64, read_csv, Table};
 

@@ -333,3 +333,10 @@ pub fn fisher_exact(a: u64, b: u64, c: u64, d: u64) -> f64 {
         .sum::<f64>()
         .min(1.0)
 }
+
+/// The 0.975 quantile of Student's t with `df` degrees of freedom (a 95 % two-sided interval).
+pub fn t_quantile_975(df: usize) -> f64 {
+    StudentsT::new(0.0, 1.0, df.max(1) as f64)
+        .expect("t distribution with df >= 1")
+        .inverse_cdf(0.975)
+}

@@ -45,7 +45,12 @@ pub struct SeedRow {
     pub informative: bool,
     /// Above the floor and informative: the seed learned a protocol.
     pub protocol: bool,
-    /// Full, partial or no protocol ([`Grade`]): success, information and listening.
+    /// The lower end of the 95 % t interval over the evaluation's batch means, and the design
+    /// effect of batch normalisation's coupling of a batch's trials.
+    pub success_lo_batches: Option<f64>,
+    pub design_effect: Option<f64>,
+    /// Full, partial or no protocol ([`Grade`]): success (the lower of the two bounds),
+    /// information and listening.
     pub grade: Grade,
     /// The final evaluation's trials played again with the messages intervened on.
     pub listening: Option<ListeningRow>,
@@ -126,6 +131,8 @@ pub(super) fn seed_rows(id: SeriesId, runs: &[RunResult], floor: &Floors) -> Vec
                 above_floor,
                 informative,
                 protocol: above_floor && informative,
+                success_lo_batches: eval.batch_interval().map(|c| c.lo),
+                design_effect: eval.design_effect(),
                 grade: eval.grade(floor.no_comm),
                 listening: eval.listening.as_ref().map(ListeningRow::of),
                 last_tests_mean: final_test(std::slice::from_ref(r))[0],
@@ -142,6 +149,14 @@ pub(super) fn seeds_table(rows: &[SeedRow]) -> Table {
         .col_f64("success", rows.iter().map(|r| r.success).collect())
         .col_f64("success_lo95", rows.iter().map(|r| r.success_lo).collect())
         .col_f64("success_hi95", rows.iter().map(|r| r.success_hi).collect())
+        .col_opt_f64(
+            "success_lo95_batches",
+            rows.iter().map(|r| r.success_lo_batches).collect(),
+        )
+        .col_opt_f64(
+            "design_effect",
+            rows.iter().map(|r| r.design_effect).collect(),
+        )
         .col_f64(
             "no_comm_floor",
             rows.iter().map(|r| r.no_comm_floor).collect(),
