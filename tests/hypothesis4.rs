@@ -88,6 +88,7 @@ fn every_figure_decodes_and_is_not_blank() {
         check_png(&q.out.join(format!("{f}.png")), 1200, 1000);
     }
     check_png(&q.out.join("learning_curves.png"), 1200, 500);
+    check_png(&q.out.join("robustness.png"), 800, 400);
     // The quick waiting run may or may not reach 80 %: the index says which.
     let index = std::fs::read_to_string(q.out.join("index.md")).unwrap();
     if q.out.join("fig4_message_scatter.png").exists() {
@@ -535,7 +536,7 @@ fn paper_settings_plan_the_papers_runs() {
         (RnnKind::Lstm, 2, 512, 10)
     );
     assert_eq!((w.model.dropout, w.model.comm_bits), (0.5, 3));
-    let plan = c.plan(RoutingChoice::Both, false);
+    let plan = c.plan(RoutingChoice::Both, false).unwrap();
     let dlg: Vec<_> = plan
         .runs
         .iter()
@@ -555,8 +556,16 @@ fn paper_settings_plan_the_papers_runs() {
     ] {
         assert_eq!(dlg.iter().filter(|a| **a == arm).count(), 10, "{arm:?}");
     }
-    // The matched long-term test takes the DLG's cell and depth.
-    assert_eq!(plan.runs.len(), 60);
+    // 20 long-term test runs (its own cell and the DLG's), 40 DLG runs, and the robustness
+    // section's 7 variants of the correct-routing DLG.
+    assert_eq!(plan.runs.len(), 60 + 7 * 10);
+    assert_eq!(
+        plan.runs
+            .iter()
+            .filter(|r| r.name.starts_with("robust-"))
+            .count(),
+        70
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let jobs = dir.path().join("jobs.txt");
@@ -575,7 +584,7 @@ fn paper_settings_plan_the_papers_runs() {
     );
     let text = std::fs::read_to_string(&jobs).unwrap();
     // The correct-routing sign-SGD runs wait for their seed's long-term test (Figure 4's epoch).
-    assert_eq!(text.lines().count(), 50, "{text}");
+    assert_eq!(text.lines().count(), 50 + 70, "{text}");
     assert!(text.contains("dlg-paper-alt-seed10"), "{text}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(

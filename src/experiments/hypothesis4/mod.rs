@@ -31,6 +31,7 @@ use super::runs::{
     self, Manifest, Need, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput,
 };
 use super::scaffold::{apply_flags, check_seeds, seed_list};
+use super::sensitivity::{arms_of, Arm, SensitivityConfig};
 use crate::config::{Config, OptimizerKind, Routing};
 use crate::error::{Error, Result};
 use crate::probe::TrialRecord;
@@ -60,6 +61,10 @@ pub struct H4Config {
     /// A second arm of each DLG series with this optimiser instead of `dlg.train.optimizer`.
     #[serde(default)]
     pub alt_optimizer: Option<OptimizerKind>,
+    /// The robustness section: the correct-routing DLG changed one setting at a time
+    /// (`KEY=VALUE` each, as `dlg-analyze sensitivity --vary`), over the report's seeds.
+    #[serde(default)]
+    pub robustness: Vec<String>,
     pub seeds: usize,
     pub first_seed: u64,
     pub fig4_success: f64,
@@ -191,6 +196,7 @@ impl H4Config {
             }
         }
         check_seeds(self.seeds)?;
+        self.robustness_config()?;
         if self.window == 0 {
             return Err(Error::config("window", "must be at least 1"));
         }
@@ -278,11 +284,17 @@ pub struct H4Runs {
     pub runs: BTreeMap<SeriesId, Vec<RunResult>>,
     /// Per seed: the epoch at which `waiting` first reached `fig4_success` (None: never).
     pub fig4_epochs: BTreeMap<u64, Option<usize>>,
+    /// The robustness section's settings and the runs of its variants (its base is the
+    /// correct-routing DLG series).
+    pub robustness: Option<(SensitivityConfig, Vec<Arm>)>,
 }
 
 /// One row of the paper's Figure 5/6 data: epochs, DLG non-zero ratio, DLG mean magnitude,
 /// long-term test mean magnitude.
 pub type PaperPoint = (f64, Option<f64>, Option<f64>, Option<f64>);
+
+/// The prefix of the robustness section's run names.
+const ROBUST: &str = "robust-";
 
 /// The name of a series' run of `seed` in the runs directory.
 fn run_name(id: SeriesId, seed: u64) -> String {
@@ -304,7 +316,7 @@ fn probe_at_fig4_epoch(dlg: &mut Config, waiting: &RunResult) {
 impl H4Config {
     /// Every run of the report: per seed the long-term test (and its matched-cell twin), and
     /// the DLG with each chosen routing.
-    pub fn plan(&self, routing: RoutingChoice, quick: bool) -> Plan {
+    pub fn plan(&self, routing: RoutingChoice, quick: bool) -> Result<Plan> {
         let seeds = seed_list(self.first_seed, self.seeds);
         let mut runs = Vec::new();
         let mut add = |id: SeriesId, seed: u64, config: Config, needs: Option<Need>| {
@@ -356,14 +368,49 @@ impl H4Config {
                 }
             }
         }
+        if let Some(sens) = self.robustness_config()? {
+            for (slug, v) in sens.arms().into_iter().skip(1) {
+                let cfg = sens.config_of(v)?;
+                for &seed in &seeds {
+                    let mut c = cfg.clone();
+                    c.seed = seed;
+                    runs.push(PlannedRun {
+                        name: format!("{ROBUST}{slug}-seed{seed}"),
+                        label: format!("{slug} s{seed}"),
+                        config: RunConfig::Flat(c),
+                        needs: None,
+                    });
+                }
+            }
+        }
         let mut settings = runs::toml_of(self);
         settings.insert("routing".into(), runs::choice_name(&routing));
-        Plan {
+        Ok(Plan {
             report: REPORT,
             quick,
             settings,
             runs,
+        })
+    }
+
+    /// The robustness section's settings: its base is the correct-routing DLG of this report
+    /// (whose runs it reuses), its variants `robustness` (None when empty).
+    pub fn robustness_config(&self) -> Result<Option<SensitivityConfig>> {
+        if self.robustness.is_empty() {
+            return Ok(None);
         }
+        let mut base = self.dlg.clone();
+        base.train.routing = Routing::Correct;
+        let s = SensitivityConfig::new(
+            "this report's correct-routing DLG",
+            &base,
+            self.seeds,
+            self.first_seed,
+            &self.robustness,
+        )?;
+        s.check()
+            .map_err(|e| Error::config("robustness", e.to_string()))?;
+        Ok(Some(s))
     }
 
     /// The settings and routing a runs directory's `sweep.toml` holds.
@@ -390,14 +437,19 @@ impl H4Config {
 }
 
 /// The runs in plan order, grouped by series.
-fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> H4Runs {
+fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4Runs> {
     let seeds = seed_list(cfg.first_seed, cfg.seeds);
     let mut runs: BTreeMap<SeriesId, Vec<RunResult>> = BTreeMap::new();
+    let mut robust = Vec::new();
     for (p, r) in plan
         .runs
         .iter()
         .zip(results.into_iter().map(RunOutput::into_flat))
     {
+        if p.name.starts_with(ROBUST) {
+            robust.push(r);
+            continue;
+        }
         let id = SeriesId::ALL
             .into_iter()
             .find(|id| p.name == run_name(*id, r.config.seed))
@@ -412,12 +464,17 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> H4Runs {
                 .collect()
         })
         .unwrap_or_default();
-    H4Runs {
+    let robustness = cfg.robustness_config()?.map(|sens| {
+        let arms = arms_of(&sens, robust, false);
+        (sens, arms)
+    });
+    Ok(H4Runs {
         cfg: cfg.clone(),
         seeds,
         runs,
         fig4_epochs,
-    }
+        robustness,
+    })
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
@@ -532,6 +589,18 @@ pub fn write_report(
         }
     }
     code_table(&codes).write_csv(dir.join("table2_converged_messages.csv"))?;
+    if let Some(r) = &summary.robustness {
+        crate::experiments::sensitivity::variants_table(&r.variants)
+            .write_csv(dir.join("robustness.csv"))?;
+        let title =
+            "Robustness: grades of the correct-routing DLG seeds, one setting changed at a time";
+        crate::experiments::sensitivity::robustness_figure(
+            &dir.join("robustness.png"),
+            title,
+            &r.variants,
+        )?;
+        figures.push(("robustness", title));
+    }
 
     write_file(
         dir.join("index.md"),
@@ -550,10 +619,10 @@ pub fn write_report(
 /// what is missing and write the report from the run directories.
 pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
     let cfg = H4Config::load(opts.settings)?.resolve(opts)?;
-    let plan = cfg.plan(opts.routing, opts.report.quick);
+    let plan = cfg.plan(opts.routing, opts.report.quick)?;
     let r = &opts.report;
     runs::execute(&plan, r, |results| {
-        let h = group_runs(&cfg, &plan, results);
+        let h = group_runs(&cfg, &plan, results)?;
         write_report(&h, &r.out, r.force, r.quick, &r.runs_dir())
     })
 }
@@ -561,9 +630,9 @@ pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
 /// `dlg-analyze report hypothesis4 --runs DIR`: the report from the run directories alone.
 pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
     let (cfg, routing) = H4Config::from_settings(&m.settings)?;
-    let plan = cfg.plan(routing, m.quick);
+    let plan = cfg.plan(routing, m.quick)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
-    let h = group_runs(&cfg, &plan, results);
+    let h = group_runs(&cfg, &plan, results)?;
     write_report(&h, out, force, m.quick, runs)
 }
 

@@ -156,6 +156,16 @@ pub(super) fn index_md(
             m,
             "## {caption}\n\n![{caption}]({file}.png)\n\nData: [`{file}.csv`]({file}.csv)\n"
         );
+        if *file == "robustness" {
+            if let Some(r) = &s.robustness {
+                let _ = writeln!(
+                    m,
+                    "The base is this report's correct-routing DLG ({}); each row changes one setting of it.\n\n{}",
+                    crate::experiments::scaffold::settings_text(&h.cfg.dlg),
+                    crate::experiments::sensitivity::variants_md(&r.variants)
+                );
+            }
+        }
     }
     let _ = writeln!(m, "{fig4_note}\n");
     let _ = writeln!(m, "## Table 2: the converged code of the long-term test\n");

@@ -408,7 +408,28 @@ pub struct Summary {
     pub headline_spread: HeadlineSpread,
     pub tests: BTreeMap<String, TestResult>,
     pub fig4_epochs: BTreeMap<String, Option<usize>>,
+    /// The correct-routing DLG changed one setting at a time (None without `robustness`).
+    pub robustness: Option<crate::experiments::sensitivity::Summary>,
     pub verdict: Vec<String>,
+}
+
+/// The robustness section's grades: the correct-routing DLG series as its base, then the
+/// variants.
+pub(super) fn robustness_summary(
+    h: &H4Runs,
+    quick: bool,
+) -> Option<crate::experiments::sensitivity::Summary> {
+    use crate::experiments::sensitivity::{summarise, ArmView, BASE};
+    let (sens, arms) = h.robustness.as_ref()?;
+    let base = ArmView {
+        name: BASE,
+        sets: &[],
+        runs: h.runs.get(&SeriesId::DlgCorrect)?.iter().collect(),
+    };
+    let views: Vec<ArmView> = std::iter::once(base)
+        .chain(arms.iter().map(|a| a.view()))
+        .collect();
+    Some(summarise(sens, &views, quick))
 }
 
 /// Compute the summary and the verdict from the runs.
@@ -608,8 +629,13 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         dlg_settings: settings_text(&h.cfg.dlg),
         quick,
     };
-    let (verdict, verdict_tests) = verdict(&inputs);
+    let (mut verdict, verdict_tests) = verdict(&inputs);
     tests.extend(verdict_tests);
+    let robustness = robustness_summary(h, quick);
+    if let Some(r) = robustness.as_ref().filter(|_| !quick) {
+        // After the claim: over which settings it holds.
+        verdict.extend(r.verdict.iter().skip(1).map(|p| format!("Robustness of the correct-routing result (`robustness` in the settings; one setting changed at a time, {} seeds each): {p}", h.seeds.len())));
+    }
     Summary {
         quick,
         seeds: h.seeds.clone(),
@@ -627,6 +653,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
             .iter()
             .map(|(s, e)| (s.to_string(), *e))
             .collect(),
+        robustness,
         verdict,
     }
 }

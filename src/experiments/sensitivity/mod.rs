@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 mod page;
 mod summary;
 
+pub use page::{robustness_figure, variants_md, variants_table};
 pub use summary::{summarise, SeedRow, Summary, VariantRow};
 
 use super::runs::{self, Manifest, Outcome, Plan, PlannedRun, ReportOptions, RunConfig, RunOutput};
@@ -57,7 +58,7 @@ impl Variant {
 
     /// A file-system-safe form of the name for run directories (`model.rnn=lstm` ->
     /// `model.rnn-lstm`).
-    fn slug(&self) -> String {
+    pub fn slug(&self) -> String {
         self.name
             .chars()
             .filter(|c| !matches!(c, '"' | '\'' | ' '))
@@ -102,7 +103,23 @@ impl SensitivityConfig {
                 "give at least one KEY=VALUE setting to vary (e.g. --vary model.rnn=lstm)",
             ));
         }
-        let mut base = opts.base.clone();
+        let cfg = Self::new(&opts.base_name, &opts.base, DEFAULT_SEEDS, 1, &opts.vary)?;
+        let cfg = apply_flags(cfg, &opts.report, quick, |c| &mut c.seeds)?;
+        check_seeds(cfg.seeds)?;
+        cfg.check()?;
+        Ok(cfg)
+    }
+
+    /// The settings of `base` with one variant per `vary`, the base without gradient probes
+    /// (the grades come from the final evaluation, which stays).
+    pub fn new(
+        base_name: &str,
+        base: &Config,
+        seeds: usize,
+        first_seed: u64,
+        vary: &[String],
+    ) -> Result<Self> {
+        let mut base = base.clone();
         base.probe.checkpoints.clear();
         base.probe.at_test_success = None;
         if base.probe.final_trials == 0 {
@@ -111,21 +128,17 @@ impl SensitivityConfig {
                 "must be at least 1: the grades come from the final evaluation",
             ));
         }
-        let cfg = Self {
-            base_name: opts.base_name.clone(),
+        Ok(Self {
+            base_name: base_name.to_string(),
             base,
-            seeds: DEFAULT_SEEDS,
-            first_seed: 1,
-            variants: opts.vary.iter().map(|v| Variant::of_vary(v)).collect(),
-        };
-        let cfg = apply_flags(cfg, &opts.report, quick, |c| &mut c.seeds)?;
-        check_seeds(cfg.seeds)?;
-        cfg.check()?;
-        Ok(cfg)
+            seeds,
+            first_seed,
+            variants: vary.iter().map(|v| Variant::of_vary(v)).collect(),
+        })
     }
 
     /// Every variant must be a valid configuration with a name of its own.
-    fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<()> {
         self.base.validate()?;
         let mut slugs = vec![BASE.to_string()];
         for v in &self.variants {
@@ -152,7 +165,7 @@ impl SensitivityConfig {
     }
 
     /// The base and every variant, with their run-name prefix.
-    fn arms(&self) -> Vec<(String, Option<&Variant>)> {
+    pub fn arms(&self) -> Vec<(String, Option<&Variant>)> {
         std::iter::once((BASE.to_string(), None))
             .chain(self.variants.iter().map(|v| (v.slug(), Some(v))))
             .collect()
@@ -203,15 +216,43 @@ pub struct Arm {
     pub runs: Vec<RunResult>,
 }
 
+/// An arm's runs by reference (another report's series can be an arm without a copy).
+pub struct ArmView<'a> {
+    pub name: &'a str,
+    pub sets: &'a [String],
+    pub runs: Vec<&'a RunResult>,
+}
+
+impl Arm {
+    pub fn view(&self) -> ArmView<'_> {
+        ArmView {
+            name: &self.name,
+            sets: &self.sets,
+            runs: self.runs.iter().collect(),
+        }
+    }
+}
+
 /// The runs in plan order, grouped by arm.
 fn group_runs(cfg: &SensitivityConfig, results: Vec<RunOutput>) -> Vec<Arm> {
-    let mut results = results.into_iter().map(RunOutput::into_flat);
+    arms_of(
+        cfg,
+        results.into_iter().map(RunOutput::into_flat).collect(),
+        true,
+    )
+}
+
+/// `runs` (in plan order, each arm's seeds together) grouped by the arms of `cfg`, the base
+/// first unless `with_base` is false.
+pub fn arms_of(cfg: &SensitivityConfig, runs: Vec<RunResult>, with_base: bool) -> Vec<Arm> {
+    let mut runs = runs.into_iter();
     cfg.arms()
         .into_iter()
+        .skip(usize::from(!with_base))
         .map(|(_, v)| Arm {
             name: v.map_or(BASE.to_string(), |v| v.name.clone()),
             sets: v.map_or(Vec::new(), |v| v.sets.clone()),
-            runs: results.by_ref().take(cfg.seeds).collect(),
+            runs: runs.by_ref().take(cfg.seeds).collect(),
         })
         .collect()
 }

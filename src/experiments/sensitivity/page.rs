@@ -13,7 +13,8 @@ use crate::report::{
     sig, stacked_bars, write_file, write_json, write_toml, Bar, Output, StagedDir, Table,
 };
 
-fn variants_table(rows: &[VariantRow]) -> Table {
+/// `variants.csv`: one row per arm.
+pub fn variants_table(rows: &[VariantRow]) -> Table {
     let ci = |g: usize, lo: bool| -> Vec<Option<f64>> {
         rows.iter()
             .map(|r| r.share_ci95[g].map(|c| if lo { c.lo } else { c.hi }))
@@ -87,6 +88,26 @@ fn seeds_table(rows: &[SeedRow]) -> Table {
         )
 }
 
+/// The arms' grades as a markdown table.
+pub fn variants_md(rows: &[VariantRow]) -> String {
+    let mut md = String::new();
+    md.push_str("| setting | grades | full share (95 % CI) | Fisher p vs base | reached 0.95 in training | median first epoch at 0.95 |\n|---|---|---|---|---|---|\n");
+    for v in rows {
+        let _ = writeln!(
+            md,
+            "| `{}` | {} | {} | {} | {} of {} | {} |",
+            v.variant,
+            counts_text(v),
+            v.share_ci95[0].map_or("n/a".into(), |c| format!("{}-{}", sig(c.lo), sig(c.hi))),
+            v.full_vs_base_p.map_or("-".into(), sig),
+            v.reached_095,
+            v.seeds,
+            v.median_first_epoch_095.map_or("-".into(), sig),
+        );
+    }
+    md
+}
+
 fn index_md(cfg: &SensitivityConfig, arms: &[Arm], s: &Summary, runs: &Path) -> String {
     let mut md = page_header(&PageHeader {
         title: "Sensitivity: grades of each setting, one factor at a time",
@@ -103,20 +124,7 @@ fn index_md(cfg: &SensitivityConfig, arms: &[Arm], s: &Summary, runs: &Path) -> 
         let _ = writeln!(md, "{p}\n");
     }
     md.push_str("## Grades per setting\n\n![grades](grades.png)\n\n");
-    md.push_str("| setting | grades | full share (95 % CI) | Fisher p vs base | reached 0.95 in training | median first epoch at 0.95 |\n|---|---|---|---|---|---|\n");
-    for v in &s.variants {
-        let _ = writeln!(
-            md,
-            "| `{}` | {} | {} | {} | {} of {} | {} |",
-            v.variant,
-            counts_text(v),
-            v.share_ci95[0].map_or("n/a".into(), |c| format!("{}-{}", sig(c.lo), sig(c.hi))),
-            v.full_vs_base_p.map_or("-".into(), sig),
-            v.reached_095,
-            v.seeds,
-            v.median_first_epoch_095.map_or("-".into(), sig),
-        );
-    }
+    md.push_str(&variants_md(&s.variants));
     md.push_str("\n## Every seed\n\n| setting | seed | grade | final success | listening | success with shuffled messages | first epoch at 0.95 |\n|---|---|---|---|---|---|---|\n");
     for r in &s.seed_rows {
         let _ = writeln!(
@@ -139,6 +147,18 @@ fn index_md(cfg: &SensitivityConfig, arms: &[Arm], s: &Summary, runs: &Path) -> 
     md
 }
 
+/// The grade shares of every arm as stacked bars.
+pub fn robustness_figure(path: &Path, title: &str, rows: &[VariantRow]) -> Result<()> {
+    let bars: Vec<Bar> = rows
+        .iter()
+        .map(|v| Bar {
+            label: v.variant.clone(),
+            counts: v.counts.to_vec(),
+        })
+        .collect();
+    stacked_bars(path, title, &Grade::ALL.map(Grade::name), &[2, 1, 7], &bars)
+}
+
 /// Write the report directory (staged; replaces an old one only when complete).
 pub fn write_report(
     cfg: &SensitivityConfig,
@@ -150,25 +170,15 @@ pub fn write_report(
 ) -> Result<Summary> {
     let staged = StagedDir::new(out, Output::Report(REPORT), force)?;
     let dir = staged.path().to_path_buf();
-    let s = summarise(cfg, arms, quick);
+    let views: Vec<_> = arms.iter().map(Arm::view).collect();
+    let s = summarise(cfg, &views, quick);
     write_toml(dir.join("config.toml"), cfg)?;
     variants_table(&s.variants).write_csv(dir.join("variants.csv"))?;
     seeds_table(&s.seed_rows).write_csv(dir.join("seeds.csv"))?;
-    let bars: Vec<Bar> = s
-        .variants
-        .iter()
-        .map(|v| Bar {
-            label: v.variant.clone(),
-            counts: v.counts.to_vec(),
-        })
-        .collect();
-    let names = Grade::ALL.map(Grade::name);
-    stacked_bars(
-        dir.join("grades.png"),
+    robustness_figure(
+        &dir.join("grades.png"),
         &format!("Grades of the seeds per setting (base: {})", cfg.base_name),
-        &names,
-        &[2, 1, 7],
-        &bars,
+        &s.variants,
     )?;
     write_file(
         dir.join("index.md"),

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::{Arm, SensitivityConfig, BASE};
+use super::{ArmView, SensitivityConfig, BASE};
 use crate::experiments::scaffold::{first_reaching, run_grade, test_points};
 use crate::probe::listening::Grade;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
@@ -60,14 +60,14 @@ pub struct Summary {
     pub verdict: Vec<String>,
 }
 
-fn seed_rows(arm: &Arm) -> Vec<SeedRow> {
+fn seed_rows(arm: &ArmView) -> Vec<SeedRow> {
     arm.runs
         .iter()
         .map(|r| {
             let eval = r.final_eval.as_ref();
             let graded = run_grade(r);
             SeedRow {
-                variant: arm.name.clone(),
+                variant: arm.name.to_string(),
                 seed: r.config.seed,
                 success: eval.map(|e| e.success),
                 success_lo: eval.and_then(|e| e.success_interval()).map(|c| c.lo),
@@ -92,7 +92,7 @@ fn median(v: &mut [f64]) -> Option<f64> {
 }
 
 /// Grades, intervals and comparisons of every arm, and the verdict.
-pub fn summarise(cfg: &SensitivityConfig, arms: &[Arm], quick: bool) -> Summary {
+pub fn summarise(cfg: &SensitivityConfig, arms: &[ArmView], quick: bool) -> Summary {
     let seeds = crate::experiments::scaffold::seed_list(cfg.first_seed, cfg.seeds);
     let mut spread = HeadlineSpread::new(super::REPORT, quick, &seeds);
     let mut variants = Vec::new();
@@ -130,8 +130,8 @@ pub fn summarise(cfg: &SensitivityConfig, arms: &[Arm], quick: bool) -> Summary 
             .map(|m| Statistic::from_mean_std(m, Kind::Share)),
         );
         variants.push(VariantRow {
-            variant: arm.name.clone(),
-            sets: arm.sets.clone(),
+            variant: arm.name.to_string(),
+            sets: arm.sets.to_vec(),
             seeds: n,
             counts,
             share_ci95,
