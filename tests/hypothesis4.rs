@@ -540,6 +540,7 @@ fn paper_settings_plan_the_papers_runs() {
     let dlg: Vec<_> = plan
         .runs
         .iter()
+        .filter(|r| !r.name.starts_with("robust-"))
         .filter_map(|r| match &r.config {
             dlg_analyze::experiments::runs::RunConfig::Flat(cfg) if cfg.game == GameKind::Dlg => {
                 Some((cfg.train.routing, cfg.train.optimizer))
