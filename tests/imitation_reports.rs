@@ -85,7 +85,21 @@ fn check_report(h: Hypothesis) {
         assert_eq!(s.unwrap(), p["final_success"].as_f64().unwrap());
         let name = p["solution"].as_str().unwrap();
         assert!(index.contains(name), "{name} not in index.md");
+        // Every seed is graded from its final evaluation's listening measures.
+        let g = p["grade"].as_str().unwrap();
+        assert!(["full", "partial", "none"].contains(&g), "{p}");
+        assert!(p["listening"].is_boolean(), "{p}");
     }
+    let verdict: String = q.summary["verdict"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(
+        verdict.contains("Grades of the final evaluations"),
+        "{verdict}"
+    );
     let curves = read_csv(q.out.join("curves.csv")).unwrap();
     for c in ["series", "epoch", "mean", "std", "n"] {
         assert!(curves.column(c).is_ok(), "curves.csv lacks {c}");

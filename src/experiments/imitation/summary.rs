@@ -7,9 +7,10 @@ use serde::Serialize;
 
 use super::{Hypothesis, ImitationRuns};
 use crate::config::Config;
-use crate::experiments::scaffold::{final_mean, first_reaching, test_points};
+use crate::experiments::scaffold::{final_mean, first_reaching, run_grade, test_points};
 use crate::game::make_game;
 use crate::learn::stop::RunSeconds;
+use crate::probe::listening::Grade;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
 use crate::report::{mean, sig, std, Table};
 use crate::rng::rng_for;
@@ -46,6 +47,12 @@ pub struct SeedResult {
     /// (success within NAIVE_SUCCESS_TOL of the baseline, pull on arrival >= NAIVE_EARLY_PULL_MIN),
     /// with the MI (bits) there.
     pub naive_phase: Vec<(usize, f64)>,
+    /// Full, partial or no protocol from the final evaluation (success, information,
+    /// listening; `probe::listening`), and whether its receivers act on the messages.
+    pub grade: Option<Grade>,
+    pub listening: Option<bool>,
+    /// Final success with the messages shuffled across trials.
+    pub shuffled_success: Option<f64>,
 }
 
 /// Everything the verdict uses, for scripts and the regression test.
@@ -183,6 +190,17 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
                     })
                     .map(|e| (e.epoch, e.mi_mean()))
                     .collect(),
+                grade: run_grade(run).map(|g| g.0),
+                listening: run
+                    .final_eval
+                    .as_ref()
+                    .and_then(|f| f.listening.as_ref())
+                    .map(|l| l.listening()),
+                shuffled_success: run
+                    .final_eval
+                    .as_ref()
+                    .and_then(|f| f.listening.as_ref())
+                    .map(|l| l.shuffled.success),
             }
         })
         .collect();
@@ -220,7 +238,27 @@ pub fn summarise(r: &ImitationRuns, quick: bool) -> ImitationSummary {
         run_seconds: r.runs.iter().map(|x| x.seconds).sum(),
     };
     summary.verdict = verdict(&summary);
+    summary.verdict.push(grades_sentence(&summary));
     summary
+}
+
+/// The seeds by grade: how many learned a full or partial protocol their receivers act on.
+fn grades_sentence(s: &ImitationSummary) -> String {
+    let count = |g: Grade| s.per_seed.iter().filter(|x| x.grade == Some(g)).count();
+    let listening = s
+        .per_seed
+        .iter()
+        .filter(|x| x.listening == Some(true))
+        .count();
+    format!(
+        "Grades of the final evaluations (full: success at least {} at the lower end of its interval and the receivers listen; partial: above the no-communication floor, informative and listening; none: anything else): full {}, partial {}, none {} of {}; the receivers act on the messages (shuffling them across trials lowers success on the same trials) in {listening} of {} seeds.",
+        crate::report::sig(crate::probe::listening::FULL_SUCCESS),
+        count(Grade::Full),
+        count(Grade::Partial),
+        s.per_seed.len() - count(Grade::Full) - count(Grade::Partial),
+        s.per_seed.len(),
+        s.per_seed.len(),
+    )
 }
 
 fn seeds_with(s: &ImitationSummary, name: &str) -> Vec<u64> {
@@ -379,6 +417,16 @@ pub(super) fn seeds_table(s: &ImitationSummary) -> Table {
             p.iter().map(|x| x.final_early_pull_rate).collect(),
         )
         .col_str("solution", p.iter().map(|x| x.solution.clone()).collect())
+        .col_str(
+            "grade",
+            p.iter()
+                .map(|x| x.grade.map_or("n/a", Grade::name).to_string())
+                .collect(),
+        )
+        .col_opt_f64(
+            "shuffled_success",
+            p.iter().map(|x| x.shuffled_success).collect(),
+        )
         .col_u64(
             "naive_phase_evaluations",
             p.iter().map(|x| x.naive_phase.len() as u64).collect(),
