@@ -19,10 +19,71 @@ pub const TRAINING: &[(&str, &str)] = &[
     ("switch-4", include_str!("../analyses/switch-4.toml")),
 ];
 
-/// The first comment line of an analysis: what it is.
+/// (name, TOML text) of every report's built-in settings; the report command of the same name
+/// uses them unless `--config FILE` gives an edited copy (`switch-report` is `switch`'s).
+pub const REPORTS: &[(&str, &str)] = &[
+    ("gradflow", include_str!("../analyses/gradflow.toml")),
+    ("hierarchy", include_str!("../analyses/hierarchy.toml")),
+    ("hypothesis1", include_str!("../analyses/hypothesis1.toml")),
+    ("hypothesis2", include_str!("../analyses/hypothesis2.toml")),
+    ("hypothesis3", include_str!("../analyses/hypothesis3.toml")),
+    ("hypothesis4", include_str!("../analyses/hypothesis4.toml")),
+    (
+        "switch-report",
+        include_str!("../analyses/switch-report.toml"),
+    ),
+];
+
+/// The built-in text of `analyses/NAME.toml`, a training analysis or a report's settings.
+pub fn builtin(name: &str) -> Option<&'static str> {
+    TRAINING
+        .iter()
+        .chain(REPORTS)
+        .find(|(n, _)| *n == name)
+        .map(|(_, t)| *t)
+}
+
+/// `dlg-analyze analyses NAME`: the built-in file, or an error naming every built-in one.
+pub fn builtin_or_error(name: &str) -> Result<&'static str> {
+    builtin(name).ok_or_else(|| {
+        let names: Vec<&str> = TRAINING.iter().chain(REPORTS).map(|(n, _)| *n).collect();
+        Error::config(
+            "NAME",
+            format!(
+                "no built-in settings `{name}`; allowed: {}",
+                names.join(", ")
+            ),
+        )
+    })
+}
+
+/// The one line a command says when the working directory holds `analyses/NAME.toml` and it
+/// differs from the built-in file: which of the two is used (`config`: the `--config` file, if
+/// any) and how to use the other (`flag`: how a file is passed, e.g. `--config`). None when
+/// there is no such file or it is the built-in one.
+pub fn local_copy_note(name: &str, config: Option<&Path>, flag: &str) -> Option<String> {
+    let builtin = builtin(name)?;
+    let local = Path::new("analyses").join(format!("{name}.toml"));
+    let text = std::fs::read_to_string(&local).ok()?;
+    if text == builtin {
+        return None;
+    }
+    let local = local.display();
+    Some(match config {
+        None => format!(
+            "note: using the built-in settings `{name}`, not `{local}` here, which differs from them; pass `{flag}{local}` to use that file"
+        ),
+        Some(c) => format!(
+            "note: using `{flag}{}`; without it the built-in settings `{name}` are used, which differ from `{local}` here",
+            c.display()
+        ),
+    })
+}
+
+/// The first comment paragraph of an analysis: what it is.
 pub fn describe(text: &str) -> String {
     text.lines()
-        .take_while(|l| l.starts_with('#'))
+        .take_while(|l| l.starts_with('#') && l.trim() != "#")
         .map(|l| l.trim_start_matches('#').trim())
         .collect::<Vec<_>>()
         .join(" ")

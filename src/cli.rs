@@ -56,8 +56,12 @@ pub enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
-    /// List the named analyses.
-    Analyses,
+    /// List the named analyses and the reports' built-in settings; with NAME, print one of
+    /// them (a copy to edit for `train FILE` or a report's `--config FILE`).
+    Analyses {
+        /// A named analysis or a report's settings (e.g. `dlg`, `hypothesis4`).
+        name: Option<String>,
+    },
     /// Check measured statistics against a regression baseline (fixtures/regression/*.json:
     /// statistic -> value and tolerance): a report's headline (DIR/summary.json), or the mean
     /// over `train` run directories (final test success, final evaluation, first epoch at
@@ -85,7 +89,7 @@ pub enum Command {
     },
     /// The Hypothesis-4 report (paper section 5.4, Figures 4-6, Table 2): flat DIAL on `dlg`
     /// and `waiting` over seeds, the gradients reaching every message, a computed verdict.
-    /// Settings: analyses/hypothesis4.toml.
+    /// Built-in settings (a copy is analyses/hypothesis4.toml; pass --config to use an edited one).
     Hypothesis4 {
         /// Number of seeds [default: from the analysis, 10].
         #[arg(long)]
@@ -111,7 +115,7 @@ pub enum Command {
     /// The gradient-flow report (paper section 5.4, Hypothesis 4's mechanism): flat DIAL on
     /// `dlg` and `waiting`; each message gradient split by the lag of its TD error, the TD
     /// errors per step, the receiver's hidden-state Jacobian, a computed verdict.
-    /// Settings: analyses/gradflow.toml.
+    /// Built-in settings (a copy is analyses/gradflow.toml; pass --config to use an edited one).
     Gradflow {
         /// Number of seeds [default: from the analysis].
         #[arg(long)]
@@ -129,17 +133,18 @@ pub enum Command {
     },
     /// The Hypothesis-2 report (paper sections 4.2.2, 5.2): RIAL with imitation of the expert's
     /// actions and messages on `dlg` over seeds; learning curve against the naive baseline and
-    /// the oracle, what the messages say about the lever. Settings: analyses/hypothesis2.toml.
+    /// the oracle, what the messages say about the lever.
+    /// Built-in settings (a copy is analyses/hypothesis2.toml; pass --config to use an edited one).
     Hypothesis2(ImitationArgs),
     /// The Hypothesis-3 report (paper sections 4.2.3, 5.3): DIAL with imitation of the expert's
     /// actions only on `dlg` over seeds; success, the lever-message mutual information per
     /// evaluation, and a naive "pull on arrival" solution named from the data.
-    /// Settings: analyses/hypothesis3.toml.
+    /// Built-in settings (a copy is analyses/hypothesis3.toml; pass --config to use an edited one).
     Hypothesis3(ImitationArgs),
     /// The Table-3 report (paper section 5.5): hierarchical DIAL on the hierarchical DLG, its
     /// halves trained alone, flat DIAL on the DLG as baseline; learning curves, the gradients at
     /// the meta-controller's channel, the learned goals, a computed verdict.
-    /// Settings: analyses/hierarchy.toml.
+    /// Built-in settings (a copy is analyses/hierarchy.toml; pass --config to use an edited one).
     Hierarchy {
         /// Number of seeds [default: from the analysis, 5].
         #[arg(long)]
@@ -199,7 +204,7 @@ pub enum Command {
     },
     /// The Hypothesis-1 report (paper section 5.1, Table 1): RNN size x layers x seeds on the
     /// derived games no-limit, memory and waiting; the fastest and the smallest configuration
-    /// reaching 95 % test success in every seed. Settings: analyses/hypothesis1.toml. Runs
+    /// reaching 95 % test success in every seed. Built-in settings (a copy is analyses/hypothesis1.toml; pass --config to use an edited one). Runs
     /// already finished in the runs directory are skipped (resume); run directories are never
     /// replaced.
     Hypothesis1 {
@@ -220,7 +225,9 @@ pub enum Command {
     /// The switch riddle of the DIAL paper as a sanity benchmark of the DIAL engine: n = 3 and
     /// n = 4 over seeds, reward normalised by the oracle against epochs, the published DIAL
     /// curve and the no-communication floor beside it, a computed verdict.
-    /// Settings: analyses/switch-report.toml, analyses/switch.toml, analyses/switch-4.toml.
+    /// Built-in settings (a copy is analyses/switch-report.toml; pass --config to use an edited one). The runs are the
+    /// analyses `switch` (n = 3) and `switch-4` (n = 4), unless that file has whole `[n3]` or
+    /// `[n4]` tables.
     Switch {
         /// Number of seeds [default: from the settings, 5].
         #[arg(long)]
@@ -323,7 +330,11 @@ pub struct PlanFlags {
     /// a Slurm job array or GNU parallel), then build the report with `dlg-analyze report`.
     #[arg(long, value_name = "FILE")]
     emit_jobs: Option<PathBuf>,
-    /// Override a setting of the report's analysis TOML, KEY=VALUE with a TOML value
+    /// The report's settings file, replacing the built-in one (`dlg-analyze analyses NAME`
+    /// prints that; edit a copy), checked as the built-in one is.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override a setting of the report's settings file, KEY=VALUE with a TOML value
     /// (repeatable), e.g. `--set dlg.train.learning_rate=5e-4`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -354,6 +365,7 @@ impl PlanFlags {
             jobs: flags.jobs,
             force: flags.force,
             quiet: flags.quiet,
+            config: self.config,
             sets: self.set,
             memory_check: !self.no_memory_check,
             clear_stale_claims: self.clear_stale_claims,
@@ -628,6 +640,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 };
                 return train_hierarchy(&analysis, opts);
             }
+            if let Some(note) = analyses::local_copy_note(&analysis, None, "") {
+                eprintln!("{note}");
+            }
             let (name, mut cfg) = analyses::load(&analysis)?;
             if let Some(r) = routing {
                 cfg.train.routing = r;
@@ -870,12 +885,7 @@ pub fn run(cli: Cli) -> Result<()> {
             write_baseline,
             force,
         } => crate::check::command(&paths, junit.as_deref(), write_baseline.as_deref(), force),
-        Command::Analyses => {
-            for (name, text) in analyses::TRAINING {
-                println!("{name:<10} {}", analyses::describe(text));
-            }
-            Ok(())
-        }
+        Command::Analyses { name } => analyses_command(name.as_deref()),
         Command::Hypothesis1 {
             seeds,
             quick,
@@ -947,6 +957,22 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `dlg-analyze analyses [NAME]`.
+fn analyses_command(name: Option<&str>) -> Result<()> {
+    if let Some(name) = name {
+        print!("{}", analyses::builtin_or_error(name)?);
+        return Ok(());
+    }
+    for (name, text) in analyses::TRAINING {
+        println!("{name:<13} {}", analyses::describe(text));
+    }
+    println!("\nreport settings (`dlg-analyze analyses NAME` prints one; a report's --config takes an edited copy):");
+    for (name, text) in analyses::REPORTS {
+        println!("{name:<13} {}", analyses::describe(text));
+    }
+    Ok(())
 }
 
 fn print_h1(s: &crate::experiments::hypothesis1::Summary, out: &std::path::Path, secs: f64) {

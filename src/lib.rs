@@ -30,6 +30,7 @@
 pub mod alloc;
 pub mod analyses;
 pub mod bench;
+pub mod build_info;
 pub mod check;
 pub mod cli;
 pub mod config;

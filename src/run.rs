@@ -409,7 +409,10 @@ pub struct RunInfo {
     pub epochs: usize,
     pub dlg_analyze_version: &'static str,
     pub candle_version: &'static str,
+    /// The commit of the source the binary was built from (None: not built in a git checkout).
     pub git_commit: Option<String>,
+    /// The binary (commit, dirty tree, rustc) and this machine's CPU features and kernel path.
+    pub build: crate::build_info::Build,
     pub wall_seconds: f64,
     pub epochs_per_second: f64,
     pub threads: usize,
@@ -421,26 +424,11 @@ pub struct RunInfo {
     pub seconds: RunSeconds,
 }
 
-pub const CANDLE_VERSION: &str = "0.11";
+pub use crate::build_info::CANDLE_VERSION;
 
-/// "dlg-analyze V (candle V), git commit C": what made a report, for its page header.
+/// What made a report, for its page header: [`crate::build_info::Build::line`].
 pub fn provenance() -> String {
-    format!(
-        "dlg-analyze {} (candle {CANDLE_VERSION}), git commit {}",
-        env!("CARGO_PKG_VERSION"),
-        git_commit().unwrap_or_else(|| "unknown".into())
-    )
-}
-
-/// The commit of the working directory's repository, if there is one.
-pub fn git_commit() -> Option<String> {
-    let out = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    crate::build_info::current().line()
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`).
@@ -460,6 +448,7 @@ pub fn first_epoch_reaching(r: &RunResult, level: f64) -> Option<usize> {
 }
 
 pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
+    let build = crate::build_info::current();
     RunInfo {
         analysis: analysis.to_string(),
         seed: r.config.seed,
@@ -467,7 +456,8 @@ pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
         epochs: r.epochs.len(),
         dlg_analyze_version: env!("CARGO_PKG_VERSION"),
         candle_version: CANDLE_VERSION,
-        git_commit: git_commit(),
+        git_commit: build.git_commit.clone(),
+        build,
         wall_seconds: r.wall_seconds,
         epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
         threads: candle_core::utils::get_num_threads(),
@@ -1069,6 +1059,7 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         .iter()
         .filter_map(|e| e.test.map(|t| t.0))
         .collect();
+    let build = crate::build_info::current();
     let info = RunInfo {
         analysis: analysis.to_string(),
         seed: r.config.seed,
@@ -1076,7 +1067,8 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         epochs: r.epochs.len(),
         dlg_analyze_version: env!("CARGO_PKG_VERSION"),
         candle_version: CANDLE_VERSION,
-        git_commit: git_commit(),
+        git_commit: build.git_commit.clone(),
+        build,
         wall_seconds: r.wall_seconds,
         epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
         threads: candle_core::utils::get_num_threads(),

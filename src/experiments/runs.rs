@@ -307,7 +307,7 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
             Err(Error::refused(
                 &path,
                 format!(
-                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds), or another --runs directory",
+                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds, --config), or another --runs directory",
                     diff.join("; ")
                 ),
             ))
@@ -697,6 +697,8 @@ pub struct ReportOptions {
     /// Replace an earlier report of this command.
     pub force: bool,
     pub quiet: bool,
+    /// `--config FILE`: the report's settings file instead of the built-in one.
+    pub config: Option<PathBuf>,
     /// `--set KEY=VALUE` overrides of the report's settings (its analysis TOML).
     pub sets: Vec<String>,
     pub memory_check: bool,
@@ -715,6 +717,7 @@ impl ReportOptions {
             jobs: 0,
             force: true,
             quiet: false,
+            config: None,
             sets: Vec::new(),
             memory_check: true,
             clear_stale_claims: false,

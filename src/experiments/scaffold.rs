@@ -60,6 +60,20 @@ pub fn page_header(h: &PageHeader<'_>) -> String {
     )
 }
 
+/// A report's summary with what made it (`build`), as its `summary.json` holds it.
+#[derive(Serialize)]
+struct WithBuild<'a, S: Serialize> {
+    #[serde(flatten)]
+    summary: &'a S,
+    build: crate::build_info::Build,
+}
+
+/// Write `summary.json` into the report directory `dir`: the summary's fields, then `build`.
+pub fn write_summary(dir: &Path, summary: &impl Serialize) -> Result<()> {
+    let build = crate::build_info::current();
+    crate::report::write_json(dir.join("summary.json"), &WithBuild { summary, build })
+}
+
 /// The most seeds a report runs.
 pub const MAX_SEEDS: usize = 1000;
 
@@ -74,6 +88,35 @@ pub fn check_seeds(seeds: usize) -> Result<()> {
 /// The seeds `first, first + 1, ...`, `n` of them.
 pub fn seed_list(first: u64, n: usize) -> Vec<u64> {
     (0..n as u64).map(|i| first.wrapping_add(i)).collect()
+}
+
+/// A report's settings file: `--config FILE`, or the built-in `analyses/NAME.toml`; its text
+/// and the name its errors give it. Says in one line when the working directory holds an
+/// `analyses/NAME.toml` that differs from the built-in file, which of them is used.
+pub fn settings_text(opts: &ReportOptions, name: &str) -> Result<(String, String)> {
+    if let Some(note) = crate::analyses::local_copy_note(name, opts.config.as_deref(), "--config ")
+    {
+        eprintln!("{note}");
+    }
+    match &opts.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                Error::config("--config", format!("cannot read `{}`: {e}", path.display()))
+            })?;
+            Ok((text, path.display().to_string()))
+        }
+        None => {
+            let text = crate::analyses::builtin(name)
+                .ok_or_else(|| Error::Other(format!("no built-in settings `{name}`")))?;
+            Ok((text.to_string(), format!("analyses/{name}.toml")))
+        }
+    }
+}
+
+/// A report's settings parsed from `text` (an unknown field or a wrong type is named, with the
+/// allowed ones, under the file's name `origin`).
+pub fn parse_settings<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
+    toml::from_str(text).map_err(|e| Error::config(origin, super::runs::one_line(&e.to_string())))
 }
 
 /// The flags every report's settings take first, in this order: `--quick`'s overrides

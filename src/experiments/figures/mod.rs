@@ -21,7 +21,7 @@ use crate::probe::step1::{message_points, scatter_columns, scatter_panels};
 use crate::report::atomic::absolute;
 use crate::report::rows::fig_table;
 use crate::report::{
-    line_figure, line_figure_grid, scatter_figure, write_file, write_json, Output, StagedDir, Table,
+    line_figure, line_figure_grid, scatter_figure, write_file, Output, StagedDir, Table,
 };
 
 /// The settings of one invocation.
@@ -273,7 +273,7 @@ pub fn figures(opts: &FiguresOptions) -> Result<FiguresSummary> {
         dir.join("index.md"),
         page::index_md(opts, &runs, &series, &summary, &figures, window).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }

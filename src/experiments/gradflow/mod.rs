@@ -24,7 +24,7 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::learn::stop::RunSeconds;
 use crate::probe::gradflow::FlowStats;
-use crate::report::{write_file, write_json, write_toml, Output, StagedDir};
+use crate::report::{write_file, write_toml, Output, StagedDir};
 use crate::run::RunResult;
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/gradflow.toml");
@@ -79,9 +79,14 @@ impl GradflowConfig {
         Self::from_toml(ANALYSIS, "analyses/gradflow.toml")
     }
 
+    /// The settings of `--config FILE`, or the built-in ones.
+    pub fn load(opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, REPORT)?;
+        Self::from_toml(&text, &origin)
+    }
+
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: GradflowConfig =
-            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        let cfg: GradflowConfig = super::scaffold::parse_settings(text, origin)?;
         cfg.dlg.validate()?;
         cfg.waiting.validate()?;
         Ok(cfg)
@@ -368,7 +373,7 @@ pub fn write_report(
         dir.join("index.md"),
         page::index_md(g, &summary, &figures, runs).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }
@@ -376,7 +381,7 @@ pub fn write_report(
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_gradflow(opts: &GradflowOptions) -> Result<Outcome<Summary>> {
-    let cfg = GradflowConfig::load_default()?.resolve(opts)?;
+    let cfg = GradflowConfig::load(&opts.report)?.resolve(opts)?;
     let r = &opts.report;
     let plan = cfg.plan(r.quick);
     runs::execute(&plan, r, |results| {

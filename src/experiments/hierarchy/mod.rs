@@ -20,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::learn::hierarchy::{GoalSample, HierarchyRun};
 use crate::learn::stop::RunSeconds;
 use crate::probe::{EpisodeGrads, GradAccum};
-use crate::report::{line_figure, write_file, write_json, write_toml, Output, StagedDir};
+use crate::report::{line_figure, write_file, write_toml, Output, StagedDir};
 use crate::run::RunResult;
 
 pub const ANALYSIS: &str = include_str!("../../../analyses/hierarchy.toml");
@@ -96,8 +96,14 @@ impl HierarchyReportConfig {
         Self::from_toml(ANALYSIS, "analyses/hierarchy.toml")
     }
 
+    /// The settings of `--config FILE`, or the built-in ones.
+    pub fn load(opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, REPORT)?;
+        Self::from_toml(&text, &origin)
+    }
+
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: Self = toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        let cfg: Self = super::scaffold::parse_settings(text, origin)?;
         cfg.check()?;
         Ok(cfg)
     }
@@ -493,7 +499,7 @@ pub fn write_report(
         dir.join("index.md"),
         page::index_md(h, &summary, &goals, &figures, runs).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }
@@ -501,7 +507,7 @@ pub fn write_report(
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Outcome<Summary>> {
-    let cfg = HierarchyReportConfig::load_default()?.resolve(opts)?;
+    let cfg = HierarchyReportConfig::load(&opts.report)?.resolve(opts)?;
     let plan = cfg.plan(opts);
     let r = &opts.report;
     runs::execute(&plan, r, |results| {

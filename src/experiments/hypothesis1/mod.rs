@@ -113,9 +113,14 @@ impl H1Config {
         Self::from_toml(ANALYSIS, "analyses/hypothesis1.toml")
     }
 
+    /// The settings of `--config FILE`, or the built-in ones.
+    pub fn load(opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, REPORT)?;
+        Self::from_toml(&text, &origin)
+    }
+
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: H1Config =
-            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        let cfg: H1Config = super::scaffold::parse_settings(text, origin)?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -373,7 +378,7 @@ impl H1Runs {
 /// that could refuse the command is checked before any training.
 pub fn run_hypothesis1(opts: &H1Options) -> Result<Outcome<Summary>> {
     let r = &opts.report;
-    let settings = H1Config::load_default()?.resolve(r.quick, &r.sets, r.seeds)?;
+    let settings = H1Config::load(r)?.resolve(r.quick, &r.sets, r.seeds)?;
     let plan = settings.plan(r.quick)?;
     let sweep = H1Sweep {
         quick: r.quick,

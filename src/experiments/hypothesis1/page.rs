@@ -11,8 +11,8 @@ use super::{Cell, H1Config, H1Runs, H1Sweep};
 use crate::error::Result;
 use crate::experiments::scaffold::{curve_series, curve_table, CurveColumn, CurveRow};
 use crate::report::{
-    line_figure, mean, mean_std_by_index, write_file, write_json, write_toml, LinePanel, Output,
-    Series, SeriesStyle, StagedDir, Table,
+    line_figure, mean, mean_std_by_index, write_file, write_toml, LinePanel, Output, Series,
+    SeriesStyle, StagedDir, Table,
 };
 
 /// Per run: trailing mean over `window` tests. Returns (test epochs, smoothed values).
@@ -427,7 +427,7 @@ pub fn write_report(
         dir.join("index.md"),
         index_md(m, runs, &sum, &figures).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &sum)?;
+    crate::experiments::scaffold::write_summary(&dir, &sum)?;
     staged.commit()?;
     Ok(sum)
 }

@@ -37,7 +37,7 @@ use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
     fmt_mean_std, line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file,
-    write_json, write_toml, LinePanel, Output, Series, SeriesStyle, StagedDir, TTest, Table,
+    write_toml, LinePanel, Output, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
 
@@ -109,9 +109,14 @@ impl H4Config {
         Self::from_toml(ANALYSIS, "analyses/hypothesis4.toml")
     }
 
+    /// The settings of `--config FILE`, or the built-in ones.
+    pub fn load(opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, REPORT)?;
+        Self::from_toml(&text, &origin)
+    }
+
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: H4Config =
-            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        let cfg: H4Config = super::scaffold::parse_settings(text, origin)?;
         cfg.dlg.validate()?;
         cfg.waiting.validate()?;
         Ok(cfg)
@@ -490,7 +495,7 @@ pub fn write_report(
         dir.join("findings.md"),
         page::findings_md(h, &summary).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }
@@ -498,7 +503,7 @@ pub fn write_report(
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
-    let cfg = H4Config::load_default()?.resolve(opts)?;
+    let cfg = H4Config::load(&opts.report)?.resolve(opts)?;
     let plan = cfg.plan(opts.routing, opts.report.quick);
     let r = &opts.report;
     runs::execute(&plan, r, |results| {

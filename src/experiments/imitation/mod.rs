@@ -27,7 +27,7 @@ use super::scaffold::{apply_flags, check_seeds, seed_list};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::game::make_game;
-use crate::report::{write_file, write_json, write_toml, Output, StagedDir, Table};
+use crate::report::{write_file, write_toml, Output, StagedDir, Table};
 use crate::run::{self, RunResult};
 
 /// Which of the two reports.
@@ -51,13 +51,6 @@ impl Hypothesis {
         [Self::Two, Self::Three]
             .into_iter()
             .find(|h| h.name() == name)
-    }
-
-    fn analysis(self) -> &'static str {
-        match self {
-            Self::Two => include_str!("../../../analyses/hypothesis2.toml"),
-            Self::Three => include_str!("../../../analyses/hypothesis3.toml"),
-        }
     }
 
     fn title(self) -> &'static str {
@@ -117,10 +110,10 @@ pub struct ImitationOptions {
 }
 
 impl ImitationConfig {
-    pub fn load(h: Hypothesis) -> Result<Self> {
-        let origin = format!("analyses/{}.toml", h.name());
-        let cfg: Self =
-            toml::from_str(h.analysis()).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+    /// The settings of `--config FILE`, or the built-in ones of `h`.
+    pub fn load(h: Hypothesis, opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, h.name())?;
+        let cfg: Self = super::scaffold::parse_settings(&text, &origin)?;
         cfg.run.validate()?;
         Ok(cfg)
     }
@@ -267,7 +260,7 @@ pub fn write_report(
         dir.join("index.md"),
         page::index_md(r, &summary, &page::counts_md(r), runs).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }
@@ -275,7 +268,7 @@ pub fn write_report(
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_imitation(h: Hypothesis, opts: &ImitationOptions) -> Result<Outcome<ImitationSummary>> {
-    let cfg = ImitationConfig::load(h)?.resolve(opts)?;
+    let cfg = ImitationConfig::load(h, &opts.report)?.resolve(opts)?;
     let plan = cfg.plan(h, opts.report.quick);
     let r = &opts.report;
     runs::execute(&plan, r, |results| {

@@ -21,13 +21,15 @@ use super::scaffold::{apply_flags, check_seeds, seed_list};
 use crate::analyses;
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::report::{line_figure, write_file, write_json, write_toml, Output, StagedDir};
+use crate::report::{line_figure, write_file, write_toml, Output, StagedDir};
 use crate::run::RunResult;
 
 /// The command's name, of its report directory and runs directory.
 pub const REPORT: &str = "switch";
 
 pub const SETTINGS: &str = include_str!("../../../analyses/switch-report.toml");
+/// The name of [`SETTINGS`] (`dlg-analyze analyses switch-report`).
+pub const SETTINGS_NAME: &str = "switch-report";
 const PUBLISHED: &str = include_str!("../../../fixtures/dial/switch3_published.csv");
 
 /// `analyses/switch-report.toml`; the run configs are the named analyses `switch` (n = 3)
@@ -95,13 +97,34 @@ pub fn check_agents(agents: &[usize]) -> Result<Vec<usize>> {
 
 impl SwitchConfig {
     pub fn load_default() -> Result<Self> {
-        let report: SwitchSettings = toml::from_str(SETTINGS)
-            .map_err(|e| Error::Other(format!("analyses/switch-report.toml: {e}")))?;
-        Ok(Self {
-            report,
-            n3: analyses::load("switch")?.1,
-            n4: analyses::load("switch-4")?.1,
-        })
+        Self::from_toml(SETTINGS, "analyses/switch-report.toml")
+    }
+
+    /// The settings of `--config FILE`, or the built-in `analyses/switch-report.toml`.
+    pub fn load(opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, SETTINGS_NAME)?;
+        Self::from_toml(&text, &origin)
+    }
+
+    /// The report's settings; the run configs are the named analyses `switch` and `switch-4`
+    /// unless the file has a whole `[n3]` or `[n4]` table of its own.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let mut t: toml::Table = super::scaffold::parse_settings(text, origin)?;
+        let mut run = |key: &str, analysis: &str| match t.remove(key) {
+            Some(toml::Value::Table(c)) => Config::from_toml(
+                &toml::to_string(&c).unwrap_or_default(),
+                &format!("{origin} [{key}]"),
+            ),
+            Some(_) => Err(Error::config(
+                format!("{origin}: {key}"),
+                "must be a table: a whole run config",
+            )),
+            None => Ok(analyses::load(analysis)?.1),
+        };
+        let (n3, n4) = (run("n3", "switch")?, run("n4", "switch-4")?);
+        let report =
+            super::scaffold::parse_settings(&toml::to_string(&t).unwrap_or_default(), origin)?;
+        Ok(Self { report, n3, n4 })
     }
 
     /// Apply `--quick`, `--set` and `--seeds`, then check.
@@ -264,7 +287,7 @@ pub fn write_report(h: &SwitchRuns, out: &Path, force: bool, runs: &Path) -> Res
         dir.join("index.md"),
         page::index_md(h, &summary, runs).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }
@@ -273,7 +296,7 @@ pub fn write_report(h: &SwitchRuns, out: &Path, force: bool, runs: &Path) -> Res
 /// what is missing and write the report from the run directories.
 pub fn run_switch(opts: &SwitchOptions) -> Result<Outcome<SwitchSummary>> {
     let agents = check_agents(&opts.agents)?;
-    let cfg = SwitchConfig::load_default()?.resolve(opts)?;
+    let cfg = SwitchConfig::load(&opts.report)?.resolve(opts)?;
     let plan = cfg.plan(&agents, opts.report.quick);
     let r = &opts.report;
     runs::execute(&plan, r, |results| {
