@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 
 use crate::analyses;
 use crate::error::{Error, Result};
-use crate::progress::progress_bar;
+use crate::progress::{Progress, RunProgress};
 use crate::report::{Output, StagedDir};
 use crate::run;
 
@@ -48,9 +48,13 @@ pub enum Command {
         /// Train even if the run's estimated memory exceeds the memory available.
         #[arg(long)]
         no_memory_check: bool,
-        /// No progress bar, only the final summary line.
+        /// No progress, only the final summary line (the same as `--progress none`).
         #[arg(long)]
         quiet: bool,
+        /// Progress on stderr: bars, lines (one about every 30 s, for logs), none, or auto
+        /// (bars on a terminal, else lines).
+        #[arg(long, value_enum, default_value_t = Progress::Auto)]
+        progress: Progress,
         /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
         /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -364,7 +368,7 @@ impl PlanFlags {
             emit_jobs: self.emit_jobs,
             jobs: flags.jobs,
             force: flags.force,
-            quiet: flags.quiet,
+            progress: flags.progress.unless_quiet(flags.quiet),
             config: self.config,
             sets: self.set,
             memory_check: !self.no_memory_check,
@@ -383,9 +387,13 @@ pub struct ReportFlags {
     /// one is complete; `--force false` stops instead of touching it.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     force: bool,
-    /// No progress bars.
+    /// No progress (the same as `--progress none`).
     #[arg(long)]
     quiet: bool,
+    /// Progress on stderr: bars, lines (a line per run about every 30 s and one per finished
+    /// run, for logs), none, or auto (bars on a terminal, else lines).
+    #[arg(long, value_enum, default_value_t = Progress::Auto)]
+    progress: Progress,
     /// Also write the report's headline statistics with tolerances as a regression baseline
     /// to this file, replacing it (used for `fixtures/regression/<name>-quick.json`; the
     /// same as `dlg-analyze check --write-baseline FILE --force OUT`).
@@ -553,7 +561,7 @@ struct HierarchyTrainArgs {
     out: Option<PathBuf>,
     force: bool,
     no_memory_check: bool,
-    quiet: bool,
+    progress: Progress,
     set: Vec<String>,
 }
 
@@ -581,14 +589,9 @@ fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
     let staged = StagedDir::new(&dir, Output::Run, a.force)?;
     let claim = claim_run(&dir)?;
-    let pb = progress_bar(cfg.epochs as u64, a.quiet, &name);
-    let r = crate::learn::hierarchy::train(&cfg, &mut |row| {
-        pb.inc(1);
-        if let Some((t, _)) = row.test {
-            pb.set_message(format!("test {t:.3}"));
-        }
-    })?;
-    pb.finish_and_clear();
+    let mut pb = RunProgress::single(a.progress, &name, cfg.epochs);
+    let r = crate::learn::hierarchy::train(&cfg, &mut |row| pb.tick(row.test.map(|t| t.0)))?;
+    pb.finish(true);
     run::write_hierarchy_run_files(staged.path(), &name, &r)?;
     staged.commit()?;
     drop(claim);
@@ -618,8 +621,10 @@ pub fn run(cli: Cli) -> Result<()> {
             force,
             no_memory_check,
             quiet,
+            progress,
             set,
         } => {
+            let progress = progress.unless_quiet(quiet);
             let hierarchical =
                 std::fs::read_to_string(&analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
             if hierarchical {
@@ -635,7 +640,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     out,
                     force,
                     no_memory_check,
-                    quiet,
+                    progress,
                     set,
                 };
                 return train_hierarchy(&analysis, opts);
@@ -666,14 +671,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 run::check_memory(&cfg, 1, &dir, "--no-memory-check")?;
             }
             let claim = claim_run(&dir)?;
-            let pb = progress_bar(cfg.epochs as u64, quiet, &name);
-            let result = run::train(&cfg, &mut |row| {
-                pb.inc(1);
-                if let Some(t) = row.test_success {
-                    pb.set_message(format!("test {t:.3}"));
-                }
-            })?;
-            pb.finish_and_clear();
+            let mut pb = RunProgress::single(progress, &name, cfg.epochs);
+            let result = run::train(&cfg, &mut |row| pb.tick(row.test_success))?;
+            pb.finish(true);
             run::write_run_files(staged.path(), &name, &result)?;
             staged.commit()?;
             drop(claim);

@@ -29,7 +29,7 @@ fn quick() -> &'static Quick {
         let mut report = ReportOptions::new(&out, true);
         report.jobs = 2;
         report.force = false;
-        report.quiet = true;
+        report.progress = dlg_analyze::progress::Progress::None;
         let opts = H4Options {
             report,
             epochs: None,

@@ -27,7 +27,7 @@ fn produce(h: Hypothesis) -> Quick {
     let mut report = ReportOptions::new(&out, true);
     report.jobs = 2;
     report.force = false;
-    report.quiet = true;
+    report.progress = dlg_analyze::progress::Progress::None;
     let opts = ImitationOptions { report };
     assert!(matches!(
         run_imitation(h, &opts).expect("quick report runs"),

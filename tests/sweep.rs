@@ -19,7 +19,7 @@ fn opts(dir: &Path) -> H1Options {
     let mut report = ReportOptions::new(dir.join("report"), true);
     report.runs = Some(dir.join("runs"));
     report.jobs = 2;
-    report.quiet = true;
+    report.progress = dlg_analyze::progress::Progress::None;
     H1Options { report }
 }
 
@@ -104,7 +104,7 @@ fn emitted_jobs_run_through_the_binary_and_collect_into_a_partial_report() {
         assert_eq!(
             line,
             &format!(
-                "dlg-analyze train {} --quiet --out {}",
+                "dlg-analyze train {} --out {}",
                 plan_file.display(),
                 runs.join(&name).display()
             )

@@ -18,6 +18,7 @@ use super::sweep::{self, Task};
 use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
 use crate::learn::hierarchy::{self as hier, HierarchyRun};
+use crate::progress::Progress;
 use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
 use crate::run::{self, RunResult};
 
@@ -121,7 +122,7 @@ pub struct RunsOptions {
     pub runs: PathBuf,
     /// Parallel runs; 0 = one per core.
     pub jobs: usize,
-    pub quiet: bool,
+    pub progress: Progress,
     pub memory_check: bool,
     pub clear_stale_claims: bool,
 }
@@ -359,10 +360,10 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
         std::fs::create_dir_all(&plan_dir).map_err(|e| Error::io(&plan_dir, e))?;
         let cfg_file = plan_dir.join(format!("{name}.toml"));
         write_file(&cfg_file, cfg.to_toml().as_bytes())?;
+        // No progress flag: off a terminal (a cluster's log) the run prints lines.
         let args = [
             "train".to_string(),
             cfg_file.display().to_string(),
-            "--quiet".into(),
             "--out".into(),
             runs.join(name).display().to_string(),
         ];
@@ -390,12 +391,21 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
     write_manifest(&opts.runs, &plan.manifest())?;
     let mut announced = BTreeSet::new();
     let mut known = BTreeMap::new();
+    // One board over every wave: the "all runs" count is of the whole plan.
+    let mut board: Option<sweep::Board> = None;
     loop {
         let mut s = scan_from(plan, &opts.runs, std::mem::take(&mut known))?;
         refuse_damaged(&s.damaged)?;
         if s.ready.is_empty() && s.waiting.is_empty() {
+            if let Some(b) = &board {
+                b.set_finished(s.done.len());
+                b.finish();
+            }
             return in_plan_order(plan, s.done);
         }
+        let b = board
+            .get_or_insert_with(|| sweep::Board::new(opts.progress, plan.runs.len(), s.done.len()));
+        b.set_finished(s.done.len());
         known = std::mem::take(&mut s.done);
         if opts.memory_check {
             let biggest = s
@@ -442,7 +452,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
             }
         }
         if !mine.is_empty() {
-            train_claimed(plan, mine, opts)?;
+            train_claimed(plan, mine, opts, b)?;
             continue;
         }
         if held.is_empty() {
@@ -457,7 +467,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
             .iter()
             .filter(|h| announced.insert((*h).clone()))
             .collect();
-        if !new.is_empty() && !opts.quiet {
+        if !new.is_empty() && opts.progress != Progress::None {
             let names: Vec<&str> = new.iter().map(|s| s.as_str()).collect();
             eprintln!(
                 "waiting for runs claimed by other processes: {}",
@@ -475,6 +485,7 @@ fn train_claimed(
     plan: &Plan,
     mine: Vec<(usize, RunConfig, run::Claim)>,
     opts: &RunsOptions,
+    board: &sweep::Board,
 ) -> Result<()> {
     let tasks = mine
         .into_iter()
@@ -504,7 +515,7 @@ fn train_claimed(
             }
         })
         .collect();
-    sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
+    sweep::run_tasks(tasks, sweep::workers(opts.jobs), board)?;
     Ok(())
 }
 
@@ -696,7 +707,8 @@ pub struct ReportOptions {
     pub jobs: usize,
     /// Replace an earlier report of this command.
     pub force: bool,
-    pub quiet: bool,
+    /// `--progress` (`--quiet`: none).
+    pub progress: Progress,
     /// `--config FILE`: the report's settings file instead of the built-in one.
     pub config: Option<PathBuf>,
     /// `--set KEY=VALUE` overrides of the report's settings (its analysis TOML).
@@ -716,7 +728,7 @@ impl ReportOptions {
             emit_jobs: None,
             jobs: 0,
             force: true,
-            quiet: false,
+            progress: Progress::Auto,
             config: None,
             sets: Vec::new(),
             memory_check: true,
@@ -737,7 +749,7 @@ impl ReportOptions {
         RunsOptions {
             runs: self.runs_dir(),
             jobs: self.jobs,
-            quiet: self.quiet,
+            progress: self.progress,
             memory_check: self.memory_check,
             clear_stale_claims: self.clear_stale_claims,
         }

@@ -1,12 +1,12 @@
 //! Many independent training runs on a few cores: a job queue served by `workers` threads, each
-//! run single-threaded (small networks are fastest that way), with one progress bar per run.
+//! run single-threaded (small networks are fastest that way), each with its progress on a
+//! [`Board`].
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-
 use crate::error::{Error, Result};
+pub use crate::progress::Board;
 
 /// The number of workers to use: `requested`, or one per core when 0.
 pub fn workers(requested: usize) -> usize {
@@ -30,61 +30,33 @@ pub struct Task<'a, T> {
     pub work: Box<dyn FnOnce(Tick<'_>) -> Result<T> + Send + 'a>,
 }
 
-/// Run every task on `workers` threads; results in task order. Fails with the first error
-/// (naming its task).
-pub fn run_tasks<T: Send>(tasks: Vec<Task<'_, T>>, workers: usize, quiet: bool) -> Result<Vec<T>> {
-    run_queue(tasks, workers, quiet, |task, multi| {
-        let outcome = with_bar(multi, task.epochs, quiet, &task.label, task.work);
+/// Run every task on `workers` threads, each with its progress on `board`; results in task
+/// order. Fails with the first error (naming its task).
+pub fn run_tasks<T: Send>(
+    tasks: Vec<Task<'_, T>>,
+    workers: usize,
+    board: &Board,
+) -> Result<Vec<T>> {
+    run_queue(tasks, workers, |task| {
+        let mut p = board.run(&task.label, task.epochs);
+        let outcome = (task.work)(&mut |test| p.tick(test));
+        p.finish(outcome.is_ok());
         (task.label, outcome)
     })
 }
 
 // ---------------------------------------------------------------------------------------------
-// The queue both runners share.
-
-/// One progress bar for a run of `epochs` epochs while `f` runs; `f` ticks it once per epoch.
-fn with_bar<R>(
-    multi: &MultiProgress,
-    epochs: usize,
-    quiet: bool,
-    label: &str,
-    f: impl FnOnce(Tick<'_>) -> R,
-) -> R {
-    let pb = multi.add(crate::progress::progress_bar(epochs as u64, quiet, label));
-    let r = f(&mut |test| {
-        pb.inc(1);
-        if let Some(t) = test {
-            pb.set_message(format!("test {t:.2}"));
-        }
-    });
-    pb.finish_and_clear();
-    multi.remove(&pb);
-    r
-}
+// The queue.
 
 /// Serve `items` to `workers` threads in order, each through `run_one`, which returns the
-/// item's label and outcome; results in item order, an overall bar over all of them. After
-/// the first failure no further item starts, and the first error (named by its label) is
-/// returned.
+/// item's label and outcome; results in item order. After the first failure no further item
+/// starts, and the first error (named by its label) is returned.
 fn run_queue<W: Send, T: Send>(
     items: Vec<W>,
     workers: usize,
-    quiet: bool,
-    run_one: impl Fn(W, &MultiProgress) -> (String, Result<T>) + Sync,
+    run_one: impl Fn(W) -> (String, Result<T>) + Sync,
 ) -> Result<Vec<T>> {
     let n = items.len();
-    let multi = if quiet {
-        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
-    } else {
-        MultiProgress::new()
-    };
-    let total = multi.add(ProgressBar::new(n as u64));
-    total.set_style(
-        ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} runs {elapsed_precise}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    total.set_prefix("all runs");
     let queue: Vec<Mutex<Option<W>>> = items.into_iter().map(|j| Mutex::new(Some(j))).collect();
     let results: Vec<Mutex<Option<Result<T>>>> = (0..n).map(|_| Mutex::new(None)).collect();
     let next = AtomicUsize::new(0);
@@ -101,7 +73,7 @@ fn run_queue<W: Send, T: Send>(
                     .expect("queue")
                     .take()
                     .expect("item taken once");
-                let (label, outcome) = run_one(item, &multi);
+                let (label, outcome) = run_one(item);
                 let outcome = outcome.map_err(|e| {
                     failed.store(true, Ordering::SeqCst);
                     match e {
@@ -110,12 +82,10 @@ fn run_queue<W: Send, T: Send>(
                         e => Error::Other(format!("run {label}: {e}")),
                     }
                 });
-                total.inc(1);
                 *results[i].lock().expect("results") = Some(outcome);
             });
         }
     });
-    total.finish_and_clear();
     let mut out = Vec::with_capacity(n);
     for r in results {
         match r.into_inner().expect("results") {
