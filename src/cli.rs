@@ -102,7 +102,8 @@ pub enum Command {
         /// beyond it are dropped and the last epoch is probed.
         #[arg(long)]
         epochs: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (about a minute; for CI and a first look).
+        /// Small networks, few epochs, 2 seeds (under half a minute on 2 cores; for CI and a
+        /// first look).
         #[arg(long)]
         quick: bool,
         /// Routing of the DLG message gradients: correct, paper or both.
@@ -124,7 +125,7 @@ pub enum Command {
         /// Number of seeds [default: from the analysis].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (under a minute and a half; for CI).
+        /// Small networks, few epochs, 2 seeds (under half a minute on 2 cores; for CI).
         #[arg(long)]
         quick: bool,
         /// Report directory [default: reports/gradflow, or reports/gradflow-quick].
@@ -153,7 +154,7 @@ pub enum Command {
         /// Number of seeds [default: from the analysis, 5].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (well under 90 s; for CI and a first look).
+        /// Small networks, few epochs, 2 seeds (seconds; for CI and a first look).
         #[arg(long)]
         quick: bool,
         /// Schedule of the combined runs: lower-first (docs/reference-code.md §6.4), fixed, or both
@@ -215,7 +216,7 @@ pub enum Command {
         /// Number of seeds [default: from the analysis, 3].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Tiny grid, few epochs, 2 seeds (well under a minute; for CI and a first look).
+        /// Tiny grid, few epochs, 2 seeds (seconds; for CI and a first look).
         #[arg(long)]
         quick: bool,
         /// Report directory [default: reports/hypothesis1, or reports/hypothesis1-quick].
@@ -236,7 +237,7 @@ pub enum Command {
         /// Number of seeds [default: from the settings, 5].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (well under a minute; for CI).
+        /// Small networks, few epochs, 2 seeds (seconds; for CI).
         #[arg(long)]
         quick: bool,
         /// Numbers of prisoners to run: 3, 4 or both.
@@ -311,7 +312,7 @@ pub struct ImitationArgs {
     /// Number of seeds [default: from the analysis].
     #[arg(long)]
     seeds: Option<usize>,
-    /// Small network, few epochs, 2 seeds (well under a minute; for CI and a first look).
+    /// Small network, few epochs, 2 seeds (seconds; for CI and a first look).
     #[arg(long)]
     quick: bool,
     /// Report directory [default: `reports/<name>`, or `reports/<name>-quick`].
@@ -452,18 +453,22 @@ fn finished<S>(
         Outcome::Report(s) => Some(*s),
         Outcome::Emitted(e) => {
             let runs = opts.runs_dir();
+            use crate::report::count;
             println!(
-                "wrote {} commands to {} ({} runs already finished in {})",
-                e.written,
+                "wrote {} to {} ({} already finished in {})",
+                count(e.written, "command", "commands"),
                 e.file.display(),
-                e.finished,
+                count(e.finished, "run", "runs"),
                 runs.display()
             );
             if !e.waiting.is_empty() {
+                let one = e.waiting.len() == 1;
                 println!(
-                    "{} runs need the results of these first ({}): once they are finished, run the same command again for their commands",
-                    e.waiting.len(),
-                    e.waiting.join(", ")
+                    "{} ({}) {} the results of other runs first: once those are finished, run the same command again for {}",
+                    count(e.waiting.len(), "run", "runs"),
+                    e.waiting.join(", "),
+                    if one { "needs" } else { "need" },
+                    if one { "its command" } else { "their commands" }
                 );
             }
             println!(
@@ -755,86 +760,7 @@ pub fn run(cli: Cli) -> Result<()> {
             runs,
             out,
             force,
-        } => {
-            let start = std::time::Instant::now();
-            let m = crate::experiments::runs::read_manifest(&runs)?;
-            if m.sweep != name {
-                return Err(Error::config(
-                    "NAME",
-                    format!(
-                        "`{}` holds the runs of a `{}` report, not `{name}`",
-                        runs.display(),
-                        m.sweep
-                    ),
-                ));
-            }
-            let out = out.unwrap_or_else(|| default_report_dir(&name, m.quick));
-            match name.as_str() {
-                "hypothesis4" => {
-                    let s =
-                        crate::experiments::hypothesis4::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "gradflow" => {
-                    let s = crate::experiments::gradflow::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "hierarchy" => {
-                    let s =
-                        crate::experiments::hierarchy::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "hypothesis1" => {
-                    let s =
-                        crate::experiments::hypothesis1::report_from_runs(&m, &runs, &out, force)?;
-                    print_h1(&s, &out, start.elapsed().as_secs_f64());
-                }
-                "hypothesis2" | "hypothesis3" => {
-                    let s =
-                        crate::experiments::imitation::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "switch" => {
-                    let s = crate::experiments::switch::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figure, tables, summary.json",
-                    );
-                }
-                other => {
-                    return Err(Error::config(
-                        "NAME",
-                        format!(
-                            "`{other}` is no report built from runs; allowed: {}",
-                            REPORTS_FROM_RUNS.join(", ")
-                        ),
-                    ))
-                }
-            }
-            Ok(())
-        }
+        } => report_from_runs(&name, &runs, out, force),
         Command::Gradflow {
             seeds,
             quick,
@@ -957,6 +883,59 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `dlg-analyze report NAME --runs DIR`: the report NAME from its runs directory alone.
+fn report_from_runs(
+    name: &str,
+    runs: &std::path::Path,
+    out: Option<PathBuf>,
+    force: bool,
+) -> Result<()> {
+    if !REPORTS_FROM_RUNS.contains(&name) {
+        return Err(Error::config(
+            "NAME",
+            format!(
+                "unknown report `{name}`; the reports are: {}",
+                REPORTS_FROM_RUNS.join(", ")
+            ),
+        ));
+    }
+    let start = std::time::Instant::now();
+    let m = crate::experiments::runs::read_manifest(runs)?;
+    if m.sweep != name {
+        return Err(Error::config(
+            "NAME",
+            format!(
+                "`{}` holds the runs of a `{}` report, not `{name}`",
+                runs.display(),
+                m.sweep
+            ),
+        ));
+    }
+    let out = out.unwrap_or_else(|| default_report_dir(name, m.quick));
+    use crate::experiments as x;
+    let verdict = match name {
+        "hypothesis4" => x::hypothesis4::report_from_runs(&m, runs, &out, force)?.verdict,
+        "gradflow" => x::gradflow::report_from_runs(&m, runs, &out, force)?.verdict,
+        "hierarchy" => x::hierarchy::report_from_runs(&m, runs, &out, force)?.verdict,
+        "hypothesis2" | "hypothesis3" => {
+            x::imitation::report_from_runs(&m, runs, &out, force)?.verdict
+        }
+        "switch" => x::switch::report_from_runs(&m, runs, &out, force)?.verdict,
+        _ => {
+            let s = x::hypothesis1::report_from_runs(&m, runs, &out, force)?;
+            print_h1(&s, &out, start.elapsed().as_secs_f64());
+            return Ok(());
+        }
+    };
+    let contents = if name == "switch" {
+        "index.md, figure, tables, summary.json"
+    } else {
+        "index.md, figures, tables, summary.json"
+    };
+    print_report(&verdict, &out, start.elapsed().as_secs_f64(), contents);
+    Ok(())
 }
 
 /// `dlg-analyze analyses [NAME]`.

@@ -343,3 +343,44 @@ fn bench_prints_epoch_time_floor_and_their_ratio() {
         assert!(peak_ratio > ratio, "{r:?}");
     }
 }
+
+#[test]
+fn report_names_an_unknown_report_and_the_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, err) = fails(&["report", "swich", "--runs", dir.path().to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("unknown report `swich`; the reports are: gradflow, hierarchy, hypothesis1, hypothesis2, hypothesis3, hypothesis4, switch"),
+        "{err}"
+    );
+}
+
+/// `--emit-jobs` counts in words that agree with their numbers (one run waits here).
+#[test]
+fn emitted_jobs_are_counted_in_singular_and_plural() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = succeeds(
+        bin()
+            .args([
+                "hypothesis4",
+                "--quick",
+                "--routing",
+                "correct",
+                "--seeds",
+                "1",
+                "--emit-jobs",
+                "jobs.txt",
+            ])
+            .current_dir(dir.path()),
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains("wrote 2 commands to jobs.txt (0 runs already finished in"),
+        "{said}"
+    );
+    assert!(
+        said.contains("1 run (dlg-correct-seed1) needs the results of other runs first")
+            && said.contains("again for its command"),
+        "{said}"
+    );
+}

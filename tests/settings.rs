@@ -256,6 +256,11 @@ fn outputs_made_outside_any_checkout_record_the_binarys_commit() {
     }
     let index = std::fs::read_to_string(dir.path().join("rep/index.md")).unwrap();
     assert!(index.contains(&format!("git commit {head}")), "{index}");
+    // The cell is named as in the text, not as the enum variant.
+    assert!(
+        index.contains("GRU 2 x 64") && !index.contains("Gru"),
+        "{index}"
+    );
     let version = run(bin().arg("--version").current_dir(dir.path()));
     let version = String::from_utf8_lossy(&version.stdout);
     assert!(

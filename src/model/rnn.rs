@@ -21,6 +21,16 @@ pub enum RnnKind {
     Gru,
 }
 
+impl RnnKind {
+    /// "LSTM" or "GRU", for sentences.
+    pub fn name(self) -> &'static str {
+        match self {
+            RnnKind::Lstm => "LSTM",
+            RnnKind::Gru => "GRU",
+        }
+    }
+}
+
 /// Every parameter of the RNN block starts uniform in [-0.08, 0.08] (docs/reference-code.md §2.1).
 const RNN_INIT: Init = Init::Uniform(-0.08, 0.08);
 

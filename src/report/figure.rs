@@ -18,6 +18,9 @@ use crate::error::{Error, Result};
 use crate::report::atomic::write_file;
 use crate::report::stats::Ellipse;
 
+mod scatter;
+pub use scatter::scatter_figure;
+
 /// Width and height of one line panel in the final image, in pixels.
 pub const LINE_PANEL_SIZE: (u32, u32) = (800, 550);
 /// Width and height of one scatter panel in the final image, in pixels.
@@ -193,33 +196,6 @@ pub fn line_figure_grid(
         }
         Ok(())
     })
-}
-
-/// A grid of scatter panels (`cols` per row) under a common title, written to `path` as PNG.
-/// In each panel the arrows are scaled by one common factor, chosen so that the longest spans
-/// about a quarter of the axes; the factor is stated in the legend.
-pub fn scatter_figure(
-    path: impl AsRef<Path>,
-    title: &str,
-    panels: &[ScatterPanel],
-    cols: usize,
-) -> Result<()> {
-    let (rows, cols) = grid(panels.len(), cols);
-    render(
-        path.as_ref(),
-        scatter_figure_size(panels.len(), cols),
-        |root| {
-            let body = draw_title(root, title)?;
-            if panels.is_empty() {
-                return draw_no_data(&body, "");
-            }
-            let cells = body.split_evenly((rows, cols));
-            for (p, cell) in panels.iter().zip(cells.iter()) {
-                draw_scatter_panel(root, cell, p)?;
-            }
-            Ok(())
-        },
-    )
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -824,6 +800,42 @@ fn clip_polygon(poly: Vec<(f64, f64)>, r: [f64; 4]) -> Vec<(f64, f64)> {
 /// Series with more points than this are drawn with thin lines (see `line_chart`).
 const DENSE_SERIES: usize = 400;
 
+/// For each series, how many later series (drawn over it) lie on it: at half or more of its
+/// points or more, a later series has a point at the same x within 0.5 % of the y axis.
+fn covered_by_later(series: &[Series], frame: &Frame) -> Vec<usize> {
+    let span = (frame.ty(frame.y.1) - frame.ty(frame.y.0))
+        .abs()
+        .max(1e-300);
+    let points = |s: &Series| -> Vec<(f64, f64)> {
+        s.x.iter()
+            .zip(&s.y)
+            .filter(|(x, y)| x.is_finite() && y.is_finite() && frame.inside(**x, **y))
+            .map(|(&x, &y)| (x, frame.ty(y)))
+            .collect()
+    };
+    let pts: Vec<Vec<(f64, f64)>> = series.iter().map(points).collect();
+    let covers = |over: &[(f64, f64)], under: &[(f64, f64)]| {
+        let hit = under
+            .iter()
+            .filter(|(x, y)| {
+                over.iter()
+                    .any(|(ox, oy)| ox == x && (oy - y).abs() <= 0.005 * span)
+            })
+            .count();
+        !under.is_empty() && 2 * hit >= under.len()
+    };
+    (0..series.len())
+        .map(|i| {
+            if series[i].x.len() > DENSE_SERIES {
+                return 0;
+            }
+            (i + 1..series.len())
+                .filter(|&j| covers(&pts[j], &pts[i]))
+                .count()
+        })
+        .collect()
+}
+
 /// The polylines of a series inside the frame: broken at invalid points, clipped at the edges.
 /// Also returns isolated points (no valid neighbour), which a pure line would not show.
 fn polylines(s: &Series, f: &Frame) -> (Vec<Vec<Pt>>, Vec<Pt>) {
@@ -1087,7 +1099,14 @@ where
                 .map_err(perr)?;
         }
     }
-    for s in p.series.iter().filter(|s| s.style != SeriesStyle::Markers) {
+    // A series that later ones lie on (e.g. several at exactly 1.0) is drawn wider, with
+    // bigger markers, so that it shows around them.
+    let under = covered_by_later(&p.series, &frame);
+    let widen = |i: usize, v: f64| v + 2.5 * under[i] as f64;
+    for (i, s) in p.series.iter().enumerate() {
+        if s.style == SeriesStyle::Markers {
+            continue;
+        }
         let col = color(s.color);
         let (lines, singles) = polylines(s, &frame);
         // A polyline's joins are mitred: on a dense, jagged series (thousands of test points)
@@ -1104,8 +1123,11 @@ where
             }
         } else {
             for l in lines {
-                plot.draw(&PathElement::new(l, col.stroke_width(px(3) as u32)))
-                    .map_err(perr)?;
+                plot.draw(&PathElement::new(
+                    l,
+                    col.stroke_width(pxf(widen(i, 3.0)) as u32),
+                ))
+                .map_err(perr)?;
             }
         }
         for pt in singles {
@@ -1114,13 +1136,16 @@ where
         }
     }
     // Markers last, in pixel space on the root so their shapes are not distorted.
-    for (s, shape) in p.series.iter().zip(shapes) {
+    for (i, (s, shape)) in p.series.iter().zip(shapes).enumerate() {
         let Some(shape) = *shape else { continue };
-        let r = if s.style == SeriesStyle::Markers {
-            6.5
-        } else {
-            4.5
-        };
+        let r = widen(
+            i,
+            if s.style == SeriesStyle::Markers {
+                6.5
+            } else {
+                4.5
+            },
+        );
         for (&x, &y) in s.x.iter().zip(&s.y) {
             if frame.inside(x, y) {
                 draw_marker(root, shape, chart.backend_coord(&(x, y)), r, color(s.color))?;
@@ -1130,184 +1155,45 @@ where
     Ok(())
 }
 
-// ---------------------------------------------------------------------------------------------
-// Scatter panels
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// Largest 1-2-5 number not above `v` (> 0), so that scale factors read nicely.
-fn nice_floor(v: f64) -> f64 {
-    let e = v.log10().floor();
-    let m = v / 10f64.powf(e);
-    let m = if m >= 5.0 {
-        5.0
-    } else if m >= 2.0 {
-        2.0
-    } else {
-        1.0
-    };
-    m * 10f64.powf(e)
-}
-
-struct Cloud<'a> {
-    g: &'a ScatterGroup,
-    pts: Vec<(f64, f64)>,
-    mean: Option<(f64, f64)>,
-    ellipse: Option<Ellipse>,
-    arrow: Option<(f64, f64)>,
-}
-
-fn draw_scatter_panel(root: &Area, cell: &Area, p: &ScatterPanel) -> Result<()> {
-    let clouds: Vec<Cloud> = p
-        .groups
-        .iter()
-        .map(|g| {
-            let pts: Vec<(f64, f64)> = g
-                .points
-                .iter()
-                .copied()
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .collect();
-            let mean = (!pts.is_empty()).then(|| {
-                let n = pts.len() as f64;
-                (
-                    pts.iter().map(|p| p.0).sum::<f64>() / n,
-                    pts.iter().map(|p| p.1).sum::<f64>() / n,
-                )
-            });
-            let ellipse = Ellipse::from_points(&pts);
-            let arrow = g
-                .arrow
-                .filter(|a| a.0.is_finite() && a.1.is_finite() && (a.0 != 0.0 || a.1 != 0.0));
-            Cloud {
-                g,
-                pts,
-                mean,
-                ellipse,
-                arrow,
-            }
-        })
-        .collect();
-
-    // Extent of points and ellipses; arrows are scaled against it, then added to it.
-    let xs = clouds.iter().flat_map(|c| {
-        let e = c.ellipse.as_ref().map(|e| e.bounds());
-        c.pts
-            .iter()
-            .map(|p| p.0)
-            .chain(e.into_iter().flat_map(|b| [b.0, b.1]))
-    });
-    let ys = clouds.iter().flat_map(|c| {
-        let e = c.ellipse.as_ref().map(|e| e.bounds());
-        c.pts
-            .iter()
-            .map(|p| p.1)
-            .chain(e.into_iter().flat_map(|b| [b.2, b.3]))
-    });
-    let (bx, by) = (min_max(xs), min_max(ys));
-    let scale = match (bx, by) {
-        (Some(bx), Some(by)) => {
-            let sx = if bx.1 > bx.0 { bx.1 - bx.0 } else { 1.0 };
-            let sy = if by.1 > by.0 { by.1 - by.0 } else { 1.0 };
-            let longest = clouds
-                .iter()
-                .filter(|c| c.mean.is_some())
-                .filter_map(|c| c.arrow)
-                .map(|a| (a.0 / sx).hypot(a.1 / sy))
-                .fold(0.0f64, f64::max);
-            (longest > 0.0 && longest.is_finite()).then(|| nice_floor(0.25 / longest))
-        }
-        _ => None,
-    };
-    let tips: Vec<(usize, Pt, Pt)> = match scale {
-        Some(k) => clouds
-            .iter()
-            .enumerate()
-            .filter_map(|(i, c)| {
-                let (m, a) = (c.mean?, c.arrow?);
-                Some((i, m, (m.0 + k * a.0, m.1 + k * a.1)))
-            })
-            .collect(),
-        None => Vec::new(),
-    };
-
-    let mut entries: Vec<LegendEntry> = clouds
-        .iter()
-        .filter(|c| !c.g.label.is_empty())
-        .map(|c| LegendEntry {
-            swatch: Swatch::Cloud {
-                col: color(c.g.color),
-            },
-            text: if c.pts.is_empty() {
-                format!("{} (no data)", c.g.label)
-            } else {
-                format!("{} (n={})", c.g.label, c.pts.len())
-            },
-        })
-        .collect();
-    if let Some(k) = scale {
-        entries.push(LegendEntry {
-            swatch: Swatch::Arrow,
-            text: format!("arrow = vector × {}", fmt_num(k)),
-        });
-    }
-    let chart_area = with_legend(cell, &entries)?;
-    let (Some(bx), Some(by)) = (bx, by) else {
-        return draw_no_data(&chart_area, &p.title);
-    };
-    let tx = tips.iter().map(|t| t.2 .0);
-    let ty = tips.iter().map(|t| t.2 .1);
-    let (x0, x1) = min_max(tx.chain([bx.0, bx.1])).unwrap_or(bx);
-    let (y0, y1) = min_max(ty.chain([by.0, by.1])).unwrap_or(by);
-    let (x0, x1) = padded(x0, x1, 0.06, 0.5);
-    let (y0, y1) = padded(y0, y1, 0.06, 0.5);
-
-    let ticks = tick_candidates(y0, y1, false);
-    let y_area = y_label_area(&chart_area, &ticks, y1 - y0, !p.y_label.is_empty());
-    let mut chart = chart_builder(&chart_area, &p.title, y_area)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(perr)?;
-    draw_mesh(&mut chart, &p.x_label, &p.y_label, x1 - x0, y1 - y0)?;
-    let plot = chart.plotting_area();
-    for c in &clouds {
-        let col = color(c.g.color);
-        for &pt in &c.pts {
-            root.draw(&Circle::new(
-                chart.backend_coord(&pt),
-                pxf(3.5),
-                col.mix(0.35).filled(),
-            ))
-            .map_err(perr)?;
+    fn line(x: &[f64], y: &[f64]) -> Series {
+        Series {
+            label: "s".into(),
+            x: x.to_vec(),
+            y: y.to_vec(),
+            band: None,
+            style: SeriesStyle::Line,
+            color: 0,
         }
     }
-    for c in &clouds {
-        let Some(e) = &c.ellipse else { continue };
-        let col = color(c.g.color);
-        let poly = e.polygon(120);
-        plot.draw(&Polygon::new(poly.clone(), col.mix(0.12).filled()))
-            .map_err(perr)?;
-        let mut outline = poly.clone();
-        outline.push(poly[0]);
-        plot.draw(&PathElement::new(outline, col.stroke_width(px(2) as u32)))
-            .map_err(perr)?;
+
+    /// Three series at exactly 1.0 (the first under both others, the second under the third)
+    /// and one elsewhere: only the covered ones are widened.
+    #[test]
+    fn series_under_later_ones_are_counted() {
+        let x = [0.0, 100.0, 200.0];
+        let frame = Frame {
+            x: (0.0, 200.0),
+            y: (0.0, 1.0),
+            log: false,
+        };
+        let series = [
+            line(&x, &[1.0, 1.0, 1.0]),
+            line(&x, &[1.0, 1.0, 1.0]),
+            line(&x, &[0.2, 0.1, 0.0]),
+            line(&x, &[1.0, 0.999, 1.0]),
+        ];
+        assert_eq!(covered_by_later(&series, &frame), vec![2, 1, 0, 0]);
+        // Apart by more than 0.5 % of the axis, or at other epochs: not covered.
+        let apart = [
+            line(&x, &[0.9, 0.9, 0.9]),
+            line(&[50.0, 150.0], &[0.9, 0.9]),
+        ];
+        let close = [line(&x, &[0.9, 0.9, 0.9]), line(&x, &[0.95, 0.95, 0.95])];
+        assert_eq!(covered_by_later(&apart, &frame), vec![0, 0]);
+        assert_eq!(covered_by_later(&close, &frame), vec![0, 0]);
     }
-    for c in &clouds {
-        if let Some(m) = c.mean {
-            draw_marker(root, 0, chart.backend_coord(&m), 6.0, color(c.g.color))?;
-        }
-    }
-    for &(i, m, tip) in &tips {
-        let col = color(clouds[i].g.color);
-        // Darker than the points so the arrow reads against its own cloud.
-        let dark = RGBColor(
-            (col.0 as f64 * 0.6) as u8,
-            (col.1 as f64 * 0.6) as u8,
-            (col.2 as f64 * 0.6) as u8,
-        );
-        draw_arrow(
-            root,
-            chart.backend_coord(&m),
-            chart.backend_coord(&tip),
-            dark,
-        )?;
-    }
-    Ok(())
 }

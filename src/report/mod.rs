@@ -2,6 +2,11 @@
 //! output so that a report directory is either complete or untouched.
 
 pub mod atomic;
+
+/// "1 seed", "2 seeds": `n` and the noun in its number.
+pub fn count(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
 pub mod baseline;
 pub mod figure;
 pub mod rows;

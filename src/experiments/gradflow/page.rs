@@ -377,10 +377,7 @@ pub fn index_md(
 }
 
 fn cell_name(r: crate::model::RnnKind) -> &'static str {
-    match r {
-        crate::model::RnnKind::Lstm => "LSTM",
-        crate::model::RnnKind::Gru => "GRU",
-    }
+    r.name()
 }
 
 /// The ratios of the verdict, each with the pair it compares.

@@ -542,7 +542,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
 
 /// "GRU" or "LSTM", for sentences.
 pub(super) fn cell_name(cfg: &Config) -> String {
-    format!("{:?}", cfg.model.rnn).to_uppercase()
+    cfg.model.rnn.name().to_string()
 }
 
 /// Per run: the mean of its last 10 greedy test batches (as the reference code's `te_r`).

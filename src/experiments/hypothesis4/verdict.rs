@@ -267,12 +267,22 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
             ms(&o.seeds.iter().map(|s| s.success).collect::<Vec<_>>()),
             ci.map_or("n/a".into(), |c| format!("{}-{}", sig(c.lo), sig(c.hi))),
             if only_floor > 0 {
-                format!("; {only_floor} beat the floor without informative step-1 messages")
+                format!(
+                    "; {} the floor without informative step-1 messages",
+                    crate::report::count(only_floor, "beats", "beat")
+                )
             } else {
                 String::new()
             },
             if only_info > 0 {
-                format!("; {only_info} have informative messages but do not beat the floor")
+                format!(
+                    "; {}",
+                    crate::report::count(
+                        only_info,
+                        "has informative messages but does not beat the floor",
+                        "have informative messages but do not beat the floor"
+                    )
+                )
             } else {
                 String::new()
             },
@@ -320,7 +330,10 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
         };
         let control = match waiting_ok {
             Some(0) => " The control failed: no long-term test seed learned a protocol either, so these runs cannot tell the DLG's difficulty from a failure of the learner.".to_string(),
-            Some(kw) => format!(" The control works: {kw} long-term test seeds learned a protocol."),
+            Some(kw) => format!(
+                " The control works: {} learned a protocol.",
+                crate::report::count(kw, "long-term test seed", "long-term test seeds")
+            ),
             None => String::new(),
         };
         v.push(format!("{claim}{control}"));
@@ -434,12 +447,12 @@ mod tests {
     fn floor_beaters_without_information_are_counted() {
         let t = text(&outcomes(vec![seed(0.8, 0.02, 0.5)], vec![]));
         assert!(
-            t.contains("1 beat the floor without informative step-1 messages"),
+            t.contains("1 beats the floor without informative step-1 messages"),
             "{t}"
         );
         let t = text(&outcomes(vec![seed(0.3, 0.02, 0.001)], vec![]));
         assert!(
-            t.contains("1 have informative messages but do not beat the floor"),
+            t.contains("1 has informative messages but does not beat the floor"),
             "{t}"
         );
     }

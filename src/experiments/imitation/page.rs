@@ -245,7 +245,7 @@ fn differences(r: &ImitationRuns) -> Vec<String> {
     let mut d = vec![
         format!(
             "Network {} {}x{} instead of the paper's {paper_net} (docs/reference-code.md §7.2), and {} epochs instead of 31250: the paper's nets cost far too much here (2 shared cores). Other settings of the paper's run ({paper_other}): here epsilon {}, dropout {}, C = {}, sigma {}.",
-            format!("{:?}", m.rnn).to_uppercase(),
+            m.rnn.name(),
             m.layers,
             m.hidden,
             c.epochs,

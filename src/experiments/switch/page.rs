@@ -41,9 +41,21 @@ pub fn figure_panels(h: &SwitchRuns) -> Vec<LinePanel> {
             runs.iter()
                 .enumerate()
                 .map(|(i, r)| {
-                    let m = rolling_mean(&test_points(r), w);
+                    // From the w-th test on: before it there is no mean of the last w.
+                    let m: Vec<(usize, f64)> = rolling_mean(&test_points(r), w)
+                        .into_iter()
+                        .filter_map(|(e, m)| Some((e, m?)))
+                        .collect();
                     Series {
-                        label: format!("seed {}, mean of last {w} tests", r.config.seed),
+                        label: format!(
+                            "seed {}, mean of last {w} tests{}",
+                            r.config.seed,
+                            if m.is_empty() {
+                                " (fewer tests: none)"
+                            } else {
+                                ""
+                            }
+                        ),
                         x: m.iter().map(|p| p.0 as f64).collect(),
                         y: m.iter().map(|p| p.1).collect(),
                         band: None,
@@ -101,7 +113,7 @@ pub(super) fn index_md(h: &SwitchRuns, s: &SwitchSummary, runs: &Path) -> String
     md.push_str(&page_header(&PageHeader {
         title: "The switch riddle: a sanity benchmark of our DIAL",
         reproduces: &format!(
-            "section 6.1 of Foerster, Assael, de Freitas, Whiteson (NIPS'16), the switch riddle, with `dlg-analyze switch{}` (settings: `analyses/switch-report.toml`, runs: `analyses/switch.toml`, `analyses/switch-4.toml`)",
+            "section 6.1 of Foerster, Assael, de Freitas, Whiteson (NIPS'16), the switch riddle, with `dlg-analyze switch{}` (every setting of the report and its runs: `config.toml` beside this page)",
             if s.quick { " --quick" } else { "" }
         ),
         seeds: &s.seeds,
@@ -149,11 +161,11 @@ pub(super) fn index_md(h: &SwitchRuns, s: &SwitchSummary, runs: &Path) -> String
         let t = &cfg.train;
         let _ = writeln!(
             md,
-            "- n = {n}: T = {}, {} epochs, batch {}, {:?} {} x {}, comm bits {}, sigma {}, RMSprop lr {} momentum {}, {}, epsilon {}, gamma {}, target every {}, test every {}.",
+            "- n = {n}: T = {}, {} epochs, batch {}, {} {} x {}, comm bits {}, sigma {}, RMSprop lr {} momentum {}, {}, epsilon {}, gamma {}, target every {}, test every {}.",
             cfg.nsteps(),
             cfg.epochs,
             cfg.batch,
-            m.rnn,
+            m.rnn.name(),
             m.layers,
             m.hidden,
             m.comm_bits,

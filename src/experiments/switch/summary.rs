@@ -40,18 +40,18 @@ fn outcome(r: &RunResult, level: f64, final_tests: usize) -> SeedOutcome {
     }
 }
 
-/// Each test point with the mean of the last `w` tests up to it (fewer at the start): the
-/// statistic of the DIAL paper's stop rule and of the report's final score.
-pub fn rolling_mean(tests: &[(usize, f64)], w: usize) -> Vec<(usize, f64)> {
+/// Each test point with the mean of the last `w` tests up to it (None before the `w`-th
+/// test, where there are fewer): the statistic of the DIAL paper's stop rule and of the
+/// report's final score.
+pub fn rolling_mean(tests: &[(usize, f64)], w: usize) -> Vec<(usize, Option<f64>)> {
     let w = w.max(1);
     (0..tests.len())
         .map(|i| {
-            let from = (i + 1).saturating_sub(w);
-            let xs = &tests[from..=i];
-            (
-                tests[i].0,
-                xs.iter().map(|x| x.1).sum::<f64>() / xs.len() as f64,
-            )
+            let mean = (i + 1 >= w).then(|| {
+                let xs = &tests[i + 1 - w..=i];
+                xs.iter().map(|x| x.1).sum::<f64>() / w as f64
+            });
+            (tests[i].0, mean)
         })
         .collect()
 }
@@ -338,7 +338,7 @@ pub fn summarise(h: &SwitchRuns) -> SwitchSummary {
 /// tests up to it.
 pub(super) fn curves_table(h: &SwitchRuns) -> Table {
     let w = h.cfg.report.final_tests;
-    let mut rows: Vec<(u64, u64, u64, f64, f64)> = Vec::new();
+    let mut rows: Vec<(u64, u64, u64, f64, Option<f64>)> = Vec::new();
     for (&n, runs) in &h.runs {
         for r in runs {
             let tests = test_points(r);
@@ -352,7 +352,7 @@ pub(super) fn curves_table(h: &SwitchRuns) -> Table {
         .col_u64("seed", rows.iter().map(|x| x.1).collect())
         .col_u64("epoch", rows.iter().map(|x| x.2).collect())
         .col_f64("normalised_reward", rows.iter().map(|x| x.3).collect())
-        .col_f64(
+        .col_opt_f64(
             &format!("mean_of_last_{w}_tests"),
             rows.iter().map(|x| x.4).collect(),
         )
@@ -436,8 +436,13 @@ mod tests {
     #[test]
     fn rolling_mean_is_over_the_last_w_tests() {
         let t = [(10, 0.0), (20, 1.0), (30, 0.5)];
-        assert_eq!(rolling_mean(&t, 2), vec![(10, 0.0), (20, 0.5), (30, 0.75)]);
-        assert_eq!(rolling_mean(&t, 1), t.to_vec());
+        assert_eq!(
+            rolling_mean(&t, 2),
+            vec![(10, None), (20, Some(0.5)), (30, Some(0.75))]
+        );
+        let each: Vec<(usize, Option<f64>)> = t.iter().map(|&(e, v)| (e, Some(v))).collect();
+        assert_eq!(rolling_mean(&t, 1), each);
+        assert!(rolling_mean(&t, 4).iter().all(|p| p.1.is_none()));
     }
 
     /// A run that ended before its budget met the stop rule; the verdict counts those.
