@@ -5,11 +5,14 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+mod reports;
+mod train;
+
 use crate::analyses;
 use crate::error::{Error, Result};
-use crate::progress::{Progress, RunProgress};
-use crate::report::{Output, StagedDir};
-use crate::run;
+use crate::progress::Progress;
+use reports::{default_report_dir, report_from_runs};
+use reports::{finished, imitation_command, print_h1, report_command, save_baseline};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -26,40 +29,7 @@ pub struct Cli {
 pub enum Command {
     /// Train one run of an analysis and write its run directory
     /// (config.toml, epochs.csv, grad_steps.csv, probe_trials.csv, checkpoints.csv, run.json).
-    Train {
-        /// A named analysis (see `dlg-analyze analyses`) or a path to a TOML file.
-        analysis: String,
-        /// Seed of every random draw (overrides the analysis).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Number of training epochs (overrides the analysis).
-        #[arg(long)]
-        epochs: Option<usize>,
-        /// Routing of message gradients: correct, or paper (the reference code's final-state
-        /// routing, docs/reference-code.md §9.1) (overrides the analysis).
-        #[arg(long, value_enum)]
-        routing: Option<crate::config::Routing>,
-        /// Run directory (default: `reports/train/<analysis>-seed<N>`).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Replace an existing run directory (only one that `train` made).
-        #[arg(long)]
-        force: bool,
-        /// Train even if the run's estimated memory exceeds the memory available.
-        #[arg(long)]
-        no_memory_check: bool,
-        /// No progress, only the final summary line (the same as `--progress none`).
-        #[arg(long)]
-        quiet: bool,
-        /// Progress on stderr: bars, lines (one about every 30 s, for logs), none, or auto
-        /// (bars on a terminal, else lines).
-        #[arg(long, value_enum, default_value_t = Progress::Auto)]
-        progress: Progress,
-        /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
-        /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-    },
+    Train(train::TrainArgs),
     /// List the named analyses and the reports' built-in settings; with NAME, print one of
     /// them (a copy to edit for `train FILE` or a report's `--config FILE`).
     Analyses {
@@ -409,293 +379,9 @@ fn agents_parser() -> impl clap::builder::TypedValueParser<Value = usize> {
         .map(|s| s.parse::<usize>().expect("a possible value"))
 }
 
-/// `reports/<name>`, or `reports/<name>-quick` for a `--quick` report.
-fn default_report_dir(name: &str, quick: bool) -> PathBuf {
-    PathBuf::from(format!(
-        "reports/{name}{}",
-        if quick { "-quick" } else { "" }
-    ))
-}
-
-/// `--write-baseline FILE`: the regression baseline of the report just written to `out`,
-/// only when asked for (the same file as `check --write-baseline FILE --force OUT`).
-fn save_baseline(path: Option<PathBuf>, out: &std::path::Path) -> Result<()> {
-    if let Some(path) = path {
-        let n = crate::check::write_baseline(&[out.to_path_buf()], &path, true)?;
-        println!(
-            "wrote regression baseline {} ({n} statistics)",
-            path.display()
-        );
-    }
-    Ok(())
-}
-
-/// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 7] = [
-    "gradflow",
-    "hierarchy",
-    "hypothesis1",
-    "hypothesis2",
-    "hypothesis3",
-    "hypothesis4",
-    "switch",
-];
-
-/// A report command's outcome: the summary of the report it wrote, or None after it emitted
-/// its runs' commands (said here).
-fn finished<S>(
-    name: &str,
-    opts: &crate::experiments::runs::ReportOptions,
-    outcome: crate::experiments::runs::Outcome<S>,
-) -> Option<S> {
-    use crate::experiments::runs::Outcome;
-    match outcome {
-        Outcome::Report(s) => Some(*s),
-        Outcome::Emitted(e) => {
-            let runs = opts.runs_dir();
-            use crate::report::count;
-            println!(
-                "wrote {} to {} ({} already finished in {})",
-                count(e.written, "command", "commands"),
-                e.file.display(),
-                count(e.finished, "run", "runs"),
-                runs.display()
-            );
-            if !e.waiting.is_empty() {
-                let one = e.waiting.len() == 1;
-                println!(
-                    "{} ({}) {} the results of other runs first: once those are finished, run the same command again for {}",
-                    count(e.waiting.len(), "run", "runs"),
-                    e.waiting.join(", "),
-                    if one { "needs" } else { "need" },
-                    if one { "its command" } else { "their commands" }
-                );
-            }
-            println!(
-                "then build the report: dlg-analyze report {name} --runs {}",
-                runs.display()
-            );
-            None
-        }
-    }
-}
-
-/// The end of a report command: its verdict, and where it went.
-fn print_report(verdict: &[String], out: &std::path::Path, seconds: f64, contents: &str) {
-    for p in verdict {
-        println!("{p}\n");
-    }
-    println!("wrote {} in {seconds:.0} s ({contents})", out.display());
-}
-
-/// `hypothesis2` or `hypothesis3`.
-fn imitation_command(h: crate::experiments::imitation::Hypothesis, a: ImitationArgs) -> Result<()> {
-    use crate::experiments::imitation::{run_imitation, ImitationOptions};
-    report_command(
-        h.name(),
-        a.seeds,
-        a.quick,
-        a.out,
-        a.plan,
-        a.flags,
-        |report| Ok(run_imitation(h, &ImitationOptions { report })?.map(|s| s.verdict)),
-    )
-}
-
-/// A report command: its options from the shared flags, then `run`, which trains (or emits the
-/// runs' commands) and gives the report's verdict; the baseline when asked for, and where the
-/// report went.
-fn report_command(
-    name: &str,
-    seeds: Option<usize>,
-    quick: bool,
-    out: Option<PathBuf>,
-    plan: PlanFlags,
-    flags: ReportFlags,
-    run: impl FnOnce(
-        crate::experiments::runs::ReportOptions,
-    ) -> Result<crate::experiments::runs::Outcome<Vec<String>>>,
-) -> Result<()> {
-    let start = std::time::Instant::now();
-    let out = out.unwrap_or_else(|| default_report_dir(name, quick));
-    let report = plan.options(&flags, seeds, quick, out);
-    let Some(verdict) = finished(name, &report, run(report.clone())?) else {
-        return Ok(());
-    };
-    save_baseline(flags.write_baseline, &report.out)?;
-    print_report(
-        &verdict,
-        &report.out,
-        start.elapsed().as_secs_f64(),
-        "index.md, figures, tables, summary.json",
-    );
-    Ok(())
-}
-
-/// Claim the run directory `dir` for this process: refused while another live process trains
-/// it; a claim left by a dead process of this machine is taken over (with a note).
-fn claim_run(dir: &std::path::Path) -> Result<run::Claim> {
-    for _ in 0..2 {
-        match run::try_claim(dir)? {
-            run::ClaimOutcome::Claimed(c) => return Ok(c),
-            run::ClaimOutcome::Held(info, path) => {
-                return Err(Error::refused(
-                    dir,
-                    format!(
-                        "is being trained by {info} (claim file `{}`); wait for it, or delete the claim file if that process is gone",
-                        path.display()
-                    ),
-                ))
-            }
-            run::ClaimOutcome::Stale(info, path) => {
-                eprintln!(
-                    "note: removed the stale claim `{}` of {info}, which no longer runs",
-                    path.display()
-                );
-                let _ = std::fs::remove_file(&path);
-            }
-        }
-    }
-    Err(Error::refused(dir, "its claim file keeps reappearing"))
-}
-
-/// The `train` flags of a hierarchical run.
-struct HierarchyTrainArgs {
-    seed: Option<u64>,
-    epochs: Option<usize>,
-    out: Option<PathBuf>,
-    force: bool,
-    no_memory_check: bool,
-    progress: Progress,
-    set: Vec<String>,
-}
-
-/// `dlg-analyze train FILE` for a hierarchical config (`[upper]`, `[lower]`): the same steps
-/// as a flat run, with `learn::hierarchy`.
-fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
-    let file = std::path::Path::new(path);
-    let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
-    let name = file
-        .file_stem()
-        .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
-    let mut cfg = crate::config::HierarchyConfig::from_toml(&text, path)?;
-    if let Some(s) = a.seed {
-        cfg.seed = s;
-    }
-    if let Some(e) = a.epochs {
-        cfg.epochs = e;
-        cfg.probe.checkpoints.retain(|&c| c <= e);
-    }
-    let cfg = crate::config::with_sets(&cfg, &a.set)?;
-    cfg.validate()?;
-    let _ = a.no_memory_check; // no memory estimate for hierarchical runs: they are small
-    let dir = a
-        .out
-        .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
-    let staged = StagedDir::new(&dir, Output::Run, a.force)?;
-    let claim = claim_run(&dir)?;
-    let mut pb = RunProgress::single(a.progress, &name, cfg.epochs);
-    let r = crate::learn::hierarchy::train(&cfg, &mut |row| pb.tick(row.test.map(|t| t.0)))?;
-    pb.finish(true);
-    run::write_hierarchy_run_files(staged.path(), &name, &r)?;
-    staged.commit()?;
-    drop(claim);
-    println!(
-        "{name} seed {} (hierarchical): {} epochs in {:.1} s; final test success {}; wrote {}",
-        cfg.seed,
-        r.epochs.len(),
-        r.wall_seconds,
-        r.epochs
-            .iter()
-            .rev()
-            .find_map(|e| e.test)
-            .map_or("-".into(), |t| format!("{:.3}", t.0)),
-        dir.display()
-    );
-    Ok(())
-}
-
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train {
-            analysis,
-            seed,
-            epochs,
-            routing,
-            out,
-            force,
-            no_memory_check,
-            quiet,
-            progress,
-            set,
-        } => {
-            let progress = progress.unless_quiet(quiet);
-            let hierarchical =
-                std::fs::read_to_string(&analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
-            if hierarchical {
-                if routing.is_some() {
-                    return Err(Error::config(
-                        "--routing",
-                        "applies to flat runs only; a hierarchical run routes its gradients correctly",
-                    ));
-                }
-                let opts = HierarchyTrainArgs {
-                    seed,
-                    epochs,
-                    out,
-                    force,
-                    no_memory_check,
-                    progress,
-                    set,
-                };
-                return train_hierarchy(&analysis, opts);
-            }
-            if let Some(note) = analyses::local_copy_note(&analysis, None, "") {
-                eprintln!("{note}");
-            }
-            let (name, mut cfg) = analyses::load(&analysis)?;
-            if let Some(r) = routing {
-                cfg.train.routing = r;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            if let Some(e) = epochs {
-                cfg.epochs = e;
-                cfg.probe.checkpoints.retain(|&c| c <= e);
-            }
-            let cfg = cfg.with_overrides(&set)?;
-            cfg.validate()?;
-            let dir = out.unwrap_or_else(|| {
-                PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed))
-            });
-            // Everything that could refuse the run is checked before training: the output
-            // (staged now, so a bad or long name fails here), the memory, another writer.
-            let staged = StagedDir::new(&dir, Output::Run, force)?;
-            if !no_memory_check {
-                run::check_memory(&cfg, 1, &dir, "--no-memory-check")?;
-            }
-            let claim = claim_run(&dir)?;
-            let mut pb = RunProgress::single(progress, &name, cfg.epochs);
-            let result = run::train(&cfg, &mut |row| pb.tick(row.test_success))?;
-            pb.finish(true);
-            run::write_run_files(staged.path(), &name, &result)?;
-            staged.commit()?;
-            drop(claim);
-            let info = run::run_info(&name, &result);
-            println!(
-                "{name} seed {}: {} epochs in {:.1} s (the epochs themselves {:.1} s, {:.1} epochs/s; see run.json's seconds); final test success {}; first epoch with test success >= 0.95: {}; wrote {}",
-                cfg.seed,
-                result.epochs.len(),
-                result.wall_seconds,
-                result.seconds.epochs,
-                info.epochs_per_second,
-                info.final_test_success.map_or("-".into(), |v| format!("{v:.3}")),
-                info.first_epoch_test_success_095.map_or("never".into(), |e| e.to_string()),
-                dir.display()
-            );
-            Ok(())
-        }
+        Command::Train(a) => train::command(a),
         Command::Bench {
             games,
             hidden,
@@ -885,59 +571,6 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// `dlg-analyze report NAME --runs DIR`: the report NAME from its runs directory alone.
-fn report_from_runs(
-    name: &str,
-    runs: &std::path::Path,
-    out: Option<PathBuf>,
-    force: bool,
-) -> Result<()> {
-    if !REPORTS_FROM_RUNS.contains(&name) {
-        return Err(Error::config(
-            "NAME",
-            format!(
-                "unknown report `{name}`; the reports are: {}",
-                REPORTS_FROM_RUNS.join(", ")
-            ),
-        ));
-    }
-    let start = std::time::Instant::now();
-    let m = crate::experiments::runs::read_manifest(runs)?;
-    if m.sweep != name {
-        return Err(Error::config(
-            "NAME",
-            format!(
-                "`{}` holds the runs of a `{}` report, not `{name}`",
-                runs.display(),
-                m.sweep
-            ),
-        ));
-    }
-    let out = out.unwrap_or_else(|| default_report_dir(name, m.quick));
-    use crate::experiments as x;
-    let verdict = match name {
-        "hypothesis4" => x::hypothesis4::report_from_runs(&m, runs, &out, force)?.verdict,
-        "gradflow" => x::gradflow::report_from_runs(&m, runs, &out, force)?.verdict,
-        "hierarchy" => x::hierarchy::report_from_runs(&m, runs, &out, force)?.verdict,
-        "hypothesis2" | "hypothesis3" => {
-            x::imitation::report_from_runs(&m, runs, &out, force)?.verdict
-        }
-        "switch" => x::switch::report_from_runs(&m, runs, &out, force)?.verdict,
-        _ => {
-            let s = x::hypothesis1::report_from_runs(&m, runs, &out, force)?;
-            print_h1(&s, &out, start.elapsed().as_secs_f64());
-            return Ok(());
-        }
-    };
-    let contents = if name == "switch" {
-        "index.md, figure, tables, summary.json"
-    } else {
-        "index.md, figures, tables, summary.json"
-    };
-    print_report(&verdict, &out, start.elapsed().as_secs_f64(), contents);
-    Ok(())
-}
-
 /// `dlg-analyze analyses [NAME]`.
 fn analyses_command(name: Option<&str>) -> Result<()> {
     if let Some(name) = name {
@@ -952,24 +585,4 @@ fn analyses_command(name: Option<&str>) -> Result<()> {
         println!("{name:<13} {}", analyses::describe(text));
     }
     Ok(())
-}
-
-fn print_h1(s: &crate::experiments::hypothesis1::Summary, out: &std::path::Path, secs: f64) {
-    for p in &s.verdict {
-        println!("{p}\n");
-    }
-    for d in &s.runs_damaged {
-        eprintln!("damaged run {}: {}", d.run, d.reason);
-    }
-    println!(
-        "wrote {} in {secs:.0} s from {} of {} runs{} (index.md, table1.csv, curves, summary.json)",
-        out.display(),
-        s.runs_done,
-        s.runs_expected,
-        if s.runs_damaged.is_empty() {
-            String::new()
-        } else {
-            format!("; {} damaged, not counted", s.runs_damaged.len())
-        }
-    );
 }

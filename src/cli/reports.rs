@@ -1,0 +1,210 @@
+//! What every report command shares on the command line: its options from the flags, the
+//! steps after its run (the baseline, what it says), and `report NAME --runs DIR`.
+
+use std::path::PathBuf;
+
+use super::{ImitationArgs, PlanFlags, ReportFlags};
+use crate::error::{Error, Result};
+
+/// `reports/<name>`, or `reports/<name>-quick` for a `--quick` report.
+pub(super) fn default_report_dir(name: &str, quick: bool) -> PathBuf {
+    PathBuf::from(format!(
+        "reports/{name}{}",
+        if quick { "-quick" } else { "" }
+    ))
+}
+
+/// `--write-baseline FILE`: the regression baseline of the report just written to `out`,
+/// only when asked for (the same file as `check --write-baseline FILE --force OUT`).
+pub(super) fn save_baseline(path: Option<PathBuf>, out: &std::path::Path) -> Result<()> {
+    if let Some(path) = path {
+        let n = crate::check::write_baseline(&[out.to_path_buf()], &path, true)?;
+        println!(
+            "wrote regression baseline {} ({n} statistics)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The reports `dlg-analyze report` rebuilds from a runs directory.
+const REPORTS_FROM_RUNS: [&str; 7] = [
+    "gradflow",
+    "hierarchy",
+    "hypothesis1",
+    "hypothesis2",
+    "hypothesis3",
+    "hypothesis4",
+    "switch",
+];
+
+/// A report command's outcome: the summary of the report it wrote, or None after it emitted
+/// its runs' commands (said here).
+pub(super) fn finished<S>(
+    name: &str,
+    opts: &crate::experiments::runs::ReportOptions,
+    outcome: crate::experiments::runs::Outcome<S>,
+) -> Option<S> {
+    use crate::experiments::runs::Outcome;
+    match outcome {
+        Outcome::Report(s) => Some(*s),
+        Outcome::Emitted(e) => {
+            let runs = opts.runs_dir();
+            use crate::report::count;
+            println!(
+                "wrote {} to {} ({} already finished in {})",
+                count(e.written, "command", "commands"),
+                e.file.display(),
+                count(e.finished, "run", "runs"),
+                runs.display()
+            );
+            if !e.waiting.is_empty() {
+                let one = e.waiting.len() == 1;
+                println!(
+                    "{} ({}) {} the results of other runs first: once those are finished, run the same command again for {}",
+                    count(e.waiting.len(), "run", "runs"),
+                    e.waiting.join(", "),
+                    if one { "needs" } else { "need" },
+                    if one { "its command" } else { "their commands" }
+                );
+            }
+            println!(
+                "then build the report: dlg-analyze report {name} --runs {}",
+                runs.display()
+            );
+            None
+        }
+    }
+}
+
+/// The end of a report command: its verdict, and where it went.
+fn print_report(verdict: &[String], out: &std::path::Path, seconds: f64, contents: &str) {
+    for p in verdict {
+        println!("{p}\n");
+    }
+    println!("wrote {} in {seconds:.0} s ({contents})", out.display());
+}
+
+/// `hypothesis2` or `hypothesis3`.
+pub(super) fn imitation_command(
+    h: crate::experiments::imitation::Hypothesis,
+    a: ImitationArgs,
+) -> Result<()> {
+    use crate::experiments::imitation::{run_imitation, ImitationOptions};
+    report_command(
+        h.name(),
+        a.seeds,
+        a.quick,
+        a.out,
+        a.plan,
+        a.flags,
+        |report| Ok(run_imitation(h, &ImitationOptions { report })?.map(|s| s.verdict)),
+    )
+}
+
+/// A report command: its options from the shared flags, then `run`, which trains (or emits the
+/// runs' commands) and gives the report's verdict; the baseline when asked for, and where the
+/// report went.
+pub(super) fn report_command(
+    name: &str,
+    seeds: Option<usize>,
+    quick: bool,
+    out: Option<PathBuf>,
+    plan: PlanFlags,
+    flags: ReportFlags,
+    run: impl FnOnce(
+        crate::experiments::runs::ReportOptions,
+    ) -> Result<crate::experiments::runs::Outcome<Vec<String>>>,
+) -> Result<()> {
+    let start = std::time::Instant::now();
+    let out = out.unwrap_or_else(|| default_report_dir(name, quick));
+    let report = plan.options(&flags, seeds, quick, out);
+    let Some(verdict) = finished(name, &report, run(report.clone())?) else {
+        return Ok(());
+    };
+    save_baseline(flags.write_baseline, &report.out)?;
+    print_report(
+        &verdict,
+        &report.out,
+        start.elapsed().as_secs_f64(),
+        "index.md, figures, tables, summary.json",
+    );
+    Ok(())
+}
+
+/// `dlg-analyze report NAME --runs DIR`: the report NAME from its runs directory alone.
+pub(super) fn report_from_runs(
+    name: &str,
+    runs: &std::path::Path,
+    out: Option<PathBuf>,
+    force: bool,
+) -> Result<()> {
+    if !REPORTS_FROM_RUNS.contains(&name) {
+        return Err(Error::config(
+            "NAME",
+            format!(
+                "unknown report `{name}`; the reports are: {}",
+                REPORTS_FROM_RUNS.join(", ")
+            ),
+        ));
+    }
+    let start = std::time::Instant::now();
+    let m = crate::experiments::runs::read_manifest(runs)?;
+    if m.sweep != name {
+        return Err(Error::config(
+            "NAME",
+            format!(
+                "`{}` holds the runs of a `{}` report, not `{name}`",
+                runs.display(),
+                m.sweep
+            ),
+        ));
+    }
+    let out = out.unwrap_or_else(|| default_report_dir(name, m.quick));
+    use crate::experiments as x;
+    let verdict = match name {
+        "hypothesis4" => x::hypothesis4::report_from_runs(&m, runs, &out, force)?.verdict,
+        "gradflow" => x::gradflow::report_from_runs(&m, runs, &out, force)?.verdict,
+        "hierarchy" => x::hierarchy::report_from_runs(&m, runs, &out, force)?.verdict,
+        "hypothesis2" | "hypothesis3" => {
+            x::imitation::report_from_runs(&m, runs, &out, force)?.verdict
+        }
+        "switch" => x::switch::report_from_runs(&m, runs, &out, force)?.verdict,
+        _ => {
+            let s = x::hypothesis1::report_from_runs(&m, runs, &out, force)?;
+            print_h1(&s, &out, start.elapsed().as_secs_f64());
+            return Ok(());
+        }
+    };
+    let contents = if name == "switch" {
+        "index.md, figure, tables, summary.json"
+    } else {
+        "index.md, figures, tables, summary.json"
+    };
+    print_report(&verdict, &out, start.elapsed().as_secs_f64(), contents);
+    Ok(())
+}
+
+pub(super) fn print_h1(
+    s: &crate::experiments::hypothesis1::Summary,
+    out: &std::path::Path,
+    secs: f64,
+) {
+    for p in &s.verdict {
+        println!("{p}\n");
+    }
+    for d in &s.runs_damaged {
+        eprintln!("damaged run {}: {}", d.run, d.reason);
+    }
+    println!(
+        "wrote {} in {secs:.0} s from {} of {} runs{} (index.md, table1.csv, curves, summary.json)",
+        out.display(),
+        s.runs_done,
+        s.runs_expected,
+        if s.runs_damaged.is_empty() {
+            String::new()
+        } else {
+            format!("; {} damaged, not counted", s.runs_damaged.len())
+        }
+    );
+}
