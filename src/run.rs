@@ -28,6 +28,52 @@ pub struct EpochRow {
     pub test_success: Option<f64>,
 }
 
+/// An epoch's scalars for TensorBoard: training and greedy test success, the TD loss, and
+/// the gradients reaching the messages (all, and those of step-1 messages).
+pub fn epoch_scalars(row: &EpochRow) -> Vec<(&'static str, f64)> {
+    let s = &row.stats;
+    let mut v = vec![("train_success", s.train_success), ("td_loss", s.td_loss)];
+    v.extend(row.test_success.map(|t| ("test_success", t)));
+    v.extend(grad_scalars(&s.grads));
+    v
+}
+
+/// A hierarchical epoch's scalars for TensorBoard (the gradients at the upper channel).
+pub fn hierarchy_scalars(row: &HierarchyRow) -> Vec<(&'static str, f64)> {
+    let s = &row.stats;
+    let mut v = vec![
+        ("train_success", s.train_success),
+        ("upper_td_loss", s.upper_td_loss),
+        ("lower_td_loss", s.lower_td_loss),
+    ];
+    v.extend(row.test.map(|t| ("test_success", t.0)));
+    v.extend(grad_scalars(&s.grads));
+    v
+}
+
+fn grad_scalars(g: &crate::probe::EpisodeGrads) -> Vec<(&'static str, f64)> {
+    let step1 = g.by_send_step.get(&1);
+    [
+        ("message_grad/nonzero_frac", g.all.nonzero_frac()),
+        ("message_grad/mean_abs_nonzero", g.all.mean_abs_nonzero()),
+        (
+            "step1_grad/nonzero_frac",
+            step1.and_then(|a| a.nonzero_frac()),
+        ),
+        (
+            "step1_grad/above_eps_frac",
+            step1.and_then(|a| a.above_eps_frac()),
+        ),
+        (
+            "step1_grad/mean_abs_nonzero",
+            step1.and_then(|a| a.mean_abs_nonzero()),
+        ),
+    ]
+    .into_iter()
+    .filter_map(|(k, v)| Some((k, v?)))
+    .collect()
+}
+
 /// Everything a run produced, in memory.
 pub struct RunResult {
     pub config: Config,

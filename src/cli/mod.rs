@@ -340,6 +340,7 @@ impl PlanFlags {
             jobs: flags.jobs,
             force: flags.force,
             progress: flags.progress.unless_quiet(flags.quiet),
+            tensorboard: flags.tensorboard.clone(),
             config: self.config,
             sets: self.set,
             memory_check: !self.no_memory_check,
@@ -365,6 +366,10 @@ pub struct ReportFlags {
     /// run, for logs), none, or auto (bars on a terminal, else lines).
     #[arg(long, value_enum, default_value_t = Progress::Auto)]
     progress: Progress,
+    /// Write TensorBoard event files as the runs train (test success, TD loss, the message
+    /// gradients), one run per subdirectory of DIR: `tensorboard --logdir DIR`.
+    #[arg(long, value_name = "DIR")]
+    tensorboard: Option<PathBuf>,
     /// Also write the report's headline statistics with tolerances as a regression baseline
     /// to this file, replacing it (used for `fixtures/regression/<name>-quick.json`; the
     /// same as `dlg-analyze check --write-baseline FILE --force OUT`).

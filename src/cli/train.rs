@@ -8,6 +8,7 @@ use clap::Args;
 use crate::analyses;
 use crate::error::{Error, Result};
 use crate::progress::{Progress, RunProgress};
+use crate::report::tensorboard::RunEvents;
 use crate::report::{Output, StagedDir};
 use crate::run;
 
@@ -42,6 +43,10 @@ pub struct TrainArgs {
     /// (bars on a terminal, else lines).
     #[arg(long, value_enum, default_value_t = Progress::Auto)]
     pub progress: Progress,
+    /// Write a TensorBoard event file as the run trains (test success, TD loss, the message
+    /// gradients) into DIR/<run directory's name>/: `tensorboard --logdir DIR`.
+    #[arg(long, value_name = "DIR")]
+    pub tensorboard: Option<PathBuf>,
     /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
     /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -50,66 +55,53 @@ pub struct TrainArgs {
 
 /// `dlg-analyze train`: everything that could refuse the run is checked before training.
 pub fn command(a: TrainArgs) -> Result<()> {
-    let TrainArgs {
-        analysis,
-        seed,
-        epochs,
-        routing,
-        out,
-        force,
-        no_memory_check,
-        quiet,
-        progress,
-        set,
-    } = a;
-    let progress = progress.unless_quiet(quiet);
-    let hierarchical = std::fs::read_to_string(&analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
+    let progress = a.progress.unless_quiet(a.quiet);
+    let hierarchical =
+        std::fs::read_to_string(&a.analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
     if hierarchical {
-        if routing.is_some() {
+        if a.routing.is_some() {
             return Err(Error::config(
                 "--routing",
                 "applies to flat runs only; a hierarchical run routes its gradients correctly",
             ));
         }
-        let opts = HierarchyTrainArgs {
-            seed,
-            epochs,
-            out,
-            force,
-            no_memory_check,
-            progress,
-            set,
-        };
-        return train_hierarchy(&analysis, opts);
+        return train_hierarchy(&a, progress);
     }
-    if let Some(note) = analyses::local_copy_note(&analysis, None, "") {
+    if let Some(note) = analyses::local_copy_note(&a.analysis, None, "") {
         eprintln!("{note}");
     }
-    let (name, mut cfg) = analyses::load(&analysis)?;
-    if let Some(r) = routing {
+    let (name, mut cfg) = analyses::load(&a.analysis)?;
+    if let Some(r) = a.routing {
         cfg.train.routing = r;
     }
-    if let Some(s) = seed {
+    if let Some(s) = a.seed {
         cfg.seed = s;
     }
-    if let Some(e) = epochs {
+    if let Some(e) = a.epochs {
         cfg.epochs = e;
         cfg.probe.checkpoints.retain(|&c| c <= e);
     }
-    let cfg = cfg.with_overrides(&set)?;
+    let cfg = cfg.with_overrides(&a.set)?;
     cfg.validate()?;
-    let dir = out
+    let dir = a
+        .out
+        .clone()
         .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
     // Everything that could refuse the run is checked before training: the output
     // (staged now, so a bad or long name fails here), the memory, another writer.
-    let staged = StagedDir::new(&dir, Output::Run, force)?;
-    if !no_memory_check {
+    let staged = StagedDir::new(&dir, Output::Run, a.force)?;
+    if !a.no_memory_check {
         run::check_memory(&cfg, 1, &dir, "--no-memory-check")?;
     }
     let claim = claim_run(&dir)?;
     let mut pb = RunProgress::single(progress, &name, cfg.epochs);
-    let result = run::train(&cfg, &mut |row| pb.tick(row.test_success))?;
+    let mut events = RunEvents::open(a.tensorboard.as_deref(), &run_name(&dir))?;
+    let result = run::train(&cfg, &mut |row| {
+        events.epoch(row.stats.epoch, &run::epoch_scalars(row));
+        pb.tick(row.test_success)
+    })?;
     pb.finish(true);
+    events.close()?;
     run::write_run_files(staged.path(), &name, &result)?;
     staged.commit()?;
     drop(claim);
@@ -155,20 +147,10 @@ fn claim_run(dir: &std::path::Path) -> Result<run::Claim> {
     Err(Error::refused(dir, "its claim file keeps reappearing"))
 }
 
-/// The `train` flags of a hierarchical run.
-struct HierarchyTrainArgs {
-    seed: Option<u64>,
-    epochs: Option<usize>,
-    out: Option<PathBuf>,
-    force: bool,
-    no_memory_check: bool,
-    progress: Progress,
-    set: Vec<String>,
-}
-
 /// `dlg-analyze train FILE` for a hierarchical config (`[upper]`, `[lower]`): the same steps
 /// as a flat run, with `learn::hierarchy`.
-fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
+fn train_hierarchy(a: &TrainArgs, progress: Progress) -> Result<()> {
+    let path = a.analysis.as_str();
     let file = std::path::Path::new(path);
     let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
     let name = file
@@ -187,12 +169,18 @@ fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
     let _ = a.no_memory_check; // no memory estimate for hierarchical runs: they are small
     let dir = a
         .out
+        .clone()
         .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
     let staged = StagedDir::new(&dir, Output::Run, a.force)?;
     let claim = claim_run(&dir)?;
-    let mut pb = RunProgress::single(a.progress, &name, cfg.epochs);
-    let r = crate::learn::hierarchy::train(&cfg, &mut |row| pb.tick(row.test.map(|t| t.0)))?;
+    let mut pb = RunProgress::single(progress, &name, cfg.epochs);
+    let mut events = RunEvents::open(a.tensorboard.as_deref(), &run_name(&dir))?;
+    let r = crate::learn::hierarchy::train(&cfg, &mut |row| {
+        events.epoch(row.stats.epoch, &run::hierarchy_scalars(row));
+        pb.tick(row.test.map(|t| t.0))
+    })?;
     pb.finish(true);
+    events.close()?;
     run::write_hierarchy_run_files(staged.path(), &name, &r)?;
     staged.commit()?;
     drop(claim);
@@ -209,4 +197,10 @@ fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
         dir.display()
     );
     Ok(())
+}
+
+/// The run's name under `--tensorboard DIR`: its run directory's.
+fn run_name(dir: &std::path::Path) -> String {
+    dir.file_name()
+        .map_or("run".to_string(), |n| n.to_string_lossy().into_owned())
 }

@@ -20,6 +20,7 @@ use crate::error::{Error, Result};
 use crate::learn::hierarchy::{self as hier, HierarchyRun};
 use crate::progress::Progress;
 use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
+use crate::report::tensorboard::RunEvents;
 use crate::run::{self, RunResult};
 
 /// Where the emitted commands' configs go, inside the runs directory.
@@ -123,6 +124,8 @@ pub struct RunsOptions {
     /// Parallel runs; 0 = one per core.
     pub jobs: usize,
     pub progress: Progress,
+    /// `--tensorboard DIR`: every run's event file in `DIR/<run>/`.
+    pub tensorboard: Option<PathBuf>,
     pub memory_check: bool,
     pub clear_stale_claims: bool,
 }
@@ -493,24 +496,32 @@ fn train_claimed(
             let p = &plan.runs[i];
             let dir = opts.runs.join(&p.name);
             let name = p.name.clone();
+            let tb = opts.tensorboard.clone();
             Task {
                 label: p.label.clone(),
                 epochs: cfg.epochs(),
                 work: Box::new(move |tick: sweep::Tick<'_>| {
+                    let mut events = RunEvents::open(tb.as_deref(), &name)?;
                     match &cfg {
                         RunConfig::Flat(c) => {
-                            let r = run::train(c, &mut |row| tick(row.test_success))?;
+                            let r = run::train(c, &mut |row| {
+                                events.epoch(row.stats.epoch, &run::epoch_scalars(row));
+                                tick(row.test_success)
+                            })?;
                             run::write_run(&dir, &name, &r, false)?;
                         }
                         RunConfig::Hierarchy(c) => {
-                            let r = hier::train(c, &mut |row| tick(row.test.map(|t| t.0)))?;
+                            let r = hier::train(c, &mut |row| {
+                                events.epoch(row.stats.epoch, &run::hierarchy_scalars(row));
+                                tick(row.test.map(|t| t.0))
+                            })?;
                             let staged = StagedDir::new(&dir, Output::Run, false)?;
                             run::write_hierarchy_run_files(staged.path(), &name, &r)?;
                             staged.commit()?;
                         }
                     }
                     drop(claim);
-                    Ok(())
+                    events.close()
                 }) as Box<dyn FnOnce(sweep::Tick<'_>) -> Result<()> + Send>,
             }
         })
@@ -709,6 +720,8 @@ pub struct ReportOptions {
     pub force: bool,
     /// `--progress` (`--quiet`: none).
     pub progress: Progress,
+    /// `--tensorboard DIR`.
+    pub tensorboard: Option<PathBuf>,
     /// `--config FILE`: the report's settings file instead of the built-in one.
     pub config: Option<PathBuf>,
     /// `--set KEY=VALUE` overrides of the report's settings (its analysis TOML).
@@ -729,6 +742,7 @@ impl ReportOptions {
             jobs: 0,
             force: true,
             progress: Progress::Auto,
+            tensorboard: None,
             config: None,
             sets: Vec::new(),
             memory_check: true,
@@ -750,6 +764,7 @@ impl ReportOptions {
             runs: self.runs_dir(),
             jobs: self.jobs,
             progress: self.progress,
+            tensorboard: self.tensorboard.clone(),
             memory_check: self.memory_check,
             clear_stale_claims: self.clear_stale_claims,
         }

@@ -12,6 +12,7 @@ pub mod figure;
 pub mod rows;
 pub mod stats;
 pub mod table;
+pub mod tensorboard;
 
 pub use atomic::{write_file, write_json, write_toml, Output, StagedDir};
 pub use figure::{
