@@ -5,6 +5,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+mod common;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_dlg-analyze"))
 }
@@ -361,16 +363,8 @@ fn emitted_jobs_are_counted_in_singular_and_plural() {
     let dir = tempfile::tempdir().unwrap();
     let out = succeeds(
         bin()
-            .args([
-                "hypothesis4",
-                "--quick",
-                "--routing",
-                "correct",
-                "--seeds",
-                "1",
-                "--emit-jobs",
-                "jobs.txt",
-            ])
+            .args(common::H4_ONE_SEED)
+            .args(["--emit-jobs", "jobs.txt"])
             .current_dir(dir.path()),
     );
     let said = String::from_utf8_lossy(&out.stdout);

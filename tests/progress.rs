@@ -30,17 +30,13 @@ fn epochs_of(err: &str, label: &str, total: usize) -> Vec<usize> {
         .collect()
 }
 
-/// `hypothesis4 --quick` with one seed and the correct routing: the long-term test twice, then
-/// (a second wave, once its long-term test has finished) the DLG.
-const H4: [&str; 7] = [
-    "hypothesis4",
-    "--quick",
-    "--routing",
-    "correct",
-    "--seeds",
-    "1",
-    "--out",
-];
+mod common;
+
+/// [`common::H4_ONE_SEED`] into `--out`.
+const H4: [&str; 7] = {
+    let h = common::H4_ONE_SEED;
+    [h[0], h[1], h[2], h[3], h[4], h[5], "--out"]
+};
 
 #[test]
 fn lines_off_a_terminal_name_each_run_and_count_every_run_of_the_plan() {

@@ -7,6 +7,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
 
+mod common;
+
 /// CRC-32C, bitwise (independent of the product's table).
 fn crc32c(data: &[u8]) -> u32 {
     let mut c = !0u32;
@@ -25,7 +27,7 @@ fn crc32c(data: &[u8]) -> u32 {
 
 fn masked(data: &[u8]) -> u32 {
     let c = crc32c(data);
-    ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 fn varint(b: &[u8], i: &mut usize) -> u64 {
@@ -213,22 +215,9 @@ fn a_train_run_writes_its_events_as_it_trains() {
 #[test]
 fn a_report_writes_one_subdirectory_per_run() {
     let dir = tempfile::tempdir().unwrap();
-    dlg(
-        &[
-            "hypothesis4",
-            "--quick",
-            "--routing",
-            "correct",
-            "--seeds",
-            "1",
-            "--quiet",
-            "--tensorboard",
-            "tb",
-            "--out",
-            "rep",
-        ],
-        dir.path(),
-    );
+    let mut args = common::H4_ONE_SEED.to_vec();
+    args.extend(["--quiet", "--tensorboard", "tb", "--out", "rep"]);
+    dlg(&args, dir.path());
     let mut subdirs: Vec<String> = std::fs::read_dir(dir.path().join("tb"))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
