@@ -36,20 +36,19 @@ fn main() {
     let top = git(&dir, &["rev-parse", "--show-toplevel"]).map(PathBuf::from);
     let own = top.is_some_and(|t| t.canonicalize().ok() == dir.canonicalize().ok());
     let (commit, dirty) = if own {
-        for (what, rel) in [
-            ("--git-dir", "HEAD"),
-            ("--git-dir", "index"),
-            ("--git-common-dir", "packed-refs"),
-        ] {
-            if let Some(d) = git(&dir, &["rev-parse", what]) {
-                println!("cargo:rerun-if-changed={}", dir.join(d).join(rel).display());
-            }
-        }
-        if let (Some(d), Some(r)) = (
-            git(&dir, &["rev-parse", "--git-common-dir"]),
-            git(&dir, &["rev-parse", "--symbolic-full-name", "HEAD"]),
-        ) {
-            println!("cargo:rerun-if-changed={}", dir.join(d).join(r).display());
+        let git_dir = git(&dir, &["rev-parse", "--git-dir"]).map(|d| dir.join(d));
+        let common = git(&dir, &["rev-parse", "--git-common-dir"]).map(|d| dir.join(d));
+        let branch = git(&dir, &["rev-parse", "--symbolic-full-name", "HEAD"]);
+        let watched = [
+            git_dir.as_ref().map(|d| d.join("HEAD")),
+            git_dir.as_ref().map(|d| d.join("index")),
+            common.as_ref().map(|d| d.join("packed-refs")),
+            common.as_ref().zip(branch.as_ref()).map(|(d, b)| d.join(b)),
+        ];
+        // Only files that exist: cargo reruns a build script on every build while a watched
+        // file is missing (a branch's ref lives in packed-refs or its own file).
+        for p in watched.into_iter().flatten().filter(|p| p.exists()) {
+            println!("cargo:rerun-if-changed={}", p.display());
         }
         let commit = git(&dir, &["rev-parse", "HEAD"]);
         let dirty = git(&dir, &["status", "--porcelain", "--untracked-files=no"]).map(|s| {
