@@ -28,6 +28,52 @@ pub struct EpochRow {
     pub test_success: Option<f64>,
 }
 
+/// An epoch's scalars for TensorBoard: training and greedy test success, the TD loss, and
+/// the gradients reaching the messages (all, and those of step-1 messages).
+pub fn epoch_scalars(row: &EpochRow) -> Vec<(&'static str, f64)> {
+    let s = &row.stats;
+    let mut v = vec![("train_success", s.train_success), ("td_loss", s.td_loss)];
+    v.extend(row.test_success.map(|t| ("test_success", t)));
+    v.extend(grad_scalars(&s.grads));
+    v
+}
+
+/// A hierarchical epoch's scalars for TensorBoard (the gradients at the upper channel).
+pub fn hierarchy_scalars(row: &HierarchyRow) -> Vec<(&'static str, f64)> {
+    let s = &row.stats;
+    let mut v = vec![
+        ("train_success", s.train_success),
+        ("upper_td_loss", s.upper_td_loss),
+        ("lower_td_loss", s.lower_td_loss),
+    ];
+    v.extend(row.test.map(|t| ("test_success", t.0)));
+    v.extend(grad_scalars(&s.grads));
+    v
+}
+
+fn grad_scalars(g: &crate::probe::EpisodeGrads) -> Vec<(&'static str, f64)> {
+    let step1 = g.by_send_step.get(&1);
+    [
+        ("message_grad/nonzero_frac", g.all.nonzero_frac()),
+        ("message_grad/mean_abs_nonzero", g.all.mean_abs_nonzero()),
+        (
+            "step1_grad/nonzero_frac",
+            step1.and_then(|a| a.nonzero_frac()),
+        ),
+        (
+            "step1_grad/above_eps_frac",
+            step1.and_then(|a| a.above_eps_frac()),
+        ),
+        (
+            "step1_grad/mean_abs_nonzero",
+            step1.and_then(|a| a.mean_abs_nonzero()),
+        ),
+    ]
+    .into_iter()
+    .filter_map(|(k, v)| Some((k, v?)))
+    .collect()
+}
+
 /// Everything a run produced, in memory.
 pub struct RunResult {
     pub config: Config,
@@ -425,7 +471,10 @@ pub struct RunInfo {
     pub epochs: usize,
     pub dlg_analyze_version: &'static str,
     pub candle_version: &'static str,
+    /// The commit of the source the binary was built from (None: not built in a git checkout).
     pub git_commit: Option<String>,
+    /// The binary (commit, dirty tree, rustc) and this machine's CPU features and kernel path.
+    pub build: crate::build_info::Build,
     pub wall_seconds: f64,
     pub epochs_per_second: f64,
     pub threads: usize,
@@ -437,26 +486,11 @@ pub struct RunInfo {
     pub seconds: RunSeconds,
 }
 
-pub const CANDLE_VERSION: &str = "0.11";
+pub use crate::build_info::CANDLE_VERSION;
 
-/// "dlg-analyze V (candle V), git commit C": what made a report, for its page header.
+/// What made a report, for its page header: [`crate::build_info::Build::line`].
 pub fn provenance() -> String {
-    format!(
-        "dlg-analyze {} (candle {CANDLE_VERSION}), git commit {}",
-        env!("CARGO_PKG_VERSION"),
-        git_commit().unwrap_or_else(|| "unknown".into())
-    )
-}
-
-/// The commit of the working directory's repository, if there is one.
-pub fn git_commit() -> Option<String> {
-    let out = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    crate::build_info::current().line()
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`).
@@ -476,6 +510,7 @@ pub fn first_epoch_reaching(r: &RunResult, level: f64) -> Option<usize> {
 }
 
 pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
+    let build = crate::build_info::current();
     RunInfo {
         analysis: analysis.to_string(),
         seed: r.config.seed,
@@ -483,7 +518,8 @@ pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
         epochs: r.epochs.len(),
         dlg_analyze_version: env!("CARGO_PKG_VERSION"),
         candle_version: CANDLE_VERSION,
-        git_commit: git_commit(),
+        git_commit: build.git_commit.clone(),
+        build,
         wall_seconds: r.wall_seconds,
         epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
         threads: candle_core::utils::get_num_threads(),
@@ -1085,6 +1121,7 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         .iter()
         .filter_map(|e| e.test.map(|t| t.0))
         .collect();
+    let build = crate::build_info::current();
     let info = RunInfo {
         analysis: analysis.to_string(),
         seed: r.config.seed,
@@ -1092,7 +1129,8 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         epochs: r.epochs.len(),
         dlg_analyze_version: env!("CARGO_PKG_VERSION"),
         candle_version: CANDLE_VERSION,
-        git_commit: git_commit(),
+        git_commit: build.git_commit.clone(),
+        build,
         wall_seconds: r.wall_seconds,
         epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
         threads: candle_core::utils::get_num_threads(),

@@ -29,7 +29,7 @@ fn quick() -> &'static Quick {
         let mut report = ReportOptions::new(&out, true);
         report.jobs = 2;
         report.force = false;
-        report.quiet = true;
+        report.progress = dlg_analyze::progress::Progress::None;
         let opts = H4Options {
             report,
             epochs: None,
@@ -517,7 +517,7 @@ fn paper_settings_plan_the_papers_runs() {
     use dlg_analyze::experiments::hypothesis4::{H4Config, H4Settings};
     use dlg_analyze::game::GameKind;
     use dlg_analyze::model::RnnKind;
-    let c = H4Config::load(H4Settings::Paper).unwrap();
+    let c = H4Config::load_builtin(H4Settings::Paper).unwrap();
     assert_eq!(c.report_name, "hypothesis4-paper");
     assert_eq!(c.seeds, 10);
     let d = &c.dlg;

@@ -18,7 +18,9 @@ use super::sweep::{self, Task};
 use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
 use crate::learn::hierarchy::{self as hier, HierarchyRun};
+use crate::progress::Progress;
 use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
+use crate::report::tensorboard::RunEvents;
 use crate::run::{self, RunResult};
 
 /// Where the emitted commands' configs go, inside the runs directory.
@@ -121,7 +123,9 @@ pub struct RunsOptions {
     pub runs: PathBuf,
     /// Parallel runs; 0 = one per core.
     pub jobs: usize,
-    pub quiet: bool,
+    pub progress: Progress,
+    /// `--tensorboard DIR`: every run's event file in `DIR/<run>/`.
+    pub tensorboard: Option<PathBuf>,
     pub memory_check: bool,
     pub clear_stale_claims: bool,
 }
@@ -307,7 +311,7 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
             Err(Error::refused(
                 &path,
                 format!(
-                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds), or another --runs directory",
+                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds, --config), or another --runs directory",
                     diff.join("; ")
                 ),
             ))
@@ -359,10 +363,10 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
         std::fs::create_dir_all(&plan_dir).map_err(|e| Error::io(&plan_dir, e))?;
         let cfg_file = plan_dir.join(format!("{name}.toml"));
         write_file(&cfg_file, cfg.to_toml().as_bytes())?;
+        // No progress flag: off a terminal (a cluster's log) the run prints lines.
         let args = [
             "train".to_string(),
             cfg_file.display().to_string(),
-            "--quiet".into(),
             "--out".into(),
             runs.join(name).display().to_string(),
         ];
@@ -390,12 +394,21 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
     write_manifest(&opts.runs, &plan.manifest())?;
     let mut announced = BTreeSet::new();
     let mut known = BTreeMap::new();
+    // One board over every wave: the "all runs" count is of the whole plan.
+    let mut board: Option<sweep::Board> = None;
     loop {
         let mut s = scan_from(plan, &opts.runs, std::mem::take(&mut known))?;
         refuse_damaged(&s.damaged)?;
         if s.ready.is_empty() && s.waiting.is_empty() {
+            if let Some(b) = &board {
+                b.set_finished(s.done.len());
+                b.finish();
+            }
             return in_plan_order(plan, s.done);
         }
+        let b = board
+            .get_or_insert_with(|| sweep::Board::new(opts.progress, plan.runs.len(), s.done.len()));
+        b.set_finished(s.done.len());
         known = std::mem::take(&mut s.done);
         if opts.memory_check {
             let biggest = s
@@ -442,7 +455,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
             }
         }
         if !mine.is_empty() {
-            train_claimed(plan, mine, opts)?;
+            train_claimed(plan, mine, opts, b)?;
             continue;
         }
         if held.is_empty() {
@@ -457,7 +470,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
             .iter()
             .filter(|h| announced.insert((*h).clone()))
             .collect();
-        if !new.is_empty() && !opts.quiet {
+        if !new.is_empty() && opts.progress != Progress::None {
             let names: Vec<&str> = new.iter().map(|s| s.as_str()).collect();
             eprintln!(
                 "waiting for runs claimed by other processes: {}",
@@ -475,6 +488,7 @@ fn train_claimed(
     plan: &Plan,
     mine: Vec<(usize, RunConfig, run::Claim)>,
     opts: &RunsOptions,
+    board: &sweep::Board,
 ) -> Result<()> {
     let tasks = mine
         .into_iter()
@@ -482,29 +496,37 @@ fn train_claimed(
             let p = &plan.runs[i];
             let dir = opts.runs.join(&p.name);
             let name = p.name.clone();
+            let tb = opts.tensorboard.clone();
             Task {
                 label: p.label.clone(),
                 epochs: cfg.epochs(),
                 work: Box::new(move |tick: sweep::Tick<'_>| {
+                    let mut events = RunEvents::open(tb.as_deref(), &name)?;
                     match &cfg {
                         RunConfig::Flat(c) => {
-                            let r = run::train(c, &mut |row| tick(row.test_success))?;
+                            let r = run::train(c, &mut |row| {
+                                events.epoch(row.stats.epoch, &run::epoch_scalars(row));
+                                tick(row.test_success)
+                            })?;
                             run::write_run(&dir, &name, &r, false)?;
                         }
                         RunConfig::Hierarchy(c) => {
-                            let r = hier::train(c, &mut |row| tick(row.test.map(|t| t.0)))?;
+                            let r = hier::train(c, &mut |row| {
+                                events.epoch(row.stats.epoch, &run::hierarchy_scalars(row));
+                                tick(row.test.map(|t| t.0))
+                            })?;
                             let staged = StagedDir::new(&dir, Output::Run, false)?;
                             run::write_hierarchy_run_files(staged.path(), &name, &r)?;
                             staged.commit()?;
                         }
                     }
                     drop(claim);
-                    Ok(())
+                    events.close()
                 }) as Box<dyn FnOnce(sweep::Tick<'_>) -> Result<()> + Send>,
             }
         })
         .collect();
-    sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
+    sweep::run_tasks(tasks, sweep::workers(opts.jobs), board)?;
     Ok(())
 }
 
@@ -696,7 +718,12 @@ pub struct ReportOptions {
     pub jobs: usize,
     /// Replace an earlier report of this command.
     pub force: bool,
-    pub quiet: bool,
+    /// `--progress` (`--quiet`: none).
+    pub progress: Progress,
+    /// `--tensorboard DIR`.
+    pub tensorboard: Option<PathBuf>,
+    /// `--config FILE`: the report's settings file instead of the built-in one.
+    pub config: Option<PathBuf>,
     /// `--set KEY=VALUE` overrides of the report's settings (its analysis TOML).
     pub sets: Vec<String>,
     pub memory_check: bool,
@@ -714,7 +741,9 @@ impl ReportOptions {
             emit_jobs: None,
             jobs: 0,
             force: true,
-            quiet: false,
+            progress: Progress::Auto,
+            tensorboard: None,
+            config: None,
             sets: Vec::new(),
             memory_check: true,
             clear_stale_claims: false,
@@ -734,7 +763,8 @@ impl ReportOptions {
         RunsOptions {
             runs: self.runs_dir(),
             jobs: self.jobs,
-            quiet: self.quiet,
+            progress: self.progress,
+            tensorboard: self.tensorboard.clone(),
             memory_check: self.memory_check,
             clear_stale_claims: self.clear_stale_claims,
         }

@@ -38,7 +38,7 @@ use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
     fmt_mean_std, line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file,
-    write_json, write_toml, LinePanel, Output, Series, SeriesStyle, StagedDir, TTest, Table,
+    write_toml, LinePanel, Output, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
 
@@ -92,6 +92,16 @@ pub enum H4Settings {
     Paper,
 }
 
+impl H4Settings {
+    /// The name of the built-in settings file (`analyses/NAME.toml`).
+    pub fn file(self) -> &'static str {
+        match self {
+            Self::Default => "hypothesis4",
+            Self::Paper => "hypothesis4-paper",
+        }
+    }
+}
+
 /// What `--quick` changes (both games).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -135,19 +145,25 @@ pub struct H4Options {
 
 impl H4Config {
     pub fn load_default() -> Result<Self> {
-        Self::load(H4Settings::Default)
+        Self::load_builtin(H4Settings::Default)
     }
 
-    pub fn load(settings: H4Settings) -> Result<Self> {
-        match settings {
-            H4Settings::Default => Self::from_toml(ANALYSIS, "analyses/hypothesis4.toml"),
-            H4Settings::Paper => Self::from_toml(PAPER_ANALYSIS, "analyses/hypothesis4-paper.toml"),
-        }
+    /// Built-in settings.
+    pub fn load_builtin(settings: H4Settings) -> Result<Self> {
+        Self::from_toml(
+            crate::analyses::builtin(settings.file()).expect("built in"),
+            &format!("analyses/{}.toml", settings.file()),
+        )
+    }
+
+    /// The settings of `--config FILE`, or the built-in ones of `settings`.
+    pub fn load(settings: H4Settings, opts: &ReportOptions) -> Result<Self> {
+        let (text, origin) = super::scaffold::settings_text(opts, settings.file())?;
+        Self::from_toml(&text, &origin)
     }
 
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let cfg: H4Config =
-            toml::from_str(text).map_err(|e| Error::Other(format!("{origin}: {e}")))?;
+        let cfg: H4Config = super::scaffold::parse_settings(text, origin)?;
         cfg.dlg.validate()?;
         cfg.waiting.validate()?;
         Ok(cfg)
@@ -610,7 +626,7 @@ pub fn write_report(
         dir.join("findings.md"),
         page::findings_md(h, &summary).as_bytes(),
     )?;
-    write_json(dir.join("summary.json"), &summary)?;
+    super::scaffold::write_summary(&dir, &summary)?;
     staged.commit()?;
     Ok(summary)
 }
@@ -618,7 +634,7 @@ pub fn write_report(
 /// The whole command: resolve the settings, plan the runs, then emit their commands or train
 /// what is missing and write the report from the run directories.
 pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
-    let cfg = H4Config::load(opts.settings)?.resolve(opts)?;
+    let cfg = H4Config::load(opts.settings, &opts.report)?.resolve(opts)?;
     let plan = cfg.plan(opts.routing, opts.report.quick)?;
     let r = &opts.report;
     runs::execute(&plan, r, |results| {

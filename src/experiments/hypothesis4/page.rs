@@ -161,7 +161,7 @@ pub(super) fn index_md(
                 let _ = writeln!(
                     m,
                     "The base is this report's correct-routing DLG ({}); each row changes one setting of it.\n\n{}",
-                    crate::experiments::scaffold::settings_text(&h.cfg.dlg),
+                    crate::experiments::scaffold::describe_config(&h.cfg.dlg),
                     crate::experiments::sensitivity::variants_md(&r.variants)
                 );
             }
@@ -254,7 +254,7 @@ pub(super) fn findings_md(h: &H4Runs, s: &Summary) -> String {
         "\nNo-communication floors (exact): {}. {} seeds. DLG settings: {}.",
         floors.join(", "),
         s.seeds.len(),
-        crate::experiments::scaffold::settings_text(&h.cfg.dlg),
+        crate::experiments::scaffold::describe_config(&h.cfg.dlg),
     );
     m
 }

@@ -4,7 +4,7 @@
 
 use super::verdict::{verdict, ScopeAt, SeedOutcome, SeriesOutcome, VerdictInputs};
 use super::*;
-use crate::experiments::scaffold::{final_mean, settings_text, test_points};
+use crate::experiments::scaffold::{describe_config, final_mean, test_points};
 use crate::game::floor::{floors, Floors};
 use crate::learn::stop::RunSeconds;
 use crate::probe::listening::{Grade, Listening};
@@ -626,7 +626,7 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         matched_reference: matched,
         dlg_cell,
         outcomes,
-        dlg_settings: settings_text(&h.cfg.dlg),
+        dlg_settings: describe_config(&h.cfg.dlg),
         quick,
     };
     let (mut verdict, verdict_tests) = verdict(&inputs);
@@ -677,7 +677,7 @@ pub(super) fn series_label(h: &H4Runs, id: SeriesId, cfg: &Config) -> String {
 
 /// "GRU" or "LSTM", for sentences.
 pub(super) fn cell_name(cfg: &Config) -> String {
-    format!("{:?}", cfg.model.rnn).to_uppercase()
+    cfg.model.rnn.name().to_string()
 }
 
 /// Per run: the mean of its last 10 greedy test batches (as the reference code's `te_r`).

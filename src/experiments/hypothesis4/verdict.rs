@@ -356,15 +356,21 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
             per_seed_success(o),
             listening_text(o),
             if only_floor > 0 {
-                format!("; {only_floor} beat the floor without informative step-1 messages")
+                format!(
+                    "; {} the floor without informative step-1 messages",
+                    crate::report::count(only_floor, "beats", "beat")
+                )
             } else {
                 String::new()
             },
             if only_info > 0 {
                 format!(
-                    "; {only_info} {} informative messages but {} not beat the floor",
-                    if only_info == 1 { "has" } else { "have" },
-                    if only_info == 1 { "does" } else { "do" }
+                    "; {}",
+                    crate::report::count(
+                        only_info,
+                        "has informative messages but does not beat the floor",
+                        "have informative messages but do not beat the floor"
+                    )
                 )
             } else {
                 String::new()
@@ -427,7 +433,10 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
         };
         let control = match waiting_ok {
             Some(0) => " The control failed: no long-term test seed reached a full protocol either, so these runs cannot tell the DLG's difficulty from a failure of the learner.".to_string(),
-            Some(kw) => format!(" The control works: {kw} long-term test seeds reached a full protocol."),
+            Some(kw) => format!(
+                " The control works: {} reached a full protocol.",
+                crate::report::count(kw, "long-term test seed", "long-term test seeds")
+            ),
             None => String::new(),
         };
         v.push(format!("{claim}{control}"));
@@ -593,7 +602,7 @@ mod tests {
     fn floor_beaters_without_information_are_counted() {
         let t = text(&outcomes(vec![seed(0.8, 0.02, 0.5)], vec![]));
         assert!(
-            t.contains("1 beat the floor without informative step-1 messages"),
+            t.contains("1 beats the floor without informative step-1 messages"),
             "{t}"
         );
         let t = text(&outcomes(vec![seed(0.3, 0.02, 0.001)], vec![]));

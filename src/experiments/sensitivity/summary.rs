@@ -174,7 +174,7 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
     v.push(format!(
         "Base ({}: {}): {}. Each variant changes one setting of the base and runs the same {} seeds; a seed's grade is full (success at least {} at the lower end of its 95 % Wilson interval, and its receivers act on the messages), partial (above the no-communication floor, informative and listening) or none.",
         cfg.base_name,
-        crate::experiments::scaffold::settings_text(&cfg.base),
+        crate::experiments::scaffold::describe_config(&cfg.base),
         counts_text(base),
         cfg.seeds,
         sig(crate::probe::listening::FULL_SUCCESS),

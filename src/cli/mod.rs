@@ -5,11 +5,16 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+mod reports;
+mod sensitivity;
+mod train;
+
 use crate::analyses;
 use crate::error::{Error, Result};
-use crate::progress::progress_bar;
-use crate::report::{Output, StagedDir};
-use crate::run;
+use crate::progress::Progress;
+use reports::{default_report_dir, report_from_runs};
+use reports::{finished, imitation_command, print_h1, report_command, save_baseline};
+use sensitivity::{sensitivity_command, SensitivityArgs};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -26,38 +31,13 @@ pub struct Cli {
 pub enum Command {
     /// Train one run of an analysis and write its run directory
     /// (config.toml, epochs.csv, grad_steps.csv, probe_trials.csv, checkpoints.csv, run.json).
-    Train {
-        /// A named analysis (see `dlg-analyze analyses`) or a path to a TOML file.
-        analysis: String,
-        /// Seed of every random draw (overrides the analysis).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Number of training epochs (overrides the analysis).
-        #[arg(long)]
-        epochs: Option<usize>,
-        /// Routing of message gradients: correct, or paper (the reference code's final-state
-        /// routing, docs/reference-code.md §9.1) (overrides the analysis).
-        #[arg(long, value_enum)]
-        routing: Option<crate::config::Routing>,
-        /// Run directory (default: `reports/train/<analysis>-seed<N>`).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Replace an existing run directory (only one that `train` made).
-        #[arg(long)]
-        force: bool,
-        /// Train even if the run's estimated memory exceeds the memory available.
-        #[arg(long)]
-        no_memory_check: bool,
-        /// No progress bar, only the final summary line.
-        #[arg(long)]
-        quiet: bool,
-        /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
-        /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
+    Train(train::TrainArgs),
+    /// List the named analyses and the reports' built-in settings; with NAME, print one of
+    /// them (a copy to edit for `train FILE` or a report's `--config FILE`).
+    Analyses {
+        /// A named analysis or a report's settings (e.g. `dlg`, `hypothesis4`).
+        name: Option<String>,
     },
-    /// List the named analyses.
-    Analyses,
     /// Check measured statistics against a regression baseline (fixtures/regression/*.json:
     /// statistic -> value and tolerance): a report's headline (DIR/summary.json), or the mean
     /// over `train` run directories (final test success, final evaluation, first epoch at
@@ -85,7 +65,7 @@ pub enum Command {
     },
     /// The Hypothesis-4 report (paper section 5.4, Figures 4-6, Table 2): flat DIAL on `dlg`
     /// and `waiting` over seeds, the gradients reaching every message, a computed verdict.
-    /// Settings: analyses/hypothesis4.toml.
+    /// Built-in settings (a copy is analyses/hypothesis4.toml; pass --config to use an edited one).
     Hypothesis4 {
         /// Number of seeds [default: from the analysis, 10].
         #[arg(long)]
@@ -94,7 +74,8 @@ pub enum Command {
         /// beyond it are dropped and the last epoch is probed.
         #[arg(long)]
         epochs: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (about a minute; for CI and a first look).
+        /// Small networks, few epochs, 2 seeds (under half a minute on 2 cores; for CI and a
+        /// first look).
         #[arg(long)]
         quick: bool,
         /// Routing of the DLG message gradients: correct, paper or both.
@@ -117,12 +98,12 @@ pub enum Command {
     /// The gradient-flow report (paper section 5.4, Hypothesis 4's mechanism): flat DIAL on
     /// `dlg` and `waiting`; each message gradient split by the lag of its TD error, the TD
     /// errors per step, the receiver's hidden-state Jacobian, a computed verdict.
-    /// Settings: analyses/gradflow.toml.
+    /// Built-in settings (a copy is analyses/gradflow.toml; pass --config to use an edited one).
     Gradflow {
         /// Number of seeds [default: from the analysis].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (under a minute and a half; for CI).
+        /// Small networks, few epochs, 2 seeds (under half a minute on 2 cores; for CI).
         #[arg(long)]
         quick: bool,
         /// Report directory [default: reports/gradflow, or reports/gradflow-quick].
@@ -135,22 +116,23 @@ pub enum Command {
     },
     /// The Hypothesis-2 report (paper sections 4.2.2, 5.2): RIAL with imitation of the expert's
     /// actions and messages on `dlg` over seeds; learning curve against the naive baseline and
-    /// the oracle, what the messages say about the lever. Settings: analyses/hypothesis2.toml.
+    /// the oracle, what the messages say about the lever.
+    /// Built-in settings (a copy is analyses/hypothesis2.toml; pass --config to use an edited one).
     Hypothesis2(ImitationArgs),
     /// The Hypothesis-3 report (paper sections 4.2.3, 5.3): DIAL with imitation of the expert's
     /// actions only on `dlg` over seeds; success, the lever-message mutual information per
     /// evaluation, and a naive "pull on arrival" solution named from the data.
-    /// Settings: analyses/hypothesis3.toml.
+    /// Built-in settings (a copy is analyses/hypothesis3.toml; pass --config to use an edited one).
     Hypothesis3(ImitationArgs),
     /// The Table-3 report (paper section 5.5): hierarchical DIAL on the hierarchical DLG, its
     /// halves trained alone, flat DIAL on the DLG as baseline; learning curves, the gradients at
     /// the meta-controller's channel, the learned goals, a computed verdict.
-    /// Settings: analyses/hierarchy.toml.
+    /// Built-in settings (a copy is analyses/hierarchy.toml; pass --config to use an edited one).
     Hierarchy {
         /// Number of seeds [default: from the analysis, 5].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (well under 90 s; for CI and a first look).
+        /// Small networks, few epochs, 2 seeds (seconds; for CI and a first look).
         #[arg(long)]
         quick: bool,
         /// Schedule of the combined runs: lower-first (docs/reference-code.md §6.4), fixed, or both
@@ -205,14 +187,14 @@ pub enum Command {
     },
     /// The Hypothesis-1 report (paper section 5.1, Table 1): RNN size x layers x seeds on the
     /// derived games no-limit, memory and waiting; the fastest and the smallest configuration
-    /// reaching 95 % test success in every seed. Settings: analyses/hypothesis1.toml. Runs
+    /// reaching 95 % test success in every seed. Built-in settings (a copy is analyses/hypothesis1.toml; pass --config to use an edited one). Runs
     /// already finished in the runs directory are skipped (resume); run directories are never
     /// replaced.
     Hypothesis1 {
         /// Number of seeds [default: from the analysis, 3].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Tiny grid, few epochs, 2 seeds (well under a minute; for CI and a first look).
+        /// Tiny grid, few epochs, 2 seeds (seconds; for CI and a first look).
         #[arg(long)]
         quick: bool,
         /// Report directory [default: reports/hypothesis1, or reports/hypothesis1-quick].
@@ -226,12 +208,14 @@ pub enum Command {
     /// The switch riddle of the DIAL paper as a sanity benchmark of the DIAL engine: n = 3 and
     /// n = 4 over seeds, reward normalised by the oracle against epochs, the published DIAL
     /// curve and the no-communication floor beside it, a computed verdict.
-    /// Settings: analyses/switch-report.toml, analyses/switch.toml, analyses/switch-4.toml.
+    /// Built-in settings (a copy is analyses/switch-report.toml; pass --config to use an edited one). The runs are the
+    /// analyses `switch` (n = 3) and `switch-4` (n = 4), unless that file has whole `[n3]` or
+    /// `[n4]` tables.
     Switch {
         /// Number of seeds [default: from the settings, 5].
         #[arg(long)]
         seeds: Option<usize>,
-        /// Small networks, few epochs, 2 seeds (well under a minute; for CI).
+        /// Small networks, few epochs, 2 seeds (seconds; for CI).
         #[arg(long)]
         quick: bool,
         /// Numbers of prisoners to run: 3, 4 or both.
@@ -311,7 +295,7 @@ pub struct ImitationArgs {
     /// Number of seeds [default: from the analysis].
     #[arg(long)]
     seeds: Option<usize>,
-    /// Small network, few epochs, 2 seeds (well under a minute; for CI and a first look).
+    /// Small network, few epochs, 2 seeds (seconds; for CI and a first look).
     #[arg(long)]
     quick: bool,
     /// Report directory [default: `reports/<name>`, or `reports/<name>-quick`].
@@ -334,7 +318,11 @@ pub struct PlanFlags {
     /// a Slurm job array or GNU parallel), then build the report with `dlg-analyze report`.
     #[arg(long, value_name = "FILE")]
     emit_jobs: Option<PathBuf>,
-    /// Override a setting of the report's analysis TOML, KEY=VALUE with a TOML value
+    /// The report's settings file, replacing the built-in one (`dlg-analyze analyses NAME`
+    /// prints that; edit a copy), checked as the built-in one is.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override a setting of the report's settings file, KEY=VALUE with a TOML value
     /// (repeatable), e.g. `--set dlg.train.learning_rate=5e-4`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -364,7 +352,9 @@ impl PlanFlags {
             emit_jobs: self.emit_jobs,
             jobs: flags.jobs,
             force: flags.force,
-            quiet: flags.quiet,
+            progress: flags.progress.unless_quiet(flags.quiet),
+            tensorboard: flags.tensorboard.clone(),
+            config: self.config,
             sets: self.set,
             memory_check: !self.no_memory_check,
             clear_stale_claims: self.clear_stale_claims,
@@ -382,9 +372,17 @@ pub struct ReportFlags {
     /// one is complete; `--force false` stops instead of touching it.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     force: bool,
-    /// No progress bars.
+    /// No progress (the same as `--progress none`).
     #[arg(long)]
     quiet: bool,
+    /// Progress on stderr: bars, lines (a line per run about every 30 s and one per finished
+    /// run, for logs), none, or auto (bars on a terminal, else lines).
+    #[arg(long, value_enum, default_value_t = Progress::Auto)]
+    progress: Progress,
+    /// Write TensorBoard event files as the runs train (test success, TD loss, the message
+    /// gradients), one run per subdirectory of DIR: `tensorboard --logdir DIR`.
+    #[arg(long, value_name = "DIR")]
+    tensorboard: Option<PathBuf>,
     /// Also write the report's headline statistics with tolerances as a regression baseline
     /// to this file, replacing it (used for `fixtures/regression/<name>-quick.json`; the
     /// same as `dlg-analyze check --write-baseline FILE --force OUT`).
@@ -399,374 +397,9 @@ fn agents_parser() -> impl clap::builder::TypedValueParser<Value = usize> {
         .map(|s| s.parse::<usize>().expect("a possible value"))
 }
 
-/// `reports/<name>`, or `reports/<name>-quick` for a `--quick` report.
-fn default_report_dir(name: &str, quick: bool) -> PathBuf {
-    PathBuf::from(format!(
-        "reports/{name}{}",
-        if quick { "-quick" } else { "" }
-    ))
-}
-
-/// `--write-baseline FILE`: the regression baseline of the report just written to `out`,
-/// only when asked for (the same file as `check --write-baseline FILE --force OUT`).
-fn save_baseline(path: Option<PathBuf>, out: &std::path::Path) -> Result<()> {
-    if let Some(path) = path {
-        let n = crate::check::write_baseline(&[out.to_path_buf()], &path, true)?;
-        println!(
-            "wrote regression baseline {} ({n} statistics)",
-            path.display()
-        );
-    }
-    Ok(())
-}
-
-/// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 8] = [
-    "gradflow",
-    "hierarchy",
-    "hypothesis1",
-    "hypothesis2",
-    "hypothesis3",
-    "hypothesis4",
-    "sensitivity",
-    "switch",
-];
-
-/// The flags of `dlg-analyze sensitivity`.
-#[derive(Debug, clap::Args)]
-pub struct SensitivityArgs {
-    /// The base: a named analysis (`dlg-analyze analyses`), a TOML file, or a report's game
-    /// section: `hypothesis4:dlg` (the default Hypothesis-4 report's DLG), `hypothesis4-paper:dlg`
-    /// (the paper's), `hypothesis4:waiting`, `hypothesis4-paper:waiting`.
-    base: String,
-    /// One variant: the base with KEY=VALUE (a TOML value), e.g. `--vary model.rnn=lstm`
-    /// (repeatable: one variant each).
-    #[arg(long, value_name = "KEY=VALUE", required = true)]
-    vary: Vec<String>,
-    /// Seeds per variant [default: 10].
-    #[arg(long)]
-    seeds: Option<usize>,
-    /// At most 64 units and 300 epochs, 2 seeds (a check of the pipeline).
-    #[arg(long)]
-    quick: bool,
-    /// Report directory [default: reports/sensitivity, or reports/sensitivity-quick].
-    #[arg(long)]
-    out: Option<PathBuf>,
-    #[command(flatten)]
-    plan: PlanFlags,
-    #[command(flatten)]
-    flags: ReportFlags,
-}
-
-/// The base configuration of `sensitivity BASE`: `REPORT:GAME` names a game section of a
-/// built-in Hypothesis-4 settings file, anything else is an analysis or a file.
-fn sensitivity_base(base: &str) -> Result<crate::config::Config> {
-    use crate::experiments::hypothesis4::{H4Config, H4Settings};
-    let Some((report, game)) = base.split_once(':') else {
-        return Ok(analyses::load(base)?.1);
-    };
-    let settings = match report {
-        "hypothesis4" => H4Settings::Default,
-        "hypothesis4-paper" => H4Settings::Paper,
-        _ => {
-            return Err(Error::config(
-                "BASE",
-                format!(
-                    "`{report}` in `{base}`: allowed reports are hypothesis4 and hypothesis4-paper"
-                ),
-            ))
-        }
-    };
-    let h = H4Config::load(settings)?;
-    match game {
-        "dlg" => Ok(h.dlg),
-        "waiting" => Ok(h.waiting),
-        _ => Err(Error::config(
-            "BASE",
-            format!("`{game}` in `{base}`: allowed sections are dlg and waiting"),
-        )),
-    }
-}
-
-/// `dlg-analyze sensitivity`.
-fn sensitivity_command(a: SensitivityArgs) -> Result<()> {
-    let base = sensitivity_base(&a.base)?;
-    report_command(
-        "sensitivity",
-        a.seeds,
-        a.quick,
-        a.out,
-        a.plan,
-        a.flags,
-        |report| {
-            use crate::experiments::sensitivity::{run_sensitivity, SensitivityOptions};
-            let opts = SensitivityOptions {
-                report,
-                base_name: a.base,
-                base,
-                vary: a.vary,
-            };
-            Ok(run_sensitivity(&opts)?.map(|s| s.verdict))
-        },
-    )
-}
-
-/// A report command's outcome: the summary of the report it wrote, or None after it emitted
-/// its runs' commands (said here).
-fn finished<S>(
-    name: &str,
-    opts: &crate::experiments::runs::ReportOptions,
-    outcome: crate::experiments::runs::Outcome<S>,
-) -> Option<S> {
-    use crate::experiments::runs::Outcome;
-    match outcome {
-        Outcome::Report(s) => Some(*s),
-        Outcome::Emitted(e) => {
-            let runs = opts.runs_dir();
-            println!(
-                "wrote {} commands to {} ({} runs already finished in {})",
-                e.written,
-                e.file.display(),
-                e.finished,
-                runs.display()
-            );
-            if !e.waiting.is_empty() {
-                println!(
-                    "{} runs need the results of these first ({}): once they are finished, run the same command again for their commands",
-                    e.waiting.len(),
-                    e.waiting.join(", ")
-                );
-            }
-            println!(
-                "then build the report: dlg-analyze report {name} --runs {}",
-                runs.display()
-            );
-            None
-        }
-    }
-}
-
-/// The end of a report command: its verdict, and where it went.
-fn print_report(verdict: &[String], out: &std::path::Path, seconds: f64, contents: &str) {
-    for p in verdict {
-        println!("{p}\n");
-    }
-    println!("wrote {} in {seconds:.0} s ({contents})", out.display());
-}
-
-/// `hypothesis2` or `hypothesis3`.
-fn imitation_command(h: crate::experiments::imitation::Hypothesis, a: ImitationArgs) -> Result<()> {
-    use crate::experiments::imitation::{run_imitation, ImitationOptions};
-    report_command(
-        h.name(),
-        a.seeds,
-        a.quick,
-        a.out,
-        a.plan,
-        a.flags,
-        |report| Ok(run_imitation(h, &ImitationOptions { report })?.map(|s| s.verdict)),
-    )
-}
-
-/// A report command: its options from the shared flags, then `run`, which trains (or emits the
-/// runs' commands) and gives the report's verdict; the baseline when asked for, and where the
-/// report went.
-fn report_command(
-    name: &str,
-    seeds: Option<usize>,
-    quick: bool,
-    out: Option<PathBuf>,
-    plan: PlanFlags,
-    flags: ReportFlags,
-    run: impl FnOnce(
-        crate::experiments::runs::ReportOptions,
-    ) -> Result<crate::experiments::runs::Outcome<Vec<String>>>,
-) -> Result<()> {
-    let start = std::time::Instant::now();
-    let out = out.unwrap_or_else(|| default_report_dir(name, quick));
-    let report = plan.options(&flags, seeds, quick, out);
-    let Some(verdict) = finished(name, &report, run(report.clone())?) else {
-        return Ok(());
-    };
-    save_baseline(flags.write_baseline, &report.out)?;
-    print_report(
-        &verdict,
-        &report.out,
-        start.elapsed().as_secs_f64(),
-        "index.md, figures, tables, summary.json",
-    );
-    Ok(())
-}
-
-/// Claim the run directory `dir` for this process: refused while another live process trains
-/// it; a claim left by a dead process of this machine is taken over (with a note).
-fn claim_run(dir: &std::path::Path) -> Result<run::Claim> {
-    for _ in 0..2 {
-        match run::try_claim(dir)? {
-            run::ClaimOutcome::Claimed(c) => return Ok(c),
-            run::ClaimOutcome::Held(info, path) => {
-                return Err(Error::refused(
-                    dir,
-                    format!(
-                        "is being trained by {info} (claim file `{}`); wait for it, or delete the claim file if that process is gone",
-                        path.display()
-                    ),
-                ))
-            }
-            run::ClaimOutcome::Stale(info, path) => {
-                eprintln!(
-                    "note: removed the stale claim `{}` of {info}, which no longer runs",
-                    path.display()
-                );
-                let _ = std::fs::remove_file(&path);
-            }
-        }
-    }
-    Err(Error::refused(dir, "its claim file keeps reappearing"))
-}
-
-/// The `train` flags of a hierarchical run.
-struct HierarchyTrainArgs {
-    seed: Option<u64>,
-    epochs: Option<usize>,
-    out: Option<PathBuf>,
-    force: bool,
-    no_memory_check: bool,
-    quiet: bool,
-    set: Vec<String>,
-}
-
-/// `dlg-analyze train FILE` for a hierarchical config (`[upper]`, `[lower]`): the same steps
-/// as a flat run, with `learn::hierarchy`.
-fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
-    let file = std::path::Path::new(path);
-    let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
-    let name = file
-        .file_stem()
-        .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
-    let mut cfg = crate::config::HierarchyConfig::from_toml(&text, path)?;
-    if let Some(s) = a.seed {
-        cfg.seed = s;
-    }
-    if let Some(e) = a.epochs {
-        cfg.epochs = e;
-        cfg.probe.checkpoints.retain(|&c| c <= e);
-    }
-    let cfg = crate::config::with_sets(&cfg, &a.set)?;
-    cfg.validate()?;
-    let _ = a.no_memory_check; // no memory estimate for hierarchical runs: they are small
-    let dir = a
-        .out
-        .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
-    let staged = StagedDir::new(&dir, Output::Run, a.force)?;
-    let claim = claim_run(&dir)?;
-    let pb = progress_bar(cfg.epochs as u64, a.quiet, &name);
-    let r = crate::learn::hierarchy::train(&cfg, &mut |row| {
-        pb.inc(1);
-        if let Some((t, _)) = row.test {
-            pb.set_message(format!("test {t:.3}"));
-        }
-    })?;
-    pb.finish_and_clear();
-    run::write_hierarchy_run_files(staged.path(), &name, &r)?;
-    staged.commit()?;
-    drop(claim);
-    println!(
-        "{name} seed {} (hierarchical): {} epochs in {:.1} s; final test success {}; wrote {}",
-        cfg.seed,
-        r.epochs.len(),
-        r.wall_seconds,
-        r.epochs
-            .iter()
-            .rev()
-            .find_map(|e| e.test)
-            .map_or("-".into(), |t| format!("{:.3}", t.0)),
-        dir.display()
-    );
-    Ok(())
-}
-
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train {
-            analysis,
-            seed,
-            epochs,
-            routing,
-            out,
-            force,
-            no_memory_check,
-            quiet,
-            set,
-        } => {
-            let hierarchical =
-                std::fs::read_to_string(&analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
-            if hierarchical {
-                if routing.is_some() {
-                    return Err(Error::config(
-                        "--routing",
-                        "applies to flat runs only; a hierarchical run routes its gradients correctly",
-                    ));
-                }
-                let opts = HierarchyTrainArgs {
-                    seed,
-                    epochs,
-                    out,
-                    force,
-                    no_memory_check,
-                    quiet,
-                    set,
-                };
-                return train_hierarchy(&analysis, opts);
-            }
-            let (name, mut cfg) = analyses::load(&analysis)?;
-            if let Some(r) = routing {
-                cfg.train.routing = r;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            if let Some(e) = epochs {
-                cfg.epochs = e;
-                cfg.probe.checkpoints.retain(|&c| c <= e);
-            }
-            let cfg = cfg.with_overrides(&set)?;
-            cfg.validate()?;
-            let dir = out.unwrap_or_else(|| {
-                PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed))
-            });
-            // Everything that could refuse the run is checked before training: the output
-            // (staged now, so a bad or long name fails here), the memory, another writer.
-            let staged = StagedDir::new(&dir, Output::Run, force)?;
-            if !no_memory_check {
-                run::check_memory(&cfg, 1, &dir, "--no-memory-check")?;
-            }
-            let claim = claim_run(&dir)?;
-            let pb = progress_bar(cfg.epochs as u64, quiet, &name);
-            let result = run::train(&cfg, &mut |row| {
-                pb.inc(1);
-                if let Some(t) = row.test_success {
-                    pb.set_message(format!("test {t:.3}"));
-                }
-            })?;
-            pb.finish_and_clear();
-            run::write_run_files(staged.path(), &name, &result)?;
-            staged.commit()?;
-            drop(claim);
-            let info = run::run_info(&name, &result);
-            println!(
-                "{name} seed {}: {} epochs in {:.1} s (the epochs themselves {:.1} s, {:.1} epochs/s; see run.json's seconds); final test success {}; first epoch with test success >= 0.95: {}; wrote {}",
-                cfg.seed,
-                result.epochs.len(),
-                result.wall_seconds,
-                result.seconds.epochs,
-                info.epochs_per_second,
-                info.final_test_success.map_or("-".into(), |v| format!("{v:.3}")),
-                info.first_epoch_test_success_095.map_or("never".into(), |e| e.to_string()),
-                dir.display()
-            );
-            Ok(())
-        }
+        Command::Train(a) => train::command(a),
         Command::Bench {
             games,
             hidden,
@@ -821,7 +454,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => {
             use crate::experiments::hypothesis4::{run_hypothesis4, H4Config, H4Options};
             // Each settings file has its own report directory.
-            let dir = H4Config::load(settings)?.report_name;
+            let dir = H4Config::load_builtin(settings)?.report_name;
             let out = out.or_else(|| Some(default_report_dir(&dir, quick)));
             report_command("hypothesis4", seeds, quick, out, plan, flags, |report| {
                 let opts = H4Options {
@@ -838,103 +471,7 @@ pub fn run(cli: Cli) -> Result<()> {
             runs,
             out,
             force,
-        } => {
-            let start = std::time::Instant::now();
-            let m = crate::experiments::runs::read_manifest(&runs)?;
-            if m.sweep != name {
-                return Err(Error::config(
-                    "NAME",
-                    format!(
-                        "`{}` holds the runs of a `{}` report, not `{name}`",
-                        runs.display(),
-                        m.sweep
-                    ),
-                ));
-            }
-            // A report of other built-in settings has its own directory (`report_name`).
-            let dir_name = m
-                .settings
-                .get("report_name")
-                .and_then(toml::Value::as_str)
-                .unwrap_or(&name)
-                .to_string();
-            let out = out.unwrap_or_else(|| default_report_dir(&dir_name, m.quick));
-            match name.as_str() {
-                "hypothesis4" => {
-                    let s =
-                        crate::experiments::hypothesis4::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "gradflow" => {
-                    let s = crate::experiments::gradflow::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "hierarchy" => {
-                    let s =
-                        crate::experiments::hierarchy::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "hypothesis1" => {
-                    let s =
-                        crate::experiments::hypothesis1::report_from_runs(&m, &runs, &out, force)?;
-                    print_h1(&s, &out, start.elapsed().as_secs_f64());
-                }
-                "hypothesis2" | "hypothesis3" => {
-                    let s =
-                        crate::experiments::imitation::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figures, tables, summary.json",
-                    );
-                }
-                "sensitivity" => {
-                    let s =
-                        crate::experiments::sensitivity::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figure, tables, summary.json",
-                    );
-                }
-                "switch" => {
-                    let s = crate::experiments::switch::report_from_runs(&m, &runs, &out, force)?;
-                    print_report(
-                        &s.verdict,
-                        &out,
-                        start.elapsed().as_secs_f64(),
-                        "index.md, figure, tables, summary.json",
-                    );
-                }
-                other => {
-                    return Err(Error::config(
-                        "NAME",
-                        format!(
-                            "`{other}` is no report built from runs; allowed: {}",
-                            REPORTS_FROM_RUNS.join(", ")
-                        ),
-                    ))
-                }
-            }
-            Ok(())
-        }
+        } => report_from_runs(&name, &runs, out, force),
         Command::Gradflow {
             seeds,
             quick,
@@ -986,12 +523,7 @@ pub fn run(cli: Cli) -> Result<()> {
             write_baseline,
             force,
         } => crate::check::command(&paths, junit.as_deref(), write_baseline.as_deref(), force),
-        Command::Analyses => {
-            for (name, text) in analyses::TRAINING {
-                println!("{name:<10} {}", analyses::describe(text));
-            }
-            Ok(())
-        }
+        Command::Analyses { name } => analyses_command(name.as_deref()),
         Command::Hypothesis1 {
             seeds,
             quick,
@@ -1065,22 +597,18 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-fn print_h1(s: &crate::experiments::hypothesis1::Summary, out: &std::path::Path, secs: f64) {
-    for p in &s.verdict {
-        println!("{p}\n");
+/// `dlg-analyze analyses [NAME]`.
+fn analyses_command(name: Option<&str>) -> Result<()> {
+    if let Some(name) = name {
+        print!("{}", analyses::builtin_or_error(name)?);
+        return Ok(());
     }
-    for d in &s.runs_damaged {
-        eprintln!("damaged run {}: {}", d.run, d.reason);
+    for (name, text) in analyses::TRAINING {
+        println!("{name:<13} {}", analyses::describe(text));
     }
-    println!(
-        "wrote {} in {secs:.0} s from {} of {} runs{} (index.md, table1.csv, curves, summary.json)",
-        out.display(),
-        s.runs_done,
-        s.runs_expected,
-        if s.runs_damaged.is_empty() {
-            String::new()
-        } else {
-            format!("; {} damaged, not counted", s.runs_damaged.len())
-        }
-    );
+    println!("\nreport settings (`dlg-analyze analyses NAME` prints one; a report's --config takes an edited copy):");
+    for (name, text) in analyses::REPORTS {
+        println!("{name:<13} {}", analyses::describe(text));
+    }
+    Ok(())
 }
