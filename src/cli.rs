@@ -5,11 +5,10 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+mod train;
+
 use crate::analyses;
 use crate::error::{Error, Result};
-use crate::progress::progress_bar;
-use crate::report::{Output, StagedDir};
-use crate::run;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -26,36 +25,9 @@ pub struct Cli {
 pub enum Command {
     /// Train one run of an analysis and write its run directory
     /// (config.toml, epochs.csv, grad_steps.csv, probe_trials.csv, checkpoints.csv, run.json).
-    Train {
-        /// A named analysis (see `dlg-analyze analyses`) or a path to a TOML file.
-        analysis: String,
-        /// Seed of every random draw (overrides the analysis).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Number of training epochs (overrides the analysis).
-        #[arg(long)]
-        epochs: Option<usize>,
-        /// Routing of message gradients: correct, or paper (the reference code's final-state
-        /// routing, docs/reference-code.md §9.1) (overrides the analysis).
-        #[arg(long, value_enum)]
-        routing: Option<crate::config::Routing>,
-        /// Run directory (default: `reports/train/<analysis>-seed<N>`).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Replace an existing run directory (only one that `train` made).
-        #[arg(long)]
-        force: bool,
-        /// Train even if the run's estimated memory exceeds the memory available.
-        #[arg(long)]
-        no_memory_check: bool,
-        /// No progress bar, only the final summary line.
-        #[arg(long)]
-        quiet: bool,
-        /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
-        /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-    },
+    /// Exits 3 when the run diverges (its loss, gradients or parameters became non-finite):
+    /// the run directory records it as diverged.
+    Train(train::TrainArgs),
     /// List the named analyses.
     Analyses,
     /// Check measured statistics against a regression baseline (fixtures/regression/*.json:
@@ -507,175 +479,9 @@ fn report_command(
     Ok(())
 }
 
-/// Claim the run directory `dir` for this process: refused while another live process trains
-/// it; a claim left by a dead process of this machine is taken over (with a note).
-fn claim_run(dir: &std::path::Path) -> Result<run::Claim> {
-    for _ in 0..2 {
-        match run::try_claim(dir)? {
-            run::ClaimOutcome::Claimed(c) => return Ok(c),
-            run::ClaimOutcome::Held(info, path) => {
-                return Err(Error::refused(
-                    dir,
-                    format!(
-                        "is being trained by {info} (claim file `{}`); wait for it, or delete the claim file if that process is gone",
-                        path.display()
-                    ),
-                ))
-            }
-            run::ClaimOutcome::Stale(info, path) => {
-                eprintln!(
-                    "note: removed the stale claim `{}` of {info}, which no longer runs",
-                    path.display()
-                );
-                let _ = std::fs::remove_file(&path);
-            }
-        }
-    }
-    Err(Error::refused(dir, "its claim file keeps reappearing"))
-}
-
-/// The `train` flags of a hierarchical run.
-struct HierarchyTrainArgs {
-    seed: Option<u64>,
-    epochs: Option<usize>,
-    out: Option<PathBuf>,
-    force: bool,
-    no_memory_check: bool,
-    quiet: bool,
-    set: Vec<String>,
-}
-
-/// `dlg-analyze train FILE` for a hierarchical config (`[upper]`, `[lower]`): the same steps
-/// as a flat run, with `learn::hierarchy`.
-fn train_hierarchy(path: &str, a: HierarchyTrainArgs) -> Result<()> {
-    let file = std::path::Path::new(path);
-    let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
-    let name = file
-        .file_stem()
-        .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
-    let mut cfg = crate::config::HierarchyConfig::from_toml(&text, path)?;
-    if let Some(s) = a.seed {
-        cfg.seed = s;
-    }
-    if let Some(e) = a.epochs {
-        cfg.epochs = e;
-        cfg.probe.checkpoints.retain(|&c| c <= e);
-    }
-    let cfg = crate::config::with_sets(&cfg, &a.set)?;
-    cfg.validate()?;
-    let _ = a.no_memory_check; // no memory estimate for hierarchical runs: they are small
-    let dir = a
-        .out
-        .unwrap_or_else(|| PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed)));
-    let staged = StagedDir::new(&dir, Output::Run, a.force)?;
-    let claim = claim_run(&dir)?;
-    let pb = progress_bar(cfg.epochs as u64, a.quiet, &name);
-    let r = crate::learn::hierarchy::train(&cfg, &mut |row| {
-        pb.inc(1);
-        if let Some((t, _)) = row.test {
-            pb.set_message(format!("test {t:.3}"));
-        }
-    })?;
-    pb.finish_and_clear();
-    run::write_hierarchy_run_files(staged.path(), &name, &r)?;
-    staged.commit()?;
-    drop(claim);
-    println!(
-        "{name} seed {} (hierarchical): {} epochs in {:.1} s; final test success {}; wrote {}",
-        cfg.seed,
-        r.epochs.len(),
-        r.wall_seconds,
-        r.epochs
-            .iter()
-            .rev()
-            .find_map(|e| e.test)
-            .map_or("-".into(), |t| format!("{:.3}", t.0)),
-        dir.display()
-    );
-    Ok(())
-}
-
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train {
-            analysis,
-            seed,
-            epochs,
-            routing,
-            out,
-            force,
-            no_memory_check,
-            quiet,
-            set,
-        } => {
-            let hierarchical =
-                std::fs::read_to_string(&analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
-            if hierarchical {
-                if routing.is_some() {
-                    return Err(Error::config(
-                        "--routing",
-                        "applies to flat runs only; a hierarchical run routes its gradients correctly",
-                    ));
-                }
-                let opts = HierarchyTrainArgs {
-                    seed,
-                    epochs,
-                    out,
-                    force,
-                    no_memory_check,
-                    quiet,
-                    set,
-                };
-                return train_hierarchy(&analysis, opts);
-            }
-            let (name, mut cfg) = analyses::load(&analysis)?;
-            if let Some(r) = routing {
-                cfg.train.routing = r;
-            }
-            if let Some(s) = seed {
-                cfg.seed = s;
-            }
-            if let Some(e) = epochs {
-                cfg.epochs = e;
-                cfg.probe.checkpoints.retain(|&c| c <= e);
-            }
-            let cfg = cfg.with_overrides(&set)?;
-            cfg.validate()?;
-            let dir = out.unwrap_or_else(|| {
-                PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed))
-            });
-            // Everything that could refuse the run is checked before training: the output
-            // (staged now, so a bad or long name fails here), the memory, another writer.
-            let staged = StagedDir::new(&dir, Output::Run, force)?;
-            if !no_memory_check {
-                run::check_memory(&cfg, 1, &dir, "--no-memory-check")?;
-            }
-            let claim = claim_run(&dir)?;
-            let pb = progress_bar(cfg.epochs as u64, quiet, &name);
-            let result = run::train(&cfg, &mut |row| {
-                pb.inc(1);
-                if let Some(t) = row.test_success {
-                    pb.set_message(format!("test {t:.3}"));
-                }
-            })?;
-            pb.finish_and_clear();
-            run::write_run_files(staged.path(), &name, &result)?;
-            staged.commit()?;
-            drop(claim);
-            let info = run::run_info(&name, &result);
-            println!(
-                "{name} seed {}: {} epochs in {:.1} s (the epochs themselves {:.1} s, {:.1} epochs/s; see run.json's seconds); final test success {}; first epoch with test success >= 0.95: {}; wrote {}",
-                cfg.seed,
-                result.epochs.len(),
-                result.wall_seconds,
-                result.seconds.epochs,
-                info.epochs_per_second,
-                info.final_test_success.map_or("-".into(), |v| format!("{v:.3}")),
-                info.first_epoch_test_success_095.map_or("never".into(), |e| e.to_string()),
-                dir.display()
-            );
-            Ok(())
-        }
+        Command::Train(a) => train::command(a),
         Command::Bench {
             games,
             hidden,

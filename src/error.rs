@@ -39,9 +39,19 @@ pub enum Error {
     #[error("`{}`: {reason}", path.display())]
     Refused { path: PathBuf, reason: String },
 
-    /// SIGINT or SIGTERM arrived; the work stopped at the next epoch and wrote nothing.
+    /// Input that the product wrote but that is no longer what it wrote (a run directory cut
+    /// short, a non-finite number): named, never used.
+    #[error("{0}")]
+    Damaged(String),
+
+    /// A run diverged (its loss, gradients or parameters became non-finite): recorded as such
+    /// in its run directory, never averaged in.
+    #[error("{0}")]
+    Diverged(String),
+
+    /// SIGINT, SIGTERM or SIGHUP arrived; the work stopped at the next epoch and wrote nothing.
     #[error(
-        "interrupted (SIGINT or SIGTERM): stopped at an epoch boundary; unfinished outputs removed"
+        "interrupted (SIGINT, SIGTERM or SIGHUP): stopped at an epoch boundary; unfinished outputs removed"
     )]
     Interrupted,
 
@@ -69,11 +79,17 @@ impl Error {
         }
     }
 
-    /// The process exit code of this error: 2 for bad input or a refused output (nothing was
-    /// done), 130 for an interrupt (as a shell reports SIGINT), 1 for everything else.
+    /// The process exit code of this error: 2 for bad or damaged input or a refused output
+    /// (nothing was done), 3 for a diverged run (`train`: the run directory records it; the
+    /// other commands: a diverged run was given), 130 for an interrupt (as a shell reports
+    /// SIGINT), 1 for everything else.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Config { .. } | Error::Exists { .. } | Error::Refused { .. } => 2,
+            Error::Config { .. }
+            | Error::Exists { .. }
+            | Error::Refused { .. }
+            | Error::Damaged(_) => 2,
+            Error::Diverged(_) => 3,
             Error::Interrupted => 130,
             _ => 1,
         }

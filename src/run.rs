@@ -13,7 +13,7 @@ use crate::config::HierarchyConfig;
 use crate::error::Result;
 use crate::learn::evaluate::evaluate_messages;
 use crate::learn::hierarchy::{GoalSample, HierarchyRow, HierarchyRun};
-use crate::learn::stop::{timed, train_loop, RunSeconds, StopRule};
+use crate::learn::stop::{timed, train_loop, Divergence, RunSeconds, StopRule};
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
@@ -46,6 +46,8 @@ pub struct RunResult {
     pub final_eval: Option<MessageEval>,
     /// (checkpoint epoch, gradient-flow statistics) when `probe.flow_directions` > 0.
     pub flow: Vec<(usize, FlowStats)>,
+    /// Set when the run diverged: it stopped at that epoch, without its final evaluations.
+    pub diverged: Option<Divergence>,
 }
 
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
@@ -87,7 +89,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         t.stop_patience,
         cfg.epochs,
     );
-    train_loop(
+    let diverged = train_loop(
         &mut trainer,
         t.test_every,
         stop,
@@ -110,8 +112,13 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             timed(&mut eval_seconds, || messages.at(trainer, false))
         },
     )?;
-    timed(&mut eval_seconds, || messages.at(&trainer, true))?;
-    let final_eval = timed(&mut eval_seconds, || final_evaluation(&trainer, cfg))?;
+    // A diverged network's evaluations would be of non-finite weights.
+    let final_eval = if diverged.is_some() {
+        None
+    } else {
+        timed(&mut eval_seconds, || messages.at(&trainer, true))?;
+        timed(&mut eval_seconds, || final_evaluation(&trainer, cfg))?
+    };
     let wall = start.elapsed().as_secs_f64();
     let seconds = seconds.finish(probe_seconds, eval_seconds, wall);
     Ok(RunResult {
@@ -125,6 +132,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         message_evals: messages.evals,
         final_eval,
         flow,
+        diverged,
     })
 }
 
@@ -419,6 +427,60 @@ pub struct RunInfo {
     /// Where the wall time went (absent in run directories of earlier versions).
     #[serde(default)]
     pub seconds: RunSeconds,
+    /// "finished", or "diverged" (then `diverged` says where and why).
+    pub outcome: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diverged: Option<Divergence>,
+    /// Which process trained it (several may share a runs directory).
+    pub host: String,
+    pub pid: u32,
+}
+
+/// "2 of 10 runs diverged, and a diverged run is never averaged in: NAME (diverged at epoch
+/// 3: ...); ...": the one wording of every command that meets diverged runs (`diverged`:
+/// (run, where and why), of `total` runs).
+pub fn diverged_runs_note(total: usize, diverged: &[(String, Divergence)]) -> String {
+    let list: Vec<String> = diverged.iter().map(|(n, d)| format!("{n} ({d})")).collect();
+    format!(
+        "{} of {total} runs diverged, and a diverged run is never averaged in: {}",
+        diverged.len(),
+        list.join("; ")
+    )
+}
+
+/// The divergence that the run directory `dir` records in its `run.json` (None: finished).
+pub fn divergence_of(dir: &Path) -> std::result::Result<Option<Divergence>, String> {
+    let path = dir.join("run.json");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
+    let info: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| format!("`{}`: not valid JSON: {e}", path.display()))?;
+    recorded_divergence(&info).map_err(|e| format!("`{}`: {e}", dir.display()))
+}
+
+/// `run.json`'s `outcome` of a run.
+pub fn outcome_name(d: &Option<Divergence>) -> &'static str {
+    if d.is_some() {
+        "diverged"
+    } else {
+        "finished"
+    }
+}
+
+/// The divergence a run directory's `run.json` records (None for a finished run, also of an
+/// earlier version, which has no `outcome`).
+pub fn recorded_divergence(
+    info: &serde_json::Value,
+) -> std::result::Result<Option<Divergence>, String> {
+    match info.get("outcome").and_then(|o| o.as_str()) {
+        None | Some("finished") => Ok(None),
+        Some("diverged") => serde_json::from_value(info["diverged"].clone())
+            .map(Some)
+            .map_err(|e| format!("`run.json`: outcome `diverged` without its details: {e}")),
+        Some(other) => Err(format!(
+            "`run.json`: outcome `{other}`, not `finished` or `diverged`"
+        )),
+    }
 }
 
 pub const CANDLE_VERSION: &str = "0.11";
@@ -475,6 +537,10 @@ pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
         first_epoch_test_success_095: first_epoch_reaching(r, 0.95),
         final_test_success: r.epochs.iter().rev().find_map(|e| e.test_success),
         seconds: r.seconds,
+        outcome: outcome_name(&r.diverged),
+        diverged: r.diverged.clone(),
+        host: crate::report::atomic::host_name(),
+        pid: std::process::id(),
     }
 }
 
@@ -510,6 +576,7 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         message_evals: &r.message_evals,
         final_eval: &r.final_eval,
         flow: &r.flow,
+        diverged: &r.diverged,
     };
     // Compact: it is for the program (the CSVs are for reading), and a long run's is large.
     let bytes = serde_json::to_vec(&record)
@@ -535,6 +602,8 @@ struct RecordRef<'a> {
     final_eval: &'a Option<MessageEval>,
     #[serde(skip_serializing_if = "<[_]>::is_empty")]
     flow: &'a [(usize, FlowStats)],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    diverged: &'a Option<Divergence>,
 }
 
 #[derive(serde::Deserialize)]
@@ -546,6 +615,8 @@ struct RecordOwned {
     final_eval: Option<MessageEval>,
     #[serde(default)]
     flow: Vec<(usize, FlowStats)>,
+    #[serde(default)]
+    diverged: Option<Divergence>,
 }
 
 /// A finished run directory read back into the [`RunResult`] that wrote it: bit for bit the
@@ -593,6 +664,7 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
         message_evals: rec.message_evals,
         final_eval: rec.final_eval,
         flow: rec.flow,
+        diverged: rec.diverged,
     })
 }
 
@@ -630,8 +702,15 @@ fn ends_with_newline(path: &Path) -> std::result::Result<bool, String> {
     Ok(last[0] == b'\n')
 }
 
-/// The columns `names` of a CSV file as floats, each checked: present, and (for `required`)
-/// a number in every row. Errors name the file and, for a missing value, its line.
+/// The reason a CSV field holding `NaN` or an infinity is damage: the product writes an
+/// undefined value as an empty field, and every statistic it records is finite.
+fn not_finite(file: &dyn std::fmt::Display, line: usize, column: &str, v: f64) -> String {
+    format!("`{file}` line {line}: `{column}` is `{v}`, not a finite number (an undefined value is an empty field)")
+}
+
+/// The columns `names` of a CSV file as floats, each checked: present, finite, and (for
+/// `required`) a number in every row. Errors name the file and, for a bad value, its line
+/// and column.
 pub fn read_columns(
     path: &Path,
     names: &[&str],
@@ -650,6 +729,13 @@ pub fn read_columns(
             }
             let v =
                 crate::report::table::column_f64(&df, c).map_err(|e| format!("`{name}`: {e}"))?;
+            if let Some((i, x)) = v
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| x.filter(|x| !x.is_finite()).map(|x| (i, x)))
+            {
+                return Err(not_finite(&name, i + 2, c, x));
+            }
             if required.contains(c) {
                 if let Some(i) = v.iter().position(Option::is_none) {
                     return Err(format!("`{name}` line {}: `{c}` is empty", i + 2));
@@ -814,6 +900,9 @@ pub fn read_epochs_csv(csv: &Path, required: &[&str]) -> std::result::Result<Epo
                     columns[j]
                 )
             })?;
+            if !v.is_finite() {
+                return Err(not_finite(&name, line_no, &columns[j], v));
+            }
             row.push(Some(v));
         }
         if row[epoch_col] != Some((i + 1) as f64) {
@@ -1060,6 +1149,7 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         probe_summaries: &r.probe_summaries,
         goals: &r.goals,
         final_eval: &r.final_eval,
+        diverged: &r.diverged,
     };
     let bytes = serde_json::to_vec(&record)
         .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
@@ -1091,6 +1181,10 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
             writing: start.elapsed().as_secs_f64(),
             ..r.seconds
         },
+        outcome: outcome_name(&r.diverged),
+        diverged: r.diverged.clone(),
+        host: crate::report::atomic::host_name(),
+        pid: std::process::id(),
     };
     write_json(dir.join("run.json"), &info)
 }
@@ -1101,6 +1195,8 @@ struct HierarchyRecordRef<'a> {
     probe_summaries: &'a [(usize, EpisodeGrads)],
     goals: &'a [GoalSample],
     final_eval: &'a Option<MessageEval>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    diverged: &'a Option<Divergence>,
 }
 
 #[derive(serde::Deserialize)]
@@ -1109,6 +1205,8 @@ struct HierarchyRecordOwned {
     probe_summaries: Vec<(usize, EpisodeGrads)>,
     goals: Vec<GoalSample>,
     final_eval: Option<MessageEval>,
+    #[serde(default)]
+    diverged: Option<Divergence>,
 }
 
 /// A finished hierarchical run directory read back (as [`load_run`] for flat runs).
@@ -1146,6 +1244,7 @@ pub fn load_hierarchy_run(dir: &Path) -> std::result::Result<HierarchyRun, Strin
         final_eval: rec.final_eval,
         wall_seconds: files.info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
         seconds: serde_json::from_value(files.info["seconds"].clone()).unwrap_or_default(),
+        diverged: rec.diverged,
     })
 }
 

@@ -9,9 +9,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::learn::stop::Divergence;
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
-use crate::report::{column_f64, read_csv};
-use crate::run::{read_run_dir, FinalInfo};
+use crate::run::{read_columns, read_run_dir, recorded_divergence, FinalInfo};
 
 /// The test success level of `first_epoch_test_success_095` (as `run.json` records it).
 const LEVEL: f64 = 0.95;
@@ -25,6 +25,7 @@ struct RunStats {
     final_eval: Option<FinalInfo>,
     /// (checkpoint epoch, non-zero share, mean |gradient| of the non-zero ones)
     checkpoints: Vec<(u64, Option<f64>, Option<f64>)>,
+    diverged: Option<Divergence>,
 }
 
 /// Read one run directory completely, or say why it is damaged.
@@ -53,26 +54,22 @@ fn read_run(dir: &Path) -> std::result::Result<RunStats, String> {
     };
     let cp_path = dir.join("checkpoints.csv");
     let checkpoints = if cp_path.is_file() {
-        let bad = |e: Error| format!("`{}`: {e}", cp_path.display());
-        let df = read_csv(&cp_path).map_err(bad)?;
-        let col = |name: &str| column_f64(&df, name).map_err(bad);
-        let (epochs, frac, mag) = (
-            col("epoch")?,
-            col("grad_nonzero_frac")?,
-            col("grad_mean_abs_nonzero")?,
-        );
+        let names = ["epoch", "grad_nonzero_frac", "grad_mean_abs_nonzero"];
+        let c = read_columns(&cp_path, &names, &names[..1])?;
         let mut out = Vec::new();
-        for (i, e) in epochs.iter().enumerate() {
+        for (i, e) in c[0].iter().enumerate() {
             let e = e
                 .filter(|e| *e >= 0.0 && e.fract() == 0.0)
                 .ok_or_else(|| format!("`{}` line {}: no epoch", cp_path.display(), i + 2))?;
-            out.push((e as u64, frac[i], mag[i]));
+            out.push((e as u64, c[1][i], c[2][i]));
         }
         out
     } else {
         Vec::new()
     };
     Ok(RunStats {
+        diverged: recorded_divergence(&files.info)
+            .map_err(|e| format!("`{}`: {e}", dir.display()))?,
         analysis: files.info["analysis"].as_str().unwrap_or("?").to_string(),
         seed: files.info["seed"].as_u64().unwrap_or(0),
         final_test_success: tests.last().map(|t| t.1),
@@ -103,6 +100,17 @@ pub fn runs_spread(dirs: &[PathBuf]) -> Result<HeadlineSpread> {
                 damaged.join("; ")
             ),
         ));
+    }
+    let diverged: Vec<(String, Divergence)> = dirs
+        .iter()
+        .zip(&runs)
+        .filter_map(|(d, r)| Some((d.display().to_string(), r.diverged.clone()?)))
+        .collect();
+    if !diverged.is_empty() {
+        return Err(Error::Diverged(format!(
+            "{}; check or write a baseline of the runs that finished",
+            crate::run::diverged_runs_note(dirs.len(), &diverged)
+        )));
     }
     let analyses: std::collections::BTreeSet<&str> =
         runs.iter().map(|r| r.analysis.as_str()).collect();

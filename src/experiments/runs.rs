@@ -18,6 +18,7 @@ use super::sweep::{self, Task};
 use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
 use crate::learn::hierarchy::{self as hier, HierarchyRun};
+use crate::learn::stop::Divergence;
 use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
 use crate::run::{self, RunResult};
 
@@ -50,10 +51,26 @@ pub enum RunOutput {
 }
 
 impl RunConfig {
-    fn epochs(&self) -> usize {
+    pub fn epochs(&self) -> usize {
         match self {
             Self::Flat(c) => c.epochs,
             Self::Hierarchy(c) => c.epochs,
+        }
+    }
+
+    pub fn seed(&self) -> u64 {
+        match self {
+            Self::Flat(c) => c.seed,
+            Self::Hierarchy(c) => c.seed,
+        }
+    }
+
+    /// A config file's text as a run config of either kind (`origin` names it in errors).
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        if run::is_hierarchy_toml(text) {
+            HierarchyConfig::from_toml(text, origin).map(Self::Hierarchy)
+        } else {
+            Config::from_toml(text, origin).map(Self::Flat)
         }
     }
 
@@ -86,6 +103,90 @@ impl RunOutput {
             Self::Flat(r) => RunConfig::Flat(r.config.clone()),
             Self::Hierarchy(r) => RunConfig::Hierarchy(r.config.clone()),
         }
+    }
+
+    /// Where and why the run diverged (None: it finished).
+    pub fn diverged(&self) -> Option<&Divergence> {
+        match self {
+            Self::Flat(r) => r.diverged.as_ref(),
+            Self::Hierarchy(r) => r.diverged.as_ref(),
+        }
+    }
+
+    /// "finished", or "diverged at epoch N: ...".
+    pub fn outcome(&self) -> String {
+        self.diverged()
+            .map_or_else(|| "finished".to_string(), ToString::to_string)
+    }
+}
+
+/// Where `dlg-analyze train --out DIR` writes, seen from the runs directories.
+#[derive(Debug, PartialEq)]
+pub enum InRuns {
+    /// Not in a runs directory.
+    No,
+    /// A run of the plan that is not there yet.
+    Missing,
+    /// A run of the plan, finished with this config (its outcome): nothing to do.
+    Finished(String),
+}
+
+/// Check that `train` may write the run `cfg` to `dir`. Inside a report's runs directory it
+/// writes only a run that its plan names (`plan/NAME.toml`, written by `--emit-jobs`), with
+/// the plan's config, and never replaces a finished one: a finished run with the same config
+/// is [`InRuns::Finished`] (a scheduler's retry), any other is refused, naming the reason.
+pub fn check_train_into(dir: &Path, cfg: &RunConfig) -> Result<InRuns> {
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let Some(runs) = crate::report::atomic::runs_dir_around(parent) else {
+        return Ok(InRuns::No);
+    };
+    let only = "train writes into a runs directory only the runs its plan names, with the plan's config (the commands of --emit-jobs)";
+    if crate::report::atomic::absolute(parent) != runs {
+        return Err(Error::refused(
+            dir,
+            format!(
+                "lies below a run directory of the runs directory `{}`; {only}",
+                runs.display()
+            ),
+        ));
+    }
+    let name = dir
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let plan_file = runs.join(PLAN_DIR).join(format!("{name}.toml"));
+    let planned = match std::fs::read_to_string(&plan_file) {
+        Ok(text) => RunConfig::from_toml(&text, &plan_file.display().to_string())?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(Error::refused(
+            dir,
+            format!(
+                "is in the runs directory `{}`, whose plan has no run `{name}` (no `{}`); {only}",
+                runs.display(),
+                plan_file.display()
+            ),
+        )),
+        Err(e) => return Err(Error::io(&plan_file, e)),
+    };
+    if &planned != cfg {
+        let diff = differing_keys(&cfg.table(), &planned.table(), "the plan has {}");
+        return Err(Error::refused(
+            dir,
+            format!(
+                "is the run `{name}` of the runs directory `{}`, planned with another config: {}; {only}",
+                runs.display(),
+                diff.join("; ")
+            ),
+        ));
+    }
+    match state(&runs, &name, cfg)? {
+        State::Missing => Ok(InRuns::Missing),
+        State::Done(r) => Ok(InRuns::Finished(r.outcome())),
+        State::Damaged(reason) => Err(Error::Damaged(format!(
+            "damaged run {name}: {reason}; delete `{}` to train it again",
+            dir.display()
+        ))),
     }
 }
 
@@ -282,9 +383,30 @@ fn refuse_damaged(damaged: &[(String, String)]) -> Result<()> {
         .iter()
         .map(|(n, why)| format!("damaged run {n}: {why}"))
         .collect();
-    Err(Error::Other(format!(
+    Err(Error::Damaged(format!(
         "{}; delete the damaged run directories to train them again",
         list.join("; ")
+    )))
+}
+
+/// A report is never built over diverged runs: they are counted and named (a diverged run is
+/// a finished run, never trained again, so the report stops here every time).
+fn refuse_diverged<'a>(
+    plan: &Plan,
+    runs: &Path,
+    done: impl Iterator<Item = (&'a String, &'a RunOutput)>,
+) -> Result<()> {
+    let diverged: Vec<(String, Divergence)> = done
+        .filter_map(|(n, r)| Some((n.clone(), r.diverged()?.clone())))
+        .collect();
+    if diverged.is_empty() {
+        return Ok(());
+    }
+    Err(Error::Diverged(format!(
+        "the `{}` report is not built from `{}`: {}; its settings make these runs diverge (they are finished, and not trained again)",
+        plan.report,
+        runs.display(),
+        run::diverged_runs_note(plan.runs.len(), &diverged)
     )))
 }
 
@@ -394,6 +516,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
         let mut s = scan_from(plan, &opts.runs, std::mem::take(&mut known))?;
         refuse_damaged(&s.damaged)?;
         if s.ready.is_empty() && s.waiting.is_empty() {
+            refuse_diverged(plan, &opts.runs, s.done.iter())?;
             return in_plan_order(plan, s.done);
         }
         known = std::mem::take(&mut s.done);
@@ -519,10 +642,12 @@ pub struct RunsFound {
 }
 
 /// Read every run of the plan that the runs directory holds, in plan order; fails only on a
-/// run directory made with another config than its planned run (named, with the keys).
+/// run directory made with another config than its planned run (named, with the keys), and
+/// on diverged runs (counted and named).
 pub fn scan_runs(plan: &Plan, runs: &Path) -> Result<RunsFound> {
     plan.validate()?;
     let mut s = scan(plan, runs)?;
+    refuse_diverged(plan, runs, s.done.iter())?;
     let mut damaged = Vec::new();
     let mut missing = Vec::new();
     let mut done = Vec::new();
@@ -577,7 +702,12 @@ pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunOutput>> {
         ));
     }
     if !problems.is_empty() {
-        return Err(Error::Other(format!(
+        let e = if found.damaged.is_empty() {
+            Error::Other
+        } else {
+            Error::Damaged
+        };
+        return Err(e(format!(
             "cannot build the `{}` report from `{}`: {}",
             plan.report,
             runs.display(),

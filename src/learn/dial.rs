@@ -61,6 +61,22 @@ impl crate::learn::stop::Learner for Trainer {
     fn success(test: &f64) -> f64 {
         *test
     }
+
+    fn non_finite(&self, stats: &EpochStats) -> Result<Option<&'static str>> {
+        Ok(if !stats.td_loss.is_finite() {
+            Some("the TD loss")
+        } else if !stats.grads.all.is_finite() {
+            Some("the message gradients")
+        } else if !self.params.all_finite()? {
+            Some("the parameters")
+        } else {
+            None
+        })
+    }
+
+    fn divergence_setting(&self) -> String {
+        format!("train.learning_rate = {:e}", self.cfg.train.learning_rate)
+    }
 }
 
 pub struct Trainer {
@@ -169,7 +185,7 @@ impl Trainer {
 
     /// One DIAL (or RIAL) epoch: rollout, TD targets, loss, backward, update.
     pub fn train_epoch(&mut self) -> Result<EpochStats> {
-        // A SIGINT/SIGTERM ends the run here, between two updates.
+        // A SIGINT/SIGTERM/SIGHUP ends the run here, between two updates.
         crate::interrupt::check()?;
         let settings = RolloutSettings {
             imitate: self.imitation_now(),

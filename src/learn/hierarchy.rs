@@ -16,7 +16,7 @@ use crate::config::{Algorithm, Config, HierarchyConfig, HierarchySchedule, Imita
 use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::hierarchy::{goal_of_action, repair_goals, Controller, MetaController};
-use crate::learn::stop::{timed, train_loop, Learner, RunSeconds, StopRule};
+use crate::learn::stop::{timed, train_loop, Divergence, Learner, RunSeconds, StopRule};
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::messages::{
     message_eval_of_counts, message_symbol, MessageEval, PERMUTATIONS, STREAM_FINAL,
@@ -210,7 +210,7 @@ impl HierarchyTrainer {
     /// One training epoch (docs/reference-code.md §6.2-6.3): upper phase, goals and their repair, lower phase,
     /// upper rewards, the schedule, the two losses and the two optimiser steps.
     pub fn train_epoch(&mut self) -> Result<HierarchyEpoch> {
-        // A SIGINT/SIGTERM ends the run here, between two updates.
+        // A SIGINT/SIGTERM/SIGHUP ends the run here, between two updates.
         crate::interrupt::check()?;
         let mut rng = std::mem::replace(&mut self.rng, rng_for(0, 0));
         let played = self.play(Mode::Train, &mut rng);
@@ -502,6 +502,8 @@ pub struct HierarchyRun {
     pub wall_seconds: f64,
     /// Where the wall time went (`run.json`).
     pub seconds: RunSeconds,
+    /// Set when the run diverged: it stopped at that epoch.
+    pub diverged: Option<Divergence>,
 }
 
 impl Learner for HierarchyTrainer {
@@ -523,6 +525,27 @@ impl Learner for HierarchyTrainer {
 
     fn success(test: &(f64, f64)) -> f64 {
         test.0
+    }
+
+    fn non_finite(&self, s: &HierarchyEpoch) -> Result<Option<&'static str>> {
+        Ok(if !s.upper_td_loss.is_finite() {
+            Some("the upper level's TD loss")
+        } else if !s.lower_td_loss.is_finite() {
+            Some("the lower level's TD loss")
+        } else if !s.grads.all.is_finite() {
+            Some("the message gradients")
+        } else if !self.upper_params.all_finite()? || !self.lower_params.all_finite()? {
+            Some("the parameters")
+        } else {
+            None
+        })
+    }
+
+    fn divergence_setting(&self) -> String {
+        format!(
+            "upper.learning_rate = {:e} or lower.learning_rate = {:e}",
+            self.cfg.upper.learning_rate, self.cfg.lower.learning_rate
+        )
     }
 }
 
@@ -547,7 +570,7 @@ pub fn train(
     // A single test reaching the level starts the countdown (a window of 1).
     let tr = &cfg.train;
     let stop = StopRule::new(tr.stop_at_success, 1, tr.stop_patience, cfg.epochs);
-    train_loop(
+    let diverged = train_loop(
         &mut t,
         cfg.train.test_every,
         stop,
@@ -563,10 +586,16 @@ pub fn train(
         },
     )?;
     let mut eval_seconds = 0.0;
-    let goals = timed(&mut eval_seconds, || t.goal_samples(GOAL_TABLE_BATCHES))?;
-    let final_eval = timed(&mut eval_seconds, || {
-        t.final_evaluation(cfg.probe.final_trials)
-    })?;
+    // A diverged network's goals and evaluation would be of non-finite weights.
+    let (goals, final_eval) = if diverged.is_some() {
+        (Vec::new(), None)
+    } else {
+        let goals = timed(&mut eval_seconds, || t.goal_samples(GOAL_TABLE_BATCHES))?;
+        let final_eval = timed(&mut eval_seconds, || {
+            t.final_evaluation(cfg.probe.final_trials)
+        })?;
+        (goals, final_eval)
+    };
     let wall = start.elapsed().as_secs_f64();
     let seconds = seconds.finish(probe_seconds, eval_seconds, wall);
     Ok(HierarchyRun {
@@ -577,5 +606,6 @@ pub fn train(
         final_eval,
         seconds,
         wall_seconds: wall,
+        diverged,
     })
 }

@@ -23,6 +23,34 @@ pub trait Learner {
     fn greedy_test(&mut self) -> Result<Self::Test>;
     /// The test's success, for the stop rule.
     fn success(test: &Self::Test) -> f64;
+    /// What of this epoch became non-finite ("the TD loss", "the message gradients", "the
+    /// parameters"), if anything: the run has diverged.
+    fn non_finite(&self, stats: &Self::Stats) -> Result<Option<&'static str>>;
+    /// The setting that most likely made a run diverge, with its value
+    /// ("train.learning_rate = 1e30").
+    fn divergence_setting(&self) -> String;
+}
+
+/// Why and where a run diverged: recorded in its run directory (`run.json`, the record) as
+/// the run's outcome. A diverged run is a finished run: never trained again, never averaged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Divergence {
+    /// The epoch whose update made the numbers non-finite (its row is not recorded).
+    pub epoch: usize,
+    /// What became non-finite.
+    pub what: String,
+    /// The likely cause, with its value.
+    pub setting: String,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "diverged at epoch {}: {} became non-finite (NaN or infinite); likely cause: {} (too high)",
+            self.epoch, self.what, self.setting
+        )
+    }
 }
 
 /// Where a run's wall time went, in seconds on its own thread (`run.json`'s `seconds`; the
@@ -103,18 +131,26 @@ pub fn timed<T>(acc: &mut f64, f: impl FnOnce() -> T) -> T {
     out
 }
 
-/// Train until the budget or the stop rule ends the run; `after_epoch` gets every epoch's
-/// statistics and test (checkpoints, records, progress bars). Adds the epochs' and the tests'
-/// time to `seconds`.
+/// Train until the budget or the stop rule ends the run, or until it diverges (returned: the
+/// diverged epoch is not handed on, so no non-finite number is recorded); `after_epoch` gets
+/// every epoch's statistics and test (checkpoints, records, progress bars). Adds the epochs'
+/// and the tests' time to `seconds`.
 pub fn train_loop<L: Learner>(
     t: &mut L,
     test_every: usize,
     mut stop: StopRule,
     seconds: &mut RunSeconds,
     mut after_epoch: impl FnMut(&mut L, L::Stats, Option<L::Test>) -> Result<()>,
-) -> Result<()> {
+) -> Result<Option<Divergence>> {
     while t.epochs_done() < stop.last_epoch() {
         let stats = timed(&mut seconds.epochs, || t.train_one_epoch())?;
+        if let Some(what) = t.non_finite(&stats)? {
+            return Ok(Some(Divergence {
+                epoch: t.epochs_done(),
+                what: what.to_string(),
+                setting: t.divergence_setting(),
+            }));
+        }
         let test = if t.epochs_done().is_multiple_of(test_every) {
             Some(timed(&mut seconds.tests, || t.greedy_test())?)
         } else {
@@ -125,7 +161,7 @@ pub fn train_loop<L: Learner>(
         }
         after_epoch(t, stats, test)?;
     }
-    Ok(())
+    Ok(None)
 }
 
 /// The stop rule's state over one run.

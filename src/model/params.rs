@@ -43,6 +43,22 @@ impl ParamSet {
         }
     }
 
+    /// Whether every parameter is a finite number (one sum per tensor: a NaN or an infinity
+    /// anywhere makes its sum non-finite).
+    pub fn all_finite(&self) -> Result<bool> {
+        for v in &self.vars {
+            let sum = v
+                .as_tensor()
+                .sum_all()?
+                .to_dtype(DType::F64)?
+                .to_scalar::<f64>()?;
+            if !sum.is_finite() {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+
     /// Number of scalar parameters.
     pub fn numel(&self) -> usize {
         self.vars.iter().map(|v| v.elem_count()).sum()

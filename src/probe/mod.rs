@@ -46,6 +46,12 @@ impl GradAccum {
         self.sum_sq_abs_nonzero += o.sum_sq_abs_nonzero;
     }
 
+    /// Whether every gradient added was a finite number (a NaN or infinity makes the sums
+    /// non-finite).
+    pub fn is_finite(&self) -> bool {
+        self.sum_abs_nonzero.is_finite() && self.sum_sq_abs_nonzero.is_finite()
+    }
+
     pub fn nonzero_frac(&self) -> Option<f64> {
         (self.count > 0).then(|| self.nonzero as f64 / self.count as f64)
     }

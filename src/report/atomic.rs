@@ -93,7 +93,7 @@ fn read_marker(dir: &Path) -> Option<std::result::Result<Marker, String>> {
 }
 
 /// The nearest directory at or above `dir` that holds a sweep's [`RUNS_MANIFEST`].
-fn runs_dir_around(dir: &Path) -> Option<PathBuf> {
+pub fn runs_dir_around(dir: &Path) -> Option<PathBuf> {
     let abs = absolute(dir);
     abs.ancestors()
         .find(|a| a.join(RUNS_MANIFEST).is_file())

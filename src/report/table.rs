@@ -47,14 +47,21 @@ impl Table {
         self
     }
 
-    /// A float column. NaN is written as `NaN`, infinities as `inf` / `-inf`.
+    /// A float column. A non-finite value (an undefined statistic, e.g. a mean over nothing)
+    /// is written as an empty cell, never as `NaN` or `inf`: every reader of the product's
+    /// CSVs takes a non-finite number for damage.
     pub fn col_f64(self, name: &str, values: Vec<f64>) -> Self {
-        self.push(name, Values::F64(values.into_iter().map(Some).collect()))
+        self.col_opt_f64(name, values.into_iter().map(Some).collect())
     }
 
-    /// A float column with missing values; `None` becomes an empty cell.
+    /// A float column with missing values; `None` (and, as in [`Table::col_f64`], a
+    /// non-finite value) becomes an empty cell.
     pub fn col_opt_f64(self, name: &str, values: Vec<Option<f64>>) -> Self {
-        self.push(name, Values::F64(values))
+        let v = values
+            .into_iter()
+            .map(|x| x.filter(|x| x.is_finite()))
+            .collect();
+        self.push(name, Values::F64(v))
     }
 
     pub fn col_i64(self, name: &str, values: Vec<i64>) -> Self {

@@ -51,6 +51,8 @@ pub struct LoadedRun {
     pub checkpoints: Option<Vec<Checkpoint>>,
     /// `probe_trials.csv` (None where the run has none).
     pub records: Option<Vec<TrialRecord>>,
+    /// Where and why the run diverged (such a run is never drawn).
+    pub diverged: Option<crate::learn::stop::Divergence>,
 }
 
 impl LoadedRun {
@@ -131,6 +133,7 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun> {
                 tests: tests_of(&files.columns, &files.rows),
                 checkpoints: None,
                 records: None,
+                diverged: None,
             }
         }
         Err(flat_err) => match HierarchyConfig::from_toml(&text, &origin) {
@@ -148,6 +151,7 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun> {
                     tests: tests_of(&columns, &rows),
                     checkpoints: None,
                     records: None,
+                    diverged: None,
                 }
             }
             Err(_) => {
@@ -158,6 +162,7 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun> {
             }
         },
     };
+    run.diverged = run::divergence_of(dir).map_err(|r| damaged(dir, r))?;
     let ck = dir.join("checkpoints.csv");
     if ck.exists() {
         run.checkpoints = Some(read_checkpoints(&ck).map_err(|r| damaged(dir, r))?);

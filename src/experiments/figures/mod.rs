@@ -100,6 +100,16 @@ fn load_all(opts: &FiguresOptions) -> Result<(Vec<LoadedRun>, Vec<SeriesRuns>)> 
         seen.push(abs);
         runs.push(load_run(dir)?);
     }
+    let diverged: Vec<(String, crate::learn::stop::Divergence)> = runs
+        .iter()
+        .filter_map(|r| Some((r.dir.display().to_string(), r.diverged.clone()?)))
+        .collect();
+    if !diverged.is_empty() {
+        return Err(Error::Diverged(format!(
+            "{}; pass only the runs that finished",
+            crate::run::diverged_runs_note(runs.len(), &diverged)
+        )));
+    }
     let series = series::group(&runs, &labels)?;
     Ok((runs, series))
 }

@@ -430,6 +430,7 @@ mod tests {
             message_evals: Vec::new(),
             final_eval: None,
             flow: Vec::new(),
+            diverged: None,
         }
     }
 
