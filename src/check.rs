@@ -68,10 +68,75 @@ impl Measured {
     }
 }
 
+/// A JSON file (a baseline, a report's `summary.json`): a file that cannot be read (missing,
+/// a directory) or parsed, or that repeats a key, is bad input (exit 2), named.
 fn read_json(p: &Path) -> Result<serde_json::Value> {
-    let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-    serde_json::from_str(&text)
-        .map_err(|e| Error::config(p.display().to_string(), format!("is not valid JSON: {e}")))
+    let bad = |m: String| Error::config(p.display().to_string(), m);
+    let text = std::fs::read_to_string(p).map_err(|e| bad(format!("cannot be read: {e}")))?;
+    serde_json::from_str::<strict::Json>(&text)
+        .map(|j| j.0)
+        .map_err(|e| bad(format!("is not valid JSON: {e}")))
+}
+
+/// JSON read into a `serde_json::Value` that refuses a repeated key (serde_json keeps the
+/// last one silently, so a baseline edited by hand could check another value than it shows).
+mod strict {
+    use serde::de::{Deserialize, Deserializer, Error as _, MapAccess, SeqAccess, Visitor};
+    use serde_json::{Map, Value};
+
+    pub struct Json(pub Value);
+
+    impl<'de> Deserialize<'de> for Json {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            d.deserialize_any(V).map(Json)
+        }
+    }
+
+    struct V;
+
+    impl<'de> Visitor<'de> for V {
+        type Value = Value;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON value")
+        }
+        fn visit_bool<E>(self, v: bool) -> Result<Value, E> {
+            Ok(Value::Bool(v))
+        }
+        fn visit_i64<E>(self, v: i64) -> Result<Value, E> {
+            Ok(v.into())
+        }
+        fn visit_u64<E>(self, v: u64) -> Result<Value, E> {
+            Ok(v.into())
+        }
+        fn visit_f64<E>(self, v: f64) -> Result<Value, E> {
+            Ok(v.into())
+        }
+        fn visit_str<E>(self, v: &str) -> Result<Value, E> {
+            Ok(Value::String(v.to_string()))
+        }
+        fn visit_unit<E>(self) -> Result<Value, E> {
+            Ok(Value::Null)
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Value, A::Error> {
+            let mut out = Vec::new();
+            while let Some(Json(v)) = seq.next_element()? {
+                out.push(v);
+            }
+            Ok(Value::Array(out))
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Value, A::Error> {
+            let mut out = Map::new();
+            while let Some(k) = map.next_key::<String>()? {
+                if out.contains_key(&k) {
+                    return Err(A::Error::custom(format!("the key `{k}` appears twice")));
+                }
+                let Json(v) = map.next_value()?;
+                out.insert(k, v);
+            }
+            Ok(Value::Object(out))
+        }
+    }
 }
 
 /// Read `dirs`: one report directory (with a `summary.json`), or run directories.
@@ -117,6 +182,12 @@ pub fn check_measured(
         .get("statistics")
         .and_then(|s| s.as_object())
         .ok_or_else(|| Error::config(origin, "has no `statistics` object"))?;
+    if stats.is_empty() {
+        return Err(Error::config(
+            origin,
+            "has no statistics (`statistics` is empty), so it would check nothing",
+        ));
+    }
     stats
         .iter()
         .map(|(k, spec)| {
@@ -204,6 +275,15 @@ pub fn command(
             "is missing: check BASELINE DIR... (a report directory or run directories)",
         ));
     }
+    if let Some(path) = junit {
+        crate::report::atomic::check_file_replaceable(
+            path,
+            "a JUnit file",
+            |text| text.contains(JUNIT_SUITE),
+            force,
+            "pass --force to replace it, or choose another --junit FILE",
+        )?;
+    }
     let rows = check_dirs(baseline, dirs)?;
     print!("{}", render_table(&rows));
     if let Some(path) = junit {
@@ -281,6 +361,10 @@ fn xml_escape(s: &str) -> String {
         .replace('>', "&gt;")
         .replace('"', "&quot;")
 }
+
+/// What every JUnit file of `check` holds (its suite's name): the mark of a file that
+/// `--junit` may replace.
+const JUNIT_SUITE: &str = "<testsuite name=\"dlg-analyze check ";
 
 /// The rows as a JUnit XML test suite: one test case per statistic, a failure per drift.
 pub fn junit_xml(rows: &[CheckRow], suite: &str) -> String {

@@ -51,7 +51,8 @@ pub enum Command {
         /// over seeds (the rule is in the file's `about`).
         #[arg(long, value_name = "FILE")]
         write_baseline: Option<PathBuf>,
-        /// Replace an existing --write-baseline FILE.
+        /// Replace an existing --write-baseline FILE, or a --junit FILE that `check` did not
+        /// write.
         #[arg(long)]
         force: bool,
     },

@@ -2,6 +2,13 @@
 //! then write `config.toml`, `epochs.csv`, `grad_steps.csv`, `probe_trials.csv` and `run.json`
 //! into a staged directory that replaces the old one only when complete.
 
+mod claim;
+
+pub use claim::{
+    claim_is_stale, claim_path, claim_timeout, claim_wait_limit, read_claim, try_claim, Claim,
+    ClaimInfo, ClaimOutcome,
+};
+
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 use std::time::Instant;
@@ -915,130 +922,6 @@ pub fn read_epochs_csv(csv: &Path, required: &[&str]) -> std::result::Result<Epo
         rows.push(row);
     }
     Ok((columns, rows))
-}
-
-// ---------------------------------------------------------------------------------------------
-// Claims: who is training a run directory right now (sweeps shared by several processes).
-
-/// What a claim file says.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct ClaimInfo {
-    pub host: String,
-    pub pid: u32,
-    /// Seconds since the Unix epoch.
-    pub since: u64,
-}
-
-impl std::fmt::Display for ClaimInfo {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "process {} on {}", self.pid, self.host)?;
-        // A claim file caught before its content was written has no time (0).
-        if self.since > 0 {
-            let age = now_seconds().saturating_sub(self.since);
-            write!(f, ", claimed {age} s ago")?;
-        }
-        Ok(())
-    }
-}
-
-fn now_seconds() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs())
-}
-
-/// A held claim on a run directory; the claim file is removed when it is dropped.
-#[derive(Debug)]
-pub struct Claim {
-    path: std::path::PathBuf,
-}
-
-impl Drop for Claim {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// The result of [`try_claim`].
-#[derive(Debug)]
-pub enum ClaimOutcome {
-    /// The run is ours to train.
-    Claimed(Claim),
-    /// Another live process (or one on another machine) trains it.
-    Held(ClaimInfo, std::path::PathBuf),
-    /// Its claimant ran on this machine and no longer runs.
-    Stale(ClaimInfo, std::path::PathBuf),
-}
-
-/// `.<name>.claim` beside the run directory `dir`.
-pub fn claim_path(dir: &Path) -> std::path::PathBuf {
-    let name = dir
-        .file_name()
-        .map_or("run".into(), |n| n.to_string_lossy().into_owned());
-    let file = format!(".{name}.claim");
-    match dir.parent() {
-        Some(p) => p.join(file),
-        None => file.into(),
-    }
-}
-
-/// The claim file of `dir`, if any (an unreadable one, e.g. caught between its creation and
-/// its write, counts as held by an unknown process).
-pub fn read_claim(dir: &Path) -> Option<ClaimInfo> {
-    let path = claim_path(dir);
-    let text = std::fs::read_to_string(&path).ok()?;
-    Some(serde_json::from_str(&text).unwrap_or(ClaimInfo {
-        host: "?".into(),
-        pid: 0,
-        since: 0,
-    }))
-}
-
-/// Whether a claim was made by a process of this machine that no longer runs.
-pub fn claim_is_stale(c: &ClaimInfo) -> bool {
-    c.host == crate::report::atomic::host_name() && !crate::report::atomic::pid_alive(c.pid)
-}
-
-/// Claim the run directory `dir` by creating its claim file exclusively (O_EXCL, so of two
-/// processes only one succeeds) with this process's host, pid and time.
-pub fn try_claim(dir: &Path) -> Result<ClaimOutcome> {
-    use std::io::Write;
-    let path = claim_path(dir);
-    if let Some(p) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(p).map_err(|e| crate::Error::io(p, e))?;
-    }
-    match std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&path)
-    {
-        Ok(mut f) => {
-            let claim = Claim { path: path.clone() };
-            let info = ClaimInfo {
-                host: crate::report::atomic::host_name(),
-                pid: std::process::id(),
-                since: now_seconds(),
-            };
-            let text = serde_json::to_string(&info).expect("claim serialises");
-            f.write_all(text.as_bytes())
-                .and_then(|_| f.sync_all())
-                .map_err(|e| crate::Error::io(&path, e))?;
-            Ok(ClaimOutcome::Claimed(claim))
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-            let info = read_claim(dir).unwrap_or(ClaimInfo {
-                host: "?".into(),
-                pid: 0,
-                since: 0,
-            });
-            Ok(if claim_is_stale(&info) {
-                ClaimOutcome::Stale(info, path)
-            } else {
-                ClaimOutcome::Held(info, path)
-            })
-        }
-        Err(e) => Err(crate::Error::io(&path, e)),
-    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -14,13 +14,16 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::sweep::{self, Task};
 use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
-use crate::learn::hierarchy::{self as hier, HierarchyRun};
+use crate::learn::hierarchy::HierarchyRun;
 use crate::learn::stop::Divergence;
-use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
+use crate::report::atomic::{write_file, write_toml, Output, RUNS_MANIFEST};
 use crate::run::{self, RunResult};
+
+mod train;
+
+pub use train::{check_train_into, ensure_runs, InRuns};
 
 /// Where the emitted commands' configs go, inside the runs directory.
 pub const PLAN_DIR: &str = "plan";
@@ -117,76 +120,6 @@ impl RunOutput {
     pub fn outcome(&self) -> String {
         self.diverged()
             .map_or_else(|| "finished".to_string(), ToString::to_string)
-    }
-}
-
-/// Where `dlg-analyze train --out DIR` writes, seen from the runs directories.
-#[derive(Debug, PartialEq)]
-pub enum InRuns {
-    /// Not in a runs directory.
-    No,
-    /// A run of the plan that is not there yet.
-    Missing,
-    /// A run of the plan, finished with this config (its outcome): nothing to do.
-    Finished(String),
-}
-
-/// Check that `train` may write the run `cfg` to `dir`. Inside a report's runs directory it
-/// writes only a run that its plan names (`plan/NAME.toml`, written by `--emit-jobs`), with
-/// the plan's config, and never replaces a finished one: a finished run with the same config
-/// is [`InRuns::Finished`] (a scheduler's retry), any other is refused, naming the reason.
-pub fn check_train_into(dir: &Path, cfg: &RunConfig) -> Result<InRuns> {
-    let parent = match dir.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let Some(runs) = crate::report::atomic::runs_dir_around(parent) else {
-        return Ok(InRuns::No);
-    };
-    let only = "train writes into a runs directory only the runs its plan names, with the plan's config (the commands of --emit-jobs)";
-    if crate::report::atomic::absolute(parent) != runs {
-        return Err(Error::refused(
-            dir,
-            format!(
-                "lies below a run directory of the runs directory `{}`; {only}",
-                runs.display()
-            ),
-        ));
-    }
-    let name = dir
-        .file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    let plan_file = runs.join(PLAN_DIR).join(format!("{name}.toml"));
-    let planned = match std::fs::read_to_string(&plan_file) {
-        Ok(text) => RunConfig::from_toml(&text, &plan_file.display().to_string())?,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(Error::refused(
-            dir,
-            format!(
-                "is in the runs directory `{}`, whose plan has no run `{name}` (no `{}`); {only}",
-                runs.display(),
-                plan_file.display()
-            ),
-        )),
-        Err(e) => return Err(Error::io(&plan_file, e)),
-    };
-    if &planned != cfg {
-        let diff = differing_keys(&cfg.table(), &planned.table(), "the plan has {}");
-        return Err(Error::refused(
-            dir,
-            format!(
-                "is the run `{name}` of the runs directory `{}`, planned with another config: {}; {only}",
-                runs.display(),
-                diff.join("; ")
-            ),
-        ));
-    }
-    match state(&runs, &name, cfg)? {
-        State::Missing => Ok(InRuns::Missing),
-        State::Done(r) => Ok(InRuns::Finished(r.outcome())),
-        State::Damaged(reason) => Err(Error::Damaged(format!(
-            "damaged run {name}: {reason}; delete `{}` to train it again",
-            dir.display()
-        ))),
     }
 }
 
@@ -467,10 +400,53 @@ pub fn read_manifest(runs: &Path) -> Result<Manifest> {
     })
 }
 
+/// How every line of a jobs file starts (what tells a jobs file that `--emit-jobs` wrote).
+const JOB_PREFIX: &str = "dlg-analyze train ";
+
+/// `path` as text for an emitted command line, refused (exit 2, naming `flag` and the
+/// character) if a line of shell cannot carry it: a control character such as a newline
+/// would split the command, and bytes that are not UTF-8 cannot be written exactly.
+fn shell_safe_path(path: &Path, flag: &str) -> Result<String> {
+    let Some(text) = path.to_str() else {
+        let bytes = path.as_os_str().as_encoded_bytes();
+        let bad = std::str::from_utf8(bytes)
+            .err()
+            .and_then(|e| bytes.get(e.valid_up_to()).copied())
+            .unwrap_or(0);
+        return Err(Error::config(
+            flag,
+            format!(
+                "`{}` holds the byte 0x{bad:02x}, which is not UTF-8: an emitted command could not name it exactly; choose a path of UTF-8 characters",
+                path.display()
+            ),
+        ));
+    };
+    if let Some(c) = text.chars().find(|c| c.is_control()) {
+        return Err(Error::config(
+            flag,
+            format!(
+                "`{}` holds the control character {:?} (U+{:04X}), which would split or garble an emitted command line; choose a path without it",
+                text.escape_debug(),
+                c,
+                c as u32
+            ),
+        ));
+    }
+    Ok(text.trim_end_matches('/').to_string())
+}
+
 /// `--emit-jobs FILE`: one `dlg-analyze train` command per unfinished run whose config is
 /// known, its config written to `plan/NAME.toml` in the runs directory.
 pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
     plan.validate()?;
+    let runs_text = shell_safe_path(runs, "--runs")?;
+    crate::report::atomic::check_file_replaceable(
+        file,
+        "a jobs file",
+        |text| text.lines().all(|l| l.starts_with(JOB_PREFIX)),
+        false,
+        "delete it, or choose another --emit-jobs FILE",
+    )?;
     write_manifest(runs, &plan.manifest())?;
     let s = scan(plan, runs)?;
     refuse_damaged(&s.damaged)?;
@@ -482,14 +458,13 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
         let cfg_file = plan_dir.join(format!("{name}.toml"));
         write_file(&cfg_file, cfg.to_toml().as_bytes())?;
         let args = [
-            "train".to_string(),
-            cfg_file.display().to_string(),
+            format!("{runs_text}/{PLAN_DIR}/{name}.toml"),
             "--quiet".into(),
             "--out".into(),
-            runs.join(name).display().to_string(),
+            format!("{runs_text}/{name}"),
         ];
         let line: Vec<String> = args.iter().map(|a| shell_quote(a)).collect();
-        writeln!(text, "dlg-analyze {}", line.join(" ")).expect("string");
+        writeln!(text, "{JOB_PREFIX}{}", line.join(" ")).expect("string");
     }
     if let Some(p) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
@@ -501,134 +476,6 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
         finished: s.done.len(),
         waiting: s.waiting,
     })
-}
-
-/// Train every unfinished run of the plan here (each written to its run directory as soon as
-/// it ends, so an interrupted report keeps its finished runs), then read all of them back, in
-/// plan order. Several processes may share a runs directory: a run is claimed before it
-/// trains, and runs claimed by another live process are waited for.
-pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
-    plan.validate()?;
-    write_manifest(&opts.runs, &plan.manifest())?;
-    let mut announced = BTreeSet::new();
-    let mut known = BTreeMap::new();
-    loop {
-        let mut s = scan_from(plan, &opts.runs, std::mem::take(&mut known))?;
-        refuse_damaged(&s.damaged)?;
-        if s.ready.is_empty() && s.waiting.is_empty() {
-            refuse_diverged(plan, &opts.runs, s.done.iter())?;
-            return in_plan_order(plan, s.done);
-        }
-        known = std::mem::take(&mut s.done);
-        if opts.memory_check {
-            let biggest = s
-                .ready
-                .iter()
-                .filter_map(|(_, c)| match c {
-                    RunConfig::Flat(c) => Some(c),
-                    RunConfig::Hierarchy(_) => None,
-                })
-                .max_by_key(|c| run::memory_estimate(c));
-            if let Some(c) = biggest {
-                let workers = sweep::workers(opts.jobs).min(s.ready.len());
-                run::check_memory(c, workers, &opts.runs, "--no-memory-check")?;
-            }
-        }
-        let mut mine = Vec::new();
-        let mut held = Vec::new();
-        for (i, cfg) in s.ready {
-            let name = plan.runs[i].name.clone();
-            let dir = opts.runs.join(&name);
-            match run::try_claim(&dir)? {
-                // Finished by another process between the scan and the claim: the next scan
-                // reads it.
-                run::ClaimOutcome::Claimed(_) if dir.exists() => {}
-                run::ClaimOutcome::Claimed(claim) => mine.push((i, cfg, claim)),
-                run::ClaimOutcome::Held(info, _) => held.push(format!("{name} ({info})")),
-                run::ClaimOutcome::Stale(info, path) if opts.clear_stale_claims => {
-                    eprintln!(
-                        "note: removed the stale claim `{}` of {info}, which no longer runs",
-                        path.display()
-                    );
-                    std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
-                    held.push(name);
-                }
-                run::ClaimOutcome::Stale(info, path) => {
-                    return Err(Error::refused(
-                        &dir,
-                        format!(
-                            "has a stale claim `{}` ({info}, which no longer runs); pass --clear-stale-claims to train it",
-                            path.display()
-                        ),
-                    ))
-                }
-            }
-        }
-        if !mine.is_empty() {
-            train_claimed(plan, mine, opts)?;
-            continue;
-        }
-        if held.is_empty() {
-            // Only runs waiting for a need that is itself not ready: cannot happen with a
-            // validated plan, but never spin.
-            return Err(Error::Other(format!(
-                "runs {} wait for runs that cannot be trained",
-                s.waiting.join(", ")
-            )));
-        }
-        let new: Vec<&String> = held
-            .iter()
-            .filter(|h| announced.insert((*h).clone()))
-            .collect();
-        if !new.is_empty() && !opts.quiet {
-            let names: Vec<&str> = new.iter().map(|s| s.as_str()).collect();
-            eprintln!(
-                "waiting for runs claimed by other processes: {}",
-                names.join(", ")
-            );
-        }
-        std::thread::sleep(std::time::Duration::from_millis(500));
-        crate::interrupt::check()?;
-    }
-}
-
-/// Train the claimed runs on `opts.jobs` workers, each written as `dlg-analyze train` writes
-/// it; a claim is released when its run is written (or has failed).
-fn train_claimed(
-    plan: &Plan,
-    mine: Vec<(usize, RunConfig, run::Claim)>,
-    opts: &RunsOptions,
-) -> Result<()> {
-    let tasks = mine
-        .into_iter()
-        .map(|(i, cfg, claim)| {
-            let p = &plan.runs[i];
-            let dir = opts.runs.join(&p.name);
-            let name = p.name.clone();
-            Task {
-                label: p.label.clone(),
-                epochs: cfg.epochs(),
-                work: Box::new(move |tick: sweep::Tick<'_>| {
-                    match &cfg {
-                        RunConfig::Flat(c) => {
-                            let r = run::train(c, &mut |row| tick(row.test_success))?;
-                            run::write_run(&dir, &name, &r, false)?;
-                        }
-                        RunConfig::Hierarchy(c) => {
-                            let r = hier::train(c, &mut |row| tick(row.test.map(|t| t.0)))?;
-                            let staged = StagedDir::new(&dir, Output::Run, false)?;
-                            run::write_hierarchy_run_files(staged.path(), &name, &r)?;
-                            staged.commit()?;
-                        }
-                    }
-                    drop(claim);
-                    Ok(())
-                }) as Box<dyn FnOnce(sweep::Tick<'_>) -> Result<()> + Send>,
-            }
-        })
-        .collect();
-    sweep::run_tasks(tasks, sweep::workers(opts.jobs), opts.quiet)?;
-    Ok(())
 }
 
 /// What a runs directory holds of a plan, read without training: the finished runs (with their

@@ -361,6 +361,38 @@ fn sync_dir(dir: &Path) {
     }
 }
 
+/// Whether the file `path` may be written: it does not exist, or it is a file that this
+/// product wrote (`ours` recognises its content), or `force`. Anything else (a user's file, a
+/// directory) is refused and left untouched; `what` names the output, `instead` how to go on.
+pub fn check_file_replaceable(
+    path: &Path,
+    what: &str,
+    ours: impl Fn(&str) -> bool,
+    force: bool,
+    instead: &str,
+) -> Result<()> {
+    let meta = match fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    let refuse = |is: &str| {
+        Err(Error::refused(
+            path,
+            format!("{is}, not {what} written by dlg-analyze; it is left untouched ({instead})"),
+        ))
+    };
+    if meta.is_dir() {
+        return refuse("is a directory");
+    }
+    let bytes = fs::read(path).map_err(|e| Error::io(path, e))?;
+    if force || ours(&String::from_utf8_lossy(&bytes)) {
+        Ok(())
+    } else {
+        refuse("exists")
+    }
+}
+
 /// `value` as TOML through [`write_file`] (a report's or sweep's resolved settings).
 pub fn write_toml(path: impl AsRef<Path>, value: &impl serde::Serialize) -> Result<()> {
     let path = path.as_ref();
