@@ -38,7 +38,15 @@ pub fn load(name_or_path: &str) -> Result<(String, Config)> {
     }
     let path = Path::new(name_or_path);
     if path.extension().is_some_and(|e| e == "toml") || path.exists() {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            Error::config(
+                "analysis",
+                format!(
+                    "`{}` cannot be read ({e}); must be a named analysis (`dlg-analyze analyses` lists them) or a readable TOML file",
+                    path.display()
+                ),
+            )
+        })?;
         let stem = path
             .file_stem()
             .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());

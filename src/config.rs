@@ -758,8 +758,9 @@ where
         return Ok(value.clone());
     }
     let mut root = toml::Table::try_from(value).expect("settings convert to a TOML table");
-    // (key, table after this override): to name the override a type error comes from.
-    let mut steps: Vec<(String, toml::Table)> = Vec::new();
+    // (key, value text, table after this override): to name the override a type error
+    // comes from.
+    let mut steps: Vec<(String, String, toml::Table)> = Vec::new();
     for s in sets {
         let (key, text) = s.split_once('=').ok_or_else(|| {
             Error::config(
@@ -789,18 +790,43 @@ where
             })?;
         }
         table.insert(parts[parts.len() - 1].to_string(), value);
-        steps.push((key.to_string(), root.clone()));
+        steps.push((key.to_string(), text.trim().to_string(), root.clone()));
     }
     let out: T = toml::Value::Table(root).try_into().map_err(|e| {
-        let culprit = steps
+        let Some((key, text, _)) = steps
             .iter()
-            .find(|(_, t)| toml::Value::Table(t.clone()).try_into::<T>().is_err())
-            .map_or("--set".to_string(), |(k, _)| k.clone());
-        let e = e.to_string();
-        let message = e.lines().next().unwrap_or_default();
-        Error::config(culprit, format!("{message} (from --set)"))
+            .find(|(_, _, t)| toml::Value::Table(t.clone()).try_into::<T>().is_err())
+        else {
+            return Error::config("--set", format!("{} (from --set)", first_line(&e)));
+        };
+        if is_integer_literal(text) && first_line(&e).contains("invalid type: string") {
+            // TOML holds integers of i64 only: a larger one was read as a string.
+            let (side, bound) = if text.starts_with('-') {
+                ("smaller than the smallest", i64::MIN)
+            } else {
+                ("larger than the largest", i64::MAX)
+            };
+            return Error::config(
+                key.clone(),
+                format!("`{text}` is {side} integer a setting can hold ({bound}) (from --set)"),
+            );
+        }
+        Error::config(key.clone(), format!("{} (from --set)", first_line(&e)))
     })?;
     Ok(out)
+}
+
+/// The first line of an error's message.
+fn first_line(e: &impl std::fmt::Display) -> String {
+    e.to_string().lines().next().unwrap_or_default().to_string()
+}
+
+/// Whether `s` is written as a decimal integer (sign, digits, `_` separators).
+fn is_integer_literal(s: &str) -> bool {
+    let digits = s.strip_prefix(['+', '-']).unwrap_or(s);
+    !digits.is_empty()
+        && digits.starts_with(|c: char| c.is_ascii_digit())
+        && digits.chars().all(|c| c.is_ascii_digit() || c == '_')
 }
 
 // ---------------------------------------------------------------------------------------------

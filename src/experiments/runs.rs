@@ -368,6 +368,13 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
             ))
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let holds_files = std::fs::read_dir(runs).is_ok_and(|mut it| it.next().is_some());
+            if holds_files {
+                return Err(Error::refused(
+                    runs,
+                    format!("holds files but no {RUNS_MANIFEST}: it is no runs directory, and it is left untouched (choose a new or empty --runs directory)"),
+                ));
+            }
             std::fs::create_dir_all(runs).map_err(|e| Error::io(runs, e))?;
             write_toml(&path, m)
         }

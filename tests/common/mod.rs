@@ -171,3 +171,107 @@ pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::
     compared.sort();
     Rebuilt { waves, compared }
 }
+
+// ---- Running the binary (the safety tests: every case through the user's command) ----------
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+pub fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dlg-analyze"));
+    c.env("RAYON_NUM_THREADS", "1");
+    c
+}
+
+/// Run the binary with `args`; (exit code, stdout, stderr).
+pub fn run_bin(args: &[&str]) -> (i32, String, String) {
+    let out = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!err.contains("panicked"), "a panic reached the user: {err}");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        err,
+    )
+}
+
+/// The binary must refuse `args` with exit code 2 and a one-line message containing every
+/// one of `needles`; returns the message.
+pub fn refused(args: &[&str], needles: &[&str]) -> String {
+    let (code, _, err) = run_bin(args);
+    assert_eq!(code, 2, "{args:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: `{n}` missing in: {err}");
+    }
+    err
+}
+
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A tiny training run's flags (well under a second).
+pub const TINY: [&str; 6] = [
+    "--epochs",
+    "3",
+    "--set",
+    "model.hidden=8",
+    "--set",
+    "probe.checkpoints=[]",
+];
+
+pub fn train_tiny(out: &Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["train", "waiting", "--quiet", "--out", s(out)];
+    args.extend(TINY);
+    args.extend(extra);
+    run_bin(&args)
+}
+
+/// Names of the entries of `dir`, sorted.
+pub fn entries(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// An emitted (not trained) quick sweep in `runs`.
+pub fn emit_quick(runs: &Path, jobs: &Path) {
+    emit_quick_with(runs, jobs, &[]);
+}
+
+pub fn emit_quick_with(runs: &Path, jobs: &Path, extra: &[&str]) {
+    let mut args = vec![
+        "hypothesis1",
+        "--quick",
+        "--quiet",
+        "--runs",
+        s(runs),
+        "--emit-jobs",
+        s(jobs),
+    ];
+    args.extend_from_slice(extra);
+    let (code, _, err) = run_bin(&args);
+    assert_eq!(code, 0, "{err}");
+}
+
+/// The pid of a process that has exited.
+pub fn dead_pid() -> u32 {
+    let mut c = Command::new("true").spawn().unwrap();
+    let pid = c.id();
+    c.wait().unwrap();
+    pid
+}
+
+/// Wait until `dir` holds an entry starting with `prefix`.
+pub fn wait_for_entry(dir: &Path, prefix: &str) {
+    let t = Instant::now();
+    while !entries(dir).iter().any(|e| e.starts_with(prefix)) {
+        assert!(t.elapsed() < Duration::from_secs(20), "no {prefix} in time");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
