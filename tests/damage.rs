@@ -81,7 +81,10 @@ fn a_non_finite_number_is_damage_named_by_file_line_and_column_in_every_command(
         // check reads epochs.csv and checkpoints.csv; probe_trials.csv is for the figures.
         if file != "probe_trials.csv" {
             refused(&["check", s(&baseline), s(&bad), s(&b)], &needles);
-            refused(&["check", "--write-baseline", s(&fresh), s(&bad), s(&b)], &needles);
+            refused(
+                &["check", "--write-baseline", s(&fresh), s(&bad), s(&b)],
+                &needles,
+            );
         }
         let out = d.path().join(format!("fig-{column}"));
         refused(&["figures", s(&bad), s(&b), "--out", s(&out)], &needles);

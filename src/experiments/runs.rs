@@ -368,7 +368,13 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
             ))
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let holds_files = std::fs::read_dir(runs).is_ok_and(|mut it| it.next().is_some());
+            // Dot files are ours (claims, staging, a temporary of another process's
+            // sweep.toml), as is a sweep.toml that another process has just written.
+            let user_file = |e: std::fs::DirEntry| {
+                let n = e.file_name();
+                !(n.to_string_lossy().starts_with('.') || n == RUNS_MANIFEST)
+            };
+            let holds_files = std::fs::read_dir(runs).is_ok_and(|it| it.flatten().any(user_file));
             if holds_files {
                 return Err(Error::refused(
                     runs,
