@@ -34,7 +34,8 @@ pub enum Command {
     /// statistic -> value and tolerance): a report's headline (DIR/summary.json), or the mean
     /// over `train` run directories (final test success, final evaluation, first epoch at
     /// 0.95 test success, the probe's gradients per checkpoint). Prints a table; exits 0 when
-    /// every statistic holds, 1 when any drifted, 2 on bad input or a damaged run directory.
+    /// every statistic holds, 1 when any drifted, 2 on bad input (a baseline that is empty,
+    /// unreadable or repeats a key) or a damaged run directory, 3 when a run diverged.
     /// With --write-baseline FILE, writes the baseline of DIR... instead.
     #[command(
         override_usage = "dlg-analyze check [--junit FILE] BASELINE DIR...\n       dlg-analyze check --write-baseline FILE [--force] DIR..."
@@ -214,7 +215,7 @@ pub enum Command {
     },
     /// Rebuild a report from its runs directory alone, without training (the runs made by the
     /// report command itself, or by the commands of its `--emit-jobs`). Missing and damaged
-    /// runs are named.
+    /// runs are named (damaged: exit 2); diverged runs are counted and named (exit 3).
     Report {
         /// The report: gradflow, hierarchy, hypothesis1, hypothesis2, hypothesis3, hypothesis4
         /// or switch.
@@ -249,7 +250,8 @@ pub enum Command {
     /// over its runs with a band, each figure a PNG with its CSV. Nothing is trained.
     Figures {
         /// Run directories (`config.toml`, `epochs.csv`, `run.json`, and `checkpoints.csv`,
-        /// `probe_trials.csv` where the run had checkpoints); a damaged one stops the command.
+        /// `probe_trials.csv` where the run had checkpoints); a damaged one stops the command
+        /// (exit 2), and so do diverged ones (exit 3).
         #[arg(required = true, value_name = "RUN_DIR")]
         runs: Vec<PathBuf>,
         /// Series NAME takes the run directories whose name, path or absolute path matches GLOB
@@ -300,8 +302,9 @@ pub struct PlanFlags {
     /// (repeatable), e.g. `--set dlg.train.learning_rate=5e-4`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Remove claims left in the runs directory by processes of this machine that no longer
-    /// run, and train those runs (by default such a run is refused).
+    /// Remove stale claims from the runs directory (their process on this machine no longer
+    /// runs, or their heartbeat is older than DLG_ANALYZE_CLAIM_TIMEOUT seconds, 600 by
+    /// default, on any host) and train those runs (by default such a run is refused).
     #[arg(long)]
     clear_stale_claims: bool,
     /// Train even if the runs' estimated memory exceeds the memory available.

@@ -185,7 +185,7 @@ fn a_diverged_run_stops_is_recorded_as_diverged_and_is_never_averaged_in() {
         serde_json::from_str(&std::fs::read_to_string(div.join("run.json")).unwrap()).unwrap();
     assert_eq!(info["outcome"], "diverged");
     let epoch = info["diverged"]["epoch"].as_u64().unwrap();
-    assert!(epoch >= 1 && epoch < 30, "stopped at the epoch: {info}");
+    assert!((1..30).contains(&epoch), "stopped at the epoch: {info}");
     assert_eq!(
         info["epochs"].as_u64().unwrap(),
         epoch - 1,

@@ -277,7 +277,7 @@ fn collect_lists_a_damaged_run_and_does_not_average_it() {
         "{index}"
     );
     // Training the sweep neither trains over the damaged run nor averages it in: it stops,
-    // naming it, before any training.
+    // naming it, before any training (exit 2, the code of damaged input).
     let before = entries(&runs);
     let (code, _, err) = run_bin(&[
         "hypothesis1",
@@ -288,7 +288,7 @@ fn collect_lists_a_damaged_run_and_does_not_average_it() {
         "--out",
         s(&d.path().join("trained")),
     ]);
-    assert_eq!(code, 1, "{err}");
+    assert_eq!(code, 2, "damaged input, as in check and figures: {err}");
     assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
     for n in [
         "damaged run waiting-h16-l1-seed1",
