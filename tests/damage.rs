@@ -152,26 +152,19 @@ fn a_report_names_a_run_with_a_non_finite_number_as_damaged_with_exit_2() {
     assert_eq!(entries(&runs), before);
 }
 
-/// The flags of a fast run of `dlg` that diverges.
-const DIVERGING: [&str; 8] = [
-    "--set",
-    "train.learning_rate=1e30",
-    "--set",
-    "model.hidden=16",
-    "--epochs",
-    "30",
-    "--quiet",
-    "--out",
-];
+/// A fast run of `dlg` into `out`, with `extra` flags; (exit code, stdout, stderr).
+fn small_dlg(out: &Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["train", "dlg", "--set", "model.hidden=16", "--epochs", "30"];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--quiet", "--out", s(out)]);
+    run_bin(&args)
+}
 
 #[test]
 fn a_diverged_run_stops_is_recorded_as_diverged_and_is_never_averaged_in() {
     let d = tempfile::tempdir().unwrap();
     let div = d.path().join("div-seed1");
-    let mut args = vec!["train", "dlg"];
-    args.extend(DIVERGING);
-    args.push(s(&div));
-    let (code, _, err) = run_bin(&args);
+    let (code, _, err) = small_dlg(&div, &["--set", "train.learning_rate=1e30"]);
     assert_eq!(code, 3, "the documented code of a diverged run: {err}");
     for n in [
         "diverged at epoch",
@@ -204,17 +197,7 @@ fn a_diverged_run_stops_is_recorded_as_diverged_and_is_never_averaged_in() {
     dlg_analyze::run::load_run(&div).unwrap();
     // Other commands count and name it instead of averaging it in.
     let ok = d.path().join("ok-seed1");
-    let (code, _, err) = run_bin(&[
-        "train",
-        "dlg",
-        "--set",
-        "model.hidden=16",
-        "--epochs",
-        "30",
-        "--quiet",
-        "--out",
-        s(&ok),
-    ]);
+    let (code, _, err) = small_dlg(&ok, &[]);
     assert_eq!(code, 0, "{err}");
     let fig = d.path().join("fig");
     for args in [

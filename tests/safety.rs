@@ -530,11 +530,12 @@ fn emitting_with_other_settings_is_refused_naming_the_keys() {
     assert_eq!(std::fs::read(runs.join("sweep.toml")).unwrap(), manifest);
 }
 
-// ---- 7. SIGINT / SIGTERM ---------------------------------------------------------------------
+// ---- 7. SIGINT / SIGTERM / SIGHUP --------------------------------------------------------------
 
 #[test]
-fn sigint_and_sigterm_stop_at_an_epoch_and_remove_the_staging_directory() {
-    for signal in [libc::SIGINT, libc::SIGTERM] {
+fn sigint_sigterm_and_sighup_stop_at_an_epoch_and_remove_the_staging_directory() {
+    // SIGHUP: a closed terminal or ssh session, treated like SIGTERM.
+    for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         let d = tempfile::tempdir().unwrap();
         let out = d.path().join("run");
         let child = bin()

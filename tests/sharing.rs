@@ -1,7 +1,7 @@
 //! Shared runs directories lose no run: `train` inside one writes only its plan's runs and
 //! never replaces a finished one (a scheduler's retry is "already finished"), emitted files
 //! replace only what the product wrote, claims carry a heartbeat and are taken run by run,
-//! waiting ends, SIGHUP stops cleanly, and paths a command line cannot carry are refused.
+//! waiting ends, and paths a command line cannot carry are refused.
 
 mod common;
 
@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant, SystemTime};
 
-use common::{bin, emit_quick_with, entries, refused, run_bin, s, wait_for_entry};
+use common::{bin, emit_quick_with, entries, refused, run_bin, s};
 use dlg_analyze::run;
 
 /// The emitted line of run `name` of the jobs file `jobs`, as arguments (the paths of these
@@ -292,32 +292,6 @@ fn two_processes_with_one_job_each_share_the_runs_of_a_plan() {
             "process {p} trained none: {by:?}"
         );
     }
-}
-
-#[test]
-fn sighup_stops_like_sigterm_and_removes_claim_and_staging() {
-    let d = tempfile::tempdir().unwrap();
-    let out = d.path().join("run");
-    let child = bin()
-        .args(["train", "waiting", "--quiet", "--epochs", "1000000"])
-        .args(["--set", "model.hidden=8", "--set", "probe.checkpoints=[]"])
-        .arg("--out")
-        .arg(&out)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for_entry(d.path(), ".run.claim");
-    std::thread::sleep(Duration::from_millis(200));
-    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGHUP) };
-    let o = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(130), "{err}");
-    assert!(err.contains("interrupted"), "{err}");
-    assert!(
-        entries(d.path()).is_empty(),
-        "left: {:?}",
-        entries(d.path())
-    );
 }
 
 #[test]
