@@ -401,12 +401,13 @@ fn csv_round_trip_is_exact_and_keeps_missing_cells() {
     assert_eq!(names, ["seed", "arch", "value", "maybe", "delta"]);
     let back = column_f64(&df, "value").unwrap();
     for (want, got) in awkward_floats().iter().zip(&back) {
-        let got = got.expect("no missing values in `value`");
-        if want.is_nan() {
-            assert!(got.is_nan());
-        } else {
-            assert_eq!(want.to_bits(), got.to_bits(), "{want} came back as {got}");
+        // A non-finite value is undefined: written as an empty cell, never as NaN or inf.
+        if !want.is_finite() {
+            assert_eq!(*got, None, "{want}");
+            continue;
         }
+        let got = got.expect("no missing finite values in `value`");
+        assert_eq!(want.to_bits(), got.to_bits(), "{want} came back as {got}");
     }
     let maybe = column_f64(&df, "maybe").unwrap();
     for (i, v) in maybe.iter().enumerate() {

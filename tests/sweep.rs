@@ -155,10 +155,11 @@ fn re_emitting_skips_the_finished_runs() {
     for l in &e.ran {
         assert!(!again.contains(l.as_str()), "finished run re-emitted: {l}");
     }
-    // An emitted line whose run has finished refuses to overwrite it.
+    // An emitted line whose run has finished (a scheduler's retry) leaves it as it is and
+    // says so, with success.
     let out = run_line(&e.ran[0]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("already exists"));
+    assert_eq!(out.status.code(), Some(0), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("already finished"));
 }
 
 #[test]
