@@ -58,7 +58,7 @@ pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
             )));
         }
         wait.on(&held)?;
-        std::thread::sleep(std::time::Duration::from_millis(200));
+        std::thread::sleep(std::time::Duration::from_millis(500));
         crate::interrupt::check()?;
     }
 }
