@@ -539,25 +539,58 @@ pub fn first_epoch_reaching(r: &RunResult, level: f64) -> Option<usize> {
 }
 
 pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
-    RunInfo {
-        analysis: analysis.to_string(),
+    RunInfo::of(RunFacts {
+        analysis,
         seed: r.config.seed,
         game: r.config.game.name().to_string(),
         epochs: r.epochs.len(),
-        dlg_analyze_version: env!("CARGO_PKG_VERSION"),
-        candle_version: CANDLE_VERSION,
-        git_commit: git_commit(),
         wall_seconds: r.wall_seconds,
-        epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
-        threads: candle_core::utils::get_num_threads(),
-        peak_rss_bytes: peak_rss_bytes(),
-        first_epoch_test_success_095: first_epoch_reaching(r, 0.95),
-        final_test_success: r.epochs.iter().rev().find_map(|e| e.test_success),
         seconds: r.seconds,
-        outcome: outcome_name(&r.diverged),
-        diverged: r.diverged.clone(),
-        host: crate::report::atomic::host_name(),
-        pid: std::process::id(),
+        tests: r
+            .epochs
+            .iter()
+            .filter_map(|e| Some((e.stats.epoch, e.test_success?)))
+            .collect(),
+        diverged: &r.diverged,
+    })
+}
+
+/// What a run's `run.json` takes from the run, flat or hierarchical.
+pub struct RunFacts<'a> {
+    pub analysis: &'a str,
+    pub seed: u64,
+    pub game: String,
+    pub epochs: usize,
+    pub wall_seconds: f64,
+    pub seconds: RunSeconds,
+    /// (epoch, success) of every greedy test, in order.
+    pub tests: Vec<(usize, f64)>,
+    pub diverged: &'a Option<Divergence>,
+}
+
+impl RunInfo {
+    /// `run.json` of a run: its facts, and the versions, machine and process that made it.
+    pub fn of(f: RunFacts<'_>) -> Self {
+        Self {
+            analysis: f.analysis.to_string(),
+            seed: f.seed,
+            game: f.game,
+            epochs: f.epochs,
+            dlg_analyze_version: env!("CARGO_PKG_VERSION"),
+            candle_version: CANDLE_VERSION,
+            git_commit: git_commit(),
+            wall_seconds: f.wall_seconds,
+            epochs_per_second: f.epochs as f64 / f.seconds.epochs.max(1e-9),
+            threads: candle_core::utils::get_num_threads(),
+            peak_rss_bytes: peak_rss_bytes(),
+            first_epoch_test_success_095: f.tests.iter().find(|t| t.1 >= 0.95).map(|t| t.0),
+            final_test_success: f.tests.last().map(|t| t.1),
+            seconds: f.seconds,
+            outcome: outcome_name(f.diverged),
+            diverged: f.diverged.clone(),
+            host: crate::report::atomic::host_name(),
+            pid: std::process::id(),
+        }
     }
 }
 
@@ -582,10 +615,7 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         message_info_table(&r.message_evals).write_csv(dir.join("message_info.csv"))?;
         messages_table(&r.message_evals).write_csv(dir.join("messages.csv"))?;
     }
-    if let Some(f) = &r.final_eval {
-        write_json(dir.join("final.json"), &FinalInfo::of(f))?;
-        messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
-    }
+    write_final(dir, &r.final_eval)?;
     let record = RecordRef {
         epochs: &r.epochs,
         probe_summaries: &r.probe_summaries,
@@ -595,13 +625,27 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         flow: &r.flow,
         diverged: &r.diverged,
     };
-    // Compact: it is for the program (the CSVs are for reading), and a long run's is large.
-    let bytes = serde_json::to_vec(&record)
-        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
-    write_file(dir.join(RECORD), &bytes)?;
+    write_record(dir, &record)?;
     let mut info = run_info(analysis, r);
     info.seconds.writing = start.elapsed().as_secs_f64();
     write_json(dir.join("run.json"), &info)
+}
+
+/// `final.json` and `final_messages.csv` of a run's final evaluation (none without one).
+fn write_final(dir: &Path, f: &Option<MessageEval>) -> Result<()> {
+    if let Some(f) = f {
+        write_json(dir.join("final.json"), &FinalInfo::of(f))?;
+        messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
+    }
+    Ok(())
+}
+
+/// [`RECORD`] of a run: compact, since it is for the program (the CSVs are for reading) and a
+/// long run's is large.
+fn write_record(dir: &Path, record: &impl Serialize) -> Result<()> {
+    let bytes = serde_json::to_vec(record)
+        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
+    write_file(dir.join(RECORD), &bytes)
 }
 
 /// The file of a run directory that holds its statistics exactly (the CSVs round them for

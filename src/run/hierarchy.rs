@@ -8,8 +8,7 @@ use serde::Serialize;
 
 use super::read::{read_run_dir_with, HIERARCHY_REQUIRED_COLUMNS};
 use super::{
-    checkpoint_stats_table, git_commit, grad_columns, messages_table, outcome_name, peak_rss_bytes,
-    FinalInfo, RunInfo, CANDLE_VERSION, RECORD,
+    checkpoint_stats_table, grad_columns, write_final, write_record, RunFacts, RunInfo, RECORD,
 };
 use crate::config::HierarchyConfig;
 use crate::error::Result;
@@ -30,10 +29,7 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
     if !r.probe_summaries.is_empty() {
         checkpoint_stats_table(&r.probe_summaries).write_csv(dir.join("checkpoints.csv"))?;
     }
-    if let Some(f) = &r.final_eval {
-        write_json(dir.join("final.json"), &FinalInfo::of(f))?;
-        messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
-    }
+    write_final(dir, &r.final_eval)?;
     let record = HierarchyRecordRef {
         epochs: &r.epochs,
         probe_summaries: &r.probe_summaries,
@@ -41,41 +37,24 @@ pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -
         final_eval: &r.final_eval,
         diverged: &r.diverged,
     };
-    let bytes = serde_json::to_vec(&record)
-        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
-    write_file(dir.join(RECORD), &bytes)?;
-    let tests: Vec<f64> = r
-        .epochs
-        .iter()
-        .filter_map(|e| e.test.map(|t| t.0))
-        .collect();
-    let info = RunInfo {
-        analysis: analysis.to_string(),
+    write_record(dir, &record)?;
+    let info = RunInfo::of(RunFacts {
+        analysis,
         seed: r.config.seed,
         game: "hierarchy".into(),
         epochs: r.epochs.len(),
-        dlg_analyze_version: env!("CARGO_PKG_VERSION"),
-        candle_version: CANDLE_VERSION,
-        git_commit: git_commit(),
         wall_seconds: r.wall_seconds,
-        epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
-        threads: candle_core::utils::get_num_threads(),
-        peak_rss_bytes: peak_rss_bytes(),
-        first_epoch_test_success_095: r
-            .epochs
-            .iter()
-            .find(|e| e.test.is_some_and(|t| t.0 >= 0.95))
-            .map(|e| e.stats.epoch),
-        final_test_success: tests.last().copied(),
         seconds: RunSeconds {
             writing: start.elapsed().as_secs_f64(),
             ..r.seconds
         },
-        outcome: outcome_name(&r.diverged),
-        diverged: r.diverged.clone(),
-        host: crate::report::atomic::host_name(),
-        pid: std::process::id(),
-    };
+        tests: r
+            .epochs
+            .iter()
+            .filter_map(|e| Some((e.stats.epoch, e.test?.0)))
+            .collect(),
+        diverged: &r.diverged,
+    });
     write_json(dir.join("run.json"), &info)
 }
 
