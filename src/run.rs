@@ -1,19 +1,37 @@
 //! One training run from config to run directory: train (with tests and checkpoint probes),
 //! then write `config.toml`, `epochs.csv`, `grad_steps.csv`, `probe_trials.csv` and `run.json`
-//! into a staged directory that replaces the old one only when complete.
+//! into a staged directory that replaces the old one only when complete. Reading a run
+//! directory back is in `run/read.rs`, claims in `run/claim.rs`, the memory guard in
+//! `run/memory.rs`, hierarchical runs in `run/hierarchy.rs`.
 
-use std::io::{Read, Seek, SeekFrom};
+mod claim;
+mod hierarchy;
+mod memory;
+mod read;
+
+pub use claim::{
+    claim_is_stale, claim_path, claim_timeout, claim_wait_limit, read_claim, try_claim, Claim,
+    ClaimInfo, ClaimOutcome,
+};
+pub use hierarchy::{
+    hierarchy_epochs_table, is_hierarchy_toml, load_hierarchy_run, write_hierarchy_run_files,
+};
+pub use memory::{check_memory, memory_available, memory_estimate};
+pub use read::{
+    read_columns, read_epochs_csv, read_probe_trials, read_run_dir, EpochsCsv, RunFiles,
+    PROBE_COLUMNS,
+};
+
 use std::path::Path;
 use std::time::Instant;
 
 use serde::Serialize;
 
 use crate::config::Config;
-use crate::config::HierarchyConfig;
 use crate::error::Result;
 use crate::learn::evaluate::evaluate_messages;
-use crate::learn::hierarchy::{GoalSample, HierarchyRow, HierarchyRun};
-use crate::learn::stop::{timed, train_loop, RunSeconds, StopRule};
+use crate::learn::hierarchy::HierarchyRow;
+use crate::learn::stop::{timed, train_loop, Divergence, RunSeconds, StopRule};
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
@@ -92,6 +110,8 @@ pub struct RunResult {
     pub final_eval: Option<MessageEval>,
     /// (checkpoint epoch, gradient-flow statistics) when `probe.flow_directions` > 0.
     pub flow: Vec<(usize, FlowStats)>,
+    /// Set when the run diverged: it stopped at that epoch, without its final evaluations.
+    pub diverged: Option<Divergence>,
 }
 
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
@@ -133,7 +153,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         t.stop_patience,
         cfg.epochs,
     );
-    train_loop(
+    let diverged = train_loop(
         &mut trainer,
         t.test_every,
         stop,
@@ -156,8 +176,13 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             timed(&mut eval_seconds, || messages.at(trainer, false))
         },
     )?;
-    timed(&mut eval_seconds, || messages.at(&trainer, true))?;
-    let final_eval = timed(&mut eval_seconds, || final_evaluation(&trainer, cfg))?;
+    // A diverged network's evaluations would be of non-finite weights.
+    let final_eval = if diverged.is_some() {
+        None
+    } else {
+        timed(&mut eval_seconds, || messages.at(&trainer, true))?;
+        timed(&mut eval_seconds, || final_evaluation(&trainer, cfg))?
+    };
     let wall = start.elapsed().as_secs_f64();
     let seconds = seconds.finish(probe_seconds, eval_seconds, wall);
     Ok(RunResult {
@@ -171,6 +196,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         message_evals: messages.evals,
         final_eval,
         flow,
+        diverged,
     })
 }
 
@@ -484,6 +510,60 @@ pub struct RunInfo {
     /// Where the wall time went (absent in run directories of earlier versions).
     #[serde(default)]
     pub seconds: RunSeconds,
+    /// "finished", or "diverged" (then `diverged` says where and why).
+    pub outcome: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diverged: Option<Divergence>,
+    /// Which process trained it (several may share a runs directory).
+    pub host: String,
+    pub pid: u32,
+}
+
+/// "2 of 10 runs diverged, and a diverged run is never averaged in: NAME (diverged at epoch
+/// 3: ...); ...": the one wording of every command that meets diverged runs (`diverged`:
+/// (run, where and why), of `total` runs).
+pub fn diverged_runs_note(total: usize, diverged: &[(String, Divergence)]) -> String {
+    let list: Vec<String> = diverged.iter().map(|(n, d)| format!("{n} ({d})")).collect();
+    format!(
+        "{} of {total} runs diverged, and a diverged run is never averaged in: {}",
+        diverged.len(),
+        list.join("; ")
+    )
+}
+
+/// The divergence that the run directory `dir` records in its `run.json` (None: finished).
+pub fn divergence_of(dir: &Path) -> std::result::Result<Option<Divergence>, String> {
+    let path = dir.join("run.json");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
+    let info: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| format!("`{}`: not valid JSON: {e}", path.display()))?;
+    recorded_divergence(&info).map_err(|e| format!("`{}`: {e}", dir.display()))
+}
+
+/// `run.json`'s `outcome` of a run.
+pub fn outcome_name(d: &Option<Divergence>) -> &'static str {
+    if d.is_some() {
+        "diverged"
+    } else {
+        "finished"
+    }
+}
+
+/// The divergence a run directory's `run.json` records (None for a finished run, also of an
+/// earlier version, which has no `outcome`).
+pub fn recorded_divergence(
+    info: &serde_json::Value,
+) -> std::result::Result<Option<Divergence>, String> {
+    match info.get("outcome").and_then(|o| o.as_str()) {
+        None | Some("finished") => Ok(None),
+        Some("diverged") => serde_json::from_value(info["diverged"].clone())
+            .map(Some)
+            .map_err(|e| format!("`run.json`: outcome `diverged` without its details: {e}")),
+        Some(other) => Err(format!(
+            "`run.json`: outcome `{other}`, not `finished` or `diverged`"
+        )),
+    }
 }
 
 pub use crate::build_info::CANDLE_VERSION;
@@ -510,23 +590,60 @@ pub fn first_epoch_reaching(r: &RunResult, level: f64) -> Option<usize> {
 }
 
 pub fn run_info(analysis: &str, r: &RunResult) -> RunInfo {
-    let build = crate::build_info::current();
-    RunInfo {
-        analysis: analysis.to_string(),
+    RunInfo::of(RunFacts {
+        analysis,
         seed: r.config.seed,
         game: r.config.game.name().to_string(),
         epochs: r.epochs.len(),
-        dlg_analyze_version: env!("CARGO_PKG_VERSION"),
-        candle_version: CANDLE_VERSION,
-        git_commit: build.git_commit.clone(),
-        build,
         wall_seconds: r.wall_seconds,
-        epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
-        threads: candle_core::utils::get_num_threads(),
-        peak_rss_bytes: peak_rss_bytes(),
-        first_epoch_test_success_095: first_epoch_reaching(r, 0.95),
-        final_test_success: r.epochs.iter().rev().find_map(|e| e.test_success),
         seconds: r.seconds,
+        tests: r
+            .epochs
+            .iter()
+            .filter_map(|e| Some((e.stats.epoch, e.test_success?)))
+            .collect(),
+        diverged: &r.diverged,
+    })
+}
+
+/// What a run's `run.json` takes from the run, flat or hierarchical.
+pub struct RunFacts<'a> {
+    pub analysis: &'a str,
+    pub seed: u64,
+    pub game: String,
+    pub epochs: usize,
+    pub wall_seconds: f64,
+    pub seconds: RunSeconds,
+    /// (epoch, success) of every greedy test, in order.
+    pub tests: Vec<(usize, f64)>,
+    pub diverged: &'a Option<Divergence>,
+}
+
+impl RunInfo {
+    /// `run.json` of a run: its facts, and the versions, machine and process that made it.
+    pub fn of(f: RunFacts<'_>) -> Self {
+        let build = crate::build_info::current();
+        Self {
+            analysis: f.analysis.to_string(),
+            seed: f.seed,
+            game: f.game,
+            epochs: f.epochs,
+            dlg_analyze_version: env!("CARGO_PKG_VERSION"),
+            candle_version: CANDLE_VERSION,
+            git_commit: build.git_commit.clone(),
+            build,
+            wall_seconds: f.wall_seconds,
+            epochs_per_second: f.epochs as f64 / f.seconds.epochs.max(1e-9),
+            threads: candle_core::utils::get_num_threads(),
+            peak_rss_bytes: peak_rss_bytes(),
+            first_epoch_test_success_095: f.tests.iter().find(|t| t.1 >= 0.95).map(|t| t.0),
+            final_test_success: f.tests.last().map(|t| t.1),
+            seconds: f.seconds,
+            outcome: outcome_name(f.diverged),
+            diverged: f.diverged.clone(),
+            host: crate::report::atomic::host_name(),
+            pid: std::process::id(),
+        }
     }
 }
 
@@ -551,10 +668,7 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         message_info_table(&r.message_evals).write_csv(dir.join("message_info.csv"))?;
         messages_table(&r.message_evals).write_csv(dir.join("messages.csv"))?;
     }
-    if let Some(f) = &r.final_eval {
-        write_json(dir.join("final.json"), &FinalInfo::of(f))?;
-        messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
-    }
+    write_final(dir, &r.final_eval)?;
     let record = RecordRef {
         epochs: &r.epochs,
         probe_summaries: &r.probe_summaries,
@@ -562,14 +676,29 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         message_evals: &r.message_evals,
         final_eval: &r.final_eval,
         flow: &r.flow,
+        diverged: &r.diverged,
     };
-    // Compact: it is for the program (the CSVs are for reading), and a long run's is large.
-    let bytes = serde_json::to_vec(&record)
-        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
-    write_file(dir.join(RECORD), &bytes)?;
+    write_record(dir, &record)?;
     let mut info = run_info(analysis, r);
     info.seconds.writing = start.elapsed().as_secs_f64();
     write_json(dir.join("run.json"), &info)
+}
+
+/// `final.json` and `final_messages.csv` of a run's final evaluation (none without one).
+fn write_final(dir: &Path, f: &Option<MessageEval>) -> Result<()> {
+    if let Some(f) = f {
+        write_json(dir.join("final.json"), &FinalInfo::of(f))?;
+        messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
+    }
+    Ok(())
+}
+
+/// [`RECORD`] of a run: compact, since it is for the program (the CSVs are for reading) and a
+/// long run's is large.
+fn write_record(dir: &Path, record: &impl Serialize) -> Result<()> {
+    let bytes = serde_json::to_vec(record)
+        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
+    write_file(dir.join(RECORD), &bytes)
 }
 
 /// The file of a run directory that holds its statistics exactly (the CSVs round them for
@@ -587,6 +716,8 @@ struct RecordRef<'a> {
     final_eval: &'a Option<MessageEval>,
     #[serde(skip_serializing_if = "<[_]>::is_empty")]
     flow: &'a [(usize, FlowStats)],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    diverged: &'a Option<Divergence>,
 }
 
 #[derive(serde::Deserialize)]
@@ -598,6 +729,8 @@ struct RecordOwned {
     final_eval: Option<MessageEval>,
     #[serde(default)]
     flow: Vec<(usize, FlowStats)>,
+    #[serde(default)]
+    diverged: Option<Divergence>,
 }
 
 /// A finished run directory read back into the [`RunResult`] that wrote it: bit for bit the
@@ -645,620 +778,6 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
         message_evals: rec.message_evals,
         final_eval: rec.final_eval,
         flow: rec.flow,
+        diverged: rec.diverged,
     })
-}
-
-/// The columns of `probe_trials.csv`, in the order of [`probe_table`].
-pub const PROBE_COLUMNS: [&str; 12] = [
-    "epoch",
-    "trial",
-    "sender",
-    "receiver",
-    "send_step",
-    "bit",
-    "logit",
-    "message",
-    "gradient",
-    "sender_lever",
-    "receiver_lever",
-    "case",
-];
-
-/// Whether the file ends with a newline: a CSV cut inside its last row does not.
-fn ends_with_newline(path: &Path) -> std::result::Result<bool, String> {
-    let mut f =
-        std::fs::File::open(path).map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
-    let len = f
-        .metadata()
-        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?
-        .len();
-    if len == 0 {
-        return Ok(false);
-    }
-    let mut last = [0u8];
-    f.seek(SeekFrom::End(-1))
-        .and_then(|_| f.read_exact(&mut last))
-        .map_err(|e| format!("`{}`: cannot read: {e}", path.display()))?;
-    Ok(last[0] == b'\n')
-}
-
-/// The columns `names` of a CSV file as floats, each checked: present, and (for `required`)
-/// a number in every row. Errors name the file and, for a missing value, its line.
-pub fn read_columns(
-    path: &Path,
-    names: &[&str],
-    required: &[&str],
-) -> std::result::Result<Vec<Vec<Option<f64>>>, String> {
-    let name = path.display();
-    if !ends_with_newline(path)? {
-        return Err(format!("`{name}`: the file ends inside a row (cut short)"));
-    }
-    let df = crate::report::table::read_csv(path).map_err(|e| format!("`{name}`: {e}"))?;
-    names
-        .iter()
-        .map(|c| {
-            if df.column(c).is_err() {
-                return Err(format!("`{name}` line 1: the header has no `{c}` column"));
-            }
-            let v =
-                crate::report::table::column_f64(&df, c).map_err(|e| format!("`{name}`: {e}"))?;
-            if required.contains(c) {
-                if let Some(i) = v.iter().position(Option::is_none) {
-                    return Err(format!("`{name}` line {}: `{c}` is empty", i + 2));
-                }
-            }
-            Ok(v)
-        })
-        .collect()
-}
-
-/// `probe_trials.csv` of [`probe_table`] back into records (every field checked).
-pub fn read_probe_trials(path: &Path) -> std::result::Result<Vec<TrialRecord>, String> {
-    let c = read_columns(path, &PROBE_COLUMNS, &PROBE_COLUMNS)?;
-    let v = |j: usize, i: usize| c[j][i].unwrap_or_default();
-    Ok((0..c[0].len())
-        .map(|i| TrialRecord {
-            epoch: v(0, i) as usize,
-            trial: v(1, i) as usize,
-            sender: v(2, i) as usize,
-            receiver: v(3, i) as usize,
-            send_step: v(4, i) as usize,
-            bit: v(5, i) as usize,
-            logit: v(6, i) as f32,
-            message: v(7, i) as f32,
-            gradient: v(8, i) as f32,
-            sender_lever: v(9, i) as u32,
-            receiver_lever: v(10, i) as u32,
-            case: v(11, i) as u8,
-        })
-        .collect())
-}
-
-// ---------------------------------------------------------------------------------------------
-// Reading a run directory back: complete or named as damaged, never half-read.
-
-/// The columns of `epochs.csv` that every row fills (the others are empty where not measured).
-const REQUIRED_COLUMNS: [&str; 4] = ["epoch", "train_success", "td_loss", "grad_count"];
-/// The same for a hierarchical run, which has a TD loss per level.
-const HIERARCHY_REQUIRED_COLUMNS: [&str; 5] = [
-    "epoch",
-    "train_success",
-    "upper_td_loss",
-    "lower_td_loss",
-    "grad_count",
-];
-
-/// A finished run directory as read back by [`read_run_dir`].
-#[derive(Debug, Clone)]
-pub struct RunFiles {
-    /// `run.json`.
-    pub info: serde_json::Value,
-    /// The header of `epochs.csv`.
-    pub columns: Vec<String>,
-    /// Its rows, one value per column (None: empty field).
-    pub rows: Vec<Vec<Option<f64>>>,
-}
-
-impl RunFiles {
-    /// The values of column `name` (None for a column the file does not have).
-    pub fn column(&self, name: &str) -> Option<Vec<Option<f64>>> {
-        let i = self.columns.iter().position(|c| c == name)?;
-        Some(self.rows.iter().map(|r| r[i]).collect())
-    }
-}
-
-/// Read the run directory `dir` and check that it is complete: `run.json` parses and names its
-/// epochs, `epochs.csv` parses fully (every row as wide as the header, every required field a
-/// number, the file ends with its last row's newline), its epochs count 1, 2, ... and their
-/// number is the one `run.json` records (the epochs run, an early stop included). A damaged
-/// run gives `Err` with a one-line reason naming the file and, where there is one, the line.
-pub fn read_run_dir(dir: &Path) -> std::result::Result<RunFiles, String> {
-    read_run_dir_with(dir, &REQUIRED_COLUMNS)
-}
-
-/// [`read_run_dir`] with the columns every row of `epochs.csv` must fill.
-fn read_run_dir_with(dir: &Path, required: &[&str]) -> std::result::Result<RunFiles, String> {
-    let info_path = dir.join("run.json");
-    let info_text = std::fs::read_to_string(&info_path)
-        .map_err(|e| format!("`{}`: cannot read: {e}", info_path.display()))?;
-    let info: serde_json::Value = serde_json::from_str(&info_text)
-        .map_err(|e| format!("`{}`: not valid JSON: {e}", info_path.display()))?;
-    let epochs = info["epochs"]
-        .as_u64()
-        .ok_or_else(|| format!("`{}`: no `epochs` count", info_path.display()))?;
-    let csv = dir.join("epochs.csv");
-    let (columns, rows) = read_epochs_csv(&csv, required)?;
-    let name = csv.display();
-    if rows.len() as u64 != epochs {
-        return Err(format!(
-            "`{name}`: {} epoch rows, but `{}` records {epochs} epochs",
-            rows.len(),
-            info_path.display()
-        ));
-    }
-    Ok(RunFiles {
-        info,
-        columns,
-        rows,
-    })
-}
-
-/// The header of an `epochs.csv` and its rows, one value per column (None: empty field).
-pub type EpochsCsv = (Vec<String>, Vec<Vec<Option<f64>>>);
-
-/// The `epochs.csv` of a run (flat or hierarchical) parsed fully: every row as wide as the
-/// header, every field of a `required` column a number (the others a number or empty), the
-/// file ends with its last row's newline, its epochs count 1, 2, ... Returns the header and
-/// the rows; a damaged file gives a one-line reason naming the file and the line.
-pub fn read_epochs_csv(csv: &Path, required: &[&str]) -> std::result::Result<EpochsCsv, String> {
-    let name = csv.display();
-    let text = std::fs::read_to_string(csv).map_err(|e| format!("`{name}`: cannot read: {e}"))?;
-    if !text.ends_with('\n') {
-        return Err(format!(
-            "`{name}` line {}: the file ends inside a row (cut short)",
-            text.lines().count()
-        ));
-    }
-    let mut lines = text.lines();
-    let columns: Vec<String> = lines
-        .next()
-        .unwrap_or("")
-        .split(',')
-        .map(str::to_string)
-        .collect();
-    if let Some(c) = required.iter().find(|c| !columns.iter().any(|h| h == *c)) {
-        return Err(format!("`{name}` line 1: the header has no `{c}` column"));
-    }
-    let required: Vec<bool> = columns
-        .iter()
-        .map(|c| required.contains(&c.as_str()))
-        .collect();
-    let epoch_col = columns
-        .iter()
-        .position(|c| c == "epoch")
-        .ok_or_else(|| format!("`{name}` line 1: the header has no `epoch` column"))?;
-    let mut rows = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let line_no = i + 2;
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != columns.len() {
-            return Err(format!(
-                "`{name}` line {line_no}: {} fields, the header has {}",
-                fields.len(),
-                columns.len()
-            ));
-        }
-        let mut row = Vec::with_capacity(fields.len());
-        for (j, f) in fields.iter().enumerate() {
-            if f.is_empty() {
-                if required[j] {
-                    return Err(format!(
-                        "`{name}` line {line_no}: `{}` is empty",
-                        columns[j]
-                    ));
-                }
-                row.push(None);
-                continue;
-            }
-            let v: f64 = f.parse().map_err(|_| {
-                format!(
-                    "`{name}` line {line_no}: `{}` is `{f}`, not a number",
-                    columns[j]
-                )
-            })?;
-            row.push(Some(v));
-        }
-        if row[epoch_col] != Some((i + 1) as f64) {
-            return Err(format!(
-                "`{name}` line {line_no}: epoch {} where {} was expected",
-                fields[epoch_col],
-                i + 1
-            ));
-        }
-        rows.push(row);
-    }
-    Ok((columns, rows))
-}
-
-// ---------------------------------------------------------------------------------------------
-// Claims: who is training a run directory right now (sweeps shared by several processes).
-
-/// What a claim file says.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct ClaimInfo {
-    pub host: String,
-    pub pid: u32,
-    /// Seconds since the Unix epoch.
-    pub since: u64,
-}
-
-impl std::fmt::Display for ClaimInfo {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "process {} on {}", self.pid, self.host)?;
-        // A claim file caught before its content was written has no time (0).
-        if self.since > 0 {
-            let age = now_seconds().saturating_sub(self.since);
-            write!(f, ", claimed {age} s ago")?;
-        }
-        Ok(())
-    }
-}
-
-fn now_seconds() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs())
-}
-
-/// A held claim on a run directory; the claim file is removed when it is dropped.
-#[derive(Debug)]
-pub struct Claim {
-    path: std::path::PathBuf,
-}
-
-impl Drop for Claim {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// The result of [`try_claim`].
-#[derive(Debug)]
-pub enum ClaimOutcome {
-    /// The run is ours to train.
-    Claimed(Claim),
-    /// Another live process (or one on another machine) trains it.
-    Held(ClaimInfo, std::path::PathBuf),
-    /// Its claimant ran on this machine and no longer runs.
-    Stale(ClaimInfo, std::path::PathBuf),
-}
-
-/// `.<name>.claim` beside the run directory `dir`.
-pub fn claim_path(dir: &Path) -> std::path::PathBuf {
-    let name = dir
-        .file_name()
-        .map_or("run".into(), |n| n.to_string_lossy().into_owned());
-    let file = format!(".{name}.claim");
-    match dir.parent() {
-        Some(p) => p.join(file),
-        None => file.into(),
-    }
-}
-
-/// The claim file of `dir`, if any (an unreadable one, e.g. caught between its creation and
-/// its write, counts as held by an unknown process).
-pub fn read_claim(dir: &Path) -> Option<ClaimInfo> {
-    let path = claim_path(dir);
-    let text = std::fs::read_to_string(&path).ok()?;
-    Some(serde_json::from_str(&text).unwrap_or(ClaimInfo {
-        host: "?".into(),
-        pid: 0,
-        since: 0,
-    }))
-}
-
-/// Whether a claim was made by a process of this machine that no longer runs.
-pub fn claim_is_stale(c: &ClaimInfo) -> bool {
-    c.host == crate::report::atomic::host_name() && !crate::report::atomic::pid_alive(c.pid)
-}
-
-/// Claim the run directory `dir` by creating its claim file exclusively (O_EXCL, so of two
-/// processes only one succeeds) with this process's host, pid and time.
-pub fn try_claim(dir: &Path) -> Result<ClaimOutcome> {
-    use std::io::Write;
-    let path = claim_path(dir);
-    if let Some(p) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(p).map_err(|e| crate::Error::io(p, e))?;
-    }
-    match std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&path)
-    {
-        Ok(mut f) => {
-            let claim = Claim { path: path.clone() };
-            let info = ClaimInfo {
-                host: crate::report::atomic::host_name(),
-                pid: std::process::id(),
-                since: now_seconds(),
-            };
-            let text = serde_json::to_string(&info).expect("claim serialises");
-            f.write_all(text.as_bytes())
-                .and_then(|_| f.sync_all())
-                .map_err(|e| crate::Error::io(&path, e))?;
-            Ok(ClaimOutcome::Claimed(claim))
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-            let info = read_claim(dir).unwrap_or(ClaimInfo {
-                host: "?".into(),
-                pid: 0,
-                since: 0,
-            });
-            Ok(if claim_is_stale(&info) {
-                ClaimOutcome::Stale(info, path)
-            } else {
-                ClaimOutcome::Held(info, path)
-            })
-        }
-        Err(e) => Err(crate::Error::io(&path, e)),
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Memory guard: refuse a run that cannot fit before it starts, not after hours of swapping.
-
-/// A conservative estimate of the peak resident memory of one run of `cfg`, in bytes. Measured
-/// peaks (one epoch, LSTM, 8 steps, 2 agents; hidden x layers x batch from 8x1x32 to
-/// 1024x2x512) were 0.75 to 1.0 times this: a base of 32 MiB, about 240 bytes per weight-matrix
-/// element h^2 per layer (weights, gradients, optimizer state, target network, packed copies),
-/// about 80 bytes per hidden unit, layer, step, agent and trial kept for the backward pass, and
-/// the probe records of every checkpoint.
-pub fn memory_estimate(cfg: &Config) -> u64 {
-    let h = cfg.model.hidden as u64;
-    let l = cfg.model.layers as u64;
-    let b = cfg.batch as u64;
-    let steps = cfg.nsteps() as u64;
-    let agents = cfg.make_game().info().n_agents as u64;
-    let base = 32 << 20;
-    let weights = 240 * l * h * h;
-    let activations = 80 * b * steps * agents * l * h;
-    let probes = cfg.probe.checkpoints.len() as u64
-        * cfg.probe.probe_trials as u64
-        * steps
-        * agents
-        * cfg.model.comm_bits as u64
-        * std::mem::size_of::<TrialRecord>() as u64;
-    base + weights + activations + probes
-}
-
-/// The memory this process may still use: MemAvailable of /proc/meminfo, or less under a
-/// cgroup (v2) limit. None where neither can be read.
-pub fn memory_available() -> Option<u64> {
-    let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
-        let line = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
-        let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-        Some(kb * 1024)
-    });
-    let read = |f: &str| -> Option<u64> {
-        std::fs::read_to_string(format!("/sys/fs/cgroup/{f}"))
-            .ok()?
-            .trim()
-            .parse()
-            .ok()
-    };
-    let cgroup = match (read("memory.max"), read("memory.current")) {
-        (Some(max), Some(cur)) => Some(max.saturating_sub(cur)),
-        _ => None,
-    };
-    match (meminfo, cgroup) {
-        (Some(a), Some(b)) => Some(a.min(b)),
-        (a, b) => a.or(b),
-    }
-}
-
-fn gib(bytes: u64) -> String {
-    format!("{:.1} GiB", bytes as f64 / (1u64 << 30) as f64)
-}
-
-/// Refuse to start `parallel` runs of `cfg` at once when their estimated memory exceeds what
-/// the machine has available ([`Error::Refused`](crate::error::Error::Refused) on `what`, with the estimate).
-pub fn check_memory(cfg: &Config, parallel: usize, what: &Path, override_flag: &str) -> Result<()> {
-    let need = memory_estimate(cfg).saturating_mul(parallel.max(1) as u64);
-    let Some(avail) = memory_available() else {
-        return Ok(());
-    };
-    if need <= avail {
-        return Ok(());
-    }
-    let runs = if parallel > 1 {
-        format!("{parallel} parallel runs of ")
-    } else {
-        "a run of ".to_string()
-    };
-    Err(crate::Error::refused(
-        what,
-        format!(
-            "{runs}this configuration (model.hidden {}, model.layers {}, batch {}, {} steps) needs about {}, more than the {} available; lower model.hidden, model.layers or batch{}, or pass {override_flag} to try anyway",
-            cfg.model.hidden,
-            cfg.model.layers,
-            cfg.batch,
-            cfg.nsteps(),
-            gib(need),
-            gib(avail),
-            if parallel > 1 { ", use fewer --jobs" } else { "" },
-        ),
-    ))
-}
-
-// ---------------------------------------------------------------------------------------------
-// Hierarchical runs (learn::hierarchy): the same run directory, with the two levels' columns.
-
-/// The files of a hierarchical run directory, into an existing directory: `config.toml`,
-/// `epochs.csv`, `checkpoints.csv`, `final.json` and `final_messages.csv`, [`RECORD`] and
-/// `run.json`.
-pub fn write_hierarchy_run_files(dir: &Path, analysis: &str, r: &HierarchyRun) -> Result<()> {
-    let start = Instant::now();
-    write_file(dir.join("config.toml"), r.config.to_toml().as_bytes())?;
-    hierarchy_epochs_table(r).write_csv(dir.join("epochs.csv"))?;
-    if !r.probe_summaries.is_empty() {
-        checkpoint_stats_table(&r.probe_summaries).write_csv(dir.join("checkpoints.csv"))?;
-    }
-    if let Some(f) = &r.final_eval {
-        write_json(dir.join("final.json"), &FinalInfo::of(f))?;
-        messages_table(std::slice::from_ref(f)).write_csv(dir.join("final_messages.csv"))?;
-    }
-    let record = HierarchyRecordRef {
-        epochs: &r.epochs,
-        probe_summaries: &r.probe_summaries,
-        goals: &r.goals,
-        final_eval: &r.final_eval,
-    };
-    let bytes = serde_json::to_vec(&record)
-        .map_err(|e| crate::error::Error::Other(format!("{RECORD}: cannot serialise: {e}")))?;
-    write_file(dir.join(RECORD), &bytes)?;
-    let tests: Vec<f64> = r
-        .epochs
-        .iter()
-        .filter_map(|e| e.test.map(|t| t.0))
-        .collect();
-    let build = crate::build_info::current();
-    let info = RunInfo {
-        analysis: analysis.to_string(),
-        seed: r.config.seed,
-        game: "hierarchy".into(),
-        epochs: r.epochs.len(),
-        dlg_analyze_version: env!("CARGO_PKG_VERSION"),
-        candle_version: CANDLE_VERSION,
-        git_commit: build.git_commit.clone(),
-        build,
-        wall_seconds: r.wall_seconds,
-        epochs_per_second: r.epochs.len() as f64 / r.seconds.epochs.max(1e-9),
-        threads: candle_core::utils::get_num_threads(),
-        peak_rss_bytes: peak_rss_bytes(),
-        first_epoch_test_success_095: r
-            .epochs
-            .iter()
-            .find(|e| e.test.is_some_and(|t| t.0 >= 0.95))
-            .map(|e| e.stats.epoch),
-        final_test_success: tests.last().copied(),
-        seconds: RunSeconds {
-            writing: start.elapsed().as_secs_f64(),
-            ..r.seconds
-        },
-    };
-    write_json(dir.join("run.json"), &info)
-}
-
-#[derive(Serialize)]
-struct HierarchyRecordRef<'a> {
-    epochs: &'a [HierarchyRow],
-    probe_summaries: &'a [(usize, EpisodeGrads)],
-    goals: &'a [GoalSample],
-    final_eval: &'a Option<MessageEval>,
-}
-
-#[derive(serde::Deserialize)]
-struct HierarchyRecordOwned {
-    epochs: Vec<HierarchyRow>,
-    probe_summaries: Vec<(usize, EpisodeGrads)>,
-    goals: Vec<GoalSample>,
-    final_eval: Option<MessageEval>,
-}
-
-/// A finished hierarchical run directory read back (as [`load_run`] for flat runs).
-pub fn load_hierarchy_run(dir: &Path) -> std::result::Result<HierarchyRun, String> {
-    let files = read_run_dir_with(dir, &HIERARCHY_REQUIRED_COLUMNS)?;
-    let cfg_path = dir.join("config.toml");
-    let config = std::fs::read_to_string(&cfg_path)
-        .map_err(|e| format!("`{}`: cannot read: {e}", cfg_path.display()))
-        .and_then(|t| {
-            HierarchyConfig::from_toml(&t, &cfg_path.display().to_string())
-                .map_err(|e| e.to_string())
-        })?;
-    let rec_path = dir.join(RECORD);
-    let text = std::fs::read_to_string(&rec_path)
-        .map_err(|e| format!("`{}`: cannot read: {e}", rec_path.display()))?;
-    let rec: HierarchyRecordOwned = serde_json::from_str(&text).map_err(|e| {
-        format!(
-            "`{}`: not a hierarchical run record: {e}",
-            rec_path.display()
-        )
-    })?;
-    if rec.epochs.len() != files.rows.len() {
-        return Err(format!(
-            "`{}`: {} epochs, but `epochs.csv` has {}",
-            rec_path.display(),
-            rec.epochs.len(),
-            files.rows.len()
-        ));
-    }
-    Ok(HierarchyRun {
-        config,
-        epochs: rec.epochs,
-        probe_summaries: rec.probe_summaries,
-        goals: rec.goals,
-        final_eval: rec.final_eval,
-        wall_seconds: files.info["wall_seconds"].as_f64().unwrap_or(f64::NAN),
-        seconds: serde_json::from_value(files.info["seconds"].clone()).unwrap_or_default(),
-    })
-}
-
-/// Whether a TOML text is a hierarchical run's config (`[upper]` and `[lower]` levels, no
-/// `game`) rather than a flat one.
-pub fn is_hierarchy_toml(text: &str) -> bool {
-    toml::from_str::<toml::Table>(text)
-        .is_ok_and(|t| !t.contains_key("game") && t.get("upper").is_some_and(toml::Value::is_table))
-}
-
-/// `epochs.csv` of a combined run: one row per epoch.
-pub fn hierarchy_epochs_table(r: &HierarchyRun) -> Table {
-    let e = &r.epochs;
-    let t = Table::new()
-        .col_u64("epoch", e.iter().map(|x| x.stats.epoch as u64).collect())
-        .col_f64(
-            "train_success",
-            e.iter().map(|x| x.stats.train_success).collect(),
-        )
-        .col_f64(
-            "train_lower_return",
-            e.iter().map(|x| x.stats.lower_return).collect(),
-        )
-        .col_opt_f64(
-            "test_success",
-            e.iter().map(|x| x.test.map(|t| t.0)).collect(),
-        )
-        .col_opt_f64(
-            "test_lower_return",
-            e.iter().map(|x| x.test.map(|t| t.1)).collect(),
-        )
-        .col_f64(
-            "failed_frac",
-            e.iter().map(|x| x.stats.failed_frac).collect(),
-        )
-        .col_f64(
-            "upper_td_loss",
-            e.iter().map(|x| x.stats.upper_td_loss).collect(),
-        )
-        .col_f64(
-            "lower_td_loss",
-            e.iter().map(|x| x.stats.lower_td_loss).collect(),
-        )
-        .col_f64(
-            "upper_lr",
-            e.iter().map(|x| x.stats.rates.upper_lr).collect(),
-        )
-        .col_f64(
-            "upper_epsilon",
-            e.iter().map(|x| x.stats.rates.upper_eps as f64).collect(),
-        )
-        .col_f64(
-            "lower_lr",
-            e.iter().map(|x| x.stats.rates.lower_lr).collect(),
-        )
-        .col_f64(
-            "lower_epsilon",
-            e.iter().map(|x| x.stats.rates.lower_eps as f64).collect(),
-        );
-    let grads: Vec<&GradAccum> = e.iter().map(|x| &x.stats.grads.all).collect();
-    grad_columns(t, "grad_", &grads, false)
 }

@@ -14,14 +14,17 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::sweep::{self, Task};
 use crate::config::{Config, HierarchyConfig};
 use crate::error::{Error, Result};
-use crate::learn::hierarchy::{self as hier, HierarchyRun};
+use crate::learn::hierarchy::HierarchyRun;
+use crate::learn::stop::Divergence;
 use crate::progress::Progress;
-use crate::report::atomic::{write_file, write_toml, Output, StagedDir, RUNS_MANIFEST};
-use crate::report::tensorboard::RunEvents;
+use crate::report::atomic::{write_file, write_toml, Output, RUNS_MANIFEST};
 use crate::run::{self, RunResult};
+
+mod train;
+
+pub use train::{check_train_into, ensure_runs, InRuns};
 
 /// Where the emitted commands' configs go, inside the runs directory.
 pub const PLAN_DIR: &str = "plan";
@@ -52,10 +55,26 @@ pub enum RunOutput {
 }
 
 impl RunConfig {
-    fn epochs(&self) -> usize {
+    pub fn epochs(&self) -> usize {
         match self {
             Self::Flat(c) => c.epochs,
             Self::Hierarchy(c) => c.epochs,
+        }
+    }
+
+    pub fn seed(&self) -> u64 {
+        match self {
+            Self::Flat(c) => c.seed,
+            Self::Hierarchy(c) => c.seed,
+        }
+    }
+
+    /// A config file's text as a run config of either kind (`origin` names it in errors).
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        if run::is_hierarchy_toml(text) {
+            HierarchyConfig::from_toml(text, origin).map(Self::Hierarchy)
+        } else {
+            Config::from_toml(text, origin).map(Self::Flat)
         }
     }
 
@@ -88,6 +107,20 @@ impl RunOutput {
             Self::Flat(r) => RunConfig::Flat(r.config.clone()),
             Self::Hierarchy(r) => RunConfig::Hierarchy(r.config.clone()),
         }
+    }
+
+    /// Where and why the run diverged (None: it finished).
+    pub fn diverged(&self) -> Option<&Divergence> {
+        match self {
+            Self::Flat(r) => r.diverged.as_ref(),
+            Self::Hierarchy(r) => r.diverged.as_ref(),
+        }
+    }
+
+    /// "finished", or "diverged at epoch N: ...".
+    pub fn outcome(&self) -> String {
+        self.diverged()
+            .map_or_else(|| "finished".to_string(), ToString::to_string)
     }
 }
 
@@ -286,9 +319,30 @@ fn refuse_damaged(damaged: &[(String, String)]) -> Result<()> {
         .iter()
         .map(|(n, why)| format!("damaged run {n}: {why}"))
         .collect();
-    Err(Error::Other(format!(
+    Err(Error::Damaged(format!(
         "{}; delete the damaged run directories to train them again",
         list.join("; ")
+    )))
+}
+
+/// A report is never built over diverged runs: they are counted and named (a diverged run is
+/// a finished run, never trained again, so the report stops here every time).
+fn refuse_diverged<'a>(
+    plan: &Plan,
+    runs: &Path,
+    done: impl Iterator<Item = (&'a String, &'a RunOutput)>,
+) -> Result<()> {
+    let diverged: Vec<(String, Divergence)> = done
+        .filter_map(|(n, r)| Some((n.clone(), r.diverged()?.clone())))
+        .collect();
+    if diverged.is_empty() {
+        return Ok(());
+    }
+    Err(Error::Diverged(format!(
+        "the `{}` report is not built from `{}`: {}; its settings make these runs diverge (they are finished, and not trained again)",
+        plan.report,
+        runs.display(),
+        run::diverged_runs_note(plan.runs.len(), &diverged)
     )))
 }
 
@@ -311,12 +365,25 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
             Err(Error::refused(
                 &path,
                 format!(
-                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds, --config), or another --runs directory",
+                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds), or another --runs directory",
                     diff.join("; ")
                 ),
             ))
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            // Dot files are ours (claims, staging, a temporary of another process's
+            // sweep.toml), as is a sweep.toml that another process has just written.
+            let user_file = |e: std::fs::DirEntry| {
+                let n = e.file_name();
+                !(n.to_string_lossy().starts_with('.') || n == RUNS_MANIFEST)
+            };
+            let holds_files = std::fs::read_dir(runs).is_ok_and(|it| it.flatten().any(user_file));
+            if holds_files {
+                return Err(Error::refused(
+                    runs,
+                    format!("holds files but no {RUNS_MANIFEST}: it is no runs directory, and it is left untouched (choose a new or empty --runs directory)"),
+                ));
+            }
             std::fs::create_dir_all(runs).map_err(|e| Error::io(runs, e))?;
             write_toml(&path, m)
         }
@@ -349,10 +416,53 @@ pub fn read_manifest(runs: &Path) -> Result<Manifest> {
     })
 }
 
+/// How every line of a jobs file starts (what tells a jobs file that `--emit-jobs` wrote).
+const JOB_PREFIX: &str = "dlg-analyze train ";
+
+/// `path` as text for an emitted command line, refused (exit 2, naming `flag` and the
+/// character) if a line of shell cannot carry it: a control character such as a newline
+/// would split the command, and bytes that are not UTF-8 cannot be written exactly.
+fn shell_safe_path(path: &Path, flag: &str) -> Result<String> {
+    let Some(text) = path.to_str() else {
+        let bytes = path.as_os_str().as_encoded_bytes();
+        let bad = std::str::from_utf8(bytes)
+            .err()
+            .and_then(|e| bytes.get(e.valid_up_to()).copied())
+            .unwrap_or(0);
+        return Err(Error::config(
+            flag,
+            format!(
+                "`{}` holds the byte 0x{bad:02x}, which is not UTF-8: an emitted command could not name it exactly; choose a path of UTF-8 characters",
+                path.display()
+            ),
+        ));
+    };
+    if let Some(c) = text.chars().find(|c| c.is_control()) {
+        return Err(Error::config(
+            flag,
+            format!(
+                "`{}` holds the control character {:?} (U+{:04X}), which would split or garble an emitted command line; choose a path without it",
+                text.escape_debug(),
+                c,
+                c as u32
+            ),
+        ));
+    }
+    Ok(text.trim_end_matches('/').to_string())
+}
+
 /// `--emit-jobs FILE`: one `dlg-analyze train` command per unfinished run whose config is
 /// known, its config written to `plan/NAME.toml` in the runs directory.
 pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
     plan.validate()?;
+    let runs_text = shell_safe_path(runs, "--runs")?;
+    crate::report::atomic::check_file_replaceable(
+        file,
+        "a jobs file",
+        |text| text.lines().all(|l| l.starts_with(JOB_PREFIX)),
+        false,
+        "delete it, or choose another --emit-jobs FILE",
+    )?;
     write_manifest(runs, &plan.manifest())?;
     let s = scan(plan, runs)?;
     refuse_damaged(&s.damaged)?;
@@ -365,13 +475,12 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
         write_file(&cfg_file, cfg.to_toml().as_bytes())?;
         // No progress flag: off a terminal (a cluster's log) the run prints lines.
         let args = [
-            "train".to_string(),
-            cfg_file.display().to_string(),
+            format!("{runs_text}/{PLAN_DIR}/{name}.toml"),
             "--out".into(),
-            runs.join(name).display().to_string(),
+            format!("{runs_text}/{name}"),
         ];
         let line: Vec<String> = args.iter().map(|a| shell_quote(a)).collect();
-        writeln!(text, "dlg-analyze {}", line.join(" ")).expect("string");
+        writeln!(text, "{JOB_PREFIX}{}", line.join(" ")).expect("string");
     }
     if let Some(p) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
@@ -385,151 +494,6 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
     })
 }
 
-/// Train every unfinished run of the plan here (each written to its run directory as soon as
-/// it ends, so an interrupted report keeps its finished runs), then read all of them back, in
-/// plan order. Several processes may share a runs directory: a run is claimed before it
-/// trains, and runs claimed by another live process are waited for.
-pub fn ensure_runs(plan: &Plan, opts: &RunsOptions) -> Result<Vec<RunOutput>> {
-    plan.validate()?;
-    write_manifest(&opts.runs, &plan.manifest())?;
-    let mut announced = BTreeSet::new();
-    let mut known = BTreeMap::new();
-    // One board over every wave: the "all runs" count is of the whole plan.
-    let mut board: Option<sweep::Board> = None;
-    loop {
-        let mut s = scan_from(plan, &opts.runs, std::mem::take(&mut known))?;
-        refuse_damaged(&s.damaged)?;
-        if s.ready.is_empty() && s.waiting.is_empty() {
-            if let Some(b) = &board {
-                b.set_finished(s.done.len());
-                b.finish();
-            }
-            return in_plan_order(plan, s.done);
-        }
-        let b = board
-            .get_or_insert_with(|| sweep::Board::new(opts.progress, plan.runs.len(), s.done.len()));
-        b.set_finished(s.done.len());
-        known = std::mem::take(&mut s.done);
-        if opts.memory_check {
-            let biggest = s
-                .ready
-                .iter()
-                .filter_map(|(_, c)| match c {
-                    RunConfig::Flat(c) => Some(c),
-                    RunConfig::Hierarchy(_) => None,
-                })
-                .max_by_key(|c| run::memory_estimate(c));
-            if let Some(c) = biggest {
-                let workers = sweep::workers(opts.jobs).min(s.ready.len());
-                run::check_memory(c, workers, &opts.runs, "--no-memory-check")?;
-            }
-        }
-        let mut mine = Vec::new();
-        let mut held = Vec::new();
-        for (i, cfg) in s.ready {
-            let name = plan.runs[i].name.clone();
-            let dir = opts.runs.join(&name);
-            match run::try_claim(&dir)? {
-                // Finished by another process between the scan and the claim: the next scan
-                // reads it.
-                run::ClaimOutcome::Claimed(_) if dir.exists() => {}
-                run::ClaimOutcome::Claimed(claim) => mine.push((i, cfg, claim)),
-                run::ClaimOutcome::Held(info, _) => held.push(format!("{name} ({info})")),
-                run::ClaimOutcome::Stale(info, path) if opts.clear_stale_claims => {
-                    eprintln!(
-                        "note: removed the stale claim `{}` of {info}, which no longer runs",
-                        path.display()
-                    );
-                    std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
-                    held.push(name);
-                }
-                run::ClaimOutcome::Stale(info, path) => {
-                    return Err(Error::refused(
-                        &dir,
-                        format!(
-                            "has a stale claim `{}` ({info}, which no longer runs); pass --clear-stale-claims to train it",
-                            path.display()
-                        ),
-                    ))
-                }
-            }
-        }
-        if !mine.is_empty() {
-            train_claimed(plan, mine, opts, b)?;
-            continue;
-        }
-        if held.is_empty() {
-            // Only runs waiting for a need that is itself not ready: cannot happen with a
-            // validated plan, but never spin.
-            return Err(Error::Other(format!(
-                "runs {} wait for runs that cannot be trained",
-                s.waiting.join(", ")
-            )));
-        }
-        let new: Vec<&String> = held
-            .iter()
-            .filter(|h| announced.insert((*h).clone()))
-            .collect();
-        if !new.is_empty() && opts.progress != Progress::None {
-            let names: Vec<&str> = new.iter().map(|s| s.as_str()).collect();
-            eprintln!(
-                "waiting for runs claimed by other processes: {}",
-                names.join(", ")
-            );
-        }
-        std::thread::sleep(std::time::Duration::from_millis(500));
-        crate::interrupt::check()?;
-    }
-}
-
-/// Train the claimed runs on `opts.jobs` workers, each written as `dlg-analyze train` writes
-/// it; a claim is released when its run is written (or has failed).
-fn train_claimed(
-    plan: &Plan,
-    mine: Vec<(usize, RunConfig, run::Claim)>,
-    opts: &RunsOptions,
-    board: &sweep::Board,
-) -> Result<()> {
-    let tasks = mine
-        .into_iter()
-        .map(|(i, cfg, claim)| {
-            let p = &plan.runs[i];
-            let dir = opts.runs.join(&p.name);
-            let name = p.name.clone();
-            let tb = opts.tensorboard.clone();
-            Task {
-                label: p.label.clone(),
-                epochs: cfg.epochs(),
-                work: Box::new(move |tick: sweep::Tick<'_>| {
-                    let mut events = RunEvents::open(tb.as_deref(), &name)?;
-                    match &cfg {
-                        RunConfig::Flat(c) => {
-                            let r = run::train(c, &mut |row| {
-                                events.epoch(row.stats.epoch, &run::epoch_scalars(row));
-                                tick(row.test_success)
-                            })?;
-                            run::write_run(&dir, &name, &r, false)?;
-                        }
-                        RunConfig::Hierarchy(c) => {
-                            let r = hier::train(c, &mut |row| {
-                                events.epoch(row.stats.epoch, &run::hierarchy_scalars(row));
-                                tick(row.test.map(|t| t.0))
-                            })?;
-                            let staged = StagedDir::new(&dir, Output::Run, false)?;
-                            run::write_hierarchy_run_files(staged.path(), &name, &r)?;
-                            staged.commit()?;
-                        }
-                    }
-                    drop(claim);
-                    events.close()
-                }) as Box<dyn FnOnce(sweep::Tick<'_>) -> Result<()> + Send>,
-            }
-        })
-        .collect();
-    sweep::run_tasks(tasks, sweep::workers(opts.jobs), board)?;
-    Ok(())
-}
-
 /// What a runs directory holds of a plan, read without training: the finished runs (with their
 /// index in the plan, in plan order), the missing ones (also those whose need is missing), the
 /// damaged ones with the reason, and the directories that are no run of the plan.
@@ -541,10 +505,12 @@ pub struct RunsFound {
 }
 
 /// Read every run of the plan that the runs directory holds, in plan order; fails only on a
-/// run directory made with another config than its planned run (named, with the keys).
+/// run directory made with another config than its planned run (named, with the keys), and
+/// on diverged runs (counted and named).
 pub fn scan_runs(plan: &Plan, runs: &Path) -> Result<RunsFound> {
     plan.validate()?;
     let mut s = scan(plan, runs)?;
+    refuse_diverged(plan, runs, s.done.iter())?;
     let mut damaged = Vec::new();
     let mut missing = Vec::new();
     let mut done = Vec::new();
@@ -599,7 +565,12 @@ pub fn load_runs(plan: &Plan, runs: &Path) -> Result<Vec<RunOutput>> {
         ));
     }
     if !problems.is_empty() {
-        return Err(Error::Other(format!(
+        let e = if found.damaged.is_empty() {
+            Error::Other
+        } else {
+            Error::Damaged
+        };
+        return Err(e(format!(
             "cannot build the `{}` report from `{}`: {}",
             plan.report,
             runs.display(),

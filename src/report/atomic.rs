@@ -93,7 +93,7 @@ fn read_marker(dir: &Path) -> Option<std::result::Result<Marker, String>> {
 }
 
 /// The nearest directory at or above `dir` that holds a sweep's [`RUNS_MANIFEST`].
-fn runs_dir_around(dir: &Path) -> Option<PathBuf> {
+pub fn runs_dir_around(dir: &Path) -> Option<PathBuf> {
     let abs = absolute(dir);
     abs.ancestors()
         .find(|a| a.join(RUNS_MANIFEST).is_file())
@@ -358,6 +358,38 @@ fn parent_dir(path: &Path) -> &Path {
 fn sync_dir(dir: &Path) {
     if let Ok(d) = File::open(dir) {
         let _ = d.sync_all();
+    }
+}
+
+/// Whether the file `path` may be written: it does not exist, or it is a file that this
+/// product wrote (`ours` recognises its content), or `force`. Anything else (a user's file, a
+/// directory) is refused and left untouched; `what` names the output, `instead` how to go on.
+pub fn check_file_replaceable(
+    path: &Path,
+    what: &str,
+    ours: impl Fn(&str) -> bool,
+    force: bool,
+    instead: &str,
+) -> Result<()> {
+    let meta = match fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    let refuse = |is: &str| {
+        Err(Error::refused(
+            path,
+            format!("{is}, not {what} written by dlg-analyze; it is left untouched ({instead})"),
+        ))
+    };
+    if meta.is_dir() {
+        return refuse("is a directory");
+    }
+    let bytes = fs::read(path).map_err(|e| Error::io(path, e))?;
+    if force || ours(&String::from_utf8_lossy(&bytes)) {
+        Ok(())
+    } else {
+        refuse("exists")
     }
 }
 
