@@ -454,13 +454,19 @@ pub struct FinalInfo {
     pub success_equal: Option<f64>,
     pub success_unequal: Option<f64>,
     pub early_pull_rate: Option<f64>,
-    /// The same trials played again with the messages intervened on.
+    /// The same trials played again with the messages intervened on (absent in run
+    /// directories of earlier versions, as are the fields below).
+    #[serde(default)]
     pub listening: Option<crate::probe::listening::Listening>,
     /// Trials won per test batch, the batch size, the 95 % t interval over batch means and
     /// the design effect of batch normalisation's coupling (`MessageEval::design_effect`).
+    #[serde(default)]
     pub batch_size: usize,
+    #[serde(default)]
     pub batch_wins: Vec<u32>,
+    #[serde(default)]
     pub success_interval_batches: Option<crate::report::Interval>,
+    #[serde(default)]
     pub design_effect: Option<f64>,
 }
 

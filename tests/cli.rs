@@ -352,7 +352,7 @@ fn report_names_an_unknown_report_and_the_reports() {
     let (code, err) = fails(&["report", "swich", "--runs", dir.path().to_str().unwrap()]);
     assert_eq!(code, 2);
     assert!(
-        err.contains("unknown report `swich`; the reports are: gradflow, hierarchy, hypothesis1, hypothesis2, hypothesis3, hypothesis4, switch"),
+        err.contains("unknown report `swich`; the reports are: gradflow, hierarchy, hypothesis1, hypothesis2, hypothesis3, hypothesis4, sensitivity, switch"),
         "{err}"
     );
 }

@@ -33,9 +33,9 @@ fn epochs_of(err: &str, label: &str, total: usize) -> Vec<usize> {
 mod common;
 
 /// [`common::H4_ONE_SEED`] into `--out`.
-const H4: [&str; 7] = {
+const H4: [&str; 9] = {
     let h = common::H4_ONE_SEED;
-    [h[0], h[1], h[2], h[3], h[4], h[5], "--out"]
+    [h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], "--out"]
 };
 
 #[test]

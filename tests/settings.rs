@@ -58,7 +58,8 @@ fn analyses_name_prints_the_built_in_file_and_names_the_allowed_ones() {
     assert_eq!(out.status.code(), Some(2));
     let err = stderr(&out);
     assert!(
-        err.contains("hypothesis5") && err.contains("hypothesis4, switch-report"),
+        err.contains("hypothesis5")
+            && err.contains("hypothesis4, hypothesis4-paper, switch-report"),
         "{err}"
     );
     let help = run(bin().args(["hypothesis4", "--help"]));

@@ -365,7 +365,7 @@ pub fn write_manifest(runs: &Path, m: &Manifest) -> Result<()> {
             Err(Error::refused(
                 &path,
                 format!(
-                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds), or another --runs directory",
+                    "this runs directory holds runs of other settings: {}; use the flags it was made with (e.g. --quick, --seeds, --config), or another --runs directory",
                     diff.join("; ")
                 ),
             ))

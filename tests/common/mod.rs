@@ -3,16 +3,18 @@
 
 use dlg_analyze::Config;
 
-/// `hypothesis4 --quick` with one seed and the correct routing, seconds to train: the
-/// long-term test with its cell and with the DLG's, then (a second wave, once its long-term
-/// test has finished) the DLG.
-pub const H4_ONE_SEED: [&str; 6] = [
+/// `hypothesis4 --quick` with one seed, the correct routing and no robustness section,
+/// seconds to train: the long-term test with its cell and with the DLG's, then (a second wave,
+/// once its long-term test has finished) the DLG.
+pub const H4_ONE_SEED: [&str; 8] = [
     "hypothesis4",
     "--quick",
     "--routing",
     "correct",
     "--seeds",
     "1",
+    "--set",
+    "robustness=[]",
 ];
 
 /// A small, fast configuration of `game` (all other values as in the analyses).
