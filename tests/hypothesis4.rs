@@ -131,9 +131,9 @@ fn figure_csvs_have_their_columns_and_match_the_runs() {
             // the DLG's probe at its Figure-4 epoch, is not drawn as the series mean).
             let source = df.column("source").unwrap().str().unwrap().clone();
             let n = column_f64(&df, "n").unwrap();
-            for i in 0..df.height() {
+            for (i, n) in n.iter().enumerate() {
                 if source.get(i) != Some("paper") {
-                    assert_eq!(n[i], Some(2.0), "row {i} of {f}.csv");
+                    assert_eq!(*n, Some(2.0), "row {i} of {f}.csv");
                 }
             }
         }

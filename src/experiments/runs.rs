@@ -620,6 +620,13 @@ pub fn choice_name(v: &impl clap::ValueEnum) -> toml::Value {
     toml::Value::String(name.get_name().to_string())
 }
 
+/// A report's settings from the table its runs directory's `sweep.toml` holds.
+pub fn settings_from<T: serde::de::DeserializeOwned>(t: toml::Table) -> Result<T> {
+    toml::Value::Table(t)
+        .try_into()
+        .map_err(|e| Error::Other(format!("{RUNS_MANIFEST} settings: {e}")))
+}
+
 /// `value` as a TOML table.
 pub fn toml_of(value: &impl Serialize) -> toml::Table {
     toml::Table::try_from(value).unwrap_or_default()

@@ -397,14 +397,7 @@ pub fn run_gradflow(opts: &GradflowOptions) -> Result<Outcome<Summary>> {
 
 /// `dlg-analyze report gradflow --runs DIR`: the report from the run directories alone.
 pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
-    let cfg: GradflowConfig = toml::Value::Table(m.settings.clone())
-        .try_into()
-        .map_err(|e| {
-            Error::Other(format!(
-                "{} settings: {e}",
-                crate::report::atomic::RUNS_MANIFEST
-            ))
-        })?;
+    let cfg: GradflowConfig = runs::settings_from(m.settings.clone())?;
     let plan = cfg.plan(m.quick);
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&flows(&cfg, &plan, results), out, force, m.quick, runs)

@@ -406,12 +406,7 @@ impl HierarchyReportConfig {
                 .collect::<Result<Vec<_>>>()?,
             _ => Vec::new(),
         };
-        let cfg: Self = toml::Value::Table(t).try_into().map_err(|e| {
-            Error::Other(format!(
-                "{} settings: {e}",
-                crate::report::atomic::RUNS_MANIFEST
-            ))
-        })?;
+        let cfg: Self = super::runs::settings_from(t)?;
         Ok((cfg, schedule, series))
     }
 }

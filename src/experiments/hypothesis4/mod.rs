@@ -442,12 +442,7 @@ impl H4Config {
                 ))
             }
         };
-        let cfg: H4Config = toml::Value::Table(t).try_into().map_err(|e| {
-            Error::Other(format!(
-                "{} settings: {e}",
-                crate::report::atomic::RUNS_MANIFEST
-            ))
-        })?;
+        let cfg: H4Config = super::runs::settings_from(t)?;
         Ok((cfg, routing))
     }
 }

@@ -199,14 +199,7 @@ impl ImitationConfig {
 
     /// The settings a runs directory's `sweep.toml` holds.
     pub fn from_settings(settings: &toml::Table) -> Result<Self> {
-        toml::Value::Table(settings.clone())
-            .try_into()
-            .map_err(|e| {
-                Error::Other(format!(
-                    "{} settings: {e}",
-                    crate::report::atomic::RUNS_MANIFEST
-                ))
-            })
+        super::runs::settings_from(settings.clone())
     }
 
     /// The runs of the plan, in seed order.

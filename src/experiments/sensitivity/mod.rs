@@ -196,14 +196,7 @@ impl SensitivityConfig {
     }
 
     pub fn from_settings(settings: &toml::Table) -> Result<Self> {
-        toml::Value::Table(settings.clone())
-            .try_into()
-            .map_err(|e| {
-                Error::Other(format!(
-                    "{} settings: {e}",
-                    crate::report::atomic::RUNS_MANIFEST
-                ))
-            })
+        super::runs::settings_from(settings.clone())
     }
 }
 

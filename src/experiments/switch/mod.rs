@@ -210,12 +210,7 @@ impl SwitchConfig {
             .remove("agents")
             .and_then(|v| v.try_into().ok())
             .ok_or_else(|| Error::config("settings.agents", "must be a list of 3 and/or 4"))?;
-        let cfg: Self = toml::Value::Table(t).try_into().map_err(|e| {
-            Error::Other(format!(
-                "{} settings: {e}",
-                crate::report::atomic::RUNS_MANIFEST
-            ))
-        })?;
+        let cfg: Self = super::runs::settings_from(t)?;
         Ok((cfg, check_agents(&agents)?))
     }
 }
