@@ -172,7 +172,7 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
         return v;
     };
     v.push(format!(
-        "Base ({}: {}): {}. Each variant changes one setting of the base and runs the same {} seeds; a seed's grade is full (success at least {} at the lower end of its 95 % Wilson interval, and its receivers act on the messages), partial (above the no-communication floor, informative and listening) or none.",
+        "Base ({}: {}): {}. Each variant changes one setting of the base and runs the same {} seeds; a seed's grade is full (success at least {} at the lower end of its 95 % interval (the lower of the Wilson bound and the bound over test batches), and its receivers act on the messages), partial (above the no-communication floor, informative and listening) or none.",
         cfg.base_name,
         crate::experiments::scaffold::describe_config(&cfg.base),
         counts_text(base),
