@@ -471,6 +471,18 @@ pub struct FinalInfo {
 }
 
 impl FinalInfo {
+    /// The run's grade against `no_comm_floor`, as [`MessageEval::grade`] gives it (a
+    /// `final.json` of an earlier version, without listening measures, grades none).
+    pub fn grade(&self, no_comm_floor: f64) -> crate::probe::listening::Grade {
+        crate::probe::listening::Grade::of_evaluation(
+            self.success_interval.map_or(0.0, |c| c.lo),
+            self.success_interval_batches.map(|c| c.lo),
+            no_comm_floor,
+            self.mi_p_value,
+            self.listening.as_ref(),
+        )
+    }
+
     pub fn of(e: &MessageEval) -> Self {
         Self {
             epoch: e.epoch,

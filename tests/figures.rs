@@ -229,11 +229,46 @@ fn figures_of_two_labelled_series_match_the_runs_and_rerun_identically() {
         assert!(out.join(format!("{stem}.csv")).is_file(), "{stem}.csv");
     }
     let index = std::fs::read_to_string(out.join("index.md")).unwrap();
+    assert!(index.contains("| grades (full / partial / none / no final evaluation) |"));
     for (series, dirs) in &f.runs {
         assert!(index.contains(&format!("| {series} |")), "{index}");
+        let mut full_partial = [0usize; 2];
         for d in dirs {
             assert!(index.contains(s(d)), "{} not in index.md", d.display());
+            // Each run's grade, from its own final.json: a full protocol needs listening.
+            let f: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(d.join("final.json")).unwrap())
+                    .unwrap();
+            let sh = &f["listening"]["shuffled"];
+            let listens = sh["lost"].as_u64().unwrap() > sh["gained"].as_u64().unwrap()
+                && sh["p_drop"].as_f64().unwrap() < 0.01;
+            let lo = f["success_interval"]["lo"]
+                .as_f64()
+                .unwrap()
+                .min(f["success_interval_batches"]["lo"].as_f64().unwrap());
+            let informative = f["mi_p_value"].as_f64().unwrap() < 0.01;
+            let grade = if !listens {
+                "none"
+            } else if lo >= 0.95 {
+                full_partial[0] += 1;
+                "full"
+            } else if lo > 0.4375 && informative {
+                full_partial[1] += 1;
+                "partial"
+            } else {
+                "none"
+            };
+            let entry = format!("`{}` (", s(d));
+            let at = index.find(&entry).unwrap();
+            assert!(
+                index[at..].split(')').next().unwrap().ends_with(grade),
+                "{}: {grade} in {index}",
+                d.display()
+            );
         }
+        let n = dirs.len() - full_partial[0] - full_partial[1];
+        let counts = format!("| {} / {} / {n} / 0 |", full_partial[0], full_partial[1]);
+        assert!(index.contains(&counts), "{counts} in {index}");
     }
 
     // Figure 5: both series at every checkpoint, in both sources and statistics, with the

@@ -132,6 +132,26 @@ impl Grade {
         }
     }
 
+    /// The grade of a final evaluation from its parts: the Wilson and the batch-means lower
+    /// bounds of success (the lower counts), the permutation p-value of lever information,
+    /// and the listening measures (None: none recorded, no listening).
+    pub fn of_evaluation(
+        wilson_lo: f64,
+        batch_lo: Option<f64>,
+        no_comm_floor: f64,
+        mi_p_value: Option<f64>,
+        listening: Option<&Listening>,
+    ) -> Self {
+        let lo = batch_lo.map_or(wilson_lo, |b| b.min(wilson_lo));
+        let informative = mi_p_value.is_some_and(|p| p < super::messages::PROTOCOL_MI_ALPHA);
+        Self::of(
+            lo,
+            no_comm_floor,
+            informative,
+            listening.is_some_and(Listening::listening),
+        )
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Grade::Full => "full",

@@ -164,9 +164,13 @@ impl MessageEval {
 
     /// The seed's grade against `no_comm_floor` (the best success without message content).
     pub fn grade(&self, no_comm_floor: f64) -> Grade {
-        let lo = self.success_lo();
-        let informative = self.mi_p_value.is_some_and(|p| p < PROTOCOL_MI_ALPHA);
-        Grade::of(lo, no_comm_floor, informative, self.listening())
+        Grade::of_evaluation(
+            self.success_interval().map_or(0.0, |ci| ci.lo),
+            self.batch_interval().map(|ci| ci.lo),
+            no_comm_floor,
+            self.mi_p_value,
+            self.listening.as_ref(),
+        )
     }
 
     /// The 95 % t interval of the success rate over the evaluation's batch means (None with

@@ -53,6 +53,9 @@ pub struct LoadedRun {
     pub records: Option<Vec<TrialRecord>>,
     /// Where and why the run diverged (such a run is never drawn).
     pub diverged: Option<crate::learn::stop::Divergence>,
+    /// The grade of its final evaluation (`final.json`) against its game's exact floor
+    /// (None: no final evaluation, or a game without a floor).
+    pub grade: Option<crate::probe::listening::Grade>,
 }
 
 impl LoadedRun {
@@ -79,6 +82,26 @@ fn damaged(dir: &Path, reason: String) -> Error {
 }
 
 /// Read the run directory `dir`, or fail naming what makes it no run or a damaged one.
+/// The grade of a flat run's `final.json` (None without one or without a floor for its game).
+fn grade_of(dir: &Path, cfg: &Config) -> Result<Option<crate::probe::listening::Grade>> {
+    let path = dir.join("final.json");
+    let Some(floor) = crate::game::floor::floors(cfg.game, cfg.nsteps()) else {
+        return Ok(None);
+    };
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(Error::io(&path, e)),
+    };
+    let f: run::FinalInfo = serde_json::from_str(&text).map_err(|e| {
+        damaged(
+            dir,
+            format!("`{}`: not a final evaluation: {e}", path.display()),
+        )
+    })?;
+    Ok(Some(f.grade(floor.no_comm)))
+}
+
 pub fn load_run(dir: &Path) -> Result<LoadedRun> {
     if !dir.is_dir() {
         return Err(Error::config(
@@ -134,6 +157,7 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun> {
                 checkpoints: None,
                 records: None,
                 diverged: None,
+                grade: grade_of(dir, &cfg)?,
             }
         }
         Err(flat_err) => match HierarchyConfig::from_toml(&text, &origin) {
@@ -152,6 +176,7 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun> {
                     checkpoints: None,
                     records: None,
                     diverged: None,
+                    grade: None,
                 }
             }
             Err(_) => {

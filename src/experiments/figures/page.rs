@@ -3,6 +3,8 @@
 
 use std::fmt::Write as _;
 
+use crate::probe::listening::Grade;
+
 use super::load::{LoadedRun, RunKind};
 use super::series::SeriesRuns;
 use super::{FiguresOptions, FiguresSummary};
@@ -54,8 +56,11 @@ pub(super) fn index_md(
     );
     let _ = writeln!(m, "Made by `dlg-analyze figures` from finished run directories; nothing was trained. Every series is the mean over its runs with a band: mean ± std (sample std over runs) for shares and success, geometric mean ×/÷ geometric std for magnitudes on a log axis. Each figure's data is the CSV of the same name.\n");
     let _ = writeln!(m, "## Series\n");
-    let _ = writeln!(m, "| series | by | runs | run directories (seed) |");
-    let _ = writeln!(m, "|---|---|---|---|");
+    let _ = writeln!(
+        m,
+        "| series | by | runs | grades (full / partial / none / no final evaluation) | run directories (seed, grade) |"
+    );
+    let _ = writeln!(m, "|---|---|---|---|---|");
     for s in series {
         let dirs: Vec<String> = s
             .runs
@@ -68,12 +73,21 @@ pub(super) fn index_md(
                     ""
                 };
                 format!(
-                    "`{}` ({}{kind})",
+                    "`{}` ({}{kind}, {})",
                     cell(&r.dir.display().to_string()),
-                    r.seed
+                    r.seed,
+                    r.grade.map_or("no grade", Grade::name)
                 )
             })
             .collect();
+        let count = |g: Option<Grade>| s.runs.iter().filter(|&&i| runs[i].grade == g).count();
+        let grades = format!(
+            "{} / {} / {} / {}",
+            count(Some(Grade::Full)),
+            count(Some(Grade::Partial)),
+            count(Some(Grade::None)),
+            count(None)
+        );
         let by = if s.labelled {
             let globs: Vec<String> = opts
                 .labels
@@ -88,7 +102,7 @@ pub(super) fn index_md(
         };
         let _ = writeln!(
             m,
-            "| {} | {by} | {} | {} |",
+            "| {} | {by} | {} | {grades} | {} |",
             cell(&s.name),
             s.runs.len(),
             dirs.join(", ")
