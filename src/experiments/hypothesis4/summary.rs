@@ -634,7 +634,12 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     let robustness = robustness_summary(h, quick);
     if let Some(r) = robustness.as_ref().filter(|_| !quick) {
         // After the claim: over which settings it holds.
-        verdict.extend(r.verdict.iter().skip(1).map(|p| format!("Robustness of the correct-routing result (`robustness` in the settings; one setting changed at a time, {} seeds each): {p}", h.seeds.len())));
+        let body: Vec<&str> = r.verdict.iter().skip(1).map(String::as_str).collect();
+        verdict.push(format!(
+            "Robustness of the correct-routing result (`robustness` in the settings; one setting changed at a time, {} seeds each): {}",
+            h.seeds.len(),
+            body.join(" ")
+        ));
     }
     Summary {
         quick,
