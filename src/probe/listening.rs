@@ -9,6 +9,10 @@ use statrs::function::gamma::ln_gamma;
 
 use crate::report::{wilson_interval, Interval};
 
+/// The level at which the permutation test must find lever information in the step-1 messages
+/// for a run to count as having learned a protocol.
+pub const PROTOCOL_MI_ALPHA: f64 = 0.01;
+
 /// The level of the one-sided sign test by which shuffled messages must lower success for a
 /// seed to count as listening.
 pub const LISTENING_ALPHA: f64 = 0.01;
@@ -143,7 +147,7 @@ impl Grade {
         listening: Option<&Listening>,
     ) -> Self {
         let lo = batch_lo.map_or(wilson_lo, |b| b.min(wilson_lo));
-        let informative = mi_p_value.is_some_and(|p| p < super::messages::PROTOCOL_MI_ALPHA);
+        let informative = mi_p_value.is_some_and(|p| p < PROTOCOL_MI_ALPHA);
         Self::of(
             lo,
             no_comm_floor,

@@ -56,9 +56,7 @@ pub fn message_eval_of_counts(
     }
 }
 
-/// The level at which the permutation test must find lever information in the step-1 messages
-/// for a run to count as having learned a protocol.
-pub const PROTOCOL_MI_ALPHA: f64 = 0.01;
+pub use super::listening::PROTOCOL_MI_ALPHA;
 
 /// Shuffles of the permutation test: p-values resolve to 1 / 1000, fine enough for the 1 %
 /// level at which a protocol is judged.
