@@ -385,19 +385,8 @@ impl H4Config {
             }
         }
         if let Some(sens) = self.robustness_config()? {
-            for (slug, v) in sens.arms().into_iter().skip(1) {
-                let cfg = sens.config_of(v)?;
-                for &seed in &seeds {
-                    let mut c = cfg.clone();
-                    c.seed = seed;
-                    runs.push(PlannedRun {
-                        name: format!("{ROBUST}{slug}-seed{seed}"),
-                        label: format!("{slug} s{seed}"),
-                        config: RunConfig::Flat(c),
-                        needs: None,
-                    });
-                }
-            }
+            // Its base is the correct-routing DLG series above.
+            runs.extend(sens.planned_runs(ROBUST, false)?);
         }
         let mut settings = runs::toml_of(self);
         settings.insert("routing".into(), runs::choice_name(&routing));

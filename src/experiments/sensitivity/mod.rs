@@ -173,26 +173,32 @@ impl SensitivityConfig {
 
     /// Every run: each variant (the base first) for each seed.
     pub fn plan(&self, quick: bool) -> Result<Plan> {
+        Ok(Plan {
+            report: REPORT,
+            quick,
+            settings: runs::toml_of(self),
+            runs: self.planned_runs("", true)?,
+        })
+    }
+
+    /// The runs of every arm (the base only `with_base`) for each seed, named
+    /// `{prefix}{arm}-seed{seed}`.
+    pub fn planned_runs(&self, prefix: &str, with_base: bool) -> Result<Vec<PlannedRun>> {
         let mut runs = Vec::new();
-        for (slug, v) in self.arms() {
+        for (slug, v) in self.arms().into_iter().skip(usize::from(!with_base)) {
             let cfg = self.config_of(v)?;
             for seed in seed_list(self.first_seed, self.seeds) {
                 let mut c = cfg.clone();
                 c.seed = seed;
                 runs.push(PlannedRun {
-                    name: format!("{slug}-seed{seed}"),
+                    name: format!("{prefix}{slug}-seed{seed}"),
                     label: format!("{slug} s{seed}"),
                     config: RunConfig::Flat(c),
                     needs: None,
                 });
             }
         }
-        Ok(Plan {
-            report: REPORT,
-            quick,
-            settings: runs::toml_of(self),
-            runs,
-        })
+        Ok(runs)
     }
 
     pub fn from_settings(settings: &toml::Table) -> Result<Self> {
