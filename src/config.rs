@@ -336,6 +336,11 @@ pub struct ProbeConfig {
     /// `probe_trials` trials. 0 = off.
     #[serde(skip_serializing_if = "is_default")]
     pub flow_directions: usize,
+    /// When > 0, every checkpoint also runs the reference code's gradient diagnostic
+    /// (docs/reference-code.md §5.1): this many episodes of batch copies, trial 0 recorded
+    /// (`batch_copies.csv`), for comparison with the paper's Figures 5 and 6. 0 = off.
+    #[serde(skip_serializing_if = "is_default")]
+    pub batch_copy_episodes: usize,
 }
 
 impl Default for ProbeConfig {
@@ -349,6 +354,7 @@ impl Default for ProbeConfig {
             message_trials: 1024,
             final_trials: 3000,
             flow_directions: 0,
+            batch_copy_episodes: 0,
         }
     }
 }
@@ -651,6 +657,21 @@ impl Config {
                 (0.0..=1.0).contains(&level),
                 "probe.at_test_success",
                 "a success rate in [0, 1]",
+            )?;
+        }
+        if self.probe.batch_copy_episodes > 0 {
+            check(
+                matches!(self.game, GameKind::Dlg | GameKind::Waiting)
+                    && self.train.algorithm == Algorithm::Dial
+                    && self.probe.flow_directions == 0,
+                "probe.batch_copy_episodes",
+                "0 (off), or an episode count for DIAL on the dlg or waiting game without \
+                 probe.flow_directions (the reference's diagnostic exists for those only)",
+            )?;
+            check(
+                self.probe.batch_copy_episodes <= 100_000,
+                "probe.batch_copy_episodes",
+                "an integer in 0..=100000",
             )?;
         }
         self.validate_rial_imitation()?;

@@ -112,6 +112,9 @@ pub struct RunResult {
     pub flow: Vec<(usize, FlowStats)>,
     /// Set when the run diverged: it stopped at that epoch, without its final evaluations.
     pub diverged: Option<Divergence>,
+    /// The records of `probe.batch_copy_episodes` (trial 0 of each batch of copies, `trial`
+    /// = the episode's number; empty when off).
+    pub batch_copies: Vec<TrialRecord>,
 }
 
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
@@ -125,6 +128,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     let mut probe_seconds = 0.0;
     let mut success_probe_epoch = None;
     let mut flow = Vec::new();
+    let mut batch_copies = Vec::new();
     let mut checkpoint = |t: &mut Trainer, reached: bool| -> Result<()> {
         if cfg.probe.flow_directions > 0 {
             if cfg.probe.checkpoints.contains(&t.epoch) {
@@ -138,6 +142,10 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
             let (records, summary) = timed(&mut probe_seconds, || t.probe())?;
             probe_records.extend(records);
             probe_summaries.push((t.epoch, summary));
+            let copies = cfg.probe.batch_copy_episodes;
+            if copies > 0 {
+                batch_copies.extend(timed(&mut probe_seconds, || t.probe_batch_copies(copies))?);
+            }
         }
         Ok(())
     };
@@ -197,6 +205,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         final_eval,
         flow,
         diverged,
+        batch_copies,
     })
 }
 
@@ -682,6 +691,9 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         probe_table(&r.probe_records).write_csv(dir.join("probe_trials.csv"))?;
         checkpoints_table(r).write_csv(dir.join("checkpoints.csv"))?;
     }
+    if r.config.probe.batch_copy_episodes > 0 {
+        probe_table(&r.batch_copies).write_csv(dir.join(BATCH_COPIES))?;
+    }
     if !r.message_evals.is_empty() {
         message_info_table(&r.message_evals).write_csv(dir.join("message_info.csv"))?;
         messages_table(&r.message_evals).write_csv(dir.join("messages.csv"))?;
@@ -722,6 +734,10 @@ fn write_record(dir: &Path, record: &impl Serialize) -> Result<()> {
 /// The file of a run directory that holds its statistics exactly (the CSVs round them for
 /// reading; reports are rebuilt from this file, see [`load_run`]).
 pub const RECORD: &str = "record.json";
+
+/// The records of the reference code's batch-copy diagnostic (`probe.batch_copy_episodes`),
+/// in the columns of `probe_trials.csv`.
+pub const BATCH_COPIES: &str = "batch_copies.csv";
 
 /// What [`RECORD`] holds: every field of [`RunResult`] but the config (`config.toml`), the
 /// per-trial probe records (`probe_trials.csv`, exact as written) and the timings (`run.json`).
@@ -782,6 +798,12 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
     } else {
         read_probe_trials(&trials_path).map_err(|e| format!("`{}`: {e}", trials_path.display()))?
     };
+    let copies_path = dir.join(BATCH_COPIES);
+    let batch_copies = if config.probe.batch_copy_episodes == 0 {
+        Vec::new()
+    } else {
+        read_probe_trials(&copies_path).map_err(|e| format!("`{}`: {e}", copies_path.display()))?
+    };
     let num = |k: &str| files.info[k].as_f64().unwrap_or(f64::NAN);
     let wall_seconds = num("wall_seconds");
     let seconds = serde_json::from_value(files.info["seconds"].clone()).unwrap_or_default();
@@ -797,5 +819,6 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
         final_eval: rec.final_eval,
         flow: rec.flow,
         diverged: rec.diverged,
+        batch_copies,
     })
 }

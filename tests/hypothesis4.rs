@@ -513,7 +513,7 @@ fn check_fails_on_a_report_with_a_changed_learning_rate() {
 /// its jobs are emitted into their own runs directory.
 #[test]
 fn paper_settings_plan_the_papers_runs() {
-    use dlg_analyze::config::{OptimizerKind, Routing};
+    use dlg_analyze::config::{Config, OptimizerKind, Routing};
     use dlg_analyze::experiments::hypothesis4::{H4Config, H4Settings};
     use dlg_analyze::game::GameKind;
     use dlg_analyze::model::RnnKind;
@@ -540,7 +540,7 @@ fn paper_settings_plan_the_papers_runs() {
     let dlg: Vec<_> = plan
         .runs
         .iter()
-        .filter(|r| !r.name.starts_with("robust-"))
+        .filter(|r| !r.name.starts_with("robust-") && !r.name.starts_with("copies-"))
         .filter_map(|r| match &r.config {
             dlg_analyze::experiments::runs::RunConfig::Flat(cfg) if cfg.game == GameKind::Dlg => {
                 Some((cfg.train.routing, cfg.train.optimizer))
@@ -557,9 +557,31 @@ fn paper_settings_plan_the_papers_runs() {
     ] {
         assert_eq!(dlg.iter().filter(|a| **a == arm).count(), 10, "{arm:?}");
     }
-    // 20 long-term test runs (its own cell and the DLG's), 40 DLG runs, and the robustness
-    // section's 7 variants of the correct-routing DLG.
-    assert_eq!(plan.runs.len(), 60 + 7 * 10);
+    // The batch-copy comparison: 3 series x 3 seeds, to the last key epoch, probed both ways.
+    let copies: Vec<&Config> = plan
+        .runs
+        .iter()
+        .filter(|r| r.name.starts_with("copies-"))
+        .map(|r| match &r.config {
+            dlg_analyze::experiments::runs::RunConfig::Flat(cfg) => cfg,
+            _ => panic!("flat"),
+        })
+        .collect();
+    assert_eq!(copies.len(), 9);
+    for cfg in &copies {
+        assert_eq!(cfg.epochs, 1000);
+        assert_eq!(cfg.probe.checkpoints, vec![100, 1000]);
+        assert_eq!(cfg.probe.batch_copy_episodes, 1000);
+        assert!(cfg.seed <= 3);
+        if cfg.game == GameKind::Dlg {
+            assert_eq!(cfg.train.routing, Routing::Paper);
+            assert_eq!(cfg.train.optimizer, OptimizerKind::SignSgd);
+        }
+    }
+    assert_eq!(copies.iter().filter(|c| !c.model.batch_norm).count(), 3);
+    // 20 long-term test runs (its own cell and the DLG's), 40 DLG runs, the batch-copy
+    // comparison's 9, and the robustness section's 7 variants of the correct-routing DLG.
+    assert_eq!(plan.runs.len(), 60 + 9 + 7 * 10);
     assert_eq!(
         plan.runs
             .iter()
@@ -585,7 +607,7 @@ fn paper_settings_plan_the_papers_runs() {
     );
     let text = std::fs::read_to_string(&jobs).unwrap();
     // The correct-routing sign-SGD runs wait for their seed's long-term test (Figure 4's epoch).
-    assert_eq!(text.lines().count(), 50 + 70, "{text}");
+    assert_eq!(text.lines().count(), 50 + 9 + 70, "{text}");
     assert!(text.contains("dlg-paper-alt-seed10"), "{text}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(

@@ -44,6 +44,21 @@ impl TrialState {
         self.step = 1;
     }
 
+    /// Give every trial the levers of trial 0 (right after [`TrialState::start`]): the
+    /// reference code's batch copies (docs/reference-code.md §5.1).
+    pub(super) fn copy_first_trial(&mut self) {
+        let first = self.levers[..self.n_agents].to_vec();
+        let batch = self.batch();
+        self.start(
+            first
+                .iter()
+                .copied()
+                .cycle()
+                .take(batch * self.n_agents)
+                .collect::<Vec<_>>(),
+        );
+    }
+
     /// Number of trials.
     pub(super) fn batch(&self) -> usize {
         self.terminal.len()

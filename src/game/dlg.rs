@@ -99,6 +99,11 @@ impl Game for Dlg {
             .start((0..batch * N_AGENTS).map(|_| draw_dlg_lever(rng)));
     }
 
+    fn copy_first_trial(&mut self) -> bool {
+        self.trials.copy_first_trial();
+        true
+    }
+
     fn batch(&self) -> usize {
         self.trials.batch()
     }

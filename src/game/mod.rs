@@ -56,6 +56,13 @@ pub trait Game: Send {
     /// Start `batch` fresh trials (levers drawn from `rng`), step counter 1, agents on tile 1.
     fn reset(&mut self, batch: usize, rng: &mut Rng);
 
+    /// Give every trial of the batch just reset the levers of trial 0: the reference code's
+    /// batch copies of its gradient diagnostics (docs/reference-code.md §5.1). False where the
+    /// game has no such copies (nothing changed).
+    fn copy_first_trial(&mut self) -> bool {
+        false
+    }
+
     /// Number of trials of the current batch.
     fn batch(&self) -> usize;
 

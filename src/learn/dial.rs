@@ -25,6 +25,7 @@ const STREAM_TRAIN: u64 = 1;
 const STREAM_TEST: u64 = 2;
 const STREAM_PROBE: u64 = 3;
 const STREAM_GRADFLOW: u64 = 4;
+const STREAM_BATCH_COPIES: u64 = 7;
 
 /// What one training epoch measured.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -91,6 +92,7 @@ pub struct Trainer {
     rng: Rng,
     test_rng: Rng,
     probe_rng: Rng,
+    copy_rng: Rng,
     device: Device,
     pub settings: RolloutSettings,
     /// Completed updates.
@@ -155,6 +157,7 @@ impl Trainer {
             algorithm: t.algorithm,
             imitate: Imitation::None,
             intervention: None,
+            batch_copies: false,
         };
         Ok(Self {
             cfg: cfg.clone(),
@@ -168,6 +171,7 @@ impl Trainer {
             rng: rng_for(cfg.seed, STREAM_TRAIN),
             test_rng: rng_for(cfg.seed, STREAM_TEST),
             probe_rng: rng_for(cfg.seed, STREAM_PROBE),
+            copy_rng: rng_for(cfg.seed, STREAM_BATCH_COPIES),
             device,
             settings,
             epoch: 0,
@@ -401,6 +405,44 @@ impl Trainer {
             done += self.cfg.batch;
         }
         Ok((records, all))
+    }
+
+    /// The reference code's gradient diagnostic (docs/reference-code.md §5.1, with the
+    /// batch-normalisation effect of §9.3 kept on purpose): `episodes` episodes with frozen
+    /// weights, each a batch of copies of trial 0 ([`RolloutSettings::batch_copies`]; no DRU
+    /// noise in the online and the target pass), of which only trial 0 is recorded, as the
+    /// reference printed it. Each record's `trial` is the episode's number.
+    pub fn probe_batch_copies(&mut self, episodes: usize) -> Result<Vec<TrialRecord>> {
+        let settings = RolloutSettings {
+            batch_copies: true,
+            ..self.settings
+        };
+        let mut cfg = self.cfg.clone();
+        cfg.dru.sigma = 0.0;
+        let pull = self.game.info().pull_action;
+        let mut records = Vec::new();
+        for episode in 0..episodes {
+            let ep = rollout(
+                &self.net,
+                self.game.as_mut(),
+                &settings,
+                Mode::Train,
+                &mut self.copy_rng,
+                &self.device,
+            )?;
+            let (loss, _) = loss_of(&self.target, &ep, &cfg, &mut self.copy_rng, &self.device)?;
+            let grads = self.net.backward_inputs(&loss)?;
+            let gradients = probe_gradients(&ep, &grads)?;
+            records.extend(
+                trial_records(&ep, &gradients, self.epoch, 0, 1, pull)?
+                    .into_iter()
+                    .map(|r| TrialRecord {
+                        trial: episode,
+                        ..r
+                    }),
+            );
+        }
+        Ok(records)
     }
 }
 

@@ -205,6 +205,7 @@ impl HierarchyTrainer {
             algorithm: Algorithm::Dial,
             imitate: Imitation::None,
             intervention: None,
+            batch_copies: false,
         }
     }
 

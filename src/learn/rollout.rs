@@ -11,7 +11,7 @@ use super::late_mask::late_mask;
 use super::rial;
 use crate::config::{Algorithm, Imitation, Routing};
 use crate::episode::{greedy, to_host, Episode, Mode, StepRecord};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::game::{mask_actions, Game};
 use crate::model::{dru, QNet};
 use crate::rng::Rng;
@@ -32,6 +32,10 @@ pub struct RolloutSettings {
     pub imitate: Imitation,
     /// Test mode only: replace every delivered message (the listening measures).
     pub intervention: Option<Intervention>,
+    /// Training mode only: the reference code's batch copies (docs/reference-code.md §5.1):
+    /// every trial gets trial 0's levers, the DRU adds no noise, and every trial takes trial
+    /// 0's action (after exploration), so the whole batch follows trial 0's trajectory.
+    pub batch_copies: bool,
 }
 
 /// What a listening test does to the messages the receivers get (Lowe et al., "On the
@@ -164,6 +168,14 @@ pub fn rollout(
     let rows = n * b;
     let c = net.cfg.comm_bits;
     game.reset(b, rng);
+    let copies = s.batch_copies && mode == Mode::Train;
+    if copies && !game.copy_first_trial() {
+        return Err(Error::config(
+            "probe.batch_copy_episodes",
+            "batch copies exist for the dlg and waiting games only",
+        ));
+    }
+    let sigma = if copies { 0.0 } else { s.sigma };
     let levers = (0..b)
         .flat_map(|t| (0..n).map(move |i| (t, i)))
         .map(|(t, i)| game.lever(t, i))
@@ -259,7 +271,7 @@ pub fn rollout(
                     rial_step = Some(r);
                     sent
                 }
-                (Algorithm::Dial, Mode::Train) => dru::regularise(&logits, s.sigma, rng)?,
+                (Algorithm::Dial, Mode::Train) => dru::regularise(&logits, sigma, rng)?,
                 (Algorithm::Dial, Mode::Test) => dru::discretise(&logits, s.test_threshold)?,
             };
             (Some(logits), Some(sent))
@@ -272,7 +284,7 @@ pub fn rollout(
         let legal: Vec<u8> = (0..rows)
             .map(|row| game.legal_actions(row % b, row / b))
             .collect();
-        let actions: Vec<usize> = (0..rows)
+        let mut actions: Vec<usize> = (0..rows)
             .map(|row| {
                 if imitate != Imitation::None {
                     return game
@@ -288,6 +300,11 @@ pub fn rollout(
                 }
             })
             .collect();
+        if copies {
+            for row in 0..rows {
+                actions[row] = actions[(row / b) * b];
+            }
+        }
 
         for row in 0..rows {
             game_actions[(row % b) * n + row / b] = actions[row];

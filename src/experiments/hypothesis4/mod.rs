@@ -9,6 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+mod batch_copies;
 mod figures;
 mod page;
 mod summary;
@@ -18,6 +19,7 @@ mod verdict;
 use crate::probe::step1::scatter_table;
 pub use crate::probe::step1::{message_points, scatter_panels, MessagePoint};
 use crate::report::rows::fig_table;
+pub use batch_copies::{BatchCopies, CopyRow};
 use figures::{at_checkpoint, panels_table};
 pub use figures::{figure_panels, figure_rows, paper_points, success_panels, FigRow};
 
@@ -65,6 +67,10 @@ pub struct H4Config {
     /// (`KEY=VALUE` each, as `dlg-analyze sensitivity --vary`), over the report's seeds.
     #[serde(default)]
     pub robustness: Vec<String>,
+    /// Runs that probe the same weights with ordinary batches and with the reference code's
+    /// batch copies (off by default).
+    #[serde(default, skip_serializing_if = "BatchCopies::is_off")]
+    pub batch_copies: BatchCopies,
     pub seeds: usize,
     pub first_seed: u64,
     pub fig4_success: f64,
@@ -303,6 +309,8 @@ pub struct H4Runs {
     /// The robustness section's settings and the runs of its variants (its base is the
     /// correct-routing DLG series).
     pub robustness: Option<(SensitivityConfig, Vec<Arm>)>,
+    /// The batch-copy comparisons (empty without `batch_copies`).
+    pub batch_copies: Vec<CopyRow>,
 }
 
 /// One row of the paper's Figure 5/6 data: epochs, DLG non-zero ratio, DLG mean magnitude,
@@ -384,6 +392,7 @@ impl H4Config {
                 }
             }
         }
+        runs.extend(batch_copies::planned_runs(self));
         if let Some(sens) = self.robustness_config()? {
             // Its base is the correct-routing DLG series above.
             runs.extend(sens.planned_runs(ROBUST, false)?);
@@ -441,6 +450,7 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
     let seeds = seed_list(cfg.first_seed, cfg.seeds);
     let mut runs: BTreeMap<SeriesId, Vec<RunResult>> = BTreeMap::new();
     let mut robust = Vec::new();
+    let mut copies = Vec::new();
     for (p, r) in plan
         .runs
         .iter()
@@ -448,6 +458,10 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
     {
         if p.name.starts_with(ROBUST) {
             robust.push(r);
+            continue;
+        }
+        if p.name.starts_with(batch_copies::PREFIX) {
+            copies.push((p.name.clone(), r));
             continue;
         }
         let id = SeriesId::ALL
@@ -474,6 +488,7 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
         runs,
         fig4_epochs,
         robustness,
+        batch_copies: batch_copies::rows(&copies),
     })
 }
 
@@ -602,10 +617,16 @@ pub fn write_report(
         figures.push(("robustness", title));
     }
 
-    write_file(
-        dir.join("index.md"),
-        index_md(h, &summary, &codes, &fig4_note, &figures, runs).as_bytes(),
-    )?;
+    let mut index = index_md(h, &summary, &codes, &fig4_note, &figures, runs);
+    if !h.batch_copies.is_empty() {
+        batch_copies::table(&h.batch_copies).write_csv(dir.join("batch_copies.csv"))?;
+        index.push_str(&batch_copies::section_md(
+            &h.batch_copies,
+            &paper_points(),
+            h.cfg.batch_copies.episodes,
+        ));
+    }
+    write_file(dir.join("index.md"), index.as_bytes())?;
     write_file(
         dir.join("findings.md"),
         page::findings_md(h, &summary).as_bytes(),
