@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 mod batch_copies;
 mod figures;
+mod matched;
 mod page;
 mod summary;
 mod table2;

@@ -624,10 +624,13 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
         key_epochs: h.cfg.key_epochs.clone(),
         scope: scope_at,
         matched_reference: matched,
-        dlg_cell,
+        dlg_cell: dlg_cell.clone(),
         outcomes,
         dlg_settings: describe_config(&h.cfg.dlg),
         quick,
+        matched_success: matched.and_then(|r| {
+            super::matched::matched_success(h, r, dlg_cell.clone().unwrap_or_default())
+        }),
     };
     let (mut verdict, verdict_tests) = verdict(&inputs);
     tests.extend(verdict_tests);

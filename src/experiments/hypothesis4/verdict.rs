@@ -94,6 +94,8 @@ pub struct VerdictInputs {
     pub dlg_settings: String,
     /// A `--quick` run: the numbers are given, no conclusion is drawn.
     pub quick: bool,
+    /// The correct-routing DLG and the matched long-term test at their own Figure-4 epochs.
+    pub matched_success: Option<super::matched::MatchedSuccess>,
 }
 
 fn pct(x: f64) -> String {
@@ -135,6 +137,9 @@ pub fn verdict(inp: &VerdictInputs) -> (Vec<String>, BTreeMap<String, TestResult
         if let Some(p) = magnitude_paragraph(inp, e, &mut tests) {
             v.push(p);
         }
+    }
+    if let Some(m) = &inp.matched_success {
+        v.push(super::matched::paragraph(m, &mut tests));
     }
     v.extend(outcome_paragraphs(inp));
     (v, tests)
