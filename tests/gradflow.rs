@@ -116,11 +116,14 @@ fn quick_report_has_the_gates_of_each_cell() {
     }
     let want: std::collections::BTreeSet<(String, String)> = [
         ("dlg", "gru_update"),
+        ("dlg-matched", "lstm_forget"),
+        ("dlg-matched", "lstm_input"),
         ("waiting", "lstm_forget"),
         ("waiting", "lstm_input"),
         ("waiting-lag2", "lstm_forget"),
         ("waiting-lag2", "lstm_input"),
         ("waiting-matched", "gru_update"),
+        ("waiting-matched-lag2", "gru_update"),
     ]
     .iter()
     .map(|(a, b)| (a.to_string(), b.to_string()))
@@ -179,10 +182,20 @@ fn quick_report_has_the_lag_sweep() {
             .map(|x| x.unwrap())
             .collect()
     };
-    assert_eq!(col("extra_tiles"), vec![0.0, 2.0]);
+    // The long-term test's own cell (LSTM), then the DLG's (GRU).
+    assert_eq!(col("extra_tiles"), vec![0.0, 2.0, 0.0, 2.0]);
+    let sweep_text = std::fs::read_to_string(q.out.join("lag_sweep.csv")).unwrap();
+    let header: Vec<&str> = sweep_text.lines().next().unwrap().split(',').collect();
+    let at = header.iter().position(|h| *h == "cell").unwrap();
+    let cells: Vec<&str> = sweep_text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(at).unwrap())
+        .collect();
+    assert_eq!(cells, ["LSTM", "LSTM", "GRU", "GRU"]);
     // E[max(L)] - 2 + k for levers (2, 2, 3, 4).
-    assert_eq!(col("reward_lag"), vec![1.1875, 3.1875]);
-    assert_eq!(col("seeds"), vec![3.0, 3.0]);
+    assert_eq!(col("reward_lag"), vec![1.1875, 3.1875, 1.1875, 3.1875]);
+    assert_eq!(col("seeds"), vec![3.0; 4]);
     for c in [
         "reward_step_share_mean",
         "final_test_success_mean",
@@ -217,7 +230,19 @@ fn quick_report_has_the_lag_sweep() {
     assert!(max_lag("waiting") <= 2);
     assert!(max_lag("waiting-lag2") >= 3);
 
+    assert_eq!(q.summary["lag_fit_matched"]["cell"].as_str(), Some("GRU"));
+    assert_eq!(q.summary["lag_fit_matched"]["seeds"].as_u64(), Some(3));
+    for s in 1..=3 {
+        assert!(runs.join(format!("waiting-matched-lag2-seed{s}")).is_dir());
+        let dlg =
+            std::fs::read_to_string(runs.join(format!("dlg-matched-seed{s}/config.toml"))).unwrap();
+        assert!(
+            dlg.contains("rnn = \"lstm\"") && dlg.contains("game = \"dlg\""),
+            "{dlg}"
+        );
+    }
     let fit = &q.summary["lag_fit"];
+    assert_eq!(fit["cell"].as_str(), Some("LSTM"));
     assert_eq!(fit["seeds"].as_u64(), Some(3));
     let slope = fit["slope"].as_f64().unwrap();
     let ci = fit["ci"].as_array().unwrap();
@@ -233,8 +258,13 @@ fn quick_report_has_the_lag_sweep() {
     );
     for k in [
         "matched/mean_abs_gradient",
+        "matched/mean_abs_gradient_ci_lo",
         "matched/jacobian_norm",
         "lag_sweep/predicted_lag_factor",
+        "cell_x_game/game_with_dlg_cell",
+        "cell_x_game/game_with_waiting_cell_ci_hi",
+        "cell_x_game/cell_in_dlg",
+        "cell_x_game/cell_in_waiting_ci_lo",
     ] {
         assert!(ratios[k].as_f64().is_some(), "ratio {k}");
     }

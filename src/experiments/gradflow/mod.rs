@@ -176,11 +176,20 @@ pub enum GameId {
     WaitingMatched,
     /// The long-term test with this many extra tiles (and its own config otherwise).
     WaitingLag(usize),
+    /// The DLG with the long-term test's cell: with `WaitingMatched`, cell x game.
+    DlgMatched,
+    /// The long-term test with the DLG's cell and this many extra tiles.
+    WaitingMatchedLag(usize),
 }
 
 impl GameId {
     /// The series compared checkpoint by checkpoint (the sweep has its own table).
-    pub const MAIN: [GameId; 3] = [GameId::Dlg, GameId::Waiting, GameId::WaitingMatched];
+    pub const MAIN: [GameId; 4] = [
+        GameId::Dlg,
+        GameId::DlgMatched,
+        GameId::Waiting,
+        GameId::WaitingMatched,
+    ];
 
     pub fn key(self) -> String {
         match self {
@@ -188,6 +197,8 @@ impl GameId {
             Self::Waiting => "waiting".into(),
             Self::WaitingMatched => "waiting-matched".into(),
             Self::WaitingLag(k) => format!("waiting-lag{k}"),
+            Self::DlgMatched => "dlg-matched".into(),
+            Self::WaitingMatchedLag(k) => format!("waiting-matched-lag{k}"),
         }
     }
 
@@ -197,6 +208,10 @@ impl GameId {
             Self::Waiting => "long-term test (waiting)".into(),
             Self::WaitingMatched => "long-term test, the DLG's cell".into(),
             Self::WaitingLag(k) => format!("long-term test, {k} extra tiles"),
+            Self::DlgMatched => "DLG, the long-term test's cell".into(),
+            Self::WaitingMatchedLag(k) => {
+                format!("long-term test, the DLG's cell, {k} extra tiles")
+            }
         }
     }
 }
@@ -268,19 +283,50 @@ impl GradflowConfig {
         }
     }
 
-    /// The long-term test with `k` extra tiles, all else as `waiting`.
-    pub fn sweep_config(&self, k: usize) -> Config {
-        let mut c = self.waiting.clone();
+    /// The DLG with the long-term test's cell, when the long-term test also runs with the
+    /// DLG's (cell x game).
+    fn dlg_matched_config(&self) -> Option<Config> {
+        self.matched_config().map(|_| {
+            let mut c = self.dlg.clone();
+            c.model.rnn = self.waiting.model.rnn;
+            c
+        })
+    }
+
+    /// The cells of the lag sweep: the long-term test's own (`false`), and the DLG's
+    /// (`true`) where the long-term test runs with it too.
+    pub fn sweep_cells(&self) -> Vec<bool> {
+        let mut v = vec![false];
+        if self.matched_config().is_some() {
+            v.push(true);
+        }
+        v
+    }
+
+    /// The long-term test with `k` extra tiles, all else as `waiting` (or, `matched`, as the
+    /// long-term test with the DLG's cell).
+    pub fn sweep_config(&self, k: usize, matched: bool) -> Config {
+        let mut c = self.sweep_base(matched);
         c.extra_tiles = k;
         c
     }
 
-    /// The series of sweep point `k`: the `waiting` runs when its config is theirs.
-    pub fn sweep_series(&self, k: usize) -> GameId {
-        if self.sweep_config(k) == self.waiting {
-            GameId::Waiting
-        } else {
-            GameId::WaitingLag(k)
+    fn sweep_base(&self, matched: bool) -> Config {
+        match matched.then(|| self.matched_config()).flatten() {
+            Some(c) => c,
+            None => self.waiting.clone(),
+        }
+    }
+
+    /// The series of sweep point `k`: the `waiting` (`waiting-matched`) runs when its config
+    /// is theirs.
+    pub fn sweep_series(&self, k: usize, matched: bool) -> GameId {
+        let same = self.sweep_config(k, matched) == self.sweep_base(matched);
+        match (same, matched && self.matched_config().is_some()) {
+            (true, false) => GameId::Waiting,
+            (true, true) => GameId::WaitingMatched,
+            (false, false) => GameId::WaitingLag(k),
+            (false, true) => GameId::WaitingMatchedLag(k),
         }
     }
 
@@ -293,9 +339,20 @@ impl GradflowConfig {
         ];
         series.extend(self.matched_config().map(|c| (GameId::WaitingMatched, c)));
         for &k in &self.lag_sweep {
-            let id = self.sweep_series(k);
+            let id = self.sweep_series(k, false);
             if id != GameId::Waiting {
-                series.push((id, self.sweep_config(k)));
+                series.push((id, self.sweep_config(k, false)));
+            }
+        }
+        // Cell x game, and the sweep with the DLG's cell: after the series above, so that a
+        // runs directory of fewer series keeps its runs.
+        series.extend(self.dlg_matched_config().map(|c| (GameId::DlgMatched, c)));
+        if self.matched_config().is_some() {
+            for &k in &self.lag_sweep {
+                let id = self.sweep_series(k, true);
+                if id != GameId::WaitingMatched {
+                    series.push((id, self.sweep_config(k, true)));
+                }
             }
         }
         let mut out = Vec::new();

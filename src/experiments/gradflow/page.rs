@@ -238,14 +238,33 @@ fn marker(g: &GradflowRuns, id: GameId, lag: f64, color: usize) -> Option<Series
     })
 }
 
-fn sweep_figure(g: &GradflowRuns, rows: &[SweepRow], dir: &Path) -> Result<()> {
+fn sweep_figure(g: &GradflowRuns, all: &[SweepRow], dir: &Path) -> Result<()> {
+    let (rows, matched): (Vec<SweepRow>, Vec<SweepRow>) =
+        all.iter().cloned().partition(|r| !r.matched);
+    let rows = &rows[..];
+    let cell_of = |v: &[SweepRow]| v.first().map_or(String::new(), |r| r.cell.clone());
     let mut magnitude = vec![sweep_series(
         rows,
-        "long-term test, k extra tiles: geometric mean ×/÷ std over seeds",
+        &format!(
+            "long-term test ({}), k extra tiles: geometric mean ×/÷ std over seeds",
+            cell_of(rows)
+        ),
         0,
         |r| r.mean_abs_gradient_geo,
         Band::TimesDivide,
     )];
+    if !matched.is_empty() {
+        magnitude.push(sweep_series(
+            &matched,
+            &format!(
+                "long-term test with the DLG's cell ({}), k extra tiles",
+                cell_of(&matched)
+            ),
+            1,
+            |r| r.mean_abs_gradient_geo,
+            Band::TimesDivide,
+        ));
+    }
     let lag_w = waiting_reward_lag(g.cfg.waiting.nsteps(), g.cfg.waiting.extra_tiles);
     magnitude.extend(marker(
         g,
@@ -256,6 +275,12 @@ fn sweep_figure(g: &GradflowRuns, rows: &[SweepRow], dir: &Path) -> Result<()> {
     if g.cfg.matched_series() == Some(GameId::WaitingMatched) {
         magnitude.extend(marker(g, GameId::WaitingMatched, lag_w, 2));
     }
+    magnitude.extend(marker(
+        g,
+        GameId::DlgMatched,
+        dlg_reward_lag(g.cfg.dlg.nsteps()),
+        4,
+    ));
     let outcome = vec![
         sweep_series(
             rows,
@@ -444,15 +469,17 @@ fn sweep_table_md(s: &Summary) -> String {
                 .map_or("n/a".into(), |p| format!("{:.0} % of seeds", 100.0 * p)),
         );
     }
-    if let Some(f) = &s.lag_fit {
+    for f in s.lag_fit.iter().chain(&s.lag_fit_matched) {
         let _ = writeln!(
             md,
-            "\nFit of ln(mean |gradient|) against the lag, one least-squares slope per seed: {} ± {} (std over {} seeds){}; each step of lag multiplies the gradient by {}. \"Protocol\": the final evaluation's success interval lies above the no-communication floor and its messages carry lever information (`MessageEval::shows_protocol`).",
+            "\nFit of ln(mean |gradient|) against the lag ({}), one least-squares slope per seed: {} ± {} (std over {} seeds){}; each step of lag multiplies the gradient by {}: {}. \"Protocol\": the final evaluation's success interval lies above the no-communication floor and its messages carry lever information (`MessageEval::shows_protocol`).",
+            f.cell,
             sig(f.slope),
             sig(f.slope_std),
             f.seeds,
             f.ci.map_or(String::new(), |(lo, hi)| format!(", 95 % CI {} to {}", sig(lo), sig(hi))),
             sig(f.factor_per_step()),
+            f.fading(),
         );
     }
     md.push('\n');

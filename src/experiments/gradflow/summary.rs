@@ -10,7 +10,7 @@ use super::{GameId, GradflowRuns, SeedFlow};
 use crate::learn::stop::RunSeconds;
 use crate::probe::gradflow::{FlowStats, Mean};
 use crate::report::baseline::{HeadlineSpread, Kind, Statistic};
-use crate::report::{geometric_mean_std, mean, sig, Table};
+use crate::report::{bootstrap_log_ratio, geometric_mean_std, mean, sig, Interval, Table};
 
 /// What `summary.json` holds.
 #[derive(Debug, Clone, Serialize)]
@@ -31,6 +31,8 @@ pub struct Summary {
     /// The lag sweep's points at the key epoch (empty without a sweep).
     pub lag_sweep: Vec<SweepRow>,
     pub lag_fit: Option<LagFit>,
+    /// The same fit of the sweep with the DLG's cell (None without `matched_cell`).
+    pub lag_fit_matched: Option<LagFit>,
     pub verdict: Vec<String>,
     /// The runs' own wall time, summed (not in summary.json, which depends on the runs only).
     #[serde(skip)]
@@ -145,10 +147,12 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         "final_test_success",
     ];
     let mut series: Vec<GameId> = GameId::MAIN.to_vec();
-    for &k in &g.cfg.lag_sweep {
-        let id = g.cfg.sweep_series(k);
-        if !series.contains(&id) {
-            series.push(id);
+    for m in g.cfg.sweep_cells() {
+        for &k in &g.cfg.lag_sweep {
+            let id = g.cfg.sweep_series(k, m);
+            if !series.contains(&id) {
+                series.push(id);
+            }
         }
     }
     for game in series {
@@ -183,8 +187,9 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         per_seed.iter().map(|(k, v)| (k.clone(), mean(v))).collect();
     headline.insert("max_sum_gap".into(), gap);
     let lag_sweep = sweep::sweep_rows(g);
-    let lag_fit = sweep::lag_fit(g, &lag_sweep);
-    let (ratios, verdict) = verdict(g, &lag_sweep, lag_fit.as_ref());
+    let lag_fit = sweep::lag_fit(g, &lag_sweep, false);
+    let lag_fit_matched = sweep::lag_fit(g, &lag_sweep, true);
+    let (ratios, verdict) = verdict(g, &lag_sweep, lag_fit.as_ref(), lag_fit_matched.as_ref());
     Summary {
         quick,
         seeds: g.cfg.seeds,
@@ -195,6 +200,7 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
         ratios,
         lag_sweep,
         lag_fit,
+        lag_fit_matched,
         verdict,
         run_seconds: g.runs.iter().map(|r| r.seconds).sum(),
     }
@@ -204,10 +210,49 @@ pub fn summarise(g: &GradflowRuns, quick: bool) -> Summary {
 /// (ratio, DLG's value, long-term test's value) of the magnitudes, and the lag factor.
 struct PairRatios {
     total: (f64, f64, f64),
+    /// The 95 % bootstrap interval over seeds of `total`'s ratio.
+    total_ci: Option<Interval>,
     td: (f64, f64, f64),
     jac: (f64, f64, f64),
     same_lag: f64,
     lag: f64,
+}
+
+/// Per seed, log10 of the mean |d loss / d message| of `game` at the key epoch.
+fn total_logs(g: &GradflowRuns, game: GameId) -> Vec<f64> {
+    runs_of(g, game)
+        .iter()
+        .filter_map(|r| at(r, g.cfg.key_epoch).and_then(|s| s.total.mean()))
+        .filter(|m| *m > 0.0)
+        .map(f64::log10)
+        .collect()
+}
+
+/// The ratio of the geometric means of `a` over `b` (mean |d loss / d message| at the key
+/// epoch) with its 95 % bootstrap interval over seeds.
+fn total_ratio(g: &GradflowRuns, a: GameId, b: GameId) -> Option<(f64, Interval)> {
+    bootstrap_log_ratio(&total_logs(g, a), &total_logs(g, b))
+}
+
+fn fmt_ratio(r: Option<(f64, Interval)>) -> String {
+    r.map_or("n/a".into(), |(x, ci)| {
+        format!(
+            "{} (95 % bootstrap interval {}-{})",
+            sig(x),
+            sig(ci.lo),
+            sig(ci.hi)
+        )
+    })
+}
+
+impl PairRatios {
+    /// The total's ratio with its bootstrap interval.
+    fn ratio_text(&self) -> String {
+        match self.total_ci {
+            Some(ci) => fmt_ratio(Some((self.total.0, ci))),
+            None => sig(self.total.0),
+        }
+    }
 }
 
 fn pair_ratios(g: &GradflowRuns, other: GameId) -> Option<PairRatios> {
@@ -235,6 +280,7 @@ fn pair_ratios(g: &GradflowRuns, other: GameId) -> Option<PairRatios> {
     let same_lag = gm(&same).unwrap_or(f64::NAN);
     Some(PairRatios {
         total,
+        total_ci: total_ratio(g, other, GameId::Dlg).map(|r| r.1),
         td,
         jac,
         same_lag,
@@ -245,6 +291,14 @@ fn pair_ratios(g: &GradflowRuns, other: GameId) -> Option<PairRatios> {
 fn insert_ratios(out: &mut BTreeMap<String, f64>, prefix: &str, p: &PairRatios) {
     for (k, v) in [
         ("mean_abs_gradient", p.total.0),
+        (
+            "mean_abs_gradient_ci_lo",
+            p.total_ci.map_or(f64::NAN, |c| c.lo),
+        ),
+        (
+            "mean_abs_gradient_ci_hi",
+            p.total_ci.map_or(f64::NAN, |c| c.hi),
+        ),
         ("mean_abs_td_error", p.td.0),
         ("jacobian_norm", p.jac.0),
         ("same_lag_gradient", p.same_lag),
@@ -266,6 +320,7 @@ pub fn verdict(
     g: &GradflowRuns,
     rows: &[SweepRow],
     fit: Option<&LagFit>,
+    fit_matched: Option<&LagFit>,
 ) -> (BTreeMap<String, f64>, Vec<String>) {
     let e = g.cfg.key_epoch;
     let mut ratios = BTreeMap::new();
@@ -314,7 +369,7 @@ pub fn verdict(
         g.cfg.seeds,
         sig(paper.total.1),
         sig(paper.total.2),
-        sig(paper.total.0),
+        paper.ratio_text(),
         sig(paper.td.1),
         sig(paper.td.2),
         sig(paper.td.0),
@@ -333,7 +388,7 @@ pub fn verdict(
                 "With the DLG's {dlg_cell} in both games (the long-term test run with it too): mean |d loss / d message| {} vs {} (ratio {}), mean |delta| ratio {}, receiver's carry {} vs {} (ratio {}); the gradient sits on average {} steps after delivery; at equal lags the ratio is {}, which leaves a factor {} to the lags.",
                 sig(m.total.1),
                 sig(m.total.2),
-                sig(m.total.0),
+                m.ratio_text(),
                 sig(m.td.0),
                 sig(m.jac.1),
                 sig(m.jac.2),
@@ -369,18 +424,19 @@ pub fn verdict(
         }
     }
     let mut sweep_says = String::new();
-    if let (Some(m), Some(GameId::WaitingMatched)) = (&matched, matched_id) {
-        sweep_says.push_str(&if m.total.0 < 2.0 {
-            format!(
-                " With the DLG's {dlg_cell} in both games, though, the DLG's message gradients are not markedly smaller (the long-term test's are {}x): the deficit comes with the cell, not with the game.",
-                sig(m.total.0)
-            )
-        } else {
-            format!(
-                " With the DLG's {dlg_cell} in both games the deficit remains (the long-term test's gradients are {}x the DLG's).",
-                sig(m.total.0)
-            )
-        });
+    if let Some(t) = cell_by_game(g, dlg_cell, waiting_cell, &mut ratios) {
+        sweep_says.push(' ');
+        sweep_says.push_str(&t);
+    }
+    if let Some(f) = fit_matched {
+        sweep_says.push_str(&format!(
+            " The lag sweep with the DLG's {} (the long-term test run with it, k extra tiles): slope {} per step ({} seeds{}): {}.",
+            f.cell,
+            sig(f.slope),
+            f.seeds,
+            f.ci.map_or(String::new(), |(lo, hi)| format!(", 95 % CI {} to {}", sig(lo), sig(hi))),
+            f.fading()
+        ));
     }
     if let Some(t) = test {
         sweep_says.push(' ');
@@ -419,6 +475,86 @@ pub fn verdict(
         )
     });
     (ratios, out)
+}
+
+/// Cell x game at the key epoch: the long-term test / DLG ratio with each cell in both games
+/// (the game's effect) and LSTM / GRU in each game (the cell's), each with its bootstrap
+/// interval over seeds. "Comes with the cell, not the game" only when both game intervals
+/// hold 1 and a cell interval excludes it; "with the game" when both game intervals exclude 1
+/// on the same side. None without the four series.
+fn cell_by_game(
+    g: &GradflowRuns,
+    dlg_cell: &str,
+    waiting_cell: &str,
+    ratios: &mut BTreeMap<String, f64>,
+) -> Option<String> {
+    use GameId::{Dlg, DlgMatched, Waiting, WaitingMatched};
+    // (name, numerator, denominator): with the DLG's cell, with the long-term test's; then
+    // the long-term test's cell over the DLG's in the DLG and in the long-term test.
+    let pairs = [
+        ("game_with_dlg_cell", WaitingMatched, Dlg),
+        ("game_with_waiting_cell", Waiting, DlgMatched),
+        ("cell_in_dlg", DlgMatched, Dlg),
+        ("cell_in_waiting", Waiting, WaitingMatched),
+    ];
+    let mut r = Vec::new();
+    for (name, a, b) in pairs {
+        let x = total_ratio(g, a, b)?;
+        ratios.insert(format!("cell_x_game/{name}"), x.0);
+        ratios.insert(format!("cell_x_game/{name}_ci_lo"), x.1.lo);
+        ratios.insert(format!("cell_x_game/{name}_ci_hi"), x.1.hi);
+        r.push(x);
+    }
+    let text = format!(
+        "Cell x game (mean |d loss / d message|, ratios of geometric means over seeds): the long-term test / DLG ratio is {} with the {dlg_cell} in both games and {} with the {waiting_cell}; {waiting_cell} / {dlg_cell} is {} in the DLG and {} in the long-term test.",
+        fmt_ratio(Some(r[0])),
+        fmt_ratio(Some(r[1])),
+        fmt_ratio(Some(r[2])),
+        fmt_ratio(Some(r[3])),
+    );
+    let cis: Vec<Interval> = r.iter().map(|x| x.1).collect();
+    Some(format!(
+        "{text} So {}.",
+        cell_game_judgement([cis[0], cis[1], cis[2], cis[3]])
+    ))
+}
+
+/// The judgement of [`cell_by_game`] from the intervals of its four ratios (game with the
+/// DLG's cell, game with the long-term test's, cell in the DLG, cell in the long-term test).
+fn cell_game_judgement(r: [Interval; 4]) -> &'static str {
+    let holds_one = |x: &Interval| x.lo <= 1.0 && 1.0 <= x.hi;
+    let above = |x: &Interval| x.lo > 1.0;
+    let below = |x: &Interval| x.hi < 1.0;
+    if holds_one(&r[0]) && holds_one(&r[1]) && !(holds_one(&r[2]) && holds_one(&r[3])) {
+        "with one cell in both games the games do not differ, while the cell changes the gradient: the gap comes with the cell, not with the game"
+    } else if (above(&r[0]) && above(&r[1])) || (below(&r[0]) && below(&r[1])) {
+        "with either cell in both games the games differ in the same direction: the gap comes with the game"
+    } else {
+        "these intervals do not separate the cell's effect from the game's"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn iv(lo: f64, hi: f64) -> Interval {
+        Interval { lo, hi }
+    }
+
+    #[test]
+    fn cell_or_game_only_where_the_intervals_say_so() {
+        let one = iv(0.5, 2.0);
+        let big = iv(3.0, 20.0);
+        assert!(cell_game_judgement([one, one, big, one])
+            .contains("comes with the cell, not with the game"));
+        assert!(cell_game_judgement([one, one, one, iv(0.1, 0.5)]).contains("comes with the cell"));
+        assert!(cell_game_judgement([big, big, one, one]).contains("comes with the game"));
+        // One game interval holds 1, the other does not: undecided.
+        assert!(cell_game_judgement([one, big, big, one]).contains("do not separate"));
+        // Neither factor differs: undecided, not "the cell".
+        assert!(cell_game_judgement([one, one, one, one]).contains("do not separate"));
+    }
 }
 
 fn key_cols(rows: &[(GameId, u64, usize)]) -> Table {

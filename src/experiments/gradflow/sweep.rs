@@ -59,6 +59,9 @@ pub struct SweepRow {
     pub reward_lag: f64,
     /// The series whose runs make this point (`waiting` for the runs of the main comparison).
     pub series: String,
+    /// The recurrent cell of its runs, and whether it is the DLG's (the matched sweep).
+    pub cell: String,
+    pub matched: bool,
     pub seeds: usize,
     /// Mean |d loss / d message| per seed: mean and std over seeds.
     pub mean_abs_gradient: Option<MeanStd>,
@@ -78,6 +81,8 @@ pub struct SweepRow {
 /// least-squares slope per seed over the sweep's points, with a t interval over seeds.
 #[derive(Debug, Clone, Serialize)]
 pub struct LagFit {
+    /// The recurrent cell of the sweep's runs.
+    pub cell: String,
     /// Seeds with a gradient at two or more lags.
     pub seeds: usize,
     /// Mean over seeds of d ln|g| / d lag (negative: the gradient fades with lag).
@@ -93,6 +98,41 @@ impl LagFit {
     pub fn factor_per_step(&self) -> f64 {
         self.slope.exp()
     }
+
+    /// What the fit says about fading, with the per-step factor its interval excludes.
+    pub fn fading(&self) -> String {
+        let Some((lo, hi)) = self.ci else {
+            return format!(
+                "with the {} one seed gives no interval on fading",
+                self.cell
+            );
+        };
+        let (flo, fhi) = (lo.exp(), hi.exp());
+        if hi < 0.0 {
+            format!(
+                "with the {} the gradient fades with the lag: each step multiplies it by {} (95 % CI {} to {})",
+                self.cell,
+                sig(self.factor_per_step()),
+                sig(flo),
+                sig(fhi)
+            )
+        } else if lo > 0.0 {
+            format!(
+                "with the {} the gradient grows with the lag: each step multiplies it by {} (95 % CI {} to {}), no fading",
+                self.cell,
+                sig(self.factor_per_step()),
+                sig(flo),
+                sig(fhi)
+            )
+        } else {
+            format!(
+                "with the {} there is no evidence of fading with the lag; a per-step factor below {} (a loss of more than {} % per step of lag) is excluded (95 %)",
+                self.cell,
+                sig(flo),
+                sig(100.0 * (1.0 - flo))
+            )
+        }
+    }
 }
 
 fn runs_of(g: &GradflowRuns, id: GameId) -> Vec<&SeedFlow> {
@@ -102,11 +142,17 @@ fn runs_of(g: &GradflowRuns, id: GameId) -> Vec<&SeedFlow> {
 /// The sweep's points in ascending k (empty without a sweep).
 pub fn sweep_rows(g: &GradflowRuns) -> Vec<SweepRow> {
     let e = g.cfg.key_epoch;
-    g.cfg
-        .lag_sweep
-        .iter()
-        .map(|&k| {
-            let id = g.cfg.sweep_series(k);
+    let points: Vec<(bool, usize)> = g
+        .cfg
+        .sweep_cells()
+        .into_iter()
+        .flat_map(|m| g.cfg.lag_sweep.iter().map(move |&k| (m, k)))
+        .collect();
+    points
+        .into_iter()
+        .map(|(matched, k)| {
+            let id = g.cfg.sweep_series(k, matched);
+            let config = g.cfg.sweep_config(k, matched);
             let runs = runs_of(g, id);
             let grads: Vec<Option<f64>> = runs
                 .iter()
@@ -121,8 +167,10 @@ pub fn sweep_rows(g: &GradflowRuns) -> Vec<SweepRow> {
             let protocols: Vec<bool> = runs.iter().filter_map(|r| r.shows_protocol).collect();
             SweepRow {
                 extra_tiles: k,
-                reward_lag: waiting_reward_lag(g.cfg.sweep_config(k).nsteps(), k),
+                reward_lag: waiting_reward_lag(config.nsteps(), k),
                 series: id.key(),
+                cell: cell_name(&config).into(),
+                matched,
                 seeds: runs.len(),
                 mean_abs_gradient: mean_std(&grads),
                 mean_abs_gradient_geo: geometric_mean_std(&positive),
@@ -160,8 +208,10 @@ fn ols_slope(points: &[(f64, f64)]) -> Option<f64> {
 
 /// The fit of ln(mean |gradient|) against the reward lag, per seed (None with fewer than two
 /// sweep points or no seed with a gradient at two of them).
-pub fn lag_fit(g: &GradflowRuns, rows: &[SweepRow]) -> Option<LagFit> {
+pub fn lag_fit(g: &GradflowRuns, rows: &[SweepRow], matched: bool) -> Option<LagFit> {
     let e = g.cfg.key_epoch;
+    let rows: Vec<&SweepRow> = rows.iter().filter(|r| r.matched == matched).collect();
+    let cell = rows.first()?.cell.clone();
     let mut seeds: Vec<u64> = g.runs.iter().map(|r| r.seed).collect();
     seeds.sort_unstable();
     seeds.dedup();
@@ -171,8 +221,10 @@ pub fn lag_fit(g: &GradflowRuns, rows: &[SweepRow]) -> Option<LagFit> {
             let points: Vec<(f64, f64)> = rows
                 .iter()
                 .filter_map(|row| {
-                    let id = g.cfg.sweep_series(row.extra_tiles);
-                    let r = g.runs.iter().find(|r| r.game == id && r.seed == seed)?;
+                    let r = g
+                        .runs
+                        .iter()
+                        .find(|r| r.game.key() == row.series && r.seed == seed)?;
                     let m = at(r, e)?.total.mean().filter(|m| *m > 0.0)?;
                     Some((row.reward_lag, m.ln()))
                 })
@@ -180,11 +232,19 @@ pub fn lag_fit(g: &GradflowRuns, rows: &[SweepRow]) -> Option<LagFit> {
             ols_slope(&points)
         })
         .collect();
-    fit_of_slopes(&slopes)
+    fit_of_slopes(&slopes, cell)
+}
+
+/// "LSTM" or "GRU".
+pub fn cell_name(c: &crate::config::Config) -> &'static str {
+    match c.model.rnn {
+        crate::model::RnnKind::Lstm => "LSTM",
+        crate::model::RnnKind::Gru => "GRU",
+    }
 }
 
 /// The mean of per-seed slopes with its 95 % t interval (None without slopes).
-fn fit_of_slopes(slopes: &[f64]) -> Option<LagFit> {
+fn fit_of_slopes(slopes: &[f64], cell: String) -> Option<LagFit> {
     if slopes.is_empty() {
         return None;
     }
@@ -197,6 +257,7 @@ fn fit_of_slopes(slopes: &[f64]) -> Option<LagFit> {
         (slope - half, slope + half)
     });
     Some(LagFit {
+        cell,
         seeds: n,
         slope,
         slope_std: sd,
@@ -235,6 +296,7 @@ pub fn test_lag_claim(
     fit: Option<&LagFit>,
     lag_factor: Option<f64>,
 ) -> Option<SweepTest> {
+    let rows: Vec<&SweepRow> = rows.iter().filter(|r| !r.matched).collect();
     if rows.is_empty() {
         return None;
     }
@@ -281,11 +343,12 @@ pub fn test_lag_claim(
         })
     };
     description.push_str(&format!(
-        " Fit of ln(mean |gradient|) against the lag, one slope per seed ({} seeds): {} per step ({}), i.e. each step of lag multiplies the gradient by {}. The DLG's reward comes {:.2} steps later after the delivery than the long-term test's, so from the lag alone the sweep predicts a ratio long-term test / DLG of {} ({}).",
+        " Fit of ln(mean |gradient|) against the lag, one slope per seed ({} seeds): {} per step ({}), i.e. each step of lag multiplies the gradient by {}: {}. The DLG's reward comes {:.2} steps later after the delivery than the long-term test's, so from the lag alone the sweep predicts a ratio long-term test / DLG of {} ({}).",
         fit.seeds,
         sig(fit.slope),
         ci_text(fit.ci),
         sig(fit.factor_per_step()),
+        fit.fading(),
         delta,
         sig(pred),
         ci_text(pred_ci),
@@ -362,6 +425,7 @@ pub fn sweep_table(rows: &[SweepRow]) -> Table {
         )
         .col_f64("reward_lag", rows.iter().map(|r| r.reward_lag).collect())
         .col_str("series", rows.iter().map(|r| r.series.clone()).collect())
+        .col_str("cell", rows.iter().map(|r| r.cell.clone()).collect())
         .col_u64("seeds", rows.iter().map(|r| r.seeds as u64).collect())
         .col_opt_f64("mean_abs_gradient_mean", ms(&grad, false))
         .col_opt_f64("mean_abs_gradient_std", ms(&grad, true))
@@ -395,7 +459,7 @@ mod tests {
 
     #[test]
     fn the_fit_is_the_mean_slope_with_a_t_interval() {
-        let f = fit_of_slopes(&[-0.5, -0.3, -0.4]).unwrap();
+        let f = fit_of_slopes(&[-0.5, -0.3, -0.4], "LSTM".into()).unwrap();
         assert!((f.slope + 0.4).abs() < 1e-12);
         assert!((f.slope_std - 0.1).abs() < 1e-12);
         // t(0.975, 2) = 4.302653: half-width 4.302653 * 0.1 / sqrt(3) = 0.248414.
@@ -404,9 +468,34 @@ mod tests {
         assert!((hi + 0.151_586).abs() < 1e-6, "{hi}");
         assert!((f.factor_per_step() - (-0.4f64).exp()).abs() < 1e-12);
         assert!(
-            fit_of_slopes(&[0.2]).unwrap().ci.is_none(),
+            fit_of_slopes(&[0.2], "LSTM".into()).unwrap().ci.is_none(),
             "one seed: no interval"
         );
-        assert!(fit_of_slopes(&[]).is_none());
+        assert!(fit_of_slopes(&[], "LSTM".into()).is_none());
+    }
+
+    #[test]
+    fn fading_is_said_from_the_interval_with_the_factor_it_excludes() {
+        let fades = fit_of_slopes(&[-0.5, -0.3, -0.4], "GRU".into()).unwrap();
+        let t = fades.fading();
+        assert!(t.contains("with the GRU the gradient fades"), "{t}");
+        // exp(-0.4) = 0.670, CI exp(-0.648) = 0.523 to exp(-0.152) = 0.859.
+        assert!(
+            t.contains("0.670") && t.contains("0.523") && t.contains("0.859"),
+            "{t}"
+        );
+        let flat = fit_of_slopes(&[-0.1, 0.05, 0.02], "LSTM".into()).unwrap();
+        let t = flat.fading();
+        assert!(t.contains("no evidence of fading"), "{t}");
+        let (lo, _) = flat.ci.unwrap();
+        assert!(
+            t.contains(&format!("factor below {}", sig(lo.exp()))),
+            "{t}"
+        );
+        assert!(t.contains("is excluded (95 %)"), "{t}");
+        let grows = fit_of_slopes(&[0.5, 0.3, 0.4], "LSTM".into()).unwrap();
+        assert!(grows.fading().contains("grows with the lag"));
+        let one = fit_of_slopes(&[0.5], "LSTM".into()).unwrap();
+        assert!(one.fading().contains("no interval"));
     }
 }
