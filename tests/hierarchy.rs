@@ -416,6 +416,50 @@ fn table3_has_the_paper_values_beside_ours_and_matches_the_runs() {
     assert!((ours - expect).abs() < 1e-12, "{ours} vs {expect}");
 }
 
+/// The grades of `hypothesis4` for the talking levels: recomputed per seed from each run's
+/// final evaluation (`final.json`), whose listening measures replay its trials.
+#[test]
+fn table3_grades_the_talking_levels_from_their_final_evaluations() {
+    use dlg_analyze::game::floor::hierarchy_floors;
+    use dlg_analyze::run::FinalInfo;
+    let q = quick();
+    let df = read_csv(q.out.join("table3_hierarchy.csv")).unwrap();
+    let col = |c: &str| column_f64(&df, c).unwrap();
+    // Lower has no channel: no grades.
+    assert_eq!(col("grade_full")[1], None);
+    let mut counts = [0.0; 3];
+    let mut listening = 0.0;
+    for seed in [1, 2] {
+        let text = std::fs::read_to_string(q.runs.join(format!("combined-seed{seed}/final.json")))
+            .unwrap();
+        let eval: FinalInfo = serde_json::from_str(&text).unwrap();
+        let l = eval
+            .listening
+            .as_ref()
+            .expect("the final evaluation listens");
+        assert_eq!(l.trials, eval.trials);
+        assert_eq!(eval.batch_wins.len() * eval.batch_size, eval.trials);
+        // Shuffled messages change what the meta-controllers choose.
+        assert!(l.shuffled.action_change_share > 0.0, "{l:?}");
+        let g = eval.grade(hierarchy_floors().no_comm);
+        counts[dlg_analyze::probe::listening::Grade::ALL
+            .iter()
+            .position(|x| *x == g)
+            .unwrap()] += 1.0;
+        listening += f64::from(u8::from(l.listening()));
+    }
+    let combined = 2;
+    assert_eq!(
+        [
+            col("grade_full")[combined],
+            col("grade_partial")[combined],
+            col("grade_none")[combined]
+        ],
+        counts.map(Some)
+    );
+    assert_eq!(col("seeds_listening")[combined], Some(listening));
+}
+
 #[test]
 fn goal_table_covers_the_lever_pairs_with_their_coordinating_goal() {
     let q = quick();

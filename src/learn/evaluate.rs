@@ -142,7 +142,7 @@ fn play(
 }
 
 /// The step-1 message pattern sent most often, over both senders (the smallest on a tie).
-fn most_sent_symbol(counts: &[BTreeMap<(u32, u32), u64>]) -> u32 {
+pub(crate) fn most_sent_symbol(counts: &[BTreeMap<(u32, u32), u64>]) -> u32 {
     let mut by_symbol: BTreeMap<u32, u64> = BTreeMap::new();
     for table in counts {
         for (&(_, symbol), &k) in table {

@@ -10,14 +10,16 @@ use std::time::Instant;
 use candle_core::{DType, Device};
 
 use super::dial::{qnet_config, td_loss};
+use super::evaluate::most_sent_symbol;
 use super::optim::Optimizer;
-use super::rollout::{rollout, RolloutSettings};
+use super::rollout::{rollout, Intervention, RolloutSettings};
 use crate::config::{Algorithm, Config, HierarchyConfig, HierarchySchedule, Imitation, Routing};
 use crate::episode::{to_host, Episode, Mode};
 use crate::error::Result;
 use crate::game::hierarchy::{goal_of_action, repair_goals, Controller, MetaController};
 use crate::learn::stop::{timed, train_loop, Divergence, Learner, RunSeconds, StopRule};
 use crate::model::{ParamSet, QNet, QNetConfig};
+use crate::probe::listening::{InterventionOutcome, Listening, TrialPlay};
 use crate::probe::messages::{
     message_eval_of_counts, message_symbol, MessageEval, PERMUTATIONS, STREAM_FINAL,
 };
@@ -304,8 +306,20 @@ impl HierarchyTrainer {
     /// Play one hierarchical episode with the current networks (`Test`: greedy on detached
     /// copies, discretised messages).
     fn play(&mut self, mode: Mode, rng: &mut Rng) -> Result<Played> {
+        self.play_with(mode, rng, None)
+    }
+
+    /// [`Self::play`] with an intervention on the messages the meta-controllers receive (test
+    /// mode only, the listening measures).
+    fn play_with(
+        &mut self,
+        mode: Mode,
+        rng: &mut Rng,
+        intervention: Option<Intervention>,
+    ) -> Result<Played> {
         let b = self.cfg.batch;
-        let (upper_settings, lower_settings) = (self.settings(true), self.settings(false));
+        let (mut upper_settings, lower_settings) = (self.settings(true), self.settings(false));
+        upper_settings.intervention = intervention;
         let detached;
         let (upper_net, lower_net) = match mode {
             Mode::Train => (&self.upper_net, &self.lower_net),
@@ -411,8 +425,11 @@ impl HierarchyTrainer {
     }
 
     /// The final evaluation of a run, as `run::final_evaluation` for flat DIAL: at least
-    /// `trials` greedy test trials from the run's final stream, their combined success, and the
-    /// lever information of the meta-controller's step-1 messages with the permutation test.
+    /// `trials` greedy test trials from the run's final stream, their combined success, the
+    /// lever information of the meta-controller's step-1 messages with the permutation test,
+    /// and the same trials played again under each [`Intervention`] on the messages the
+    /// meta-controllers receive (listening). Each batch is replayed from the random state it
+    /// started with, since the goal repair draws from the stream.
     pub fn final_evaluation(&mut self, trials: usize) -> Result<Option<MessageEval>> {
         let c = self.upper_qcfg.comm_bits;
         if trials == 0 || c == 0 {
@@ -422,8 +439,11 @@ impl HierarchyTrainer {
         let b = self.cfg.batch;
         let mut counts = vec![std::collections::BTreeMap::new(); 2];
         let (mut played, mut wins) = (0usize, 0usize);
+        let (mut starts, mut real) = (Vec::new(), Vec::new());
         while played < trials {
+            starts.push(rng.clone());
             let p = self.play(Mode::Test, &mut rng)?;
+            real.extend(trial_plays(&p));
             let sent = to_host(
                 p.upper.steps[0]
                     .sent
@@ -442,14 +462,35 @@ impl HierarchyTrainer {
             }
             played += b;
         }
-        Ok(Some(message_eval_of_counts(
-            self.epoch,
-            played,
-            wins,
-            counts,
-            PERMUTATIONS,
-            &mut rng,
-        )))
+        let mut eval =
+            message_eval_of_counts(self.epoch, played, wins, counts, PERMUTATIONS, &mut rng);
+        eval.batch_size = b;
+        eval.batch_wins = real
+            .chunks(b)
+            .map(|c| c.iter().filter(|p| p.won).count() as u32)
+            .collect();
+        let symbol = most_sent_symbol(&eval.counts);
+        let mut under = |i: Intervention| -> Result<InterventionOutcome> {
+            let mut plays = Vec::with_capacity(real.len());
+            for start in &starts {
+                let p = self.play_with(Mode::Test, &mut start.clone(), Some(i))?;
+                plays.extend(trial_plays(&p));
+            }
+            Ok(InterventionOutcome::compare(&real, &plays))
+        };
+        let (shuffled, constant, flipped) = (
+            under(Intervention::Shuffled)?,
+            under(Intervention::Constant(symbol))?,
+            under(Intervention::Flipped)?,
+        );
+        eval.listening = Some(Listening {
+            trials: real.len(),
+            shuffled,
+            constant,
+            constant_symbol: symbol,
+            flipped,
+        });
+        Ok(Some(eval))
     }
 
     /// The greedy goals of `batches` test batches from their own random stream: one sample per
@@ -610,4 +651,22 @@ pub fn train(
         wall_seconds: wall,
         diverged,
     })
+}
+
+/// Every trial of a hierarchical test episode as played: won (the meta-controllers' reward)
+/// and the meta-controllers' actions, the goals the messages inform.
+fn trial_plays(p: &Played) -> Vec<TrialPlay> {
+    let ep = &p.upper;
+    let rows = ep.n_agents * ep.batch;
+    (0..ep.batch)
+        .map(|trial| TrialPlay {
+            won: ep.returns[trial] > 0.5,
+            actions: ep
+                .steps
+                .iter()
+                .filter(|s| s.alive[trial])
+                .flat_map(|s| (trial..rows).step_by(ep.batch).map(|row| s.actions[row]))
+                .collect(),
+        })
+        .collect()
 }

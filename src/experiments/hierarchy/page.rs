@@ -260,11 +260,11 @@ pub(super) fn index_md(
         "Average performance: the mean over seeds of each run's last {} greedy test batches (32 trials each). Average epoch: the first epoch whose test reached 0.95, averaged over the seeds that got there.\n",
         h.cfg.final_tests
     );
-    let _ = writeln!(m, "| policy | average performance (ours) | average epoch to 0.95 (ours) | seeds reaching 0.95 | seeds holding 0.95 (final performance) | final evaluation | no-communication floor | seeds with a protocol | paper performance | paper epoch |\n|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(m, "| policy | average performance (ours) | average epoch to 0.95 (ours) | seeds reaching 0.95 | seeds holding 0.95 (final performance) | final evaluation | no-communication floor | seeds with a protocol | grades (full / partial / none) | seeds listening | paper performance | paper epoch |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &s.table3 {
         let _ = writeln!(
             m,
-            "| {} | {} | {} | {} of {} | {} of {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} of {} | {} of {} | {} | {} | {} | {} | {} | {} | {} |",
             r.policy,
             fmt(r.final_success),
             fmt(r.first_epoch_095),
@@ -275,6 +275,10 @@ pub(super) fn index_md(
             fmt(r.final_eval_success),
             r.no_comm_floor.map_or("n/a".into(), sig),
             r.protocol
+                .map_or("n/a".into(), |k| format!("{k} of {}", r.seeds)),
+            r.grades
+                .map_or("n/a".into(), |g| format!("{} / {} / {}", g[0], g[1], g[2])),
+            r.listening
                 .map_or("n/a".into(), |k| format!("{k} of {}", r.seeds)),
             r.paper_performance.map_or("n/a".into(), sig),
             r.paper_epoch.map_or("n/a".into(), |e| format!("{e}"))

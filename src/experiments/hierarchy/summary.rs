@@ -6,6 +6,8 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+use crate::probe::listening::Grade;
+
 use super::{paper_table3, HierarchyRuns, RunView, SeriesId};
 use crate::config::HierarchySchedule;
 use crate::experiments::scaffold::{final_mean, first_reaching};
@@ -39,6 +41,11 @@ pub struct Table3Row {
     pub no_comm_floor: Option<f64>,
     /// Seeds whose final-evaluation interval lies above the floor with informative messages.
     pub protocol: Option<usize>,
+    /// Seeds per grade (full, partial, none) of the final evaluations, as in `hypothesis4`
+    /// (None: the level does not talk). A seed without a final evaluation is graded none.
+    pub grades: Option<[usize; 3]>,
+    /// Seeds whose receivers act on the messages (shuffling them lowers success).
+    pub listening: Option<usize>,
 }
 
 /// The success bar of a series without message content: `game::floor`.
@@ -77,6 +84,23 @@ fn table3_rows(h: &HierarchyRuns) -> Vec<Table3Row> {
                 protocol: floor.map(|f| {
                     rs.iter()
                         .filter(|r| r.final_eval.as_ref().is_some_and(|e| e.shows_protocol(f)))
+                        .count()
+                }),
+                grades: floor.map(|f| {
+                    let grades: Vec<Grade> = rs
+                        .iter()
+                        .map(|r| r.final_eval.as_ref().map_or(Grade::None, |e| e.grade(f)))
+                        .collect();
+                    Grade::ALL.map(|g| grades.iter().filter(|x| **x == g).count())
+                }),
+                listening: floor.map(|_| {
+                    rs.iter()
+                        .filter(|r| {
+                            r.final_eval
+                                .as_ref()
+                                .and_then(|e| e.listening.as_ref())
+                                .is_some_and(|l| l.listening())
+                        })
                         .count()
                 }),
                 series: id.key().into(),
@@ -150,6 +174,22 @@ pub(super) fn table3_table(rows: &[Table3Row]) -> Table {
         .col_opt_f64(
             "seeds_with_protocol",
             rows.iter().map(|r| r.protocol.map(|k| k as f64)).collect(),
+        )
+        .col_opt_u64(
+            "grade_full",
+            rows.iter().map(|r| r.grades.map(|g| g[0] as u64)).collect(),
+        )
+        .col_opt_u64(
+            "grade_partial",
+            rows.iter().map(|r| r.grades.map(|g| g[1] as u64)).collect(),
+        )
+        .col_opt_u64(
+            "grade_none",
+            rows.iter().map(|r| r.grades.map(|g| g[2] as u64)).collect(),
+        )
+        .col_opt_u64(
+            "seeds_listening",
+            rows.iter().map(|r| r.listening.map(|k| k as u64)).collect(),
         )
         .col_f64(
             "share_reaching_095",
@@ -598,19 +638,25 @@ fn verdict(
     let judged: Vec<String> = table3
         .iter()
         .filter_map(|r| {
+            let g = r.grades?;
             Some(format!(
-                "{}: {} over the final evaluations, {} of {} seeds learned a protocol against the floor {}",
+                "{}: {} over the final evaluations, {} of {} seeds learned a protocol against the floor {}; grades full {} / partial {} / none {}; receivers act on the messages in {} of {} seeds",
                 r.policy,
                 fmt(r.final_eval_success),
                 r.protocol?,
                 r.seeds,
-                sig(r.no_comm_floor?)
+                sig(r.no_comm_floor?),
+                g[0],
+                g[1],
+                g[2],
+                r.listening?,
+                r.seeds
             ))
         })
         .collect();
     if !judged.is_empty() {
         v.push(format!(
-            "Judged as in `hypothesis4` (each run's final evaluation of at least 3000 greedy trials; a protocol when the 95 % Wilson interval of its success lies above the exact best success without message content, `game::floor`, and the meta-controller's step-1 messages carry lever information at the 1 % level): {}.",
+            "Judged as in `hypothesis4` (each run's final evaluation of at least 3000 greedy trials; a protocol when the 95 % Wilson interval of its success lies above the exact best success without message content, `game::floor`, and the meta-controller's step-1 messages carry lever information at the 1 % level; grades: full = the lower end of success's interval at least 0.95 and listening, partial = a listening protocol short of that, none = anything else; listening = shuffling the received messages across the trials of a batch lowers success on the same trials, one-sided sign test at 1 %): {}.",
             judged.join("; ")
         ));
     }
