@@ -15,6 +15,7 @@ mod matched;
 mod page;
 mod summary;
 mod table2;
+mod training;
 mod verdict;
 
 use crate::probe::step1::scatter_table;
@@ -619,6 +620,9 @@ pub fn write_report(
     }
 
     let mut index = index_md(h, &summary, &codes, &fig4_note, &figures, runs);
+    let trained = training::rows(h);
+    training::table(&trained).write_csv(dir.join("training.csv"))?;
+    index.push_str(&training::section_md(h, &trained));
     if !h.batch_copies.is_empty() {
         batch_copies::table(&h.batch_copies).write_csv(dir.join("batch_copies.csv"))?;
         index.push_str(&batch_copies::section_md(
