@@ -357,7 +357,7 @@ fn report_names_an_unknown_report_and_the_reports() {
     );
 }
 
-/// `--emit-jobs` counts in words that agree with their numbers (one run waits here).
+/// `--emit-jobs` counts in words that agree with their numbers (one run is in wave 2 here).
 #[test]
 fn emitted_jobs_are_counted_in_singular_and_plural() {
     let dir = tempfile::tempdir().unwrap();
@@ -373,8 +373,7 @@ fn emitted_jobs_are_counted_in_singular_and_plural() {
         "{said}"
     );
     assert!(
-        said.contains("1 run (dlg-correct-seed1) needs the results of other runs first")
-            && said.contains("again for its command"),
+        said.contains("wrote 1 command to jobs.wave2.txt for the run that needs the results of the wave before (dlg-correct-seed1): its config is completed"),
         "{said}"
     );
 }

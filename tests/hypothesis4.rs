@@ -429,6 +429,95 @@ fn report_from_emitted_jobs_is_byte_identical() {
     assert!(r.compared.iter().any(|f| f == "summary.json"));
 }
 
+/// One `--emit-jobs` writes both waves: the long-term tests in jobs.txt, the correct-routing
+/// DLG (which needs its long-term test's Figure-4 epoch) in jobs.wave2.txt as `train --planned`.
+/// Run before wave 1, that command fails naming the missing run and writes nothing; run after
+/// it (and once more, as a scheduler's retry), it trains the run; emitting again writes no
+/// command; the report is the direct one, byte for byte.
+#[test]
+fn both_waves_emitted_at_once_give_the_direct_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    let jobs = tmp.path().join("jobs.txt");
+    let wave2 = tmp.path().join("jobs.wave2.txt");
+    let mut emit: Vec<&str> = common::H4_ONE_SEED.to_vec();
+    emit.extend(["--runs", common::s(&runs), "--emit-jobs", common::s(&jobs)]);
+    let (code, said, err) = common::run_bin(&emit);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(common::wave_files(&jobs), [jobs.clone(), wave2.clone()]);
+    let first = std::fs::read_to_string(&jobs).unwrap();
+    assert_eq!(first.lines().count(), 2, "{first}");
+    assert!(first.contains("/waiting-seed1") && first.contains("/waiting-matched-seed1"));
+    assert_eq!(
+        std::fs::read_to_string(&wave2).unwrap(),
+        format!(
+            "dlg-analyze train --planned {} dlg-correct-seed1\n",
+            runs.display()
+        )
+    );
+    for line in [
+        "jid=$(sbatch --parsable --array=1-2 ",
+        "sbatch --dependency=afterok:$jid --array=1-1 ",
+        "or with GNU parallel: parallel < ",
+    ] {
+        assert!(said.contains(line), "`{line}` missing in:\n{said}");
+    }
+
+    let bash = |file: &std::path::Path| {
+        std::process::Command::new("bash")
+            .arg(file)
+            .env("PATH", common::path_with_bin())
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap()
+    };
+    let before = common::tree(tmp.path());
+    let early = bash(&wave2);
+    let early_err = String::from_utf8_lossy(&early.stderr);
+    assert_eq!(early.status.code(), Some(1), "{early_err}");
+    assert!(
+        early_err.contains(
+            "run `dlg-correct-seed1` cannot start yet: it needs the finished run `waiting-seed1`"
+        ),
+        "{early_err}"
+    );
+    assert!(
+        common::tree(tmp.path()) == before,
+        "the refused command wrote"
+    );
+
+    common::run_jobs_file(&jobs);
+    common::run_jobs_file(&wave2);
+    let retry = bash(&wave2);
+    assert!(retry.status.success(), "{retry:?}");
+    assert!(String::from_utf8_lossy(&retry.stdout).contains("already finished"));
+    let (code, again, err) = common::run_bin(&emit);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        again.contains("wrote 0 commands to") && again.contains("every run is finished"),
+        "{again}"
+    );
+    assert_eq!(std::fs::read_to_string(&wave2).unwrap(), "");
+
+    let rebuilt = tmp.path().join("rebuilt");
+    let (code, _, err) = common::run_bin(&[
+        "report",
+        "hypothesis4",
+        "--runs",
+        common::s(&runs),
+        "--out",
+        common::s(&rebuilt),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let direct = tmp.path().join("direct");
+    let mut args: Vec<&str> = common::H4_ONE_SEED.to_vec();
+    args.extend(["--quiet", "--jobs", "2", "--out", common::s(&direct)]);
+    let (code, _, err) = common::run_bin(&args);
+    assert_eq!(code, 0, "{err}");
+    let compared = common::assert_same_report(&direct, &rebuilt, "hypothesis4");
+    assert!(compared.len() >= 8, "only {compared:?} compared");
+}
+
 /// `dlg-analyze report` names what is missing instead of building half a report.
 #[test]
 fn report_from_incomplete_runs_names_the_missing_runs() {

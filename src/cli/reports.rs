@@ -50,32 +50,90 @@ pub(super) fn finished<S>(
     match outcome {
         Outcome::Report(s) => Some(*s),
         Outcome::Emitted(e) => {
-            let runs = opts.runs_dir();
-            use crate::report::count;
-            println!(
-                "wrote {} to {} ({} already finished in {})",
-                count(e.written, "command", "commands"),
-                e.file.display(),
-                count(e.finished, "run", "runs"),
-                runs.display()
-            );
-            if !e.waiting.is_empty() {
-                let one = e.waiting.len() == 1;
-                println!(
-                    "{} ({}) {} the results of other runs first: once those are finished, run the same command again for {}",
-                    count(e.waiting.len(), "run", "runs"),
-                    e.waiting.join(", "),
-                    if one { "needs" } else { "need" },
-                    if one { "its command" } else { "their commands" }
-                );
-            }
-            println!(
-                "then build the report: dlg-analyze report {name} --runs {}",
-                runs.display()
-            );
+            say_emitted(name, &opts.runs_dir(), &e);
             None
         }
     }
+}
+
+/// What `--emit-jobs` wrote, and how to run it: every wave file with commands, each wave
+/// submitted at once after the one before it (Slurm's `afterok`, or GNU parallel's `&&`).
+fn say_emitted(name: &str, runs: &std::path::Path, e: &crate::experiments::runs::Emitted) {
+    use crate::experiments::runs::shell_quote;
+    use crate::report::count;
+    println!(
+        "wrote {} to {} ({} already finished in {})",
+        count(e.written, "command", "commands"),
+        e.file.display(),
+        count(e.finished, "run", "runs"),
+        runs.display()
+    );
+    for w in &e.later {
+        if w.runs.is_empty() {
+            println!(
+                "wrote 0 commands to {}: no run waits for the results of others",
+                w.file.display()
+            );
+        } else {
+            let (who, how) = match w.runs.len() {
+                1 => ("the run that needs".to_string(), "its config is completed"),
+                n => (
+                    format!("the {n} runs that need"),
+                    "each one's config is completed",
+                ),
+            };
+            println!(
+                "wrote {} to {} for {who} the results of the wave before ({}): {how} from them when it starts",
+                count(w.runs.len(), "command", "commands"),
+                w.file.display(),
+                w.runs.join(", "),
+            );
+        }
+    }
+    let waves: Vec<(String, usize)> = std::iter::once((&e.file, e.written))
+        .chain(e.later.iter().map(|w| (&w.file, w.runs.len())))
+        .filter(|(_, n)| *n > 0)
+        .map(|(f, n)| (shell_quote(&f.to_string_lossy()), n))
+        .collect();
+    if waves.is_empty() {
+        println!(
+            "every run is finished; build the report: dlg-analyze report {name} --runs {}",
+            runs.display()
+        );
+        return;
+    }
+    if waves.len() > 1 {
+        println!("submit every wave at once, each to start when the one before has succeeded:");
+    } else {
+        println!("run them with Slurm:");
+    }
+    let last = waves.len() - 1;
+    for (k, (file, n)) in waves.iter().enumerate() {
+        let wrap = format!("sed -n \"${{SLURM_ARRAY_TASK_ID}}p\" {file} | bash");
+        let after = if k == 0 {
+            String::new()
+        } else {
+            " --dependency=afterok:$jid".into()
+        };
+        let (open, parsable, close) = if k < last {
+            ("jid=$(", " --parsable", ")")
+        } else {
+            ("", "", "")
+        };
+        println!(
+            "  {open}sbatch{parsable}{after} --array=1-{n} --cpus-per-task=1 --export=ALL,RAYON_NUM_THREADS=1 --wrap {}{close}",
+            shell_quote(&wrap)
+        );
+    }
+    let parallel: Vec<String> = waves
+        .iter()
+        .map(|(f, _)| format!("parallel < {f}"))
+        .collect();
+    println!("or with GNU parallel: {}", parallel.join(" && "));
+    println!(
+        "then build the report: dlg-analyze report {name} --runs {}",
+        runs.display()
+    );
 }
 
 /// The end of a report command: its verdict, and where it went.

@@ -1,6 +1,8 @@
 //! `dlg-analyze train`: one run of a named analysis or a TOML file (flat, or hierarchical with
 //! `[upper]` and `[lower]`) into its run directory. Inside a report's runs directory it writes
-//! only the run its plan names, with the plan's config, and never replaces a finished one.
+//! only the run its plan names, with the plan's config, and never replaces a finished one;
+//! `train --planned RUNS NAME` trains the plan's run NAME there, its config completed from the
+//! finished runs it needs (the later waves of `--emit-jobs`).
 
 use std::path::{Path, PathBuf};
 
@@ -18,7 +20,19 @@ use crate::run;
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     /// A named analysis (see `dlg-analyze analyses`) or a path to a TOML file.
-    analysis: String,
+    #[arg(required_unless_present = "planned")]
+    analysis: Option<String>,
+    /// Train the run RUN_NAME of the report whose runs directory is RUNS_DIR, into
+    /// RUNS_DIR/RUN_NAME: its plan rebuilt from RUNS_DIR/sweep.toml, its config completed from
+    /// the finished runs it needs (refused, naming them, while one is not finished). The
+    /// commands of the later waves of `--emit-jobs`.
+    #[arg(
+        long,
+        num_args = 2,
+        value_names = ["RUNS_DIR", "RUN_NAME"],
+        conflicts_with_all = ["analysis", "seed", "epochs", "routing", "out", "force", "set"]
+    )]
+    planned: Option<Vec<PathBuf>>,
     /// Seed of every random draw (overrides the analysis).
     #[arg(long)]
     seed: Option<u64>,
@@ -60,10 +74,16 @@ pub struct TrainArgs {
 /// directory, memory, another writer), the training, the run directory. A diverged run is
 /// written as such and ends with [`Error::Diverged`] (exit 3).
 pub fn command(a: TrainArgs) -> Result<()> {
-    let (name, cfg) = config(&a)?;
-    let dir = a.out.clone().unwrap_or_else(|| {
-        PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed()))
-    });
+    let (name, cfg, dir) = match &a.planned {
+        Some(p) => planned(&p[0], &p[1])?,
+        None => {
+            let (name, cfg) = config(&a)?;
+            let dir = a.out.clone().unwrap_or_else(|| {
+                PathBuf::from("reports/train").join(format!("{name}-seed{}", cfg.seed()))
+            });
+            (name, cfg, dir)
+        }
+    };
     let in_runs = plan_runs::check_train_into(&dir, &cfg)?;
     if let InRuns::Finished(outcome) = in_runs {
         println!(
@@ -121,15 +141,30 @@ pub fn command(a: TrainArgs) -> Result<()> {
     }
 }
 
+/// `--planned RUNS NAME`: the run's name, its config (completed from the runs it needs, and
+/// written to `plan/NAME.toml` as `--emit-jobs` writes the configs it knows) and its run
+/// directory, `RUNS/NAME`.
+fn planned(runs: &Path, name: &Path) -> Result<(String, RunConfig, PathBuf)> {
+    let name = name.to_str().unwrap_or_default().to_string();
+    let m = plan_runs::read_manifest(runs)?;
+    let plan = crate::experiments::plan_from_manifest(&m, runs)?;
+    let cfg = plan_runs::planned_config(&plan, runs, &name)?;
+    let dir = runs.join(&name);
+    Ok((name, cfg, dir))
+}
+
 /// The run's name and config from the analysis, the flags and `--set`, validated.
 fn config(a: &TrainArgs) -> Result<(String, RunConfig)> {
-    let hierarchical =
-        std::fs::read_to_string(&a.analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
+    let analysis = a
+        .analysis
+        .as_deref()
+        .expect("clap requires it without --planned");
+    let hierarchical = std::fs::read_to_string(analysis).is_ok_and(|t| run::is_hierarchy_toml(&t));
     if !hierarchical {
-        if let Some(note) = analyses::local_copy_note(&a.analysis, None, "") {
+        if let Some(note) = analyses::local_copy_note(analysis, None, "") {
             eprintln!("{note}");
         }
-        let (name, mut cfg) = analyses::load(&a.analysis)?;
+        let (name, mut cfg) = analyses::load(analysis)?;
         if let Some(r) = a.routing {
             cfg.train.routing = r;
         }
@@ -150,12 +185,12 @@ fn config(a: &TrainArgs) -> Result<(String, RunConfig)> {
             "applies to flat runs only; a hierarchical run routes its gradients correctly",
         ));
     }
-    let file = Path::new(&a.analysis);
+    let file = Path::new(analysis);
     let text = std::fs::read_to_string(file).map_err(|e| Error::io(file, e))?;
     let name = file
         .file_stem()
         .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
-    let mut cfg = crate::config::HierarchyConfig::from_toml(&text, &a.analysis)?;
+    let mut cfg = crate::config::HierarchyConfig::from_toml(&text, analysis)?;
     if let Some(s) = a.seed {
         cfg.seed = s;
     }

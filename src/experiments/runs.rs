@@ -6,7 +6,9 @@
 //!
 //! A runs directory holds `sweep.toml` (which report, with which settings: it never changes
 //! its plan), one run directory per planned run, and `plan/NAME.toml`, the config of each run
-//! whose command was emitted.
+//! whose command was emitted. A run whose config needs another run's result is emitted in a
+//! later wave (its own jobs file) as `dlg-analyze train --planned RUNS NAME`, which completes
+//! the config from the finished run when it starts.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -166,12 +168,35 @@ pub struct RunsOptions {
 /// What `--emit-jobs` wrote.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Emitted {
+    /// The first wave's jobs file (`--emit-jobs FILE`) and its number of commands: the
+    /// unfinished runs whose config is known.
     pub file: PathBuf,
     pub written: usize,
     pub finished: usize,
-    /// Unfinished runs that need another run's result first: emitted by the next
-    /// `--emit-jobs` once those are finished.
-    pub waiting: Vec<String>,
+    /// The later waves, in order (wave 2, 3, ...; one per step of the plan's longest chain of
+    /// needs, empty once nothing waits): the runs that need the results of earlier waves.
+    pub later: Vec<Wave>,
+}
+
+/// One later wave of `--emit-jobs`: its jobs file and the runs it holds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Wave {
+    pub file: PathBuf,
+    pub runs: Vec<String>,
+}
+
+/// The jobs file of wave `k` (1 = `file` itself): `jobs.txt` -> `jobs.wave2.txt` beside it.
+pub fn wave_file(file: &Path, k: usize) -> PathBuf {
+    if k <= 1 {
+        return file.to_path_buf();
+    }
+    let stem = file
+        .file_stem()
+        .map_or_else(|| "jobs".into(), |s| s.to_string_lossy().into_owned());
+    let ext = file
+        .extension()
+        .map_or_else(|| "txt".into(), |e| e.to_string_lossy().into_owned());
+    file.with_file_name(format!("{stem}.wave{k}.{ext}"))
 }
 
 impl Plan {
@@ -200,7 +225,8 @@ impl Plan {
         Some(cfg)
     }
 
-    /// Check the plan itself: unique names, needs that name an earlier run without needs.
+    /// Check the plan itself: unique names, needs that name another run of the plan, no
+    /// circle of needs.
     fn validate(&self) -> Result<()> {
         let mut seen = BTreeSet::new();
         for r in &self.runs {
@@ -211,18 +237,53 @@ impl Plan {
                 )));
             }
             if let Some(n) = &r.needs {
-                let ok = self
-                    .index(&n.run)
-                    .is_some_and(|j| self.runs[j].needs.is_none());
-                if !ok {
+                if self.index(&n.run).is_none() {
                     return Err(Error::Other(format!(
-                        "plan of `{}`: run `{}` needs `{}`, which is no run without needs",
+                        "plan of `{}`: run `{}` needs `{}`, which is no run of the plan",
                         self.report, r.name, n.run
                     )));
                 }
             }
         }
+        for i in 0..self.runs.len() {
+            if self.wave(i).is_none() {
+                return Err(Error::Other(format!(
+                    "plan of `{}`: the needs of run `{}` go round in a circle",
+                    self.report, self.runs[i].name
+                )));
+            }
+        }
         Ok(())
+    }
+
+    /// The wave of run `i` when nothing is finished: 1 without needs, else one more than the
+    /// run it needs (None: its needs go round in a circle, or name no run).
+    fn wave(&self, i: usize) -> Option<usize> {
+        let mut k = 1;
+        let mut at = i;
+        while let Some(n) = &self.runs[at].needs {
+            at = self.index(&n.run)?;
+            k += 1;
+            if k > self.runs.len() {
+                return None;
+            }
+        }
+        Some(k)
+    }
+
+    /// The number of waves a fresh runs directory needs: the longest chain of needs, plus one.
+    pub fn depth(&self) -> usize {
+        (0..self.runs.len())
+            .filter_map(|i| self.wave(i))
+            .max()
+            .unwrap_or(1)
+    }
+
+    /// The run indices, each after the run it needs (by wave, plan order within a wave).
+    fn by_wave(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.runs.len()).collect();
+        order.sort_by_key(|&i| self.wave(i).unwrap_or(usize::MAX));
+        order
     }
 }
 
@@ -285,12 +346,8 @@ fn scan_from(plan: &Plan, runs: &Path, done: BTreeMap<String, RunOutput>) -> Res
         ready: Vec::new(),
         waiting: Vec::new(),
     };
-    // Runs without needs first: the others' configs depend on them.
-    let order: Vec<usize> = (0..plan.runs.len())
-        .filter(|&i| plan.runs[i].needs.is_none())
-        .chain((0..plan.runs.len()).filter(|&i| plan.runs[i].needs.is_some()))
-        .collect();
-    for i in order {
+    // Each run after the run it needs: its config depends on that one.
+    for i in plan.by_wave() {
         let name = &plan.runs[i].name;
         if s.done.contains_key(name) {
             continue;
@@ -452,27 +509,31 @@ fn shell_safe_path(path: &Path, flag: &str) -> Result<String> {
 }
 
 /// `--emit-jobs FILE`: one `dlg-analyze train` command per unfinished run whose config is
-/// known, its config written to `plan/NAME.toml` in the runs directory.
+/// known, its config written to `plan/NAME.toml` in the runs directory; the unfinished runs
+/// that need another run's result go into the jobs file of their wave ([`wave_file`]), one
+/// `dlg-analyze train --planned RUNS NAME` each, run once the earlier waves are finished. Every
+/// wave file of the plan is written, empty when none of its runs waits.
 pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
     plan.validate()?;
     let runs_text = shell_safe_path(runs, "--runs")?;
-    crate::report::atomic::check_file_replaceable(
-        file,
-        "a jobs file",
-        |text| text.lines().all(|l| l.starts_with(JOB_PREFIX)),
-        false,
-        "delete it, or choose another --emit-jobs FILE",
-    )?;
+    let files: Vec<PathBuf> = (1..=plan.depth()).map(|k| wave_file(file, k)).collect();
+    for f in &files {
+        crate::report::atomic::check_file_replaceable(
+            f,
+            "a jobs file",
+            |text| text.lines().all(|l| l.starts_with(JOB_PREFIX)),
+            false,
+            "delete it, or choose another --emit-jobs FILE",
+        )?;
+    }
     write_manifest(runs, &plan.manifest())?;
     let s = scan(plan, runs)?;
     refuse_damaged(&s.damaged)?;
-    let plan_dir = runs.join(PLAN_DIR);
-    let mut text = String::new();
+    let mut texts = vec![String::new(); files.len()];
+    let mut names: Vec<Vec<String>> = vec![Vec::new(); files.len()];
     for (i, cfg) in &s.ready {
         let name = &plan.runs[*i].name;
-        std::fs::create_dir_all(&plan_dir).map_err(|e| Error::io(&plan_dir, e))?;
-        let cfg_file = plan_dir.join(format!("{name}.toml"));
-        write_file(&cfg_file, cfg.to_toml().as_bytes())?;
+        write_planned(runs, name, cfg)?;
         // No progress flag: off a terminal (a cluster's log) the run prints lines.
         let args = [
             format!("{runs_text}/{PLAN_DIR}/{name}.toml"),
@@ -480,18 +541,125 @@ pub fn emit_jobs(plan: &Plan, runs: &Path, file: &Path) -> Result<Emitted> {
             format!("{runs_text}/{name}"),
         ];
         let line: Vec<String> = args.iter().map(|a| shell_quote(a)).collect();
-        writeln!(text, "{JOB_PREFIX}{}", line.join(" ")).expect("string");
+        writeln!(texts[0], "{JOB_PREFIX}{}", line.join(" ")).expect("string");
+        names[0].push(name.clone());
+    }
+    // A waiting run comes one wave after the run it needs (which is ready or waits itself).
+    let mut wave_of: BTreeMap<&str, usize> = s
+        .ready
+        .iter()
+        .map(|(i, _)| (plan.runs[*i].name.as_str(), 1))
+        .collect();
+    for name in &s.waiting {
+        let i = plan.index(name).expect("a run of the plan");
+        let need = plan.runs[i]
+            .needs
+            .as_ref()
+            .expect("a waiting run has a need");
+        let k = wave_of.get(need.run.as_str()).map_or(2, |k| k + 1);
+        wave_of.insert(name, k);
+        let args = ["--planned".to_string(), runs_text.clone(), name.clone()];
+        let line: Vec<String> = args.iter().map(|a| shell_quote(a)).collect();
+        writeln!(texts[k - 1], "{JOB_PREFIX}{}", line.join(" ")).expect("string");
+        names[k - 1].push(name.clone());
     }
     if let Some(p) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
     }
-    write_file(file, text.as_bytes())?;
+    for (f, text) in files.iter().zip(&texts) {
+        write_file(f, text.as_bytes())?;
+    }
+    let later = files
+        .into_iter()
+        .zip(names)
+        .skip(1)
+        .map(|(file, runs)| Wave { file, runs })
+        .collect();
     Ok(Emitted {
         file: file.to_path_buf(),
         written: s.ready.len(),
         finished: s.done.len(),
-        waiting: s.waiting,
+        later,
     })
+}
+
+/// Write run `name`'s config to `plan/NAME.toml`, the file that `train` checks a run of the
+/// runs directory against.
+fn write_planned(runs: &Path, name: &str, cfg: &RunConfig) -> Result<PathBuf> {
+    let plan_dir = runs.join(PLAN_DIR);
+    std::fs::create_dir_all(&plan_dir).map_err(|e| Error::io(&plan_dir, e))?;
+    let cfg_file = plan_dir.join(format!("{name}.toml"));
+    let text = cfg.to_toml();
+    // A retried command finds its config there already: nothing to write.
+    if std::fs::read_to_string(&cfg_file).is_ok_and(|t| t == text) {
+        return Ok(cfg_file);
+    }
+    write_file(&cfg_file, text.as_bytes())?;
+    Ok(cfg_file)
+}
+
+/// `dlg-analyze train --planned RUNS NAME`: the full config of the plan's run `name`,
+/// completed from the finished runs it needs (read from `runs`), written to its
+/// `plan/NAME.toml`. Refused, naming the run, while a run it needs is not finished (nothing
+/// is written then).
+pub fn planned_config(plan: &Plan, runs: &Path, name: &str) -> Result<RunConfig> {
+    plan.validate()?;
+    let Some(i) = plan.index(name) else {
+        return Err(Error::config(
+            "--planned",
+            format!(
+                "the plan of the `{}` report in `{}` has no run `{name}`",
+                plan.report,
+                runs.display()
+            ),
+        ));
+    };
+    let cfg = completed(plan, runs, i, name)?;
+    write_planned(runs, name, &cfg)?;
+    Ok(cfg)
+}
+
+/// The config of run `i`, its needs completed from their finished runs (`wanted`: the run
+/// asked for, named in the error).
+fn completed(plan: &Plan, runs: &Path, i: usize, wanted: &str) -> Result<RunConfig> {
+    let r = &plan.runs[i];
+    let mut cfg = r.config.clone();
+    let Some(need) = &r.needs else {
+        return Ok(cfg);
+    };
+    let missing = || {
+        Error::Other(format!(
+            "run `{wanted}` cannot start yet: it needs the finished run `{}`, which `{}` does not hold; run the earlier wave's jobs first (nothing was written)",
+            need.run,
+            runs.display()
+        ))
+    };
+    // The run it needs is named before that run's own needs are looked at.
+    if !runs.join(&need.run).exists() {
+        return Err(missing());
+    }
+    let j = plan.index(&need.run).expect("a validated plan");
+    let dep_cfg = completed(plan, runs, j, wanted)?;
+    let dep = match state(runs, &need.run, &dep_cfg)? {
+        State::Done(dep) => dep,
+        State::Missing => return Err(missing()),
+        State::Damaged(reason) => {
+            return Err(Error::Damaged(format!(
+                "run `{wanted}` cannot start: it needs the run `{}`, which is damaged: {reason}; delete it to train it again",
+                need.run
+            )))
+        }
+    };
+    match (&mut cfg, &dep) {
+        (RunConfig::Flat(c), RunOutput::Flat(d)) => (need.complete)(c, d),
+        _ => {
+            return Err(Error::Other(format!(
+                "plan of `{}`: run `{}` needs `{}`, which is no flat run",
+                plan.report, r.name, need.run
+            )))
+        }
+    }
+    Ok(cfg)
 }
 
 /// What a runs directory holds of a plan, read without training: the finished runs (with their
@@ -787,4 +955,113 @@ pub fn execute<S>(
     )?;
     let results = ensure_runs(plan, &opts.runs_options())?;
     report(results).map(|s| Outcome::Report(Box::new(s)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tiny flat run of seed `seed` (well under a second).
+    fn tiny(seed: u64) -> RunConfig {
+        let (_, mut c) = crate::analyses::load("waiting").unwrap();
+        c.seed = seed;
+        c.epochs = 3;
+        c.model.hidden = 8;
+        c.probe.checkpoints.clear();
+        RunConfig::Flat(c)
+    }
+
+    /// A chain of needs: `b` needs `a`, `c` needs `b` (each one's seed one more than the
+    /// finished run's, so the completed configs tell which run they came from).
+    fn chain() -> Plan {
+        let next_seed: fn(&mut Config, &RunResult) = |c, dep| c.seed = dep.config.seed + 1;
+        let run = |name: &str, needs: Option<&str>| PlannedRun {
+            name: name.into(),
+            label: name.into(),
+            config: tiny(100),
+            needs: needs.map(|n| Need {
+                run: n.into(),
+                complete: next_seed,
+            }),
+        };
+        Plan {
+            report: "chain",
+            quick: true,
+            settings: toml::Table::new(),
+            runs: vec![run("c", Some("b")), run("b", Some("a")), run("a", None)],
+        }
+    }
+
+    #[test]
+    fn wave_files_sit_beside_the_jobs_file() {
+        let f = Path::new("/x/jobs.txt");
+        assert_eq!(wave_file(f, 1), f);
+        assert_eq!(wave_file(f, 2), Path::new("/x/jobs.wave2.txt"));
+        assert_eq!(wave_file(Path::new("jobs"), 3), Path::new("jobs.wave3.txt"));
+    }
+
+    #[test]
+    fn a_circle_of_needs_is_refused() {
+        let mut p = chain();
+        p.runs[2].needs = Some(Need {
+            run: "c".into(),
+            complete: |_, _| {},
+        });
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("go round in a circle"), "{e}");
+    }
+
+    /// A chain of three runs is emitted as three waves at once; a later wave's run is refused,
+    /// naming the run it needs, until that one is finished; then its config is completed from
+    /// it; once all are finished, emitting writes no command and empty wave files.
+    #[test]
+    fn a_chain_of_needs_is_emitted_in_waves() {
+        let plan = chain();
+        assert_eq!(plan.depth(), 3);
+        let tmp = tempfile::tempdir().unwrap();
+        let runs = tmp.path().join("runs");
+        let jobs = tmp.path().join("jobs.txt");
+        let e = emit_jobs(&plan, &runs, &jobs).unwrap();
+        assert_eq!((e.written, e.finished), (1, 0));
+        let later: Vec<(PathBuf, Vec<String>)> =
+            e.later.into_iter().map(|w| (w.file, w.runs)).collect();
+        let r = runs.display();
+        assert_eq!(
+            later,
+            [
+                (tmp.path().join("jobs.wave2.txt"), vec!["b".to_string()]),
+                (tmp.path().join("jobs.wave3.txt"), vec!["c".to_string()]),
+            ]
+        );
+        let read = |k| std::fs::read_to_string(wave_file(&jobs, k)).unwrap();
+        assert_eq!(
+            read(1),
+            format!("dlg-analyze train {r}/plan/a.toml --out {r}/a\n")
+        );
+        assert_eq!(read(2), format!("dlg-analyze train --planned {r} b\n"));
+        assert_eq!(read(3), format!("dlg-analyze train --planned {r} c\n"));
+
+        let e = planned_config(&plan, &runs, "c").unwrap_err().to_string();
+        assert!(
+            e.contains("run `c` cannot start yet: it needs the finished run `b`"),
+            "{e}"
+        );
+        assert!(!runs.join(PLAN_DIR).join("c.toml").exists());
+
+        let opts = RunsOptions {
+            runs: runs.clone(),
+            jobs: 1,
+            progress: Progress::None,
+            tensorboard: None,
+            memory_check: false,
+            clear_stale_claims: false,
+        };
+        ensure_runs(&plan, &opts).unwrap();
+        let seed = |name: &str| planned_config(&plan, &runs, name).unwrap().seed();
+        assert_eq!((seed("a"), seed("b"), seed("c")), (100, 101, 102));
+        let e = emit_jobs(&plan, &runs, &jobs).unwrap();
+        assert_eq!((e.written, e.finished), (0, 3));
+        assert!(e.later.iter().all(|w| w.runs.is_empty()));
+        assert!((1..=3).all(|k| read(k).is_empty()));
+    }
 }

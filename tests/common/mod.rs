@@ -96,27 +96,73 @@ pub fn static_tempdir() -> tempfile::TempDir {
 
 /// What [`rebuild_from_emitted_jobs`] did.
 pub struct Rebuilt {
-    /// How often `--emit-jobs` wrote commands (more than once when runs need others' results).
+    /// The jobs files with commands that one `--emit-jobs` wrote (more than one when runs
+    /// need others' results: `jobs.txt`, `jobs.wave2.txt`, ...).
     pub waves: usize,
     /// The files compared byte for byte.
     pub compared: Vec<String>,
 }
 
-/// The report `NAME ARGS` (e.g. `hypothesis4 --quick`) made as on a cluster: the commands of
-/// `--emit-jobs` (into a new runs directory) run by `xargs -P 2` with the binary's directory on
-/// PATH, emitted again until none are left, then `dlg-analyze report NAME --runs DIR`. Every
-/// `*.csv` and `summary.json` of `direct` (the report the command built itself with the same
-/// settings) must be byte for byte the same in the rebuilt report.
+/// The jobs files of one `--emit-jobs FILE` (`jobs.txt`, then `jobs.wave2.txt`, ... while
+/// they exist).
+pub fn wave_files(jobs: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut files = vec![jobs.to_path_buf()];
+    for k in 2.. {
+        let f = jobs.with_file_name(format!(
+            "{}.wave{k}.txt",
+            jobs.file_stem().unwrap().to_string_lossy()
+        ));
+        if !f.exists() {
+            break;
+        }
+        files.push(f);
+    }
+    files
+}
+
+/// The binary's directory first on PATH, as for a user who installed it.
+pub fn path_with_bin() -> String {
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_dlg-analyze"));
+    format!(
+        "{}:{}",
+        bin.parent().unwrap().display(),
+        std::env::var("PATH").unwrap_or_default()
+    )
+}
+
+/// Run the commands of a jobs file by bash, two at a time (`xargs -P 2`), with the binary on
+/// PATH; panics, with their output, if one fails.
+pub fn run_jobs_file(file: &std::path::Path) {
+    let text = std::fs::read_to_string(file).unwrap();
+    assert!(
+        text.lines().all(|l| l.starts_with("dlg-analyze train ")),
+        "{text}"
+    );
+    let ran = std::process::Command::new("xargs")
+        .args(["-P", "2", "-I", "CMD", "bash", "-c", "CMD"])
+        .stdin(std::fs::File::open(file).unwrap())
+        .env("PATH", path_with_bin())
+        .output()
+        .unwrap();
+    assert!(
+        ran.status.success(),
+        "{text}: {}{}",
+        String::from_utf8_lossy(&ran.stdout),
+        String::from_utf8_lossy(&ran.stderr)
+    );
+}
+
+/// The report `NAME ARGS` (e.g. `hypothesis4 --quick`) made as on a cluster: one `--emit-jobs`
+/// (into a new runs directory), its jobs files run wave after wave by bash, two commands at a
+/// time, with the binary's directory on PATH; emitting again then writes no command; then
+/// `dlg-analyze report NAME --runs DIR`. Every `*.csv` and `summary.json` of `direct` (the
+/// report the command built itself with the same settings) must be byte for byte the same in
+/// the rebuilt report.
 pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::Path) -> Rebuilt {
     let tmp = tempfile::tempdir().unwrap();
     let runs = tmp.path().join("runs");
     let jobs = tmp.path().join("jobs.txt");
     let bin = std::path::Path::new(env!("CARGO_BIN_EXE_dlg-analyze"));
-    let path = format!(
-        "{}:{}",
-        bin.parent().unwrap().display(),
-        std::env::var("PATH").unwrap_or_default()
-    );
     let dlg = |args: &[&str]| {
         let out = std::process::Command::new(bin).args(args).output().unwrap();
         assert!(
@@ -132,32 +178,22 @@ pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::
     let mut emit = vec![name];
     emit.extend_from_slice(args);
     emit.extend_from_slice(&["--runs", runs_arg, "--emit-jobs", jobs_arg]);
+    dlg(&emit);
+    let files = wave_files(&jobs);
     let mut waves = 0;
-    loop {
-        let said = dlg(&emit);
-        let text = std::fs::read_to_string(&jobs).unwrap();
-        if text.is_empty() {
-            assert!(said.contains("wrote 0 commands"), "{said}");
-            break;
+    for f in &files {
+        if std::fs::metadata(f).unwrap().len() > 0 {
+            run_jobs_file(f);
+            waves += 1;
         }
-        assert!(
-            text.lines().all(|l| l.starts_with("dlg-analyze train ")),
-            "{text}"
-        );
-        let ran = std::process::Command::new("xargs")
-            .args(["-P", "2", "-I", "CMD", "sh", "-c", "CMD"])
-            .stdin(std::fs::File::open(&jobs).unwrap())
-            .env("PATH", &path)
-            .output()
-            .unwrap();
-        assert!(
-            ran.status.success(),
-            "{text}: {}{}",
-            String::from_utf8_lossy(&ran.stdout),
-            String::from_utf8_lossy(&ran.stderr)
-        );
-        waves += 1;
-        assert!(waves <= 3, "more than three waves of jobs:\n{said}");
+    }
+    let said = dlg(&emit);
+    assert!(
+        said.contains("wrote 0 commands") && said.contains("every run is finished"),
+        "{said}"
+    );
+    for f in &files {
+        assert_eq!(std::fs::read_to_string(f).unwrap(), "", "{}", f.display());
     }
     let rebuilt = tmp.path().join("rebuilt");
     dlg(&[
@@ -168,6 +204,17 @@ pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::
         "--out",
         rebuilt.to_str().unwrap(),
     ]);
+    let compared = assert_same_report(direct, &rebuilt, name);
+    Rebuilt { waves, compared }
+}
+
+/// Every `*.csv` and `summary.json` of the report `direct` is byte for byte the same in
+/// `rebuilt` (of the report `name`); the names of the files compared, sorted.
+pub fn assert_same_report(
+    direct: &std::path::Path,
+    rebuilt: &std::path::Path,
+    name: &str,
+) -> Vec<String> {
     let mut compared = Vec::new();
     for entry in std::fs::read_dir(direct).unwrap() {
         let p = entry.unwrap().path();
@@ -183,7 +230,28 @@ pub fn rebuild_from_emitted_jobs(name: &str, args: &[&str], direct: &std::path::
         compared.push(file);
     }
     compared.sort();
-    Rebuilt { waves, compared }
+    assert!(compared.iter().any(|f| f == "summary.json"), "{compared:?}");
+    compared
+}
+
+/// Every file below `dir` with its content (to tell that a command wrote nothing).
+pub fn tree(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                out.push((p.clone(), Vec::new()));
+                stack.push(p);
+            } else {
+                let bytes = std::fs::read(&p).unwrap();
+                out.push((p, bytes));
+            }
+        }
+    }
+    out.sort();
+    out
 }
 
 // ---- Running the binary (the safety tests: every case through the user's command) ----------

@@ -395,10 +395,16 @@ pub fn run_gradflow(opts: &GradflowOptions) -> Result<Outcome<Summary>> {
     })
 }
 
-/// `dlg-analyze report gradflow --runs DIR`: the report from the run directories alone.
-pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+/// The settings and plan of a runs directory's `sweep.toml`.
+pub fn planned(m: &Manifest) -> Result<(GradflowConfig, Plan)> {
     let cfg: GradflowConfig = runs::settings_from(m.settings.clone())?;
     let plan = cfg.plan(m.quick);
+    Ok((cfg, plan))
+}
+
+/// `dlg-analyze report gradflow --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (cfg, plan) = planned(m)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&flows(&cfg, &plan, results), out, force, m.quick, runs)
 }

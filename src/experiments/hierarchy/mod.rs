@@ -511,17 +511,22 @@ pub fn run_hierarchy(opts: &HierarchyOptions) -> Result<Outcome<Summary>> {
     })
 }
 
-/// `dlg-analyze report hierarchy --runs DIR`: the report from the run directories alone.
-pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+/// The settings and plan of a runs directory's `sweep.toml`.
+pub fn planned(m: &Manifest) -> Result<(HierarchyReportConfig, Plan)> {
     let (cfg, schedule, series) = HierarchyReportConfig::from_settings(&m.settings)?;
-    let mut report = ReportOptions::new(out, m.quick);
-    report.force = force;
+    // The plan reads only the choices and `quick` of the options.
     let opts = HierarchyOptions {
-        report,
+        report: ReportOptions::new("", m.quick),
         schedule,
         series,
     };
     let plan = cfg.plan(&opts);
+    Ok((cfg, plan))
+}
+
+/// `dlg-analyze report hierarchy --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (cfg, plan) = planned(m)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     let h = group_runs(&cfg, &plan, results);
     write_report(&h, out, force, m.quick, runs)

@@ -402,10 +402,8 @@ pub fn run_hypothesis1(opts: &H1Options) -> Result<Outcome<Summary>> {
     })
 }
 
-/// `dlg-analyze report hypothesis1 --runs DIR` (also `dlg-analyze collect DIR`): the report
-/// from the finished run directories in `runs`; cells without one are reported as missing,
-/// damaged ones as damaged, and neither is counted.
-pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+/// The settings and plan of the runs directory `runs` (its `sweep.toml`, `m`).
+pub fn planned(m: &Manifest, runs: &Path) -> Result<(H1Config, Plan)> {
     if m.sweep != REPORT {
         return Err(Error::config(
             format!(
@@ -417,6 +415,14 @@ pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> R
     }
     let settings = H1Config::from_settings(&m.settings, runs)?;
     let plan = settings.plan(m.quick)?;
+    Ok((settings, plan))
+}
+
+/// `dlg-analyze report hypothesis1 --runs DIR` (also `dlg-analyze collect DIR`): the report
+/// from the finished run directories in `runs`; cells without one are reported as missing,
+/// damaged ones as damaged, and neither is counted.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (settings, plan) = planned(m, runs)?;
     crate::report::atomic::check_apart(out, runs)?;
     check_writable(out, force)?;
     let found = runs::scan_runs(&plan, runs)?;

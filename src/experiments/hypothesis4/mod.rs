@@ -627,10 +627,16 @@ pub fn run_hypothesis4(opts: &H4Options) -> Result<Outcome<Summary>> {
     })
 }
 
-/// `dlg-analyze report hypothesis4 --runs DIR`: the report from the run directories alone.
-pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+/// The settings and plan of a runs directory's `sweep.toml`.
+pub fn planned(m: &Manifest) -> Result<(H4Config, Plan)> {
     let (cfg, routing) = H4Config::from_settings(&m.settings)?;
     let plan = cfg.plan(routing, m.quick)?;
+    Ok((cfg, plan))
+}
+
+/// `dlg-analyze report hypothesis4 --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (cfg, plan) = planned(m)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     let h = group_runs(&cfg, &plan, results)?;
     write_report(&h, out, force, m.quick, runs)

@@ -275,14 +275,8 @@ pub fn run_imitation(h: Hypothesis, opts: &ImitationOptions) -> Result<Outcome<I
     })
 }
 
-/// `dlg-analyze report hypothesis2|hypothesis3 --runs DIR`: the report from the run directories
-/// alone.
-pub fn report_from_runs(
-    m: &Manifest,
-    runs: &Path,
-    out: &Path,
-    force: bool,
-) -> Result<ImitationSummary> {
+/// The report, settings and plan of a runs directory's `sweep.toml`.
+pub fn planned(m: &Manifest) -> Result<(Hypothesis, ImitationConfig, Plan)> {
     let h = Hypothesis::from_name(&m.sweep).ok_or_else(|| {
         Error::config(
             "sweep",
@@ -291,6 +285,18 @@ pub fn report_from_runs(
     })?;
     let cfg = ImitationConfig::from_settings(&m.settings)?;
     let plan = cfg.plan(h, m.quick);
+    Ok((h, cfg, plan))
+}
+
+/// `dlg-analyze report hypothesis2|hypothesis3 --runs DIR`: the report from the run directories
+/// alone.
+pub fn report_from_runs(
+    m: &Manifest,
+    runs: &Path,
+    out: &Path,
+    force: bool,
+) -> Result<ImitationSummary> {
+    let (h, cfg, plan) = planned(m)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&cfg.runs_of(h, results), out, force, m.quick, runs)
 }

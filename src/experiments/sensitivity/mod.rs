@@ -268,10 +268,16 @@ pub fn run_sensitivity(opts: &SensitivityOptions) -> Result<Outcome<Summary>> {
     })
 }
 
-/// `dlg-analyze report sensitivity --runs DIR`: the report from the run directories alone.
-pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+/// The settings and plan of a runs directory's `sweep.toml`.
+pub fn planned(m: &Manifest) -> Result<(SensitivityConfig, Plan)> {
     let cfg = SensitivityConfig::from_settings(&m.settings)?;
     let plan = cfg.plan(m.quick)?;
+    Ok((cfg, plan))
+}
+
+/// `dlg-analyze report sensitivity --runs DIR`: the report from the run directories alone.
+pub fn report_from_runs(m: &Manifest, runs: &Path, out: &Path, force: bool) -> Result<Summary> {
+    let (cfg, plan) = planned(m)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     let arms = group_runs(&cfg, results);
     page::write_report(&cfg, &arms, out, force, m.quick, runs)

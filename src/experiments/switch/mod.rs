@@ -304,6 +304,13 @@ pub fn run_switch(opts: &SwitchOptions) -> Result<Outcome<SwitchSummary>> {
     })
 }
 
+/// The settings and plan of a runs directory's `sweep.toml`.
+pub fn planned(m: &Manifest) -> Result<(SwitchConfig, Plan)> {
+    let (cfg, agents) = SwitchConfig::from_settings(&m.settings)?;
+    let plan = cfg.plan(&agents, m.quick);
+    Ok((cfg, plan))
+}
+
 /// `dlg-analyze report switch --runs DIR`: the report from the run directories alone.
 pub fn report_from_runs(
     m: &Manifest,
@@ -311,8 +318,7 @@ pub fn report_from_runs(
     out: &Path,
     force: bool,
 ) -> Result<SwitchSummary> {
-    let (cfg, agents) = SwitchConfig::from_settings(&m.settings)?;
-    let plan = cfg.plan(&agents, m.quick);
+    let (cfg, plan) = planned(m)?;
     let results = runs::runs_for_report(&plan, runs, out, force)?;
     write_report(&group_runs(&cfg, &plan, results), out, force, runs)
 }
