@@ -27,18 +27,6 @@ pub(super) fn save_baseline(path: Option<PathBuf>, out: &std::path::Path) -> Res
     Ok(())
 }
 
-/// The reports `dlg-analyze report` rebuilds from a runs directory.
-const REPORTS_FROM_RUNS: [&str; 8] = [
-    "gradflow",
-    "hierarchy",
-    "hypothesis1",
-    "hypothesis2",
-    "hypothesis3",
-    "hypothesis4",
-    "sensitivity",
-    "switch",
-];
-
 /// A report command's outcome: the summary of the report it wrote, or None after it emitted
 /// its runs' commands (said here).
 pub(super) fn finished<S>(
@@ -198,15 +186,17 @@ pub(super) fn report_from_runs(
     out: Option<PathBuf>,
     force: bool,
 ) -> Result<()> {
-    if !REPORTS_FROM_RUNS.contains(&name) {
+    use crate::experiments::{report_kind, REPORT_KINDS};
+    let Some(kind) = report_kind(name) else {
+        let names: Vec<&str> = REPORT_KINDS.iter().map(|k| k.name).collect();
         return Err(Error::config(
             "NAME",
             format!(
                 "unknown report `{name}`; the reports are: {}",
-                REPORTS_FROM_RUNS.join(", ")
+                names.join(", ")
             ),
         ));
-    }
+    };
     let start = std::time::Instant::now();
     let m = crate::experiments::runs::read_manifest(runs)?;
     if m.sweep != name {
@@ -226,28 +216,19 @@ pub(super) fn report_from_runs(
         .and_then(toml::Value::as_str)
         .unwrap_or(name);
     let out = out.unwrap_or_else(|| default_report_dir(dir_name, m.quick));
-    use crate::experiments as x;
-    let verdict = match name {
-        "hypothesis4" => x::hypothesis4::report_from_runs(&m, runs, &out, force)?.verdict,
-        "gradflow" => x::gradflow::report_from_runs(&m, runs, &out, force)?.verdict,
-        "hierarchy" => x::hierarchy::report_from_runs(&m, runs, &out, force)?.verdict,
-        "hypothesis2" | "hypothesis3" => {
-            x::imitation::report_from_runs(&m, runs, &out, force)?.verdict
-        }
-        "switch" => x::switch::report_from_runs(&m, runs, &out, force)?.verdict,
-        "sensitivity" => x::sensitivity::report_from_runs(&m, runs, &out, force)?.verdict,
-        _ => {
-            let s = x::hypothesis1::report_from_runs(&m, runs, &out, force)?;
-            print_h1(&s, &out, start.elapsed().as_secs_f64());
-            return Ok(());
-        }
-    };
-    let contents = if name == "switch" || name == "sensitivity" {
-        "index.md, figure, tables, summary.json"
-    } else {
-        "index.md, figures, tables, summary.json"
-    };
-    print_report(&verdict, &out, start.elapsed().as_secs_f64(), contents);
+    let r = (kind.report)(&m, runs, &out, force)?;
+    for p in &r.verdict {
+        println!("{p}\n");
+    }
+    for n in &r.notes {
+        eprintln!("{n}");
+    }
+    println!(
+        "wrote {} in {:.0} s{}",
+        out.display(),
+        start.elapsed().as_secs_f64(),
+        r.wrote
+    );
     Ok(())
 }
 
@@ -256,21 +237,12 @@ pub(super) fn print_h1(
     out: &std::path::Path,
     secs: f64,
 ) {
-    for p in &s.verdict {
+    let r = s.rebuilt();
+    for p in &r.verdict {
         println!("{p}\n");
     }
-    for d in &s.runs_damaged {
-        eprintln!("damaged run {}: {}", d.run, d.reason);
+    for n in &r.notes {
+        eprintln!("{n}");
     }
-    println!(
-        "wrote {} in {secs:.0} s from {} of {} runs{} (index.md, table1.csv, curves, summary.json)",
-        out.display(),
-        s.runs_done,
-        s.runs_expected,
-        if s.runs_damaged.is_empty() {
-            String::new()
-        } else {
-            format!("; {} damaged, not counted", s.runs_damaged.len())
-        }
-    );
+    println!("wrote {} in {secs:.0} s{}", out.display(), r.wrote);
 }

@@ -534,29 +534,6 @@ fn cell_game_judgement(r: [Interval; 4]) -> &'static str {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn iv(lo: f64, hi: f64) -> Interval {
-        Interval { lo, hi }
-    }
-
-    #[test]
-    fn cell_or_game_only_where_the_intervals_say_so() {
-        let one = iv(0.5, 2.0);
-        let big = iv(3.0, 20.0);
-        assert!(cell_game_judgement([one, one, big, one])
-            .contains("comes with the cell, not with the game"));
-        assert!(cell_game_judgement([one, one, one, iv(0.1, 0.5)]).contains("comes with the cell"));
-        assert!(cell_game_judgement([big, big, one, one]).contains("comes with the game"));
-        // One game interval holds 1, the other does not: undecided.
-        assert!(cell_game_judgement([one, big, big, one]).contains("do not separate"));
-        // Neither factor differs: undecided, not "the cell".
-        assert!(cell_game_judgement([one, one, one, one]).contains("do not separate"));
-    }
-}
-
 fn key_cols(rows: &[(GameId, u64, usize)]) -> Table {
     Table::new()
         .col_str("game", rows.iter().map(|r| r.0.key()).collect())
@@ -659,4 +636,27 @@ pub fn gates_table(g: &GradflowRuns) -> Table {
         .col_opt_f64("mean", m)
         .col_opt_f64("share_above_0.95", hi)
         .col_opt_f64("share_below_0.05", lo)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn iv(lo: f64, hi: f64) -> Interval {
+        Interval { lo, hi }
+    }
+
+    #[test]
+    fn cell_or_game_only_where_the_intervals_say_so() {
+        let one = iv(0.5, 2.0);
+        let big = iv(3.0, 20.0);
+        assert!(cell_game_judgement([one, one, big, one])
+            .contains("comes with the cell, not with the game"));
+        assert!(cell_game_judgement([one, one, one, iv(0.1, 0.5)]).contains("comes with the cell"));
+        assert!(cell_game_judgement([big, big, one, one]).contains("comes with the game"));
+        // One game interval holds 1, the other does not: undecided.
+        assert!(cell_game_judgement([one, big, big, one]).contains("do not separate"));
+        // Neither factor differs: undecided, not "the cell".
+        assert!(cell_game_judgement([one, one, one, one]).contains("do not separate"));
+    }
 }

@@ -99,6 +99,31 @@ pub struct Summary {
     pub verdict: Vec<String>,
 }
 
+impl Summary {
+    /// What the command says about the report: its verdict, the damaged runs left out, and
+    /// how many runs it rests on.
+    pub fn rebuilt(&self) -> crate::experiments::Rebuilt {
+        crate::experiments::Rebuilt {
+            verdict: self.verdict.clone(),
+            notes: self
+                .runs_damaged
+                .iter()
+                .map(|d| format!("damaged run {}: {}", d.run, d.reason))
+                .collect(),
+            wrote: format!(
+                " from {} of {} runs{} (index.md, table1.csv, curves, summary.json)",
+                self.runs_done,
+                self.runs_expected,
+                if self.runs_damaged.is_empty() {
+                    String::new()
+                } else {
+                    format!("; {} damaged, not counted", self.runs_damaged.len())
+                }
+            ),
+        }
+    }
+}
+
 /// A damaged run directory of the sweep and why it is one (file and line).
 #[derive(Debug, Clone, Serialize)]
 pub struct DamagedRun {
