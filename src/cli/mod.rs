@@ -358,13 +358,37 @@ impl PlanFlags {
             emit_jobs: self.emit_jobs,
             jobs: flags.jobs,
             force: flags.force,
-            progress: flags.progress.unless_quiet(flags.quiet),
-            tensorboard: flags.tensorboard.clone(),
+            progress: flags.watch.progress(),
+            tensorboard: flags.watch.tensorboard.clone(),
             config: self.config,
             sets: self.set,
             memory_check: !self.no_memory_check,
             clear_stale_claims: self.clear_stale_claims,
         }
+    }
+}
+
+/// How a command's runs can be watched while they train: its progress on stderr and
+/// TensorBoard event files (every run command and report).
+#[derive(Debug, Args)]
+pub struct WatchFlags {
+    /// No progress (the same as `--progress none`).
+    #[arg(long)]
+    quiet: bool,
+    /// Progress on stderr: bars, lines (a line per run about every 30 s and one per finished
+    /// run, for logs), none, or auto (bars on a terminal, else lines).
+    #[arg(long, value_enum, default_value_t = Progress::Auto)]
+    progress: Progress,
+    /// Write TensorBoard event files as the runs train (test success, TD loss, the message
+    /// gradients), one run per subdirectory of DIR named as its run directory:
+    /// `tensorboard --logdir DIR`.
+    #[arg(long, value_name = "DIR")]
+    tensorboard: Option<PathBuf>,
+}
+
+impl WatchFlags {
+    pub(super) fn progress(&self) -> Progress {
+        self.progress.unless_quiet(self.quiet)
     }
 }
 
@@ -378,17 +402,8 @@ pub struct ReportFlags {
     /// one is complete; `--force false` stops instead of touching it.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     force: bool,
-    /// No progress (the same as `--progress none`).
-    #[arg(long)]
-    quiet: bool,
-    /// Progress on stderr: bars, lines (a line per run about every 30 s and one per finished
-    /// run, for logs), none, or auto (bars on a terminal, else lines).
-    #[arg(long, value_enum, default_value_t = Progress::Auto)]
-    progress: Progress,
-    /// Write TensorBoard event files as the runs train (test success, TD loss, the message
-    /// gradients), one run per subdirectory of DIR: `tensorboard --logdir DIR`.
-    #[arg(long, value_name = "DIR")]
-    tensorboard: Option<PathBuf>,
+    #[command(flatten)]
+    watch: WatchFlags,
     /// Also write the report's headline statistics with tolerances as a regression baseline
     /// to this file, replacing it (used for `fixtures/regression/<name>-quick.json`; the
     /// same as `dlg-analyze check --write-baseline FILE --force OUT`).

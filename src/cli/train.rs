@@ -11,7 +11,7 @@ use clap::Args;
 use crate::analyses;
 use crate::error::{Error, Result};
 use crate::experiments::runs::{self as plan_runs, InRuns, RunConfig};
-use crate::progress::{Progress, RunProgress};
+use crate::progress::RunProgress;
 use crate::report::tensorboard::RunEvents;
 use crate::report::{Output, StagedDir};
 use crate::run;
@@ -53,17 +53,8 @@ pub struct TrainArgs {
     /// Train even if the run's estimated memory exceeds the memory available.
     #[arg(long)]
     no_memory_check: bool,
-    /// No progress, only the final summary line (the same as `--progress none`).
-    #[arg(long)]
-    quiet: bool,
-    /// Progress on stderr: bars, lines (one about every 30 s, for logs), none, or auto
-    /// (bars on a terminal, else lines).
-    #[arg(long, value_enum, default_value_t = Progress::Auto)]
-    progress: Progress,
-    /// Write a TensorBoard event file as the run trains (test success, TD loss, the message
-    /// gradients) into DIR/<run directory's name>/: `tensorboard --logdir DIR`.
-    #[arg(long, value_name = "DIR")]
-    tensorboard: Option<PathBuf>,
+    #[command(flatten)]
+    watch: super::WatchFlags,
     /// Override a config value, KEY=VALUE with a TOML value (repeatable; applied after
     /// --seed and --epochs): e.g. `--set model.hidden=64 --set train.stop_at_success=0.95`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -104,8 +95,8 @@ pub fn command(a: TrainArgs) -> Result<()> {
         }
     }
     let claim = claim_run(&dir)?;
-    let mut pb = RunProgress::single(a.progress.unless_quiet(a.quiet), &name, cfg.epochs());
-    let mut events = RunEvents::open(a.tensorboard.as_deref(), &run_name(&dir))?;
+    let mut pb = RunProgress::single(a.watch.progress(), &name, cfg.epochs());
+    let mut events = RunEvents::open(a.watch.tensorboard.as_deref(), &run_name(&dir))?;
     let said = match &cfg {
         RunConfig::Flat(c) => {
             let r = run::train(c, &mut |row| {
