@@ -190,6 +190,53 @@ fn geo(values: &[Option<f64>], none: &str) -> String {
     }
 }
 
+/// Geometric mean over seeds of a positive statistic of the rows of `series` at `epoch`.
+fn geo_of(
+    rows: &[CopyRow],
+    series: &str,
+    epoch: usize,
+    f: fn(&CopyRow) -> Option<f64>,
+) -> Option<f64> {
+    let v: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.series == series && r.epoch == epoch)
+        .filter_map(f)
+        .collect();
+    geometric_mean_std(&v).map(|g| g.0)
+}
+
+/// The verdict's sentence on Figure 6's scale, at the first key epoch: whether the batch
+/// copies, through batch normalisation, turn our per-trial magnitudes into the paper's.
+pub(super) fn verdict(rows: &[CopyRow], paper: &[PaperPoint]) -> Option<String> {
+    let e = rows.iter().map(|r| r.epoch).min()?;
+    let factor = |s| geo_of(rows, s, e, |r| r.factor);
+    let (bn, no_bn) = (factor("waiting")?, factor("waiting-no-bn")?);
+    let copies = geo_of(rows, "waiting", e, |r| r.copies_mean_abs_nonzero)?;
+    let ours = geo_of(rows, "waiting", e, |r| r.ordinary_mean_abs_nonzero)?;
+    let p = paper_value(paper, "waiting", e).map_or("n/a".into(), sig);
+    let head = format!(
+        "Figure 6's scale: at epoch {e} the long-term test's mean non-zero message gradient is {} with our per-trial probe and {} with the reference's batch copies of the same weights (paper {p}; geometric means over seeds): a factor {}, against {} without batch normalisation.",
+        sig(ours),
+        sig(copies),
+        sig(bn),
+        sig(no_bn)
+    );
+    let judgement = if bn >= 10.0 && no_bn < 3.0 {
+        " So the paper's magnitudes are those of its diagnostic: a batch of copies has no variance, and batch normalisation's backward pass divides by sqrt(1e-5) instead of the batch's spread (docs/reference-code.md section 9.3)."
+    } else {
+        " So the batch copies do not account for the difference in scale."
+    };
+    let dlg = match geo_of(rows, "dlg-paper", e, |r| r.copies_mean_abs_nonzero) {
+        None => format!(" The DLG with the paper's routing has no non-zero step-1 gradient at epoch {e} with batch copies either (its agents walk from the first epochs, Figure 5), so its point cannot be compared."),
+        Some(c) => format!(
+            " The DLG with the paper's routing: {} with batch copies (paper {}).",
+            sig(c),
+            paper_value(paper, "dlg-paper", e).map_or("n/a".into(), sig)
+        ),
+    };
+    Some(format!("{head}{judgement}{dlg}"))
+}
+
 /// The index.md section: per series and key epoch, the two probes' magnitudes across seeds
 /// (geometric means of the per-seed means, with their range), the factor, and the paper's.
 pub(super) fn section_md(rows: &[CopyRow], paper: &[PaperPoint], episodes: usize) -> String {
@@ -225,4 +272,58 @@ pub(super) fn section_md(rows: &[CopyRow], paper: &[PaperPoint], episodes: usize
         "\nData: [`batch_copies.csv`](batch_copies.csv) (also the non-zero shares).\n"
     );
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(series: &str, seed: u64, ordinary: Option<f64>, copies: Option<f64>) -> CopyRow {
+        CopyRow {
+            series: series.into(),
+            seed,
+            epoch: 100,
+            ordinary_n: 3000,
+            ordinary_nonzero_frac: Some(1.0),
+            ordinary_mean_abs_nonzero: ordinary,
+            copies_n: 1000,
+            copies_nonzero_frac: Some(1.0),
+            copies_mean_abs_nonzero: copies,
+            factor: copies.zip(ordinary).map(|(c, o)| c / o),
+        }
+    }
+
+    fn paper() -> Vec<PaperPoint> {
+        vec![(100.0, Some(0.261), Some(0.0044), Some(0.24))]
+    }
+
+    #[test]
+    fn the_scale_is_the_diagnostics_only_when_batch_norm_makes_the_factor() {
+        let rows = vec![
+            row("waiting", 1, Some(1e-4), Some(0.1)),
+            row("waiting", 2, Some(4e-4), Some(0.1)),
+            row("waiting-no-bn", 1, Some(1e-4), Some(2e-4)),
+            row("dlg-paper", 1, None, None),
+        ];
+        let t = verdict(&rows, &paper()).unwrap();
+        assert!(t.contains("a factor 500, against 2.00 without"), "{t}");
+        assert!(
+            t.contains("the paper's magnitudes are those of its diagnostic"),
+            "{t}"
+        );
+        assert!(t.contains("cannot be compared"), "{t}");
+        // The same factor without batch norm: the copies themselves, not batch norm.
+        let rows = vec![
+            row("waiting", 1, Some(1e-4), Some(0.1)),
+            row("waiting-no-bn", 1, Some(1e-4), Some(0.1)),
+            row("dlg-paper", 1, Some(1e-5), Some(1e-3)),
+        ];
+        let t = verdict(&rows, &paper()).unwrap();
+        assert!(t.contains("do not account"), "{t}");
+        assert!(
+            t.contains("0.00100 with batch copies (paper 0.00440)"),
+            "{t}"
+        );
+        assert!(verdict(&[], &paper()).is_none());
+    }
 }

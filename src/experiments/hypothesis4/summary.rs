@@ -634,6 +634,9 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     };
     let (mut verdict, verdict_tests) = verdict(&inputs);
     tests.extend(verdict_tests);
+    if !quick {
+        verdict.extend(super::batch_copies::verdict(&h.batch_copies, &paper));
+    }
     let robustness = robustness_summary(h, quick);
     if let Some(r) = robustness.as_ref().filter(|_| !quick) {
         // After the claim: over which settings it holds.
