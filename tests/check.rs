@@ -515,4 +515,12 @@ fn check_reads_the_run_directories_train_writes() {
         "{}",
         String::from_utf8_lossy(&out.stdout)
     );
+    // A per-trial record file cut short is named, as a report would find it.
+    let trials = runs[1].join("probe_trials.csv");
+    let text = std::fs::read_to_string(&trials).unwrap();
+    write(&trials, &text[..text.len() - 3]);
+    let out = run(&args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("probe_trials.csv"), "{stderr}");
 }

@@ -2,8 +2,8 @@
 //! with a baseline: per run its final test success (the last test in `epochs.csv`), the
 //! final evaluation (`final.json`, when the run made one), the first epoch whose test success
 //! reached 0.95, and the probe's gradient statistics at each checkpoint (`checkpoints.csv`);
-//! each statistic is the mean over the runs that have it. A damaged run is named, never
-//! averaged in.
+//! each statistic is the mean over the runs that have it. A damaged run (any of its files cut
+//! or unreadable) is named, never averaged in.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,6 +31,14 @@ struct RunStats {
 /// Read one run directory completely, or say why it is damaged.
 fn read_run(dir: &Path) -> std::result::Result<RunStats, String> {
     let files = read_run_dir(dir)?;
+    // The per-trial records a report reads: a cut file is named here too.
+    for name in ["probe_trials.csv", crate::run::BATCH_COPIES] {
+        let path = dir.join(name);
+        if path.is_file() {
+            crate::run::read_probe_trials(&path)
+                .map_err(|e| format!("`{}`: {e}", path.display()))?;
+        }
+    }
     let tests: Vec<(f64, f64)> = files
         .column("epoch")
         .zip(files.column("test_success"))
