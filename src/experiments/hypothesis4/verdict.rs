@@ -444,7 +444,23 @@ fn outcome_paragraphs(inp: &VerdictInputs) -> Vec<String> {
             ),
             None => String::new(),
         };
-        v.push(format!("{claim}{control}"));
+        // The second optimiser changes only the optimiser: the same claim, said of it.
+        let alt = find(SeriesId::DlgCorrectAlt).map_or(String::new(), |o| {
+            let [af, ap, az] = grade_counts(o);
+            let said = if af >= MIN_FULL_FOR_CAN_LEARN {
+                "so with that optimiser flat DIAL can learn the DLG here"
+            } else if af + ap > 0 {
+                "so the optimiser alone moves the correct routing from no protocol to some, without the full protocols needed to say it can learn the game"
+            } else {
+                "no protocol with that optimiser either"
+            };
+            format!(
+                " The second optimiser's arm ({}; only the optimiser differs): {af} full, {ap} partial, {az} none of {}: {said}.",
+                o.label,
+                o.seeds.len()
+            )
+        });
+        v.push(format!("{claim}{control}{alt}"));
     }
     v
 }
@@ -527,6 +543,32 @@ mod tests {
             ],
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn the_second_optimisers_arm_is_judged_by_the_same_rule() {
+        let good = || seed(0.97, 0.01, 0.001);
+        let partial = || seed(0.7, 0.02, 0.001);
+        let naive = || seed(0.45, 0.02, 0.3);
+        let mut inp = outcomes(vec![naive(), naive()], vec![good(), good()]);
+        inp.outcomes.push((
+            SeriesId::DlgCorrectAlt,
+            series(vec![good(), partial(), naive()]),
+        ));
+        let t = text(&inp);
+        assert!(t.contains("does not refute"), "{t}");
+        assert!(t.contains("1 full, 1 partial, 1 none of 3"), "{t}");
+        assert!(t.contains("without the full protocols needed"), "{t}");
+        inp.outcomes.pop();
+        inp.outcomes.push((
+            SeriesId::DlgCorrectAlt,
+            series(vec![good(), good(), naive()]),
+        ));
+        assert!(text(&inp).contains("with that optimiser flat DIAL can learn the DLG here"));
+        inp.outcomes.pop();
+        inp.outcomes
+            .push((SeriesId::DlgCorrectAlt, series(vec![naive(), naive()])));
+        assert!(text(&inp).contains("no protocol with that optimiser either"));
     }
 
     #[test]
