@@ -245,8 +245,14 @@ pub(super) fn section_md(rows: &[CopyRow], paper: &[PaperPoint], episodes: usize
         m,
         "## Figure 6 with the reference's batch copies\n\nThe same frozen weights probed two ways at each key epoch: our probe of ordinary training batches, and the reference code's diagnostic (docs/reference-code.md section 5.1: every trial of a batch a copy of trial 0, no DRU noise, trial 0's actions for all, trial 0 recorded; {episodes} episodes). With batch normalisation a batch of copies has no variance, and the normalisation of the received message divides the gradient by sqrt(1e-5) instead of the batch's spread (section 9.3). Mean non-zero |gradient| of agent 2's step-1 message at agent 1, geometric mean over seeds of the per-seed means (range):\n\n| series | epoch | ordinary batches | batch copies | factor | paper |\n|---|---|---|---|---|---|"
     );
-    let mut keys: Vec<(String, usize)> = rows.iter().map(|r| (r.series.clone(), r.epoch)).collect();
-    keys.dedup();
+    // Each (series, epoch) once, in the rows' order (the rows go seed by seed).
+    let mut keys: Vec<(String, usize)> = Vec::new();
+    for r in rows {
+        let k = (r.series.clone(), r.epoch);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
     for (series, epoch) in keys {
         let sel: Vec<&CopyRow> = rows
             .iter()
@@ -325,5 +331,22 @@ mod tests {
             "{t}"
         );
         assert!(verdict(&[], &paper()).is_none());
+    }
+
+    #[test]
+    fn the_section_has_one_row_per_series_and_epoch_over_the_seeds() {
+        let mut rows = Vec::new();
+        for seed in 1..=3 {
+            for epoch in [100, 1000] {
+                rows.push(CopyRow {
+                    epoch,
+                    ..row("waiting", seed, Some(1e-4), Some(0.1))
+                });
+            }
+        }
+        let md = section_md(&rows, &paper(), 1000);
+        assert_eq!(md.matches("| long-term test | 100 |").count(), 1, "{md}");
+        assert_eq!(md.matches("| long-term test | 1000 |").count(), 1, "{md}");
+        assert!(md.contains("3 seeds"), "{md}");
     }
 }
