@@ -499,22 +499,7 @@ fn both_waves_emitted_at_once_give_the_direct_report() {
     );
     assert_eq!(std::fs::read_to_string(&wave2).unwrap(), "");
 
-    let rebuilt = tmp.path().join("rebuilt");
-    let (code, _, err) = common::run_bin(&[
-        "report",
-        "hypothesis4",
-        "--runs",
-        common::s(&runs),
-        "--out",
-        common::s(&rebuilt),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let direct = tmp.path().join("direct");
-    let mut args: Vec<&str> = common::H4_ONE_SEED.to_vec();
-    args.extend(["--quiet", "--jobs", "2", "--out", common::s(&direct)]);
-    let (code, _, err) = common::run_bin(&args);
-    assert_eq!(code, 0, "{err}");
-    let compared = common::assert_same_report(&direct, &rebuilt, "hypothesis4");
+    let compared = common::h4_one_seed_rebuilt_matches_direct(&runs, tmp.path());
     assert!(compared.len() >= 8, "only {compared:?} compared");
 }
 

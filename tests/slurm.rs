@@ -233,22 +233,7 @@ fn readme_sbatch_lines_on_slurm_give_the_direct_report() {
     }
     let jobs_seconds = submitted_at.elapsed().as_secs_f64();
 
-    let rebuilt = dir.join("rebuilt");
-    let (code, _, err) = common::run_bin(&[
-        "report",
-        "hypothesis4",
-        "--runs",
-        common::s(&runs),
-        "--out",
-        common::s(&rebuilt),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let direct = dir.join("direct");
-    let mut args: Vec<&str> = common::H4_ONE_SEED.to_vec();
-    args.extend(["--quiet", "--jobs", "2", "--out", common::s(&direct)]);
-    let (code, _, err) = common::run_bin(&args);
-    assert_eq!(code, 0, "{err}");
-    let compared = common::assert_same_report(&direct, &rebuilt, "hypothesis4");
+    let compared = common::h4_one_seed_rebuilt_matches_direct(&runs, &dir);
     say(&format!(
         "slurm: jobs {} ({} runs in 2 waves, the README's sbatch lines) finished {jobs_seconds:.1} s after submission; {} files byte-identical to the direct report; {:.1} s in all",
         ids.join(", "),

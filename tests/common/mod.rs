@@ -234,6 +234,27 @@ pub fn assert_same_report(
     compared
 }
 
+/// The one-seed quick hypothesis4 report rebuilt from `runs` (into `dir/rebuilt`) against the
+/// same report made directly (into `dir/direct`): the files compared, byte for byte.
+pub fn h4_one_seed_rebuilt_matches_direct(runs: &Path, dir: &Path) -> Vec<String> {
+    let rebuilt = dir.join("rebuilt");
+    let (code, _, err) = run_bin(&[
+        "report",
+        "hypothesis4",
+        "--runs",
+        s(runs),
+        "--out",
+        s(&rebuilt),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let direct = dir.join("direct");
+    let mut args: Vec<&str> = H4_ONE_SEED.to_vec();
+    args.extend(["--quiet", "--jobs", "2", "--out", s(&direct)]);
+    let (code, _, err) = run_bin(&args);
+    assert_eq!(code, 0, "{err}");
+    assert_same_report(&direct, &rebuilt, "hypothesis4")
+}
+
 /// Every file below `dir` with its content (to tell that a command wrote nothing).
 pub fn tree(dir: &std::path::Path) -> Vec<(std::path::PathBuf, Vec<u8>)> {
     let mut out = Vec::new();
