@@ -124,21 +124,25 @@ fn play(
     while plays.len() < trials {
         let ep = rollout(net, game, settings, Mode::Test, rng, &device)?;
         each(&ep)?;
-        let rows = ep.n_agents * ep.batch;
-        for trial in 0..ep.batch {
-            let actions = ep
+        plays.extend(trial_plays(&ep, |trial| ep.returns[trial] > 0.0));
+    }
+    Ok(plays)
+}
+
+/// Every trial of `ep` as played: `won`, and every agent's action at each step it was alive.
+pub(crate) fn trial_plays(ep: &Episode, won: impl Fn(usize) -> bool) -> Vec<TrialPlay> {
+    let rows = ep.n_agents * ep.batch;
+    (0..ep.batch)
+        .map(|trial| TrialPlay {
+            won: won(trial),
+            actions: ep
                 .steps
                 .iter()
                 .filter(|s| s.alive[trial])
                 .flat_map(|s| (trial..rows).step_by(ep.batch).map(|row| s.actions[row]))
-                .collect();
-            plays.push(TrialPlay {
-                won: ep.returns[trial] > 0.0,
-                actions,
-            });
-        }
-    }
-    Ok(plays)
+                .collect(),
+        })
+        .collect()
 }
 
 /// The step-1 message pattern sent most often, over both senders (the smallest on a tie).

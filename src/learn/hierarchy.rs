@@ -656,17 +656,5 @@ pub fn train(
 /// Every trial of a hierarchical test episode as played: won (the meta-controllers' reward)
 /// and the meta-controllers' actions, the goals the messages inform.
 fn trial_plays(p: &Played) -> Vec<TrialPlay> {
-    let ep = &p.upper;
-    let rows = ep.n_agents * ep.batch;
-    (0..ep.batch)
-        .map(|trial| TrialPlay {
-            won: ep.returns[trial] > 0.5,
-            actions: ep
-                .steps
-                .iter()
-                .filter(|s| s.alive[trial])
-                .flat_map(|s| (trial..rows).step_by(ep.batch).map(|row| s.actions[row]))
-                .collect(),
-        })
-        .collect()
+    super::evaluate::trial_plays(&p.upper, |trial| p.upper.returns[trial] > 0.5)
 }
