@@ -341,6 +341,10 @@ pub struct ProbeConfig {
     /// (`batch_copies.csv`), for comparison with the paper's Figures 5 and 6. 0 = off.
     #[serde(skip_serializing_if = "is_default")]
     pub batch_copy_episodes: usize,
+    /// When true, every checkpoint probe also records the gradient at the network's summed
+    /// input of every step beside the message's (`input_gradients.csv`; `probe::inputs`).
+    #[serde(skip_serializing_if = "is_default")]
+    pub input_gradients: bool,
 }
 
 impl Default for ProbeConfig {
@@ -355,6 +359,7 @@ impl Default for ProbeConfig {
             final_trials: 3000,
             flow_directions: 0,
             batch_copy_episodes: 0,
+            input_gradients: false,
         }
     }
 }
@@ -672,6 +677,14 @@ impl Config {
                 self.probe.batch_copy_episodes <= 100_000,
                 "probe.batch_copy_episodes",
                 "an integer in 0..=100000",
+            )?;
+        }
+        if self.probe.input_gradients {
+            check(
+                self.probe.flow_directions == 0,
+                "probe.input_gradients",
+                "false, or true without probe.flow_directions (whose checkpoints take no \
+                 ordinary probe)",
             )?;
         }
         self.validate_rial_imitation()?;

@@ -42,6 +42,10 @@ pub struct StepRecord {
     pub terminal: Vec<bool>,
     /// Zero `Var` added to the received messages `[rows, C]`: its gradient is d loss / d message.
     pub probe: Option<Var>,
+    /// Input probes only ([`crate::learn::RolloutSettings::input_probes`]): the step's
+    /// embedding rows `[rows * n_inputs, hidden]` as a leaf the forward read them from; the
+    /// gradient of its row `r * n_inputs` is d loss / d (row `r`'s summed input).
+    pub input_probe: Option<Var>,
     /// Pre-noise logits `[rows, C]` sent at this step, and the value put into the channel.
     pub logits: Option<Tensor>,
     pub sent: Option<Tensor>,

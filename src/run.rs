@@ -34,6 +34,7 @@ use crate::learn::hierarchy::HierarchyRow;
 use crate::learn::stop::{timed, train_loop, Divergence, RunSeconds, StopRule};
 use crate::learn::{EpochStats, Trainer};
 use crate::probe::gradflow::FlowStats;
+use crate::probe::inputs::{InputGrads, Moments};
 use crate::probe::messages::{MessageEval, PERMUTATIONS, STREAM_FINAL, STREAM_MESSAGES};
 use crate::probe::{EpisodeGrads, GradAccum, TrialRecord};
 use crate::report::atomic::{write_file, write_json, Output, StagedDir};
@@ -115,6 +116,8 @@ pub struct RunResult {
     /// The records of `probe.batch_copy_episodes` (trial 0 of each batch of copies, `trial`
     /// = the episode's number; empty when off).
     pub batch_copies: Vec<TrialRecord>,
+    /// (checkpoint epoch, the gradient at every input) with `probe.input_gradients`.
+    pub input_gradients: Vec<(usize, InputGrads)>,
 }
 
 /// Train `cfg` to the end. `on_epoch` sees every row (progress bars, logs).
@@ -129,6 +132,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
     let mut success_probe_epoch = None;
     let mut flow = Vec::new();
     let mut batch_copies = Vec::new();
+    let mut input_gradients = Vec::new();
     let mut checkpoint = |t: &mut Trainer, reached: bool| -> Result<()> {
         if cfg.probe.flow_directions > 0 {
             if cfg.probe.checkpoints.contains(&t.epoch) {
@@ -139,9 +143,10 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
                 flow.push((t.epoch, f));
             }
         } else if cfg.probe.checkpoints.contains(&t.epoch) || reached {
-            let (records, summary) = timed(&mut probe_seconds, || t.probe())?;
+            let (records, summary, inputs) = timed(&mut probe_seconds, || t.probe_with_inputs())?;
             probe_records.extend(records);
             probe_summaries.push((t.epoch, summary));
+            input_gradients.extend(inputs.map(|i| (t.epoch, i)));
             let copies = cfg.probe.batch_copy_episodes;
             if copies > 0 {
                 batch_copies.extend(timed(&mut probe_seconds, || t.probe_batch_copies(copies))?);
@@ -206,6 +211,7 @@ pub fn train(cfg: &Config, on_epoch: &mut dyn FnMut(&EpochRow)) -> Result<RunRes
         flow,
         diverged,
         batch_copies,
+        input_gradients,
     })
 }
 
@@ -694,6 +700,9 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
     if r.config.probe.batch_copy_episodes > 0 {
         probe_table(&r.batch_copies).write_csv(dir.join(BATCH_COPIES))?;
     }
+    if r.config.probe.input_gradients {
+        input_gradients_table(&r.input_gradients).write_csv(dir.join(INPUT_GRADIENTS))?;
+    }
     if !r.message_evals.is_empty() {
         message_info_table(&r.message_evals).write_csv(dir.join("message_info.csv"))?;
         messages_table(&r.message_evals).write_csv(dir.join("messages.csv"))?;
@@ -707,6 +716,7 @@ pub fn write_run_files(dir: &Path, analysis: &str, r: &RunResult) -> Result<()> 
         final_eval: &r.final_eval,
         flow: &r.flow,
         diverged: &r.diverged,
+        input_gradients: &r.input_gradients,
     };
     write_record(dir, &record)?;
     let mut info = run_info(analysis, r);
@@ -739,6 +749,29 @@ pub const RECORD: &str = "record.json";
 /// in the columns of `probe_trials.csv`.
 pub const BATCH_COPIES: &str = "batch_copies.csv";
 
+/// The gradient at every input of every step at each checkpoint (`probe.input_gradients`).
+pub const INPUT_GRADIENTS: &str = "input_gradients.csv";
+
+/// [`INPUT_GRADIENTS`]: one row per checkpoint, step and input (`embedded`: the summed input
+/// that the state components, agent id and previous action share; `message`: the received
+/// message), with the mean absolute and root-mean-square element, zeros included.
+pub fn input_gradients_table(p: &[(usize, InputGrads)]) -> Table {
+    let mut rows: Vec<(usize, usize, &str, &Moments)> = Vec::new();
+    for (epoch, g) in p {
+        for (s, st) in g.steps.iter().enumerate() {
+            rows.push((*epoch, s + 1, "embedded", &st.embedded));
+            rows.push((*epoch, s + 1, "message", &st.message));
+        }
+    }
+    Table::new()
+        .col_u64("epoch", rows.iter().map(|r| r.0 as u64).collect())
+        .col_u64("step", rows.iter().map(|r| r.1 as u64).collect())
+        .col_str("input", rows.iter().map(|r| r.2.to_string()).collect())
+        .col_u64("count", rows.iter().map(|r| r.3.count).collect())
+        .col_opt_f64("mean_abs", rows.iter().map(|r| r.3.mean_abs()).collect())
+        .col_opt_f64("rms", rows.iter().map(|r| r.3.rms()).collect())
+}
+
 /// What [`RECORD`] holds: every field of [`RunResult`] but the config (`config.toml`), the
 /// per-trial probe records (`probe_trials.csv`, exact as written) and the timings (`run.json`).
 #[derive(Serialize)]
@@ -752,6 +785,8 @@ struct RecordRef<'a> {
     flow: &'a [(usize, FlowStats)],
     #[serde(skip_serializing_if = "Option::is_none")]
     diverged: &'a Option<Divergence>,
+    #[serde(skip_serializing_if = "<[_]>::is_empty")]
+    input_gradients: &'a [(usize, InputGrads)],
 }
 
 #[derive(serde::Deserialize)]
@@ -765,6 +800,8 @@ struct RecordOwned {
     flow: Vec<(usize, FlowStats)>,
     #[serde(default)]
     diverged: Option<Divergence>,
+    #[serde(default)]
+    input_gradients: Vec<(usize, InputGrads)>,
 }
 
 /// A finished run directory read back into the [`RunResult`] that wrote it: bit for bit the
@@ -820,5 +857,6 @@ pub fn load_run(dir: &Path) -> std::result::Result<RunResult, String> {
         flow: rec.flow,
         diverged: rec.diverged,
         batch_copies,
+        input_gradients: rec.input_gradients,
     })
 }

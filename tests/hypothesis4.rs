@@ -614,7 +614,11 @@ fn paper_settings_plan_the_papers_runs() {
     let dlg: Vec<_> = plan
         .runs
         .iter()
-        .filter(|r| !r.name.starts_with("robust-") && !r.name.starts_with("copies-"))
+        .filter(|r| {
+            !["robust-", "copies-", "inputs-"]
+                .iter()
+                .any(|p| r.name.starts_with(p))
+        })
         .filter_map(|r| match &r.config {
             dlg_analyze::experiments::runs::RunConfig::Flat(cfg) if cfg.game == GameKind::Dlg => {
                 Some((cfg.train.routing, cfg.train.optimizer))
@@ -653,16 +657,41 @@ fn paper_settings_plan_the_papers_runs() {
         }
     }
     assert_eq!(copies.iter().filter(|c| !c.model.batch_norm).count(), 3);
+    // The input-gradient runs: the correct-routing DLG and the long-term test, 3 seeds each,
+    // to the last key epoch, recording the gradient at every input.
+    let inputs: Vec<&Config> = plan
+        .runs
+        .iter()
+        .filter(|r| r.name.starts_with("inputs-"))
+        .map(|r| match &r.config {
+            dlg_analyze::experiments::runs::RunConfig::Flat(cfg) => cfg,
+            _ => panic!("flat"),
+        })
+        .collect();
+    assert_eq!(inputs.len(), 6);
+    for cfg in &inputs {
+        assert!(cfg.probe.input_gradients);
+        assert_eq!((cfg.epochs, cfg.seed <= 3), (1000, true));
+        assert_eq!(cfg.probe.checkpoints, vec![100, 1000]);
+        assert_eq!(cfg.train.routing, Routing::Correct);
+    }
+    assert_eq!(inputs.iter().filter(|c| c.game == GameKind::Dlg).count(), 3);
     // 20 long-term test runs (its own cell and the DLG's), 40 DLG runs, the batch-copy
-    // comparison's 9, and the robustness section's 7 variants of the correct-routing DLG.
-    assert_eq!(plan.runs.len(), 60 + 9 + 7 * 10);
-    assert_eq!(
-        plan.runs
-            .iter()
-            .filter(|r| r.name.starts_with("robust-"))
-            .count(),
-        70
-    );
+    // comparison's 9, the input gradients' 6, and the robustness section's 7 variants of the
+    // correct-routing DLG on its first 3 seeds (`robustness_seeds`).
+    assert_eq!(c.robustness_seeds, Some(3));
+    assert_eq!(plan.runs.len(), 60 + 9 + 6 + 7 * 3);
+    let robust: Vec<u64> = plan
+        .runs
+        .iter()
+        .filter(|r| r.name.starts_with("robust-"))
+        .map(|r| match &r.config {
+            dlg_analyze::experiments::runs::RunConfig::Flat(cfg) => cfg.seed,
+            _ => panic!("flat"),
+        })
+        .collect();
+    assert_eq!(robust.len(), 21);
+    assert!(robust.iter().all(|&s| (1..=3).contains(&s)), "{robust:?}");
 
     let dir = tempfile::tempdir().unwrap();
     let jobs = dir.path().join("jobs.txt");
@@ -681,7 +710,7 @@ fn paper_settings_plan_the_papers_runs() {
     );
     let text = std::fs::read_to_string(&jobs).unwrap();
     // The correct-routing sign-SGD runs wait for their seed's long-term test (Figure 4's epoch).
-    assert_eq!(text.lines().count(), 50 + 9 + 70, "{text}");
+    assert_eq!(text.lines().count(), 50 + 9 + 6 + 21, "{text}");
     assert!(text.contains("dlg-paper-alt-seed10"), "{text}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(

@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::game::Game;
 use crate::model::{ParamSet, QNet, QNetConfig};
 use crate::probe::gradflow::{episode_flow, EpisodeFlow, FlowStats, StepTd};
+use crate::probe::inputs::{input_grads, InputGrads};
 use crate::probe::{
     episode_grads, episode_grads_of_trials, probe_gradients, trial_records, EpisodeGrads,
     TrialRecord,
@@ -158,6 +159,7 @@ impl Trainer {
             imitate: Imitation::None,
             intervention: None,
             batch_copies: false,
+            input_probes: false,
         };
         Ok(Self {
             cfg: cfg.clone(),
@@ -370,15 +372,30 @@ impl Trainer {
     /// Per-trial gradient records over `probe_trials` trials with frozen weights: ordinary
     /// training-mode batches (noise, exploration, dropout), backward, no update.
     pub fn probe(&mut self) -> Result<(Vec<TrialRecord>, EpisodeGrads)> {
+        let (records, all, _) = self.probe_with_inputs()?;
+        Ok((records, all))
+    }
+
+    /// [`Trainer::probe`], and with `probe.input_gradients` the gradient at every input of
+    /// every step on the same batches (`probe::inputs`; the records are the same either way).
+    pub fn probe_with_inputs(
+        &mut self,
+    ) -> Result<(Vec<TrialRecord>, EpisodeGrads, Option<InputGrads>)> {
         let limit = self.cfg.probe.probe_trials;
+        let with_inputs = self.cfg.probe.input_gradients;
+        let settings = RolloutSettings {
+            input_probes: with_inputs,
+            ..self.settings
+        };
         let mut records = Vec::new();
         let mut all = EpisodeGrads::default();
+        let mut inputs = with_inputs.then(InputGrads::default);
         let mut done = 0;
         while done < limit {
             let ep = rollout(
                 &self.net,
                 self.game.as_mut(),
-                &self.settings,
+                &settings,
                 Mode::Train,
                 &mut self.probe_rng,
                 &self.device,
@@ -402,9 +419,19 @@ impl Trainer {
                 self.cfg.probe.nonzero_eps,
                 limit - done,
             ));
+            if let Some(acc) = inputs.as_mut() {
+                let n_inputs = self.qnet_cfg.n_inputs();
+                acc.merge(&input_grads(
+                    &ep,
+                    &grads,
+                    &gradients,
+                    n_inputs,
+                    limit - done,
+                )?);
+            }
             done += self.cfg.batch;
         }
-        Ok((records, all))
+        Ok((records, all, inputs))
     }
 
     /// The reference code's gradient diagnostic (docs/reference-code.md §5.1, with the

@@ -208,6 +208,7 @@ impl HierarchyTrainer {
             imitate: Imitation::None,
             intervention: None,
             batch_copies: false,
+            input_probes: false,
         }
     }
 

@@ -36,6 +36,10 @@ pub struct RolloutSettings {
     /// every trial gets trial 0's levers, the DRU adds no noise, and every trial takes trial
     /// 0's action (after exploration), so the whole batch follows trial 0's trajectory.
     pub batch_copies: bool,
+    /// Training mode only: every step reads its embeddings from a leaf of its own
+    /// ([`StepRecord::input_probe`]), so that the backward pass gives the gradient at the
+    /// network's summed input of every step (the same numbers otherwise).
+    pub input_probes: bool,
 }
 
 /// What a listening test does to the messages the receivers get (Lowe et al., "On the
@@ -249,7 +253,25 @@ pub fn rollout(
         } else {
             None
         };
-        let (next_state, out) = net.forward(&ids, received.as_ref(), &state, dropout_rng)?;
+        let input_probe = if s.input_probes && mode == Mode::Train {
+            Some(Var::from_tensor(&net.embedding_rows(&ids)?)?)
+        } else {
+            None
+        };
+        let (next_state, out) = match &input_probe {
+            Some(table) => {
+                let (r, k) = ids.dims2()?;
+                let own = Tensor::arange(0u32, (r * k) as u32, device)?.reshape((r, k))?;
+                net.forward_on(
+                    table.as_tensor(),
+                    &own,
+                    received.as_ref(),
+                    &state,
+                    dropout_rng,
+                )?
+            }
+            None => net.forward(&ids, received.as_ref(), &state, dropout_rng)?,
+        };
         state = next_state;
         let hidden = state.top().clone();
         let gates = state.gates.clone();
@@ -339,6 +361,7 @@ pub fn rollout(
             rewards,
             terminal: terminal.clone(),
             probe,
+            input_probe,
             logits,
             sent,
             received,

@@ -190,8 +190,13 @@ impl SummedEmbedding {
     /// `ids`: `[n, k]` raw values (already offset by [`Self::offsets`]), u32. Returns
     /// `[n, hidden]`.
     pub fn forward(&self, ids: &Tensor) -> Result<Tensor> {
+        self.forward_on(&self.table, ids)
+    }
+
+    /// [`Self::forward`] reading `table` instead of the layer's own (an input probe's).
+    pub fn forward_on(&self, table: &Tensor, ids: &Tensor) -> Result<Tensor> {
         let (n, k) = ids.dims2()?;
-        let rows = self.table.index_select(&ids.flatten_all()?, 0)?;
+        let rows = table.index_select(&ids.flatten_all()?, 0)?;
         Ok(rows.reshape((n, k, self.hidden))?.sum(1)?)
     }
 }

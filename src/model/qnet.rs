@@ -193,13 +193,37 @@ impl QNet {
         ids: &Tensor,
         message: Option<&Tensor>,
         state: &RnnState,
+        rng: Option<&mut Rng>,
+    ) -> Result<(RnnState, Tensor)> {
+        self.forward_on(&self.embed.table, ids, message, state, rng)
+    }
+
+    /// The embedding rows `ids` select, `[rows * n_inputs, hidden]`, outside the graph: as an
+    /// input probe's table (read with ids `0..rows * n_inputs` by [`QNet::forward_on`]), the
+    /// gradient of its row `r * n_inputs + k` is the loss's gradient at row `r`'s summed input.
+    pub fn embedding_rows(&self, ids: &Tensor) -> Result<Tensor> {
+        Ok(self
+            .embed
+            .table
+            .index_select(&ids.flatten_all()?, 0)?
+            .detach())
+    }
+
+    /// [`QNet::forward`] with the embeddings looked up in `table` (the network's own, or an
+    /// input probe's from [`QNet::embedding_rows`]).
+    pub fn forward_on(
+        &self,
+        table: &Tensor,
+        ids: &Tensor,
+        message: Option<&Tensor>,
+        state: &RnnState,
         mut rng: Option<&mut Rng>,
     ) -> Result<(RnnState, Tensor)> {
         if let Some(step) = &self.step {
-            return self.forward_step(step, ids, message, state, rng);
+            return self.forward_step(step, table, ids, message, state, rng);
         }
         let groups = self.cfg.n_agents;
-        let mut x = self.embed.forward(ids)?; // [rows, hidden]
+        let mut x = self.embed.forward_on(table, ids)?; // [rows, hidden]
         if let (Some(path), Some(m)) = (&self.message, message) {
             // The DRU's sigmoid sits at the receiver.
             let s = match &path.bn {
@@ -222,6 +246,7 @@ impl QNet {
     fn forward_step(
         &self,
         step: &Arc<StepNet>,
+        table: &Tensor,
         ids: &Tensor,
         message: Option<&Tensor>,
         state: &RnnState,
@@ -245,7 +270,7 @@ impl QNet {
             )
         })?;
         let message = message.filter(|_| self.message.is_some());
-        let out = super::step::step(step, &self.embed.table, ids, message, packed, masks)?;
+        let out = super::step::step(step, table, ids, message, packed, masks)?;
         let head = out.narrow(1, step.state_width(), step.out_width())?;
         Ok((self.packed_state(step, out)?, head))
     }

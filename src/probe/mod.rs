@@ -11,6 +11,7 @@ use crate::episode::{to_host, Episode};
 use crate::error::Result;
 
 pub mod gradflow;
+pub mod inputs;
 pub mod listening;
 pub mod messages;
 pub mod step1;

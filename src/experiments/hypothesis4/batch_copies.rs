@@ -55,6 +55,14 @@ fn series_config(cfg: &H4Config, key: &str) -> Config {
     if key == "waiting-no-bn" {
         c.model.batch_norm = false;
     }
+    c.probe.batch_copy_episodes = cfg.batch_copies.episodes;
+    to_key_epochs(cfg, c)
+}
+
+/// A diagnostic run of `c` (this section's, or the input-gradient runs'): trained to the last
+/// key epoch and probed at every key epoch, without the evaluations (they are about gradients
+/// only).
+pub(super) fn to_key_epochs(cfg: &H4Config, mut c: Config) -> Config {
     let last = cfg.key_epochs.iter().max().copied().unwrap_or(0);
     c.epochs = last.min(c.epochs).max(1);
     c.probe.checkpoints = cfg
@@ -66,12 +74,10 @@ fn series_config(cfg: &H4Config, key: &str) -> Config {
     c.probe.at_test_success = None;
     c.probe.message_every = 0;
     c.probe.final_trials = 0;
-    c.probe.batch_copy_episodes = cfg.batch_copies.episodes;
     c
 }
 
-/// The comparison runs of the plan (none when off): up to the last key epoch, probed both ways
-/// at every key epoch, without final evaluations (they are about gradients only).
+/// The comparison runs of the plan (none when off), each [`to_key_epochs`].
 pub(super) fn planned_runs(cfg: &H4Config) -> Vec<PlannedRun> {
     let mut runs = Vec::new();
     for (key, _) in SERIES {

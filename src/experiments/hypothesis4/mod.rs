@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 mod batch_copies;
 mod figures;
+mod inputs;
 mod matched;
 mod page;
 mod summary;
@@ -24,6 +25,7 @@ use crate::report::rows::fig_table;
 pub use batch_copies::{BatchCopies, CopyRow};
 use figures::{at_checkpoint, panels_table};
 pub use figures::{figure_panels, figure_rows, paper_points, success_panels, FigRow};
+pub use inputs::{InputGradientRuns, InputRow};
 
 use page::index_md;
 pub use summary::{summarise, ProtocolCount, ScopeRow, SeedRow, Summary};
@@ -69,10 +71,18 @@ pub struct H4Config {
     /// (`KEY=VALUE` each, as `dlg-analyze sensitivity --vary`), over the report's seeds.
     #[serde(default)]
     pub robustness: Vec<String>,
+    /// Seeds per robustness variant (the first ones of the report's; default: all of them).
+    /// The base keeps all the report's seeds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robustness_seeds: Option<usize>,
     /// Runs that probe the same weights with ordinary batches and with the reference code's
     /// batch copies (off by default).
     #[serde(default, skip_serializing_if = "BatchCopies::is_off")]
     pub batch_copies: BatchCopies,
+    /// Runs that record the gradient at every input of every step at the key epochs (off by
+    /// default).
+    #[serde(default, skip_serializing_if = "InputGradientRuns::is_off")]
+    pub input_gradients: InputGradientRuns,
     pub seeds: usize,
     pub first_seed: u64,
     pub fig4_success: f64,
@@ -313,6 +323,8 @@ pub struct H4Runs {
     pub robustness: Option<(SensitivityConfig, Vec<Arm>)>,
     /// The batch-copy comparisons (empty without `batch_copies`).
     pub batch_copies: Vec<CopyRow>,
+    /// The input-gradient runs' rows (empty without `input_gradients`).
+    pub input_gradients: Vec<InputRow>,
 }
 
 /// One row of the paper's Figure 5/6 data: epochs, DLG non-zero ratio, DLG mean magnitude,
@@ -395,6 +407,7 @@ impl H4Config {
             }
         }
         runs.extend(batch_copies::planned_runs(self));
+        runs.extend(inputs::planned_runs(self));
         if let Some(sens) = self.robustness_config()? {
             // Its base is the correct-routing DLG series above.
             runs.extend(sens.planned_runs(ROBUST, false)?);
@@ -417,10 +430,14 @@ impl H4Config {
         }
         let mut base = self.dlg.clone();
         base.train.routing = Routing::Correct;
+        if self.robustness_seeds == Some(0) {
+            return Err(Error::config("robustness_seeds", "must be at least 1"));
+        }
+        let seeds = self.robustness_seeds.unwrap_or(self.seeds).min(self.seeds);
         let s = SensitivityConfig::new(
             "this report's correct-routing DLG",
             &base,
-            self.seeds,
+            seeds,
             self.first_seed,
             &self.robustness,
         )?;
@@ -453,6 +470,7 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
     let mut runs: BTreeMap<SeriesId, Vec<RunResult>> = BTreeMap::new();
     let mut robust = Vec::new();
     let mut copies = Vec::new();
+    let mut input_runs = Vec::new();
     for (p, r) in plan
         .runs
         .iter()
@@ -464,6 +482,10 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
         }
         if p.name.starts_with(batch_copies::PREFIX) {
             copies.push((p.name.clone(), r));
+            continue;
+        }
+        if p.name.starts_with(inputs::PREFIX) {
+            input_runs.push((p.name.clone(), r));
             continue;
         }
         let id = SeriesId::ALL
@@ -491,6 +513,7 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
         fig4_epochs,
         robustness,
         batch_copies: batch_copies::rows(&copies),
+        input_gradients: inputs::rows(&input_runs),
     })
 }
 
@@ -630,6 +653,10 @@ pub fn write_report(
             &paper_points(),
             h.cfg.batch_copies.episodes,
         ));
+    }
+    if !h.input_gradients.is_empty() {
+        inputs::table(&h.input_gradients).write_csv(dir.join("input_gradients.csv"))?;
+        index.push_str(&inputs::section_md(&h.input_gradients));
     }
     write_file(dir.join("index.md"), index.as_bytes())?;
     write_file(

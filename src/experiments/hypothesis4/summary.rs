@@ -636,14 +636,14 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     tests.extend(verdict_tests);
     if !quick {
         verdict.extend(super::batch_copies::verdict(&h.batch_copies, &paper));
+        verdict.extend(super::inputs::verdict(&h.input_gradients));
     }
     let robustness = robustness_summary(h, quick);
     if let Some(r) = robustness.as_ref().filter(|_| !quick) {
         // After the claim: over which settings it holds.
         let body: Vec<&str> = r.verdict.iter().skip(1).map(String::as_str).collect();
         verdict.push(format!(
-            "Robustness of the correct-routing result (`robustness` in the settings; one setting changed at a time, {} seeds each): {}",
-            h.seeds.len(),
+            "Robustness of the correct-routing result (`robustness` in the settings; one setting changed at a time): {}",
             body.join(" ")
         ));
     }

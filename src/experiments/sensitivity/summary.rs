@@ -172,11 +172,11 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
         return v;
     };
     v.push(format!(
-        "Base ({}: {}): {}. Each variant changes one setting of the base and runs the same {} seeds; a seed's grade is full (success at least {} at the lower end of its 95 % interval (the lower of the Wilson bound and the bound over test batches), and its receivers act on the messages), partial (above the no-communication floor, informative and listening) or none.",
+        "Base ({}: {}): {}. Each variant changes one setting of the base and runs {}; a seed's grade is full (success at least {} at the lower end of its 95 % interval (the lower of the Wilson bound and the bound over test batches), and its receivers act on the messages), partial (above the no-communication floor, informative and listening) or none.",
         cfg.base_name,
         crate::experiments::scaffold::describe_config(&cfg.base),
         counts_text(base),
-        cfg.seeds,
+        variant_seeds(cfg, base),
         sig(crate::probe::listening::FULL_SUCCESS),
     ));
     if quick {
@@ -188,6 +188,10 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
     }
     let settings = rows.len();
     let with_full = rows.iter().filter(|r| r.counts[0] > 0).count();
+    let with_any = rows
+        .iter()
+        .filter(|r| r.counts[0] + r.counts[1] > 0)
+        .count();
     let (lo, hi) = rows
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
@@ -201,7 +205,7 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
             .join(", ")
     };
     v.push(format!(
-        "In {with_full} of {settings} settings (the base and {} variants) at least one seed reaches a full protocol; the share of full protocols ranges from {} ({}) to {} ({}).",
+        "In {with_full} of {settings} settings (the base and {} variants) at least one seed reaches a full protocol, in {with_any} at least one a full or partial one; the share of full protocols ranges from {} ({}) to {} ({}).",
         settings - 1,
         sig(lo),
         name_at(lo),
@@ -232,7 +236,7 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
         .collect();
     v.push(if deciding.is_empty() {
         format!(
-            "No variant's count of full protocols differs from the base's at the {} level (Fisher's exact test, two-sided, per variant): with {} seeds per setting only large changes of the share can be told apart.",
+            "No variant's count of full protocols differs from the base's at the {} level (Fisher's exact test, two-sided, per variant): with {} seeds per variant only large changes of the share can be told apart.",
             pct(ALPHA),
             cfg.seeds
         )
@@ -245,6 +249,19 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
         )
     });
     v
+}
+
+/// "the same 10 seeds", or "the base's first 3 seeds (1-3)" where the variants run fewer.
+fn variant_seeds(cfg: &SensitivityConfig, base: &VariantRow) -> String {
+    if base.seeds == cfg.seeds {
+        format!("the same {} seeds", cfg.seeds)
+    } else {
+        let last = cfg.first_seed + cfg.seeds as u64 - 1;
+        format!(
+            "the base's first {} seeds ({}-{last}; the base has {})",
+            cfg.seeds, cfg.first_seed, base.seeds
+        )
+    }
 }
 
 fn pct(x: f64) -> String {
@@ -305,6 +322,34 @@ mod tests {
         );
         assert!(t.contains("also after Bonferroni correction"), "{t}");
         assert!(!t.contains("`dru.sigma=3` (full"), "{t}");
+        assert!(t.contains("in 3 at least one a full or partial one"), "{t}");
+        assert!(t.contains("runs the same 10 seeds"), "{t}");
+    }
+
+    #[test]
+    fn variants_with_fewer_seeds_than_the_base_are_said_so() {
+        // A base of 10 seeds with no protocol, variants on its first 3 seeds.
+        let mut c = cfg();
+        c.seeds = 3;
+        let rows = [
+            row(BASE, [0, 0, 10], None),
+            row(
+                "model.hidden=128",
+                [0, 2, 1],
+                Some(fisher_exact(0, 3, 0, 10)),
+            ),
+            row("train.epsilon=0.05", [0, 0, 3], Some(1.0)),
+        ];
+        let t = verdict(&c, &rows, false).join("\n");
+        assert!(
+            t.contains("runs the base's first 3 seeds (1-3; the base has 10)"),
+            "{t}"
+        );
+        assert!(
+            t.contains("In 0 of 3 settings (the base and 2 variants) at least one seed reaches a full protocol, in 1 at least one a full or partial one"),
+            "{t}"
+        );
+        assert!(t.contains("with 3 seeds per variant"), "{t}");
     }
 
     #[test]

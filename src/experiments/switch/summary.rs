@@ -424,6 +424,7 @@ mod tests {
                 .collect(),
             probe_summaries: Vec::new(),
             batch_copies: Vec::new(),
+            input_gradients: Vec::new(),
             probe_records: Vec::new(),
             wall_seconds: 0.0,
             seconds: RunSeconds::default(),
