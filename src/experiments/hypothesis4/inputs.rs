@@ -174,53 +174,73 @@ fn geo_text(g: Option<(f64, f64, f64, usize)>) -> String {
     }
 }
 
-/// The verdict's sentence, at the first key epoch: the DLG's and the long-term test's
-/// gradients at the summed input and at the message of the first message step, and where the
-/// DLG's smaller message gradient is lost.
-pub(super) fn verdict(rows: &[InputRow]) -> Option<String> {
-    let e = rows.iter().map(|r| r.epoch).min()?;
+/// The factors at one key epoch: long-term test / DLG at the first message step, of the message
+/// gradient (`total`), of the summed input's (`input`), and of what the message's path passes
+/// (`path` = total / input).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Factors {
+    epoch: usize,
+    step: usize,
+    total: f64,
+    input: f64,
+    path: f64,
+}
+
+fn factors(rows: &[InputRow], epoch: usize) -> Option<Factors> {
     let at = |series: &'static str| {
-        let s = first_message_step(rows, series, e)?;
-        let input = geo(rows, (series, e, s), |r| r.embedded_mean_abs)?.0;
-        let message = geo(rows, (series, e, s), |r| r.message_mean_abs).map_or(0.0, |g| g.0);
+        let s = first_message_step(rows, series, epoch)?;
+        let input = geo(rows, (series, epoch, s), |r| r.embedded_mean_abs)?.0;
+        let message = geo(rows, (series, epoch, s), |r| r.message_mean_abs)?.0;
         Some((s, input, message))
     };
-    let (ds, di, dm) = at("dlg-correct")?;
-    let (ws, wi, wm) = at("waiting")?;
-    let head = format!(
-        "Where the message gradient is lost (correct routing, epoch {e}, geometric means over seeds of mean |gradient|): in the DLG the summed input of step {ds}, where the first message arrives, gets {} and the message {}; in the long-term test (step {ws}) {} and {}.",
-        sig(di),
-        sig(dm),
-        sig(wi),
-        sig(wm)
-    );
-    let (input_ratio, path_ratio) = (wi / di, (wm / wi) / (dm / di).max(f64::MIN_POSITIVE));
-    let judgement = if dm == 0.0 {
-        " No DLG message gets a non-zero gradient there, so the comparison of paths is void."
-            .to_string()
-    } else if input_ratio >= 3.0 && path_ratio < 3.0 {
-        format!(
-            " The DLG's gradient is {}x smaller already at the summed input, and its message's path passes a similar share ({} against {}): it is lost on the way back from the TD errors to that step, not in the channel.",
-            sig(input_ratio),
-            sig(dm / di),
-            sig(wm / wi)
-        )
-    } else if path_ratio >= 3.0 {
-        format!(
-            " The message's path passes {}x less of the DLG's gradient than of the long-term test's ({} against {}): it is lost in the channel (sigmoid, batch norm, linear map) more than on the way back through the recurrence ({}x at the summed input).",
-            sig(path_ratio),
-            sig(dm / di),
-            sig(wm / wi),
-            sig(input_ratio)
-        )
+    let (step, di, dm) = at("dlg-correct")?;
+    let (_, wi, wm) = at("waiting")?;
+    let (total, input) = (wm / dm, wi / di);
+    Some(Factors {
+        epoch,
+        step,
+        total,
+        input,
+        path: total / input,
+    })
+}
+
+/// The verdict's sentence: at each key epoch, how much smaller the DLG's message gradient is
+/// than the long-term test's at the first message step, split into the part already at the
+/// summed input of that step (the way back from the TD errors through the recurrence) and the
+/// part of the message's own path; and which part is the larger.
+pub(super) fn verdict(rows: &[InputRow]) -> Option<String> {
+    let mut epochs: Vec<usize> = rows.iter().map(|r| r.epoch).collect();
+    epochs.sort_unstable();
+    epochs.dedup();
+    let fs: Vec<Factors> = epochs.iter().filter_map(|&e| factors(rows, e)).collect();
+    if fs.is_empty() {
+        return (!rows.is_empty()).then(|| "Where the message gradient is lost: at no key epoch do both the DLG and the long-term test have non-zero gradients at a message and at the summed input of its step, so it cannot be said.".to_string());
+    }
+    let parts: Vec<String> = fs
+        .iter()
+        .map(|f| {
+            format!(
+                "at epoch {} the DLG's messages (step {}) get {}x less than the long-term test's, {}x already at the summed input of that step and {}x in the message's own path",
+                f.epoch,
+                f.step,
+                sig(f.total),
+                sig(f.input),
+                sig(f.path)
+            )
+        })
+        .collect();
+    let judgement = if fs.iter().all(|f| f.input >= f.path) {
+        "At every key epoch the larger part is lost on the way back from the TD errors to the step the message arrives at, through the recurrence, not in the channel."
+    } else if fs.iter().all(|f| f.path > f.input) {
+        "At every key epoch the larger part is lost in the message's path (sigmoid, batch norm, linear map), not on the way back to its step."
     } else {
-        format!(
-            " Neither the summed input ({}x) nor the message's path ({}x) differs by a factor of 3 or more between the games.",
-            sig(input_ratio),
-            sig(path_ratio)
-        )
+        "Which part is the larger changes with the epoch."
     };
-    Some(format!("{head}{judgement}"))
+    Some(format!(
+        "Where the message gradient is lost (correct routing; geometric means over seeds of the mean |gradient|): {}. {judgement}",
+        parts.join("; ")
+    ))
 }
 
 /// The index.md section: per series and key epoch, the gradient at the summed input of step 1,
@@ -302,24 +322,40 @@ mod tests {
     }
 
     #[test]
-    fn the_loss_is_placed_where_the_factors_say() {
-        // Small at the DLG's summed input already, the same path share: the recurrence.
-        let t = verdict(&games((1e-3, 1e-4), (1e-1, 1e-2))).unwrap();
+    fn the_loss_is_split_into_the_input_and_the_path() {
+        // (Powers of 2, so that the ratios are exact.) 128x less at the DLG's messages: 128x
+        // at the summed input, 1x in the path.
+        let (recurrence, channel) = ((1.0 / 1024.0, 1.0 / 8192.0), (1.0 / 8.0, 1.0 / 64.0));
+        let t = verdict(&games(recurrence, channel)).unwrap();
         assert!(
-            t.contains("100x smaller already at the summed input"),
+            t.contains("get 128x less than the long-term test's, 128x already at the summed input of that step and 1.0"),
             "{t}"
         );
         assert!(t.contains("not in the channel"), "{t}");
-        // The same input gradient, a path passing 50x less: the channel.
-        let t = verdict(&games((1e-2, 2e-5), (1e-2, 1e-3))).unwrap();
-        assert!(t.contains("passes 50.0x less"), "{t}");
-        assert!(t.contains("lost in the channel"), "{t}");
-        // Neither differs.
-        let t = verdict(&games((1e-2, 1e-3), (2e-2, 2e-3))).unwrap();
-        assert!(t.contains("Neither the summed input (2.00x)"), "{t}");
-        // No message gradient at all in the DLG.
+        // The same input gradient, a path passing 32x less: the channel.
+        let (same_input, small_path) = ((1.0 / 128.0, 1.0 / 65536.0), (1.0 / 128.0, 1.0 / 2048.0));
+        let t = verdict(&games(same_input, small_path)).unwrap();
+        assert!(t.contains("get 32.0x less") && t.contains(", 1.0"), "{t}");
+        assert!(t.contains("32.0x in the message's own path"), "{t}");
+        assert!(
+            t.contains("larger part is lost in the message's path"),
+            "{t}"
+        );
+        // The two epochs disagree.
+        let mut rows = games(recurrence, channel);
+        for mut r in games(same_input, small_path) {
+            r.epoch = 1000;
+            rows.push(r);
+        }
+        let t = verdict(&rows).unwrap();
+        assert!(
+            t.contains("at epoch 100 ") && t.contains("at epoch 1000 "),
+            "{t}"
+        );
+        assert!(t.contains("changes with the epoch"), "{t}");
+        // No message gradient at all in the DLG: nothing to split.
         let t = verdict(&games((1e-2, 0.0), (2e-2, 2e-3))).unwrap();
-        assert!(t.contains("comparison of paths is void"), "{t}");
+        assert!(t.contains("cannot be said"), "{t}");
         assert!(verdict(&[]).is_none());
     }
 
