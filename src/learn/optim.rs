@@ -284,16 +284,24 @@ fn apply_rule<T: Float>(
             momentum,
         } => {
             let (a, a1, eps, mom) = (c(alpha), c(1.0 - alpha), c(eps), c(momentum));
-            let with_momentum = momentum > 0.0;
-            for ((th, &gj), (m, v)) in elems {
-                let gj = prep(gj);
+            let square_avg = |v: &mut T, gj: T| {
                 *v = affine(*v, a, zero) + affine(gj * gj, a1, zero);
-                let mut u = gj / affine(v.sqrt(), one, eps);
-                if with_momentum {
-                    u = affine(*m, mom, zero) + u;
+                gj / affine(v.sqrt(), one, eps)
+            };
+            // Two loops rather than a branch inside one: the compiler turns that branch into
+            // masked loads and stores of the momentum buffer, which cost even when the mask
+            // is empty (`benches/NOTES.md` entry 14).
+            if momentum > 0.0 {
+                for ((th, &gj), (m, v)) in elems {
+                    let u = affine(*m, mom, zero) + square_avg(v, prep(gj));
                     *m = u;
+                    *th = *th - affine(u, lr, zero);
                 }
-                *th = *th - affine(u, lr, zero);
+            } else {
+                for ((th, &gj), v) in theta.iter_mut().zip(g).zip(second.iter_mut()) {
+                    let u = square_avg(v, prep(gj));
+                    *th = *th - affine(u, lr, zero);
+                }
             }
         }
         Rule::Adam { inv1, inv2 } => {
