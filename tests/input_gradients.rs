@@ -136,3 +136,15 @@ fn a_run_records_input_gradients_over_its_probe_trials_and_reads_them_back() {
         "{csv}"
     );
 }
+
+#[test]
+fn input_gradients_with_the_flow_probe_is_refused_naming_the_field() {
+    let mut cfg = common::small("dlg", "gru", 16, 4, 20);
+    cfg.probe.input_gradients = true;
+    cfg.probe.flow_directions = 2;
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("probe.input_gradients"), "{e}");
+    assert!(e.contains("probe.flow_directions"), "{e}");
+    cfg.probe.flow_directions = 0;
+    cfg.validate().unwrap();
+}
