@@ -40,6 +40,7 @@ use super::scaffold::{apply_flags, check_seeds, seed_list};
 use super::sensitivity::{arms_of, Arm, SensitivityConfig};
 use crate::config::{Config, OptimizerKind, Routing};
 use crate::error::{Error, Result};
+use crate::learn::stop::RunSeconds;
 use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
@@ -325,6 +326,9 @@ pub struct H4Runs {
     pub batch_copies: Vec<CopyRow>,
     /// The input-gradient runs' rows (empty without `input_gradients`).
     pub input_gradients: Vec<InputRow>,
+    /// The runs outside the series (robustness, batch copies, input gradients): how many, and
+    /// where their time went, for the page's account of the whole plan.
+    pub other_runs: (usize, RunSeconds),
 }
 
 /// One row of the paper's Figure 5/6 data: epochs, DLG non-zero ratio, DLG mean magnitude,
@@ -471,11 +475,19 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
     let mut robust = Vec::new();
     let mut copies = Vec::new();
     let mut input_runs = Vec::new();
+    let mut other_runs = (0, RunSeconds::default());
     for (p, r) in plan
         .runs
         .iter()
         .zip(results.into_iter().map(RunOutput::into_flat))
     {
+        if [ROBUST, batch_copies::PREFIX, inputs::PREFIX]
+            .iter()
+            .any(|prefix| p.name.starts_with(prefix))
+        {
+            other_runs.0 += 1;
+            other_runs.1 = other_runs.1 + r.seconds;
+        }
         if p.name.starts_with(ROBUST) {
             robust.push(r);
             continue;
@@ -514,6 +526,7 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
         robustness,
         batch_copies: batch_copies::rows(&copies),
         input_gradients: inputs::rows(&input_runs),
+        other_runs,
     })
 }
 

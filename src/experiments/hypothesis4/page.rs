@@ -25,7 +25,7 @@ pub(super) fn index_md(
         seeds: &s.seeds,
         quick: s.quick,
         runs,
-        n_runs: h.runs.values().map(Vec::len).sum(),
+        n_runs: h.runs.values().map(Vec::len).sum::<usize>() + h.other_runs.0,
         run_seconds: s.run_seconds,
         report: REPORT,
     }));

@@ -650,7 +650,13 @@ pub(super) fn summarise_scope(h: &H4Runs, scope: &[ScopeRow], quick: bool) -> Su
     Summary {
         quick,
         seeds: h.seeds.clone(),
-        run_seconds: h.runs.values().flatten().map(|r| r.seconds).sum(),
+        run_seconds: h
+            .runs
+            .values()
+            .flatten()
+            .map(|r| r.seconds)
+            .sum::<RunSeconds>()
+            + h.other_runs.1,
         key_epochs: h.cfg.key_epochs.clone(),
         floors: floor_map,
         protocol,

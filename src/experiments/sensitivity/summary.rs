@@ -188,29 +188,52 @@ pub fn verdict(cfg: &SensitivityConfig, rows: &[VariantRow], quick: bool) -> Vec
     }
     let settings = rows.len();
     let with_full = rows.iter().filter(|r| r.counts[0] > 0).count();
-    let with_any = rows
+    let any: Vec<&VariantRow> = rows
         .iter()
         .filter(|r| r.counts[0] + r.counts[1] > 0)
-        .count();
+        .collect();
     let (lo, hi) = rows
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
             (lo.min(share(r)), hi.max(share(r)))
         });
-    let name_at = |x: f64| {
-        rows.iter()
-            .filter(|r| share(r) == x)
-            .map(|r| format!("`{}`", r.variant))
+    let names = |sel: &mut dyn Iterator<Item = &VariantRow>| {
+        sel.map(|r| format!("`{}`", r.variant))
             .collect::<Vec<_>>()
             .join(", ")
     };
+    let name_at = |x: f64| names(&mut rows.iter().filter(|r| share(r) == x));
+    // The settings with any protocol are named where they are the exception.
+    let any_text = if any.is_empty() || 2 * any.len() > settings {
+        any.len().to_string()
+    } else {
+        format!(
+            "{} ({}: {})",
+            any.len(),
+            names(&mut any.iter().copied()),
+            any.iter()
+                .map(|r| counts_text(r))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+    };
+    let range = if lo == hi {
+        format!(
+            "the share of full protocols is {} in every setting",
+            sig(lo)
+        )
+    } else {
+        format!(
+            "the share of full protocols ranges from {} ({}) to {} ({})",
+            sig(lo),
+            name_at(lo),
+            sig(hi),
+            name_at(hi)
+        )
+    };
     v.push(format!(
-        "In {with_full} of {settings} settings (the base and {} variants) at least one seed reaches a full protocol, in {with_any} at least one a full or partial one; the share of full protocols ranges from {} ({}) to {} ({}).",
+        "In {with_full} of {settings} settings (the base and {} variants) at least one seed reaches a full protocol, in {any_text} at least one a full or partial one; {range}.",
         settings - 1,
-        sig(lo),
-        name_at(lo),
-        sig(hi),
-        name_at(hi),
     ));
     let tests = rows
         .iter()
@@ -322,7 +345,10 @@ mod tests {
         );
         assert!(t.contains("also after Bonferroni correction"), "{t}");
         assert!(!t.contains("`dru.sigma=3` (full"), "{t}");
-        assert!(t.contains("in 3 at least one a full or partial one"), "{t}");
+        assert!(
+            t.contains("in 3 at least one a full or partial one;"),
+            "{t}"
+        );
         assert!(t.contains("runs the same 10 seeds"), "{t}");
     }
 
@@ -346,7 +372,7 @@ mod tests {
             "{t}"
         );
         assert!(
-            t.contains("In 0 of 3 settings (the base and 2 variants) at least one seed reaches a full protocol, in 1 at least one a full or partial one"),
+            t.contains("In 0 of 3 settings (the base and 2 variants) at least one seed reaches a full protocol, in 1 (`model.hidden=128`: full 0, partial 2, none 1 of 3) at least one a full or partial one; the share of full protocols is 0 in every setting."),
             "{t}"
         );
         assert!(t.contains("with 3 seeds per variant"), "{t}");
