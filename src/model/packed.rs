@@ -34,7 +34,7 @@ const NR: usize = 6;
 /// The largest weight (elements) whose input gradients run over panels. Beyond it (hidden
 /// 512) gemm's `(w dy^T)^T` is faster than the panels of `w`, below it slower
 /// (`benches/products.rs`; benches/NOTES.md entry 10).
-pub const BACKWARD_MAX: usize = 256 * 1024;
+pub const BACKWARD_MAX: usize = 2048 * 1024;
 
 /// How often each variable weight has changed in place. A [`PackCache`] holds its weight's
 /// counter, so that a product reads it without the map's lock (seeds run in parallel
