@@ -31,9 +31,10 @@ const N: usize = 16;
 const MR: usize = 64;
 const NR: usize = 6;
 
-/// The largest weight (elements) whose input gradients run over panels. Beyond it (hidden
-/// 512) gemm's `(w dy^T)^T` is faster than the panels of `w`, below it slower
-/// (`benches/products.rs`; benches/NOTES.md entry 10).
+/// The largest weight (elements) whose input gradients run over panels: up to the hidden-512
+/// networks' `[512, 2048]`. On the AMD EPYC the panels beat gemm's `(w dy^T)^T` there too
+/// (benches/NOTES.md entry 14); on the Xeon of entry 10 gemm was faster at 512. Larger weights
+/// are untested and stay with gemm.
 pub const BACKWARD_MAX: usize = 2048 * 1024;
 
 /// How often each variable weight has changed in place. A [`PackCache`] holds its weight's
