@@ -2,7 +2,7 @@
 //! then write `config.toml`, `epochs.csv`, `grad_steps.csv`, `probe_trials.csv` and `run.json`
 //! into a staged directory that replaces the old one only when complete. Reading a run
 //! directory back is in `run/read.rs`, claims in `run/claim.rs`, the memory guard in
-//! `run/memory.rs`, hierarchical runs in `run/hierarchy.rs`.
+//! `run/memory.rs`, hierarchical runs in `run/hierarchy.rs`, the CSV tables in `run/tables.rs`.
 
 mod claim;
 mod hierarchy;
