@@ -9,7 +9,7 @@
 use candle_core::backprop::GradStore;
 use serde::Serialize;
 
-use crate::episode::{to_host, Episode};
+use crate::episode::Episode;
 use crate::error::Result;
 
 /// Sums of gradient elements, zeros included.
@@ -88,10 +88,7 @@ pub fn input_grads(
         let rows = step.delivered.len();
         let running = |row: usize| step.alive[row % b] && row % b < trials;
         if let Some(p) = &step.input_probe {
-            let g = match grads.get(p.as_tensor()) {
-                Some(g) => to_host(g)?,
-                None => vec![0.0; p.elem_count()],
-            };
+            let g = super::var_gradient(grads, p)?;
             let hidden = g.len() / (rows * n_inputs);
             for row in (0..rows).filter(|&r| running(r)) {
                 // Every column of a row sums into the same input: its first one's gradient.

@@ -101,15 +101,20 @@ pub fn probe_gradients(ep: &Episode, grads: &GradStore) -> Result<Vec<Option<Vec
     ep.steps
         .iter()
         .map(|step| {
-            let Some(p) = &step.probe else {
-                return Ok(None);
-            };
-            Ok(Some(match grads.get(p.as_tensor()) {
-                Some(g) => to_host(g)?,
-                None => vec![0.0; p.elem_count()],
-            }))
+            step.probe
+                .as_ref()
+                .map(|p| var_gradient(grads, p))
+                .transpose()
         })
         .collect()
+}
+
+/// The gradient of the probe `Var` `p` on the host (zeros where the loss does not reach it).
+pub fn var_gradient(grads: &GradStore, p: &candle_core::Var) -> Result<Vec<f32>> {
+    Ok(match grads.get(p.as_tensor()) {
+        Some(g) => to_host(g)?,
+        None => vec![0.0; p.elem_count()],
+    })
 }
 
 /// Statistics over every delivered message element of a trial still running when it arrives.

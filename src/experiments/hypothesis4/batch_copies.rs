@@ -9,6 +9,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
+use super::diagnostic::{first_seen, series_of, to_key_epochs};
 use super::{H4Config, PaperPoint};
 use crate::config::{Config, Routing};
 use crate::experiments::runs::{PlannedRun, RunConfig};
@@ -59,24 +60,6 @@ fn series_config(cfg: &H4Config, key: &str) -> Config {
     to_key_epochs(cfg, c)
 }
 
-/// A diagnostic run of `c` (this section's, or the input-gradient runs'): trained to the last
-/// key epoch and probed at every key epoch, without the evaluations (they are about gradients
-/// only).
-pub(super) fn to_key_epochs(cfg: &H4Config, mut c: Config) -> Config {
-    let last = cfg.key_epochs.iter().max().copied().unwrap_or(0);
-    c.epochs = last.min(c.epochs).max(1);
-    c.probe.checkpoints = cfg
-        .key_epochs
-        .iter()
-        .copied()
-        .filter(|&e| e <= c.epochs)
-        .collect();
-    c.probe.at_test_success = None;
-    c.probe.message_every = 0;
-    c.probe.final_trials = 0;
-    c
-}
-
 /// The comparison runs of the plan (none when off), each [`to_key_epochs`].
 pub(super) fn planned_runs(cfg: &H4Config) -> Vec<PlannedRun> {
     let mut runs = Vec::new();
@@ -117,11 +100,7 @@ pub struct CopyRow {
 pub(super) fn rows(runs: &[(String, RunResult)]) -> Vec<CopyRow> {
     let mut out = Vec::new();
     for (name, r) in runs {
-        let series = name
-            .trim_start_matches(PREFIX)
-            .rsplit_once("-seed")
-            .map_or(name.as_str(), |(s, _)| s)
-            .to_string();
+        let series = series_of(name, PREFIX);
         for &epoch in &r.config.probe.checkpoints {
             let of = |records| {
                 MagnitudeStats::of(&step1_magnitudes(records, epoch, PAPER_DIRECTION, None))
@@ -251,15 +230,7 @@ pub(super) fn section_md(rows: &[CopyRow], paper: &[PaperPoint], episodes: usize
         m,
         "## Figure 6 with the reference's batch copies\n\nThe same frozen weights probed two ways at each key epoch: our probe of ordinary training batches, and the reference code's diagnostic (docs/reference-code.md section 5.1: every trial of a batch a copy of trial 0, no DRU noise, trial 0's actions for all, trial 0 recorded; {episodes} episodes). With batch normalisation a batch of copies has no variance, and the normalisation of the received message divides the gradient by sqrt(1e-5) instead of the batch's spread (section 9.3). Mean non-zero |gradient| of agent 2's step-1 message at agent 1, geometric mean over seeds of the per-seed means (range):\n\n| series | epoch | ordinary batches | batch copies | factor | paper |\n|---|---|---|---|---|---|"
     );
-    // Each (series, epoch) once, in the rows' order (the rows go seed by seed).
-    let mut keys: Vec<(String, usize)> = Vec::new();
-    for r in rows {
-        let k = (r.series.clone(), r.epoch);
-        if !keys.contains(&k) {
-            keys.push(k);
-        }
-    }
-    for (series, epoch) in keys {
+    for (series, epoch) in first_seen(rows.iter().map(|r| (r.series.clone(), r.epoch))) {
         let sel: Vec<&CopyRow> = rows
             .iter()
             .filter(|r| r.series == series && r.epoch == epoch)

@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use super::batch_copies::to_key_epochs;
+use super::diagnostic::{first_seen, series_of, to_key_epochs};
 use super::H4Config;
 use crate::config::{Config, Routing};
 use crate::experiments::runs::{PlannedRun, RunConfig};
@@ -98,11 +98,7 @@ impl InputRow {
 pub(super) fn rows(runs: &[(String, RunResult)]) -> Vec<InputRow> {
     let mut out = Vec::new();
     for (name, r) in runs {
-        let series = name
-            .trim_start_matches(PREFIX)
-            .rsplit_once("-seed")
-            .map_or(name.as_str(), |(s, _)| s)
-            .to_string();
+        let series = series_of(name, PREFIX);
         for (epoch, g) in &r.input_gradients {
             for (i, s) in g.steps.iter().enumerate() {
                 out.push(InputRow {
@@ -251,14 +247,7 @@ pub(super) fn section_md(rows: &[InputRow]) -> String {
         m,
         "## The gradient at every input\n\nThe same kind of probe as the message gradient's (frozen weights, training-mode batches, the TD loss), with the gradient at every input of every step recorded too. The state components, agent id and previous action are embedded and summed, so they share the gradient at the summed input; the message reaches that sum through its own path (sigmoid, batch norm, linear, ReLU). Mean |element| (zeros included), geometric mean over seeds (range); \"path\" = message / summed input at the first message step:\n\n| series | epoch | input, step 1 | input, first message step | message there | path | input, last step |\n|---|---|---|---|---|---|---|"
     );
-    let mut keys: Vec<(String, usize)> = Vec::new();
-    for r in rows {
-        let k = (r.series.clone(), r.epoch);
-        if !keys.contains(&k) {
-            keys.push(k);
-        }
-    }
-    for (series, epoch) in keys {
+    for (series, epoch) in first_seen(rows.iter().map(|r| (r.series.clone(), r.epoch))) {
         let label = SERIES
             .iter()
             .find(|(k, _)| *k == series)

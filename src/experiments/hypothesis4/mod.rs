@@ -10,6 +10,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 mod batch_copies;
+mod diagnostic;
 mod figures;
 mod inputs;
 mod matched;
@@ -475,19 +476,11 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
     let mut robust = Vec::new();
     let mut copies = Vec::new();
     let mut input_runs = Vec::new();
-    let mut other_runs = (0, RunSeconds::default());
     for (p, r) in plan
         .runs
         .iter()
         .zip(results.into_iter().map(RunOutput::into_flat))
     {
-        if [ROBUST, batch_copies::PREFIX, inputs::PREFIX]
-            .iter()
-            .any(|prefix| p.name.starts_with(prefix))
-        {
-            other_runs.0 += 1;
-            other_runs.1 = other_runs.1 + r.seconds;
-        }
         if p.name.starts_with(ROBUST) {
             robust.push(r);
             continue;
@@ -514,6 +507,12 @@ fn group_runs(cfg: &H4Config, plan: &Plan, results: Vec<RunOutput>) -> Result<H4
                 .collect()
         })
         .unwrap_or_default();
+    // Every run outside the series, for the page's account of the plan.
+    let others: Vec<&RunResult> = robust
+        .iter()
+        .chain(copies.iter().chain(&input_runs).map(|(_, r)| r))
+        .collect();
+    let other_runs = (others.len(), others.iter().map(|r| r.seconds).sum());
     let robustness = cfg.robustness_config()?.map(|sens| {
         let arms = arms_of(&sens, robust, false);
         (sens, arms)
