@@ -324,6 +324,75 @@ fn grades_follow_from_each_runs_raw_counts() {
     assert!(graded.len() >= 2, "{graded:?}");
 }
 
+/// The learning curves are every seed's own: each row's grade is its seed's grade in
+/// `seeds.csv`, and each point is the mean of the run's greedy tests in its window of
+/// `epochs.csv` (no mean over seeds, which would hide a split into protocols and failures).
+#[test]
+fn learning_curves_are_per_seed_with_the_seeds_grades() {
+    let q = quick();
+    let seeds = read_csv(q.out.join("seeds.csv")).unwrap();
+    let s_series = seeds.column("series").unwrap().str().unwrap().clone();
+    let s_grade = seeds.column("grade").unwrap().str().unwrap().clone();
+    let s_seed = column_f64(&seeds, "seed").unwrap();
+    let grade_of: std::collections::BTreeMap<(String, u64), String> = (0..seeds.height())
+        .map(|i| {
+            (
+                (
+                    s_series.get(i).unwrap().to_string(),
+                    s_seed[i].unwrap() as u64,
+                ),
+                s_grade.get(i).unwrap().to_string(),
+            )
+        })
+        .collect();
+
+    let df = read_csv(q.out.join("learning_curves.csv")).unwrap();
+    let names: Vec<String> = df
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_eq!(names, ["series", "seed", "grade", "epoch", "test_success"]);
+    let series = df.column("series").unwrap().str().unwrap().clone();
+    let grade = df.column("grade").unwrap().str().unwrap().clone();
+    let seed = column_f64(&df, "seed").unwrap();
+    let epoch = column_f64(&df, "epoch").unwrap();
+    let success = column_f64(&df, "test_success").unwrap();
+    let mut curves = std::collections::BTreeSet::new();
+    let cfg: toml::Value =
+        toml::from_str(&std::fs::read_to_string(q.out.join("config.toml")).unwrap()).unwrap();
+    let window = 5 * cfg["window"].as_integer().unwrap() as usize;
+    let mut checked = 0;
+    for i in 0..df.height() {
+        let key = (series.get(i).unwrap().to_string(), seed[i].unwrap() as u64);
+        assert_eq!(grade.get(i), Some(grade_of[&key].as_str()), "{key:?}");
+        curves.insert(key.clone());
+        // The point is the mean of the tests in the window of epochs that ends at it.
+        let run = q.runs.join(format!("{}-seed{}/epochs.csv", key.0, key.1));
+        let e = read_csv(&run).unwrap();
+        let ep = column_f64(&e, "epoch").unwrap();
+        let t = column_f64(&e, "test_success").unwrap();
+        let end = ep.iter().position(|x| *x == epoch[i]).unwrap();
+        let start = (end / window) * window;
+        let vals: Vec<f64> = t[start..=end].iter().flatten().copied().collect();
+        if let Some(want) = (!vals.is_empty()).then(|| vals.iter().sum::<f64>() / vals.len() as f64)
+        {
+            assert!(
+                (success[i].unwrap() - want).abs() < 1e-12,
+                "{key:?} {:?}",
+                epoch[i]
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(
+        curves,
+        grade_of.keys().cloned().collect(),
+        "one curve per seed"
+    );
+    assert!(checked > 0);
+}
+
 /// The paper-scope statistic at the last epoch, recomputed from a run's per-trial records.
 #[test]
 fn paper_scope_rows_are_the_runs_step1_records() {

@@ -24,7 +24,7 @@ use crate::probe::step1::scatter_table;
 pub use crate::probe::step1::{message_points, scatter_panels, MessagePoint};
 use crate::report::rows::fig_table;
 pub use batch_copies::{BatchCopies, CopyRow};
-use figures::{at_checkpoint, panels_table};
+use figures::at_checkpoint;
 pub use figures::{figure_panels, figure_rows, paper_points, success_panels, FigRow};
 pub use inputs::{InputGradientRuns, InputRow};
 
@@ -45,7 +45,7 @@ use crate::learn::stop::RunSeconds;
 use crate::probe::TrialRecord;
 pub use crate::report::MeanStd;
 use crate::report::{
-    fmt_mean_std, line_figure, mean, mean_std, scatter_figure, welch_t_test, write_file,
+    fmt_mean_std, line_figure_grid, mean, mean_std, scatter_figure, welch_t_test, write_file,
     write_toml, LinePanel, Output, Series, SeriesStyle, StagedDir, TTest, Table,
 };
 use crate::run::{self, RunResult};
@@ -548,16 +548,18 @@ pub fn write_report(
     summary::send_steps_table(h).write_csv(dir.join("send_steps.csv"))?;
 
     let mut figures: Vec<(&str, &str)> = Vec::new();
-    let curves = success_panels(h, &summary.floors);
-    panels_table(&curves).write_csv(dir.join("learning_curves.csv"))?;
-    line_figure(
+    let seed_curves = figures::seed_curves(h);
+    figures::seed_curves_table(&seed_curves).write_csv(dir.join("learning_curves.csv"))?;
+    let curves = success_panels(&seed_curves, &summary.floors);
+    line_figure_grid(
         dir.join("learning_curves.png"),
-        "Greedy test success against the exact success bars",
+        "Greedy test success per seed, coloured by the seed's final grade, against the exact success bars",
         &curves,
+        2,
     )?;
     figures.push((
         "learning_curves",
-        "Learning curves: greedy test success, with pull on arrival, the no-communication floor and the oracle",
+        "Learning curves: every seed's greedy test success, coloured by its final grade (full, partial, none), with pull on arrival, the no-communication floor and the oracle",
     ));
     for (magnitude, file, title) in [
         (
