@@ -460,6 +460,67 @@ fn table3_grades_the_talking_levels_from_their_final_evaluations() {
     assert_eq!(col("seeds_listening")[combined], Some(listening));
 }
 
+/// The learning curves are every seed's own greedy tests (those of its `epochs.csv`, up to
+/// where it stopped), with the seed's grade; the grades of a series add up to its Table 3
+/// counts, and the level without a channel is not graded.
+#[test]
+fn learning_curves_are_each_seeds_tests_with_its_grade() {
+    let q = quick();
+    let df = read_csv(q.out.join("learning_curves.csv")).unwrap();
+    let names: Vec<String> = df
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_eq!(names, ["series", "seed", "grade", "epoch", "test_success"]);
+    let series = df.column("series").unwrap().str().unwrap().clone();
+    let grade = df.column("grade").unwrap().str().unwrap().clone();
+    let seed = column_f64(&df, "seed").unwrap();
+    let epoch = column_f64(&df, "epoch").unwrap();
+    let success = column_f64(&df, "test_success").unwrap();
+    // (series, seed) -> (grade, points)
+    type Curves = std::collections::BTreeMap<(String, u64), (String, Vec<(f64, f64)>)>;
+    let mut curves = Curves::new();
+    for i in 0..df.height() {
+        let c = curves
+            .entry((series.get(i).unwrap().into(), seed[i].unwrap() as u64))
+            .or_insert_with(|| (grade.get(i).unwrap().into(), Vec::new()));
+        assert_eq!(c.0, grade.get(i).unwrap(), "one grade per seed");
+        c.1.push((epoch[i].unwrap(), success[i].unwrap()));
+    }
+    let table3 = read_csv(q.out.join("table3_hierarchy.csv")).unwrap();
+    let t3_series = table3.column("series").unwrap().str().unwrap().clone();
+    for ((s, seed), (g, points)) in &curves {
+        let e = read_csv(q.runs.join(format!("{s}-seed{seed}/epochs.csv"))).unwrap();
+        let ep = column_f64(&e, "epoch").unwrap();
+        let t = column_f64(&e, "test_success").unwrap();
+        let tests: Vec<(f64, f64)> = ep
+            .iter()
+            .zip(&t)
+            .filter_map(|(e, t)| Some((e.unwrap(), (*t)?)))
+            .collect();
+        assert_eq!(points, &tests, "{s} seed {seed}");
+        if s == "lower" {
+            assert_eq!(g, "not graded");
+        }
+    }
+    for (i, s) in (0..table3.height()).map(|i| (i, t3_series.get(i).unwrap())) {
+        let Some(full) = column_f64(&table3, "grade_full").unwrap()[i] else {
+            continue;
+        };
+        let n = |want: &str| {
+            curves
+                .iter()
+                .filter(|((k, _), (g, _))| k == s && g == want)
+                .count() as f64
+        };
+        assert_eq!(n("full"), full, "{s}");
+        let partial = column_f64(&table3, "grade_partial").unwrap()[i].unwrap();
+        let none = column_f64(&table3, "grade_none").unwrap()[i].unwrap();
+        assert_eq!((n("partial"), n("none")), (partial, none), "{s}");
+    }
+}
+
 #[test]
 fn goal_table_covers_the_lever_pairs_with_their_coordinating_goal() {
     let q = quick();

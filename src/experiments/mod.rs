@@ -9,6 +9,7 @@ pub mod hypothesis4;
 pub mod imitation;
 pub mod runs;
 pub mod scaffold;
+pub mod seed_curves;
 pub mod sensitivity;
 pub mod sweep;
 pub mod switch;

@@ -13,7 +13,7 @@ mod rows;
 mod series;
 
 pub use load::{load_run, Checkpoint, LoadedRun, RunKind};
-pub use rows::{CurveRow, ShareRow, ABOVE, NONZERO, PAPER_SCOPE, POOLED};
+pub use rows::{ShareRow, ABOVE, NONZERO, PAPER_SCOPE, POOLED};
 pub use series::{default_name, Label, SeriesRuns};
 
 use crate::error::{Error, Result};
@@ -254,13 +254,15 @@ pub fn figures(opts: &FiguresOptions) -> Result<FiguresSummary> {
     figures.push(("fig6_mean_nonzero_gradient".into(), title.into()));
 
     let window = rows::curve_window(&runs);
-    let curves = rows::curve_rows(&runs, &series, window);
-    rows::curve_table(&curves).write_csv(dir.join("learning_curves.csv"))?;
-    let title = "Learning curves: greedy test success";
-    line_figure(
+    let curves = rows::seed_curves(&runs, &series, window);
+    crate::experiments::seed_curves::seed_curves_table(&curves)
+        .write_csv(dir.join("learning_curves.csv"))?;
+    let title = "Learning curves: every run's greedy test success, coloured by its final grade";
+    line_figure_grid(
         dir.join("learning_curves.png"),
         title,
-        &rows::curve_panels(&curves, &series, window),
+        &rows::curve_panels(&curves, window),
+        2,
     )?;
     figures.push(("learning_curves".into(), title.into()));
 

@@ -127,7 +127,7 @@ pub(super) fn index_md(
     let _ = writeln!(m, "- **Pooled**: every delivered message element of the checkpoint probe, every step and direction (`checkpoints.csv`).");
     let _ = writeln!(m, "- **Figure 5**: per run and checkpoint the share of those gradients that are not exactly 0, and the share with |g| above the run's `probe.nonzero_eps` (the `threshold` column); then mean ± std over the series' runs (`n`: runs with a value).");
     let _ = writeln!(m, "- **Figure 6**: per run and checkpoint the mean |g| over the non-zero gradients; then the geometric mean and geometric std over the runs that have one.");
-    let _ = writeln!(m, "- **Learning curves**: the greedy test success of `epochs.csv`, {}; then mean ± std over runs.", if window.per_test { "per test epoch".to_string() } else { format!("each run's tests averaged over windows of {} epochs (the `epoch` column is the window's end)", window.epochs) });
+    let _ = writeln!(m, "- **Learning curves**: the greedy test success of `epochs.csv`, {}; every run its own line, coloured by the grade of its final evaluation (`final.json`; not graded without one), no mean over runs.", if window.per_test { "per test epoch".to_string() } else { format!("each run's tests averaged over windows of {} epochs (the `epoch` column is the window's end)", window.epochs) });
     let _ = writeln!(m, "- **Figure 4**: for the first run of each series with per-trial records, at its latest checkpoint, the sender's pre-noise logits of message bits 1 and 2 of every step-1 message, by the trial's outcome (docs/reference-code.md §5.1) and the sender's lever, with 1-std ellipses and the negative mean gradient as arrows.");
     let _ = writeln!(m, "\nRegenerate: `{}`", command(opts));
     m

@@ -5,7 +5,7 @@
 
 use super::load::LoadedRun;
 use super::series::SeriesRuns;
-use crate::experiments::scaffold::{self, curve_series, CurveColumn};
+use crate::experiments::seed_curves::{seed_curve_panels, SeedCurve};
 use crate::probe::step1::{share_above, step1_magnitudes, MagnitudeStats, PAPER_DIRECTION};
 use crate::report::rows::{centre_spread, FigRow};
 use crate::report::{mean, Band, LinePanel, Series, SeriesStyle, Table};
@@ -169,20 +169,6 @@ pub fn magnitude_rows(all: &[LoadedRun], series: &[SeriesRuns]) -> Vec<FigRow> {
     rows
 }
 
-/// A point of a learning curve is the mean over runs of each run's mean test success in the
-/// window of epochs ending at `epoch`.
-pub use crate::experiments::scaffold::CurveRow;
-
-/// The columns of `learning_curves.csv`.
-const CURVE_COLUMNS: [CurveColumn; 6] = [
-    CurveColumn::Series("series"),
-    CurveColumn::Epoch,
-    CurveColumn::Window,
-    CurveColumn::Mean("mean"),
-    CurveColumn::Std("std"),
-    CurveColumn::N("n"),
-];
-
 /// The window of the learning curves: a multiple of the spacing of the tests (the gcd of
 /// their epochs, `train.test_every` for runs made alike), so that each window holds the same
 /// number of tests, with about [`CURVE_POINTS`] windows over the longest run. `per_test`: one
@@ -211,50 +197,44 @@ pub fn curve_window(all: &[LoadedRun]) -> CurveWindow {
     }
 }
 
-pub fn curve_rows(all: &[LoadedRun], series: &[SeriesRuns], window: CurveWindow) -> Vec<CurveRow> {
+/// Every run's learning curve: the mean of its tests in each window of `window` epochs
+/// (window k holds the epochs (k - 1) * window + 1 ..= k * window), with its final grade.
+pub fn seed_curves(
+    all: &[LoadedRun],
+    series: &[SeriesRuns],
+    window: CurveWindow,
+) -> Vec<SeedCurve> {
     let window = window.epochs;
-    let mut rows = Vec::new();
-    for s in series {
-        let runs: Vec<&LoadedRun> = s.runs.iter().map(|&i| &all[i]).collect();
-        // Window k holds the epochs (k - 1) * window + 1 ..= k * window.
-        let mut ends: Vec<usize> = runs
-            .iter()
-            .flat_map(|r| r.tests.iter().map(|t| t.0.div_ceil(window).max(1) * window))
-            .collect();
-        ends.sort_unstable();
-        ends.dedup();
-        for end in ends {
-            let vals: Vec<Option<f64>> = runs
-                .iter()
-                .map(|r| {
-                    let v: Vec<f64> = r
-                        .tests
-                        .iter()
-                        .filter(|t| t.0.div_ceil(window).max(1) * window == end)
-                        .map(|t| t.1)
-                        .collect();
-                    (!v.is_empty()).then(|| mean(&v))
-                })
-                .collect();
-            let (Some(mean), Some(std), n) = centre_spread(&vals, false) else {
-                continue;
-            };
-            rows.push(CurveRow {
-                series: s.name.clone(),
-                epoch: end,
-                window,
-                mean: Some(mean),
-                std: Some(std),
-                n,
-                ..CurveRow::default()
-            });
-        }
-    }
-    rows
-}
-
-pub fn curve_table(rows: &[CurveRow]) -> Table {
-    scaffold::curve_table(rows, &CURVE_COLUMNS)
+    let end_of = |epoch: usize| epoch.div_ceil(window).max(1) * window;
+    series
+        .iter()
+        .flat_map(|s| {
+            s.runs.iter().map(move |&i| {
+                let r = &all[i];
+                let mut ends: Vec<usize> = r.tests.iter().map(|t| end_of(t.0)).collect();
+                ends.dedup();
+                let points = ends
+                    .into_iter()
+                    .map(|end| {
+                        let v: Vec<f64> = r
+                            .tests
+                            .iter()
+                            .filter(|t| end_of(t.0) == end)
+                            .map(|t| t.1)
+                            .collect();
+                        (end as f64, Some(mean(&v)))
+                    })
+                    .collect();
+                SeedCurve {
+                    series: s.name.clone(),
+                    label: s.name.clone(),
+                    seed: r.seed,
+                    grade: r.grade,
+                    points,
+                }
+            })
+        })
+        .collect()
 }
 
 /// A series' legend label: its name and how many runs it averages.
@@ -363,35 +343,16 @@ pub fn magnitude_panels(rows: &[FigRow], series: &[SeriesRuns]) -> Vec<LinePanel
 }
 
 /// The learning curves: one panel, every series' mean ± std.
-pub fn curve_panels(
-    rows: &[CurveRow],
-    series: &[SeriesRuns],
-    window: CurveWindow,
-) -> Vec<LinePanel> {
-    let lines: Vec<Series> = series
-        .iter()
-        .enumerate()
-        .filter_map(|(i, s)| {
-            let rs: Vec<&CurveRow> = rows.iter().filter(|r| r.series == s.name).collect();
-            (!rs.is_empty())
-                .then(|| curve_series(rs, legend(s, "mean ± std"), SeriesStyle::Line, i))
-        })
-        .collect();
-    let x_max = rows.iter().map(|r| r.epoch).max().unwrap_or(1) as f64;
-    vec![LinePanel {
-        title: if !window.per_test {
-            format!(
-                "greedy test success (mean of each run's tests per {} epochs)",
-                window.epochs
-            )
-        } else {
-            "greedy test success".into()
-        },
-        x_label: "training epoch".into(),
-        y_label: "test success".into(),
-        log_y: false,
-        y_range: Some((0.0, 1.05)),
-        x_range: Some((0.0, x_max.max(1.0))),
-        series: lines,
-    }]
+/// One panel per series, every run its own line in its grade's colour
+/// ([`crate::experiments::seed_curves`]).
+pub fn curve_panels(curves: &[SeedCurve], window: CurveWindow) -> Vec<LinePanel> {
+    let x_label = if window.per_test {
+        "training epoch".to_string()
+    } else {
+        format!(
+            "training epoch (mean of each run's tests per {} epochs)",
+            window.epochs
+        )
+    };
+    seed_curve_panels(curves, |_| Vec::new(), &x_label)
 }

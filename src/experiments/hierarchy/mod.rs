@@ -464,14 +464,19 @@ pub fn write_report(
     write_toml(dir.join("config.toml"), &h.cfg)?;
     summary::table3_table(&summary.table3).write_csv(dir.join("table3_hierarchy.csv"))?;
     let mut figures = Vec::new();
-    let curves = page::learning_curves(h);
-    curve_table(&curves, &page::CURVE_COLUMNS).write_csv(dir.join("learning_curves.csv"))?;
-    line_figure(
+    let curves = page::seed_curves(h);
+    crate::experiments::seed_curves::seed_curves_table(&curves)
+        .write_csv(dir.join("learning_curves.csv"))?;
+    crate::report::line_figure_grid(
         dir.join("learning_curves.png"),
-        "Greedy test success against epoch (mean ± std over seeds)",
-        &page::curve_panels(h, &curves),
+        "Greedy test success per seed, coloured by the seed's final grade",
+        &page::curve_panels(&curves),
+        2,
     )?;
-    figures.push(("learning_curves", "Learning curves"));
+    figures.push((
+        "learning_curves",
+        "Learning curves: every seed's greedy tests, coloured by its final grade (full, partial, none), with the exact no-communication floor",
+    ));
     let frac = page::gradient_rows(h, false);
     let mag = page::gradient_rows(h, true);
     curve_table(&frac, &page::CURVE_COLUMNS)

@@ -4,13 +4,15 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::summary::{at_checkpoint, GoalRow, Summary};
+use super::summary::{at_checkpoint, floor_of, GoalRow, Summary};
 use super::{HierarchyRuns, SeriesId};
 use crate::experiments::scaffold::{
-    curve_series, final_mean, page_header, paper_section, CurveColumn, CurveRow, PageHeader,
+    curve_series, page_header, paper_section, CurveColumn, CurveRow, PageHeader,
 };
+use crate::experiments::seed_curves::{seed_curve_panels, Bar, SeedCurve};
 use crate::game::hierarchy::coordinating_goal;
 use crate::learn::hierarchy as hier;
+use crate::probe::listening::Grade;
 use crate::probe::GradAccum;
 use crate::report::{fmt_mean_std as fmt, mean, mean_std, sig, LinePanel, SeriesStyle};
 
@@ -25,49 +27,41 @@ pub(super) const CURVE_COLUMNS: [CurveColumn; 7] = [
     CurveColumn::NRunning,
 ];
 
-/// Test success against epoch, mean and std over seeds. A run that stopped early (it held 0.95
-/// for `stop_patience` epochs) counts from then on with its final performance.
-pub(super) fn learning_curves(h: &HierarchyRuns) -> Vec<CurveRow> {
-    let mut rows = Vec::new();
-    for (id, rs) in &h.runs {
-        let test_epochs: std::collections::BTreeSet<usize> = rs
-            .iter()
-            .flat_map(|r| r.tests.iter().map(|t| t.0))
-            .collect();
-        let budget = rs.iter().map(|r| r.budget).max().unwrap_or(0);
-        let every = test_epochs.iter().next().copied().unwrap_or(10).max(1);
-        for e in (every..=budget).step_by(every) {
-            let mut running = 0;
-            let vals: Vec<Option<f64>> = rs
-                .iter()
-                .map(|r| match r.tests.iter().find(|t| t.0 == e) {
-                    Some(t) => {
-                        running += 1;
-                        Some(t.1)
-                    }
-                    None if r.tests.last().is_some_and(|t| t.0 < e) => {
-                        final_mean(&r.tests, h.cfg.final_tests)
-                    }
-                    None => None,
-                })
-                .collect();
-            if running == 0 && !test_epochs.contains(&e) {
-                continue;
-            }
-            let ms = mean_std(&vals);
-            rows.push(CurveRow {
+/// Every seed's greedy tests with its final grade (a level without a channel has none). A run
+/// that stopped early (it held 0.95 for `stop_patience` epochs) ends where it stopped.
+pub(super) fn seed_curves(h: &HierarchyRuns) -> Vec<SeedCurve> {
+    h.runs
+        .iter()
+        .flat_map(|(id, rs)| {
+            let floor = floor_of(*id);
+            rs.iter().map(move |r| SeedCurve {
                 series: id.key().into(),
-                source: "greedy test".into(),
-                epoch: e,
-                mean: ms.map(|m| m.mean),
-                std: ms.map(|m| m.std),
-                n: ms.map_or(0, |m| m.n),
-                n_running: running,
-                ..CurveRow::default()
-            });
-        }
-    }
-    rows
+                label: id.label().into(),
+                seed: r.seed,
+                grade: floor.map(|f| r.final_eval.as_ref().map_or(Grade::None, |e| e.grade(f))),
+                points: r.tests.iter().map(|t| (t.0 as f64, Some(t.1))).collect(),
+            })
+        })
+        .collect()
+}
+
+/// One panel per series, every seed a line in its grade's colour, with the exact
+/// no-communication floor where the level talks.
+pub(super) fn curve_panels(curves: &[SeedCurve]) -> Vec<LinePanel> {
+    let bars = |key: &str| {
+        SeriesId::ALL
+            .iter()
+            .find(|id| id.key() == key)
+            .and_then(|id| floor_of(*id))
+            .map(|f| Bar {
+                label: "no-communication floor (exact)",
+                value: f,
+                color: 7,
+            })
+            .into_iter()
+            .collect()
+    };
+    seed_curve_panels(curves, bars, "training epoch (batches of 32 trials)")
 }
 
 /// The gradients reaching the communication: per-epoch batch statistics (averaged over
@@ -147,31 +141,6 @@ fn pick<'a>(rows: &'a [CurveRow], series: &str, source: &str) -> Vec<&'a CurveRo
     rows.iter()
         .filter(|r| r.series == series && r.source == source && r.mean.is_some())
         .collect()
-}
-
-pub(super) fn curve_panels(h: &HierarchyRuns, rows: &[CurveRow]) -> Vec<LinePanel> {
-    let series = h
-        .runs
-        .keys()
-        .map(|id| {
-            curve_series(
-                pick(rows, id.key(), "greedy test"),
-                format!("{} (mean ± std)", id.label()),
-                SeriesStyle::Line,
-                id.color(),
-            )
-        })
-        .filter(|s| !s.x.is_empty())
-        .collect();
-    vec![LinePanel {
-        title: "greedy test success".into(),
-        x_label: "training epoch (batches of 32 trials)".into(),
-        y_label: "test success".into(),
-        log_y: false,
-        y_range: Some((0.0, 1.05)),
-        x_range: None,
-        series,
-    }]
 }
 
 pub(super) fn gradient_panels(frac: &[CurveRow], mag: &[CurveRow]) -> Vec<LinePanel> {

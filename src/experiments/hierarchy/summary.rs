@@ -49,7 +49,7 @@ pub struct Table3Row {
 }
 
 /// The success bar of a series without message content: `game::floor`.
-fn floor_of(id: SeriesId) -> Option<f64> {
+pub(super) fn floor_of(id: SeriesId) -> Option<f64> {
     use crate::game::floor::{floors, hierarchy_floors};
     use crate::game::GameKind;
     match id {

@@ -2,7 +2,8 @@
 //! Figure 4 (step-1 messages and their gradients by outcome) as rows, tables and panels.
 
 use super::*;
-use crate::probe::listening::Grade;
+use crate::experiments::seed_curves::{seed_curve_panels, Bar, SeedCurve};
+use crate::game::floor::Floors;
 use crate::report::rows::centre_spread;
 pub use crate::report::rows::FigRow;
 use crate::report::Band;
@@ -275,38 +276,15 @@ pub fn figure_panels(rows: &[FigRow], magnitude: bool) -> Vec<LinePanel> {
     panels
 }
 
-/// The colour of a seed's line in the learning curves: its final grade (None: no final
-/// evaluation, e.g. a run still training).
-fn grade_color(grade: Option<Grade>) -> usize {
-    match grade {
-        Some(Grade::Full) => 2,
-        Some(Grade::Partial) => 4,
-        Some(Grade::None) => 3,
-        None => 5,
-    }
-}
-
-fn grade_name(grade: Option<Grade>) -> &'static str {
-    grade.map_or("not graded", Grade::name)
-}
-
-/// One seed's learning curve: the greedy test success, windowed, and the run's final grade.
-pub struct SeedCurve {
-    pub series: SeriesId,
-    pub game: &'static str,
-    pub seed: u64,
-    pub grade: Option<Grade>,
-    pub points: Vec<(f64, Option<f64>)>,
-}
-
-/// Every seed's learning curve, series by series in the report's order, seeds in order.
+/// Every seed's learning curve (greedy test success, windowed) with its final grade, series
+/// by series in the report's order.
 pub fn seed_curves(h: &H4Runs) -> Vec<SeedCurve> {
     h.runs
         .iter()
         .flat_map(|(id, runs)| {
             runs.iter().map(|r| SeedCurve {
-                series: *id,
-                game: r.config.game.name(),
+                series: id.key().into(),
+                label: id.label().into(),
                 seed: r.config.seed,
                 grade: crate::experiments::scaffold::run_grade(r).map(|g| g.0),
                 points: windowed(r, h.cfg.window * 5, |e| e.test_success),
@@ -315,94 +293,41 @@ pub fn seed_curves(h: &H4Runs) -> Vec<SeedCurve> {
         .collect()
 }
 
-/// `learning_curves.csv`: one row per seed and window, with the seed's final grade.
-pub fn seed_curves_table(curves: &[SeedCurve]) -> Table {
-    let rows: Vec<(&SeedCurve, f64, Option<f64>)> = curves
-        .iter()
-        .flat_map(|c| c.points.iter().map(move |&(x, y)| (c, x, y)))
-        .collect();
-    Table::new()
-        .col_str(
-            "series",
-            rows.iter().map(|r| r.0.series.key().to_string()).collect(),
-        )
-        .col_u64("seed", rows.iter().map(|r| r.0.seed).collect())
-        .col_str(
-            "grade",
-            rows.iter()
-                .map(|r| grade_name(r.0.grade).to_string())
-                .collect(),
-        )
-        .col_f64("epoch", rows.iter().map(|r| r.1).collect())
-        .col_opt_f64("test_success", rows.iter().map(|r| r.2).collect())
-}
-
-/// The learning curves, one panel per series: every seed's greedy test success (windowed) as
-/// its own line, coloured by the seed's final grade, with the success bars of its game as
-/// flat lines. A set of seeds that splits into protocols and failures is bimodal, so no mean
-/// over seeds is drawn.
+/// The learning curves, one panel per series, every seed its own line coloured by its grade
+/// ([`crate::experiments::seed_curves`]), with pull on arrival, the no-communication floor and
+/// the oracle of the series' game.
 pub fn success_panels(
+    h: &H4Runs,
     curves: &[SeedCurve],
-    bars: &BTreeMap<String, crate::game::floor::Floors>,
+    floors: &BTreeMap<String, Floors>,
 ) -> Vec<LinePanel> {
-    let mut ids: Vec<SeriesId> = curves.iter().map(|c| c.series).collect();
-    ids.dedup();
-    let mut panels = Vec::new();
-    for id in ids {
-        // Grade by grade (full first), so that every panel's legend has the same order.
-        let rank = |g: Option<Grade>| g.map_or(Grade::ALL.len(), |g| g as usize);
-        let mut seeds: Vec<&SeedCurve> = curves.iter().filter(|c| c.series == id).collect();
-        seeds.sort_by_key(|c| (rank(c.grade), c.seed));
-        let x_max = seeds
+    let bars = |key: &str| {
+        let game = h
+            .runs
             .iter()
-            .flat_map(|c| c.points.iter().map(|p| p.0))
-            .fold(0.0_f64, f64::max);
-        let mut series = Vec::new();
-        // The legend names each grade once, with its count; the other seeds of the grade
-        // are drawn unlabelled in the same colour.
-        let mut named = Vec::new();
-        for c in &seeds {
-            let label = if named.contains(&c.grade) {
-                String::new()
-            } else {
-                named.push(c.grade);
-                let n = seeds.iter().filter(|o| o.grade == c.grade).count();
-                format!("{} ({n} of {} seeds)", grade_name(c.grade), seeds.len())
-            };
-            series.push(Series {
-                label,
-                x: c.points.iter().map(|p| p.0).collect(),
-                y: c.points.iter().map(|p| p.1.unwrap_or(f64::NAN)).collect(),
-                band: None,
-                style: SeriesStyle::Line,
-                color: grade_color(c.grade),
-            });
-        }
-        if let Some(f) = bars.get(seeds[0].game) {
-            for (label, v, color) in [
-                ("pull on arrival", f.naive, 6),
-                ("no-communication floor (exact)", f.no_comm, 7),
-                ("oracle", f.oracle, 0),
-            ] {
-                series.push(Series {
-                    label: format!("{label} {}", crate::report::sig(v)),
-                    x: vec![0.0, x_max],
-                    y: vec![v, v],
-                    band: None,
-                    style: SeriesStyle::Line,
-                    color,
-                });
-            }
-        }
-        panels.push(LinePanel {
-            title: format!("{}: per seed", id.label()),
-            x_label: "training epoch".into(),
-            y_label: "greedy test success".into(),
-            log_y: false,
-            y_range: Some((0.0, 1.05)),
-            x_range: Some((0.0, x_max.max(1.0))),
-            series,
-        });
-    }
-    panels
+            .find(|(id, _)| id.key() == key)
+            .map(|(_, rs)| rs[0].config.game.name());
+        game.and_then(|g| floors.get(g))
+            .map(|f| {
+                vec![
+                    Bar {
+                        label: "pull on arrival",
+                        value: f.naive,
+                        color: 6,
+                    },
+                    Bar {
+                        label: "no-communication floor (exact)",
+                        value: f.no_comm,
+                        color: 7,
+                    },
+                    Bar {
+                        label: "oracle",
+                        value: f.oracle,
+                        color: 0,
+                    },
+                ]
+            })
+            .unwrap_or_default()
+    };
+    seed_curve_panels(curves, bars, "training epoch")
 }

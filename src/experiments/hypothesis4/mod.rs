@@ -549,8 +549,9 @@ pub fn write_report(
 
     let mut figures: Vec<(&str, &str)> = Vec::new();
     let seed_curves = figures::seed_curves(h);
-    figures::seed_curves_table(&seed_curves).write_csv(dir.join("learning_curves.csv"))?;
-    let curves = success_panels(&seed_curves, &summary.floors);
+    crate::experiments::seed_curves::seed_curves_table(&seed_curves)
+        .write_csv(dir.join("learning_curves.csv"))?;
+    let curves = success_panels(h, &seed_curves, &summary.floors);
     line_figure_grid(
         dir.join("learning_curves.png"),
         "Greedy test success per seed, coloured by the seed's final grade, against the exact success bars",
