@@ -100,9 +100,29 @@ fn check_report(h: Hypothesis) {
         verdict.contains("Grades of the final evaluations"),
         "{verdict}"
     );
+    // The curves are seed by seed, each row with its seed's grade: no mean over seeds.
     let curves = read_csv(q.out.join("curves.csv")).unwrap();
-    for c in ["series", "epoch", "mean", "std", "n"] {
-        assert!(curves.column(c).is_ok(), "curves.csv lacks {c}");
+    let names: Vec<String> = curves
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_eq!(names, ["series", "seed", "grade", "epoch", "value"]);
+    let c_series = curves.column("series").unwrap().str().unwrap().clone();
+    let c_grade = curves.column("grade").unwrap().str().unwrap().clone();
+    let c_seed = column_f64(&curves, "seed").unwrap();
+    let seed_col = column_f64(&seeds, "seed").unwrap();
+    for (i, p) in per_seed.iter().enumerate() {
+        let seed = seed_col[i].unwrap();
+        for series in ["test_success", "eval_success", "mi_bits"] {
+            let rows: Vec<usize> = (0..curves.height())
+                .filter(|&j| c_seed[j] == Some(seed) && c_series.get(j) == Some(series))
+                .collect();
+            assert!(!rows.is_empty(), "no {series} curve for seed {seed}");
+            for j in rows {
+                assert_eq!(c_grade.get(j), p["grade"].as_str(), "seed {seed}");
+            }
+        }
     }
     let info = read_csv(q.out.join("message_info.csv")).unwrap();
     let mi = column_f64(&info, "mi_bits_mean").unwrap();

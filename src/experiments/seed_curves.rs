@@ -45,6 +45,11 @@ pub fn grade_name(grade: Option<Grade>) -> &'static str {
 
 /// `learning_curves.csv`: one row per seed and point, with the seed's final grade.
 pub fn seed_curves_table(curves: &[SeedCurve]) -> Table {
+    seed_values_table(curves, "test_success")
+}
+
+/// One row per seed and point of curves of any statistic, its values in the column `value`.
+pub fn seed_values_table(curves: &[SeedCurve], value: &str) -> Table {
     let rows: Vec<(&SeedCurve, f64, Option<f64>)> = curves
         .iter()
         .flat_map(|c| c.points.iter().map(move |&(x, y)| (c, x, y)))
@@ -59,7 +64,7 @@ pub fn seed_curves_table(curves: &[SeedCurve]) -> Table {
                 .collect(),
         )
         .col_f64("epoch", rows.iter().map(|r| r.1).collect())
-        .col_opt_f64("test_success", rows.iter().map(|r| r.2).collect())
+        .col_opt_f64(value, rows.iter().map(|r| r.2).collect())
 }
 
 /// One panel per series (in the order of `curves`), each seed a line in its grade's colour,

@@ -10,48 +10,13 @@ use super::summary::{
 use super::{Hypothesis, ImitationRuns};
 use crate::error::Result;
 use crate::experiments::scaffold::{
-    curve_series, curve_table, page_header, paper_section, test_points, CurveColumn, CurveRow,
-    PageHeader,
+    page_header, paper_section, run_grade, test_points, PageHeader,
 };
-use crate::report::{line_figure, mean, mean_std_by_index, sig, LinePanel, Series, SeriesStyle};
-
-/// The columns of `curves.csv`.
-const CURVE_COLUMNS: [CurveColumn; 5] = [
-    CurveColumn::Series("series"),
-    CurveColumn::EpochFloat,
-    CurveColumn::Mean("mean"),
-    CurveColumn::Std("std"),
-    CurveColumn::N("n"),
-];
+use crate::experiments::seed_curves::{seed_curve_panels, seed_values_table, Bar, SeedCurve};
+use crate::report::{line_figure, mean, sig};
 
 fn opt(v: Option<f64>) -> String {
     v.map_or("n/a".into(), sig)
-}
-
-/// Mean and std over seeds of per-seed curves `(x, y)` that share their x positions.
-fn over_seeds(series: &str, curves: &[Vec<(usize, f64)>]) -> Vec<CurveRow> {
-    let ys: Vec<Vec<f64>> = curves
-        .iter()
-        .map(|c| c.iter().map(|p| p.1).collect())
-        .collect();
-    let (m, s) = mean_std_by_index(&ys);
-    let longest = curves
-        .iter()
-        .max_by_key(|c| c.len())
-        .cloned()
-        .unwrap_or_default();
-    longest
-        .iter()
-        .enumerate()
-        .map(|(i, &(x, _))| CurveRow {
-            series: series.into(),
-            epoch: x,
-            mean: Some(m[i]),
-            std: Some(s[i]),
-            n: curves.iter().filter(|c| c.len() > i).count(),
-            ..CurveRow::default()
-        })
-        .collect()
 }
 
 /// Per seed: greedy test success averaged over windows of `window` tests, at the window's last
@@ -87,107 +52,115 @@ fn eval_curves(
         .collect()
 }
 
-fn line(label: &str, rows: &[CurveRow], color: usize) -> Series {
-    curve_series(rows, label, SeriesStyle::Line, color)
+/// Per-seed curves as [`SeedCurve`]s of the series `series`, each with its run's grade.
+fn by_seed(
+    r: &ImitationRuns,
+    series: &str,
+    label: &str,
+    curves: Vec<Vec<(usize, f64)>>,
+) -> Vec<SeedCurve> {
+    r.runs
+        .iter()
+        .zip(curves)
+        .map(|(run, c)| SeedCurve {
+            series: series.into(),
+            label: label.into(),
+            seed: run.config.seed,
+            grade: run_grade(run).map(|g| g.0),
+            points: c.into_iter().map(|(x, y)| (x as f64, Some(y))).collect(),
+        })
+        .collect()
 }
 
-fn level(label: &str, value: f64, x_max: f64, color: usize) -> Series {
-    Series {
-        label: label.into(),
-        x: vec![0.0, x_max],
-        y: vec![value, value],
-        band: None,
-        style: SeriesStyle::Line,
-        color,
-    }
-}
-
-/// `curves.csv` (the figures' data) and the figures `learning_curve.png`, `messages.png`.
+/// `curves.csv` (the figures' data, seed by seed) and the figures `learning_curve.png`,
+/// `messages.png`: every seed its own line in its final grade's colour, no mean over seeds.
 pub(super) fn figures(r: &ImitationRuns, summary: &ImitationSummary, dir: &Path) -> Result<()> {
-    let x_max = r.cfg.run.epochs as f64;
-
-    let success = over_seeds("test_success", &test_curves(r));
-    let eval_success = over_seeds("eval_success", &eval_curves(r, |e| Some(e.success)));
-    let mi = over_seeds("mi_bits", &eval_curves(r, |e| Some(e.mi_mean())));
-    let early = over_seeds("early_pull_rate", &eval_curves(r, |e| e.early_pull_rate));
-    let mut all = success.clone();
-    all.extend(eval_success.iter().cloned());
-    all.extend(mi.iter().cloned());
-    all.extend(early.iter().cloned());
-    curve_table(&all, &CURVE_COLUMNS).write_csv(dir.join("curves.csv"))?;
+    let success = by_seed(r, "test_success", "greedy test success", test_curves(r));
+    let eval_success = by_seed(
+        r,
+        "eval_success",
+        "evaluation success",
+        eval_curves(r, |e| Some(e.success)),
+    );
+    let mi = by_seed(
+        r,
+        "mi_bits",
+        "mutual information lever ; message (plug-in)",
+        eval_curves(r, |e| Some(e.mi_mean())),
+    );
+    let early = by_seed(
+        r,
+        "early_pull_rate",
+        "nearer agent pulls on arrival (different levers)",
+        eval_curves(r, |e| e.early_pull_rate),
+    );
+    let all: Vec<SeedCurve> = [&success, &eval_success, &mi, &early]
+        .into_iter()
+        .flatten()
+        .cloned()
+        .collect();
+    seed_values_table(&all, "value").write_csv(dir.join("curves.csv"))?;
 
     let alg = r.cfg.run.train.algorithm.name().to_uppercase();
+    let bars = |_: &str| {
+        vec![
+            Bar {
+                label: "naive: pull on arrival",
+                value: summary.naive_baseline,
+                color: 6,
+            },
+            Bar {
+                label: "oracle",
+                value: summary.oracle,
+                color: 0,
+            },
+        ]
+    };
+    let mut panels = seed_curve_panels(&success, bars, "epoch");
+    panels.extend(seed_curve_panels(&eval_success, bars, "epoch"));
+    panels[0].title = format!(
+        "greedy test batches, windows of {} tests: per seed",
+        r.cfg.window
+    );
+    if let Some(p) = panels.get_mut(1) {
+        p.title = format!(
+            "evaluations of {} trials: per seed",
+            r.cfg.run.probe.message_trials
+        );
+        p.y_label = "evaluation success".into();
+    }
     line_figure(
         dir.join("learning_curve.png"),
         &format!(
-            "{alg} + imitation ({}) on the DLG: greedy test success, mean ± std over {} seeds",
+            "{alg} + imitation ({}) on the DLG: success per seed, coloured by the seed's final grade",
             r.cfg.run.train.imitation.name(),
-            r.seeds.len()
         ),
-        &[LinePanel {
-            title: "test success".into(),
-            x_label: "epoch".into(),
-            y_label: "success rate".into(),
-            log_y: false,
-            y_range: Some((0.0, 1.05)),
-            x_range: Some((0.0, x_max)),
-            series: vec![
-                line(
-                    &format!("test batches (window of {})", r.cfg.window),
-                    &success,
-                    0,
-                ),
-                line(
-                    &format!("evaluations ({} trials)", r.cfg.run.probe.message_trials),
-                    &eval_success,
-                    2,
-                ),
-                level(
-                    &format!("naive: pull on arrival ({})", sig(summary.naive_baseline)),
-                    summary.naive_baseline,
-                    x_max,
-                    3,
-                ),
-                level(
-                    &format!("oracle ({})", sig(summary.oracle)),
-                    summary.oracle,
-                    x_max,
-                    7,
-                ),
-            ],
-        }],
+        &panels,
     )?;
+    let entropy = summary.lever_entropy_bits;
+    let mut panels = seed_curve_panels(
+        &mi,
+        |_| {
+            vec![Bar {
+                label: "lever entropy H(L)",
+                value: entropy,
+                color: 7,
+            }]
+        },
+        "epoch",
+    );
+    panels.extend(seed_curve_panels(&early, |_| Vec::new(), "epoch"));
+    if let Some(p) = panels.get_mut(0) {
+        p.y_label = "bits".into();
+        p.y_range = Some((0.0, entropy * 1.1));
+    }
+    if let Some(p) = panels.get_mut(1) {
+        p.y_label = "fraction of trials".into();
+    }
     line_figure(
         dir.join("messages.png"),
-        "What the step-1 messages say about the sender's lever, and how the agents pull",
-        &[
-            LinePanel {
-                title: "mutual information lever ; message (plug-in)".into(),
-                x_label: "epoch".into(),
-                y_label: "bits".into(),
-                log_y: false,
-                y_range: Some((0.0, summary.lever_entropy_bits * 1.1)),
-                x_range: Some((0.0, x_max)),
-                series: vec![
-                    line("mean over seeds and senders", &mi, 0),
-                    level(
-                        &format!("H(L) = {} bits", sig(summary.lever_entropy_bits)),
-                        summary.lever_entropy_bits,
-                        x_max,
-                        7,
-                    ),
-                ],
-            },
-            LinePanel {
-                title: "nearer agent pulls on arrival (different levers)".into(),
-                x_label: "epoch".into(),
-                y_label: "fraction of trials".into(),
-                log_y: false,
-                y_range: Some((0.0, 1.05)),
-                x_range: Some((0.0, x_max)),
-                series: vec![line("mean over seeds", &early, 3)],
-            },
-        ],
+        "What the step-1 messages say about the sender's lever, and how the agents pull, per seed",
+        &panels,
     )?;
     Ok(())
 }
@@ -357,7 +330,7 @@ pub(super) fn index_md(
     }
     let _ = writeln!(
         md,
-        "\n## Files\n\n`curves.csv` (the figures' data: series, epoch, mean, std, n over seeds), `message_info.csv` (every evaluation of every seed), `final_messages.csv` (lever x message counts of the last evaluation), `seeds.csv`, `summary.json`, `config.toml` (the settings); each run's files (epochs.csv, message_info.csv, messages.csv, final.json, record.json, run.json) are in its directory in the runs directory named above.\n\nRegenerate: `dlg-analyze {name}{}`.",
+        "\n## Files\n\n`curves.csv` (the figures' data, seed by seed: series, seed, grade, epoch, value), `message_info.csv` (every evaluation of every seed), `final_messages.csv` (lever x message counts of the last evaluation), `seeds.csv`, `summary.json`, `config.toml` (the settings); each run's files (epochs.csv, message_info.csv, messages.csv, final.json, record.json, run.json) are in its directory in the runs directory named above.\n\nRegenerate: `dlg-analyze {name}{}`.",
         if s.quick { " --quick" } else { "" }
     );
     md
