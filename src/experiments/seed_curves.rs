@@ -21,22 +21,26 @@ pub struct SeedCurve {
 
 /// A flat line drawn in a series' panel: a success bar such as the no-communication floor.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Bar {
+pub struct Level {
     pub label: &'static str,
     pub value: f64,
     /// Palette index.
     pub color: usize,
 }
 
-/// The palette colour of a grade's lines (green, purple, red; brown for no grade).
+/// The palette colour of a grade in every figure (green, orange, grey; brown for no grade),
+/// the learning curves' lines as the robustness charts' bars.
 pub fn grade_color(grade: Option<Grade>) -> usize {
     match grade {
         Some(Grade::Full) => 2,
-        Some(Grade::Partial) => 4,
-        Some(Grade::None) => 3,
+        Some(Grade::Partial) => 1,
+        Some(Grade::None) => 7,
         None => 5,
     }
 }
+
+/// The palette colour of the exact no-communication floor drawn beside the grades' colours.
+pub const FLOOR_COLOR: usize = 9;
 
 /// The grade as the CSV and the legend name it.
 pub fn grade_name(grade: Option<Grade>) -> &'static str {
@@ -68,10 +72,10 @@ pub fn seed_values_table(curves: &[SeedCurve], value: &str) -> Table {
 }
 
 /// One panel per series (in the order of `curves`), each seed a line in its grade's colour,
-/// the series' `bars` as flat lines. The legend names each grade once, with its count of seeds.
+/// the series' `levels` as flat lines. The legend names each grade once, with its count of seeds.
 pub fn seed_curve_panels(
     curves: &[SeedCurve],
-    bars: impl Fn(&str) -> Vec<Bar>,
+    levels: impl Fn(&str) -> Vec<Level>,
     x_label: &str,
 ) -> Vec<LinePanel> {
     let mut keys: Vec<&str> = curves.iter().map(|c| c.series.as_str()).collect();
@@ -105,7 +109,7 @@ pub fn seed_curve_panels(
                     color: grade_color(c.grade),
                 });
             }
-            for b in bars(key) {
+            for b in levels(key) {
                 series.push(Series {
                     label: format!("{} {}", b.label, crate::report::sig(b.value)),
                     x: vec![0.0, x_max],
@@ -158,10 +162,10 @@ mod tests {
         ];
         let bar = |k: &str| {
             (k == "a")
-                .then_some(Bar {
+                .then_some(Level {
                     label: "floor",
                     value: 0.4,
-                    color: 7,
+                    color: FLOOR_COLOR,
                 })
                 .into_iter()
                 .collect()
@@ -181,7 +185,7 @@ mod tests {
             ]
         );
         let colors: Vec<usize> = a.series.iter().map(|s| s.color).collect();
-        assert_eq!(colors, [2, 3, 3, 7]);
+        assert_eq!(colors, [2, 7, 7, FLOOR_COLOR]);
         // Seed 2 (full), then seeds 1 and 3: their own last points, a gap where no test is.
         let last: Vec<f64> = a.series[..3].iter().map(|s| s.y[2]).collect();
         assert_eq!(last, [0.2, 0.1, 0.3]);

@@ -9,7 +9,7 @@ use super::{HierarchyRuns, SeriesId};
 use crate::experiments::scaffold::{
     curve_series, page_header, paper_section, CurveColumn, CurveRow, PageHeader,
 };
-use crate::experiments::seed_curves::{seed_curve_panels, Bar, SeedCurve};
+use crate::experiments::seed_curves::{seed_curve_panels, Level, SeedCurve, FLOOR_COLOR};
 use crate::game::hierarchy::coordinating_goal;
 use crate::learn::hierarchy as hier;
 use crate::probe::listening::Grade;
@@ -53,10 +53,10 @@ pub(super) fn curve_panels(curves: &[SeedCurve]) -> Vec<LinePanel> {
             .iter()
             .find(|id| id.key() == key)
             .and_then(|id| floor_of(*id))
-            .map(|f| Bar {
+            .map(|f| Level {
                 label: "no-communication floor (exact)",
                 value: f,
-                color: 7,
+                color: FLOOR_COLOR,
             })
             .into_iter()
             .collect()

@@ -2,7 +2,7 @@
 //! Figure 4 (step-1 messages and their gradients by outcome) as rows, tables and panels.
 
 use super::*;
-use crate::experiments::seed_curves::{seed_curve_panels, Bar, SeedCurve};
+use crate::experiments::seed_curves::{seed_curve_panels, Level, SeedCurve, FLOOR_COLOR};
 use crate::game::floor::Floors;
 use crate::report::rows::centre_spread;
 pub use crate::report::rows::FigRow;
@@ -310,17 +310,17 @@ pub fn success_panels(
         game.and_then(|g| floors.get(g))
             .map(|f| {
                 vec![
-                    Bar {
+                    Level {
                         label: "pull on arrival",
                         value: f.naive,
                         color: 6,
                     },
-                    Bar {
+                    Level {
                         label: "no-communication floor (exact)",
                         value: f.no_comm,
-                        color: 7,
+                        color: FLOOR_COLOR,
                     },
-                    Bar {
+                    Level {
                         label: "oracle",
                         value: f.oracle,
                         color: 0,

@@ -12,7 +12,9 @@ use crate::error::Result;
 use crate::experiments::scaffold::{
     page_header, paper_section, run_grade, test_points, PageHeader,
 };
-use crate::experiments::seed_curves::{seed_curve_panels, seed_values_table, Bar, SeedCurve};
+use crate::experiments::seed_curves::{
+    seed_curve_panels, seed_values_table, Level, SeedCurve, FLOOR_COLOR,
+};
 use crate::report::{line_figure, mean, sig};
 
 fn opt(v: Option<f64>) -> String {
@@ -104,12 +106,12 @@ pub(super) fn figures(r: &ImitationRuns, summary: &ImitationSummary, dir: &Path)
     let alg = r.cfg.run.train.algorithm.name().to_uppercase();
     let bars = |_: &str| {
         vec![
-            Bar {
+            Level {
                 label: "naive: pull on arrival",
                 value: summary.naive_baseline,
                 color: 6,
             },
-            Bar {
+            Level {
                 label: "oracle",
                 value: summary.oracle,
                 color: 0,
@@ -141,10 +143,10 @@ pub(super) fn figures(r: &ImitationRuns, summary: &ImitationSummary, dir: &Path)
     let mut panels = seed_curve_panels(
         &mi,
         |_| {
-            vec![Bar {
+            vec![Level {
                 label: "lever entropy H(L)",
                 value: entropy,
-                color: 7,
+                color: FLOOR_COLOR,
             }]
         },
         "epoch",

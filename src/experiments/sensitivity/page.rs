@@ -8,6 +8,7 @@ use super::summary::{counts_text, summarise, SeedRow, Summary, VariantRow};
 use super::{Arm, SensitivityConfig, REPORT};
 use crate::error::Result;
 use crate::experiments::scaffold::{page_header, PageHeader};
+use crate::experiments::seed_curves::grade_color;
 use crate::probe::listening::Grade;
 use crate::report::{
     sig, stacked_bars, write_file, write_json, write_toml, Bar, Output, StagedDir, Table,
@@ -156,7 +157,8 @@ pub fn robustness_figure(path: &Path, title: &str, rows: &[VariantRow]) -> Resul
             counts: v.counts.to_vec(),
         })
         .collect();
-    stacked_bars(path, title, &Grade::ALL.map(Grade::name), &[2, 1, 7], &bars)
+    let colors = Grade::ALL.map(|g| grade_color(Some(g)));
+    stacked_bars(path, title, &Grade::ALL.map(Grade::name), &colors, &bars)
 }
 
 /// Write the report directory (staged; replaces an old one only when complete).
