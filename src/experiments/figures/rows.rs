@@ -211,18 +211,13 @@ pub fn seed_curves(
         .flat_map(|s| {
             s.runs.iter().map(move |&i| {
                 let r = &all[i];
-                let mut ends: Vec<usize> = r.tests.iter().map(|t| end_of(t.0)).collect();
-                ends.dedup();
-                let points = ends
-                    .into_iter()
-                    .map(|end| {
-                        let v: Vec<f64> = r
-                            .tests
-                            .iter()
-                            .filter(|t| end_of(t.0) == end)
-                            .map(|t| t.1)
-                            .collect();
-                        (end as f64, Some(mean(&v)))
+                // The tests are in epoch order, so each window's tests lie side by side.
+                let points = r
+                    .tests
+                    .chunk_by(|a, b| end_of(a.0) == end_of(b.0))
+                    .map(|w| {
+                        let v: Vec<f64> = w.iter().map(|t| t.1).collect();
+                        (end_of(w[0].0) as f64, Some(mean(&v)))
                     })
                     .collect();
                 SeedCurve {

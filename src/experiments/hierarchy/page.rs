@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::summary::{at_checkpoint, floor_of, GoalRow, Summary};
+use super::summary::{at_checkpoint, floor_of, grade_of, GoalRow, Summary};
 use super::{HierarchyRuns, SeriesId};
 use crate::experiments::scaffold::{
     curve_series, page_header, paper_section, CurveColumn, CurveRow, PageHeader,
@@ -12,7 +12,6 @@ use crate::experiments::scaffold::{
 use crate::experiments::seed_curves::{seed_curve_panels, Level, SeedCurve, FLOOR_COLOR};
 use crate::game::hierarchy::coordinating_goal;
 use crate::learn::hierarchy as hier;
-use crate::probe::listening::Grade;
 use crate::probe::GradAccum;
 use crate::report::{fmt_mean_std as fmt, mean, mean_std, sig, LinePanel, SeriesStyle};
 
@@ -33,12 +32,11 @@ pub(super) fn seed_curves(h: &HierarchyRuns) -> Vec<SeedCurve> {
     h.runs
         .iter()
         .flat_map(|(id, rs)| {
-            let floor = floor_of(*id);
             rs.iter().map(move |r| SeedCurve {
                 series: id.key().into(),
                 label: id.label().into(),
                 seed: r.seed,
-                grade: floor.map(|f| r.final_eval.as_ref().map_or(Grade::None, |e| e.grade(f))),
+                grade: grade_of(*id, r),
                 points: r.tests.iter().map(|t| (t.0 as f64, Some(t.1))).collect(),
             })
         })

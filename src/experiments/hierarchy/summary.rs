@@ -60,6 +60,12 @@ pub(super) fn floor_of(id: SeriesId) -> Option<f64> {
     }
 }
 
+/// The grade of a run of series `id` from its final evaluation against the series' floor
+/// (a seed without a final evaluation is graded none; None: the level does not talk).
+pub(super) fn grade_of(id: SeriesId, r: &RunView) -> Option<Grade> {
+    floor_of(id).map(|f| r.final_eval.as_ref().map_or(Grade::None, |e| e.grade(f)))
+}
+
 fn table3_rows(h: &HierarchyRuns) -> Vec<Table3Row> {
     let paper = paper_table3();
     h.runs
@@ -86,12 +92,9 @@ fn table3_rows(h: &HierarchyRuns) -> Vec<Table3Row> {
                         .filter(|r| r.final_eval.as_ref().is_some_and(|e| e.shows_protocol(f)))
                         .count()
                 }),
-                grades: floor.map(|f| {
-                    let grades: Vec<Grade> = rs
-                        .iter()
-                        .map(|r| r.final_eval.as_ref().map_or(Grade::None, |e| e.grade(f)))
-                        .collect();
-                    Grade::ALL.map(|g| grades.iter().filter(|x| **x == g).count())
+                grades: floor.map(|_| {
+                    let grades: Vec<Option<Grade>> = rs.iter().map(|r| grade_of(*id, r)).collect();
+                    Grade::ALL.map(|g| grades.iter().filter(|x| **x == Some(g)).count())
                 }),
                 listening: floor.map(|_| {
                     rs.iter()

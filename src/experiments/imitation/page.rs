@@ -77,17 +77,22 @@ fn by_seed(
 /// `curves.csv` (the figures' data, seed by seed) and the figures `learning_curve.png`,
 /// `messages.png`: every seed its own line in its final grade's colour, no mean over seeds.
 pub(super) fn figures(r: &ImitationRuns, summary: &ImitationSummary, dir: &Path) -> Result<()> {
-    let success = by_seed(r, "test_success", "greedy test success", test_curves(r));
+    let success = by_seed(
+        r,
+        "test_success",
+        &format!("greedy test batches, windows of {} tests", r.cfg.window),
+        test_curves(r),
+    );
     let eval_success = by_seed(
         r,
         "eval_success",
-        "evaluation success",
+        &format!("evaluations of {} trials", r.cfg.run.probe.message_trials),
         eval_curves(r, |e| Some(e.success)),
     );
     let mi = by_seed(
         r,
         "mi_bits",
-        "mutual information lever ; message (plug-in)",
+        "mutual information lever ; message (plug-in, mean of the senders)",
         eval_curves(r, |e| Some(e.mi_mean())),
     );
     let early = by_seed(
@@ -120,15 +125,7 @@ pub(super) fn figures(r: &ImitationRuns, summary: &ImitationSummary, dir: &Path)
     };
     let mut panels = seed_curve_panels(&success, bars, "epoch");
     panels.extend(seed_curve_panels(&eval_success, bars, "epoch"));
-    panels[0].title = format!(
-        "greedy test batches, windows of {} tests: per seed",
-        r.cfg.window
-    );
     if let Some(p) = panels.get_mut(1) {
-        p.title = format!(
-            "evaluations of {} trials: per seed",
-            r.cfg.run.probe.message_trials
-        );
         p.y_label = "evaluation success".into();
     }
     line_figure(
