@@ -16,6 +16,7 @@ use num_traits::Float;
 use crate::config::OptimizerKind;
 use crate::error::Result;
 use crate::model::kernels::kernel;
+use crate::model::packed::Repack;
 
 pub struct Optimizer {
     kind: OptimizerKind,
@@ -177,14 +178,20 @@ impl Optimizer {
             let n = theta.elem_count();
             let state = self.state[i].get_or_insert_with(|| HostState::zeros(theta.dtype(), n));
             let g = g.detach().contiguous()?;
+            let repack = Repack::begin(theta);
+            let repacks = repack.is_some();
             let op = FusedStep {
                 rule,
                 lr: self.learning_rate,
                 prep,
                 state: RefCell::new(state),
+                repack: RefCell::new(repack),
             };
             theta.inplace_op2(&g, &op)?;
-            crate::model::packed::weight_changed(theta);
+            // A finished repack has recorded the change itself.
+            if !repacks || op.repack.into_inner().is_some() {
+                crate::model::packed::weight_changed(theta);
+            }
         }
         Ok(())
     }
@@ -218,6 +225,9 @@ struct FusedStep<'a> {
     lr: f64,
     prep: Option<(f64, f64)>,
     state: RefCell<&'a mut HostState>,
+    /// The weight's panels, remade block by block as the update leaves each block in cache;
+    /// taken (and finished) by the pass, or None: they are made again at the next product.
+    repack: RefCell<Option<Repack>>,
 }
 
 /// candle's `x * a + b` (its `affine`, which every tensor-scalar operation goes through).
@@ -344,15 +354,26 @@ impl InplaceOp2 for FusedStep<'_> {
         };
         let mut state = self.state.borrow_mut();
         match (dst, src, &mut **state) {
-            (CpuStorage::F32(theta), CpuStorage::F32(g), HostState::F32(m, v)) => fused_step(
-                &mut theta[a..b],
-                &g[c..d],
-                m,
-                v,
-                self.rule,
-                self.lr,
-                self.prep,
-            ),
+            (CpuStorage::F32(theta), CpuStorage::F32(g), HostState::F32(m, v)) => {
+                let (theta, g) = (&mut theta[a..b], &g[c..d]);
+                match self.repack.borrow_mut().take() {
+                    // Elementwise, so the blocks give the bits of one pass.
+                    Some(mut repack) => {
+                        let block = Repack::ROWS * dst_l.dims()[1];
+                        for (i, ((th, g), (m, v))) in theta
+                            .chunks_mut(block)
+                            .zip(g.chunks(block))
+                            .zip(m.chunks_mut(block).zip(v.chunks_mut(block)))
+                            .enumerate()
+                        {
+                            fused_step(th, g, m, v, self.rule, self.lr, self.prep);
+                            repack.rows_done(i * Repack::ROWS, th);
+                        }
+                        repack.finish(theta);
+                    }
+                    None => fused_step(theta, g, m, v, self.rule, self.lr, self.prep),
+                }
+            }
             (CpuStorage::F64(theta), CpuStorage::F64(g), HostState::F64(m, v)) => fused_step(
                 &mut theta[a..b],
                 &g[c..d],
@@ -365,5 +386,79 @@ impl InplaceOp2 for FusedStep<'_> {
             _ => candle_core::bail!("{}: f32 or f64 of one dtype only", self.name()),
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::kernels::{self, Kernels};
+    use crate::model::packed::PackCache;
+    use candle_core::Device;
+
+    fn random(n: usize, seed: u64) -> Vec<f32> {
+        use rand::{Rng as _, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// The fused pass remakes the panels that products of a weight read, block by block as it
+    /// updates the weight: after every step, for every rule, the products of both orientations
+    /// have the bits of panels packed afresh from the updated weight, over shapes with partial
+    /// panels and several blocks.
+    #[test]
+    fn fused_step_remakes_the_panels_in_use() {
+        if kernels::selected() != Kernels::Avx512 {
+            eprintln!("skipped: panels exist only on the AVX-512 path");
+            return;
+        }
+        let rows = 32;
+        for (inp, out) in [(130, 200), (64, 512), (512, 2048)] {
+            for kind in [
+                OptimizerKind::Rmsprop,
+                OptimizerKind::Adam,
+                OptimizerKind::SignSgd,
+            ] {
+                let w0 = random(inp * out, 1);
+                let var = Var::from_slice(&w0, (inp, out), &Device::Cpu).unwrap();
+                let cache = PackCache::new(var.as_tensor());
+                let (x, dy) = (random(rows * inp, 2), random(rows * out, 3));
+                let products = |c: &PackCache, w: &[f32]| {
+                    let f = c
+                        .forward(w, (inp, out), &x, inp, rows)
+                        .expect("forward panels");
+                    let b = c
+                        .input_grad(w, (inp, out), &dy, rows, false)
+                        .expect("input-gradient panels");
+                    (bits(&f), bits(&b))
+                };
+                products(&cache, &w0);
+                assert!(Repack::begin(var.as_tensor()).is_some(), "panels in use");
+                let mut opt = Optimizer::new(kind, 1, 0.01, 0.95, 1e-6, 0.0);
+                for step in 0..3 {
+                    let g =
+                        Tensor::from_slice(&random(inp * out, 10 + step), (inp, out), &Device::Cpu)
+                            .unwrap();
+                    opt.step(std::slice::from_ref(&var), &[Some(g)]).unwrap();
+                    let w = var
+                        .as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap();
+                    assert_ne!(bits(&w), bits(&w0), "{kind:?}: the weight moved");
+                    let snapshot = Tensor::from_slice(&w, (inp, out), &Device::Cpu).unwrap();
+                    let fresh = PackCache::new(&snapshot);
+                    assert!(
+                        products(&cache, &w) == products(&fresh, &w),
+                        "{kind:?} {inp}x{out} step {step}: products over the remade panels"
+                    );
+                }
+            }
+        }
     }
 }

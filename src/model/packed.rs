@@ -21,7 +21,7 @@
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, LazyLock, Mutex};
+use std::sync::{Arc, LazyLock, Mutex, Weak};
 
 use candle_core::{Tensor, TensorId};
 
@@ -111,44 +111,60 @@ impl Panels {
             let rows = MR.min(m - p * MR);
             if rs == 1 {
                 // `w^T`: a panel's column is a run of the weight's row.
-                for (kk, col) in panel.chunks_exact_mut(MR).enumerate() {
-                    let start = p * MR + kk * cs;
-                    col[..rows].copy_from_slice(&src[start..start + rows]);
-                }
+                fill_columns(panel, rows, 0..k, &src[p * MR..], cs);
             } else {
-                // `w`: a transposition, in tiles of 16 x 16, whose reads and writes each touch
-                // 16 cache lines, which stay in L1 even when the source's rows are 2 KiB apart
-                // (one cache set in 32).
-                const T: usize = 16;
-                let src = &src[p * MR * rs..];
-                for k0 in (0..k).step_by(T) {
-                    let kn = T.min(k - k0);
-                    for r0 in (0..rows).step_by(T) {
-                        let rn = T.min(rows - r0);
-                        #[cfg(target_arch = "x86_64")]
-                        if kn == T && rn == T && cs == 1 {
-                            let dst = &mut panel[k0 * MR + r0..];
-                            assert!(dst.len() >= (T - 1) * MR + T);
-                            let src = &src[r0 * rs + k0..];
-                            assert!(src.len() >= (T - 1) * rs + T);
-                            // SAFETY: the machine has AVX-512 (panels exist only there); the
-                            // tile's 16 rows of 16 values and its 16 columns are in bounds of
-                            // `src` and `dst` (asserted above).
-                            unsafe { transpose16(src, rs, dst, MR) };
-                            continue;
-                        }
-                        for t in 0..kn {
-                            let col = &mut panel[(k0 + t) * MR + r0..][..rn];
-                            let run = &src[r0 * rs + (k0 + t) * cs..];
-                            for (i, v) in col.iter_mut().enumerate() {
-                                *v = run[i * rs];
-                            }
-                        }
-                    }
-                }
+                fill_transposed(panel, rows, k, &src[p * MR * rs..], rs, cs);
             }
         }
         Self { m, k, data: buf }
+    }
+}
+
+/// Columns `kks` of a panel of `rows` rows, column `kk` from the run
+/// `src[(kk - kks.start) * cs..][..rows]`.
+fn fill_columns(
+    panel: &mut [f32],
+    rows: usize,
+    kks: std::ops::Range<usize>,
+    src: &[f32],
+    cs: usize,
+) {
+    let first = kks.start;
+    for kk in kks {
+        let start = (kk - first) * cs;
+        panel[kk * MR..][..rows].copy_from_slice(&src[start..start + rows]);
+    }
+}
+
+/// A whole panel of `rows` rows and `k` columns, `a(i, kk) = src[i * rs + kk * cs]`: a
+/// transposition, in tiles of 16 x 16, whose reads and writes each touch 16 cache lines, which
+/// stay in L1 even when the source's rows are 2 KiB apart (one cache set in 32).
+fn fill_transposed(panel: &mut [f32], rows: usize, k: usize, src: &[f32], rs: usize, cs: usize) {
+    const T: usize = 16;
+    for k0 in (0..k).step_by(T) {
+        let kn = T.min(k - k0);
+        for r0 in (0..rows).step_by(T) {
+            let rn = T.min(rows - r0);
+            #[cfg(target_arch = "x86_64")]
+            if kn == T && rn == T && cs == 1 {
+                let dst = &mut panel[k0 * MR + r0..];
+                assert!(dst.len() >= (T - 1) * MR + T);
+                let src = &src[r0 * rs + k0..];
+                assert!(src.len() >= (T - 1) * rs + T);
+                // SAFETY: the machine has AVX-512 (panels exist only there); the tile's 16
+                // rows of 16 values and its 16 columns are in bounds of `src` and `dst`
+                // (asserted above).
+                unsafe { transpose16(src, rs, dst, MR) };
+                continue;
+            }
+            for t in 0..kn {
+                let col = &mut panel[(k0 + t) * MR + r0..][..rn];
+                let run = &src[r0 * rs + (k0 + t) * cs..];
+                for (i, v) in col.iter_mut().enumerate() {
+                    *v = run[i * rs];
+                }
+            }
+        }
     }
 }
 
@@ -274,24 +290,52 @@ fn spot_check(w: &[f32]) -> [u32; 8] {
     spots
 }
 
+/// Both orientations' panels of one weight.
+#[derive(Default)]
+struct Slots {
+    forward: Mutex<Slot>,
+    backward: Mutex<Slot>,
+}
+
+/// The panels of every variable weight that has a [`PackCache`], by weight, so that an
+/// optimiser can remake them as it updates the weight ([`Repack`]). Weak: the panels live as
+/// long as some `StepLinear` reads them.
+static SHARED: LazyLock<Mutex<HashMap<TensorId, Weak<Slots>>>> = LazyLock::new(Default::default);
+
+/// The panels of the variable weight `id`, made empty at first use; entries of dropped
+/// weights are cleared then.
+fn shared_slots(id: TensorId) -> Arc<Slots> {
+    let mut map = SHARED.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(slots) = map.get(&id).and_then(Weak::upgrade) {
+        return slots;
+    }
+    map.retain(|_, s| s.strong_count() > 0);
+    let slots = Arc::new(Slots::default());
+    map.insert(id, Arc::downgrade(&slots));
+    slots
+}
+
 /// The panels of one weight `w` `[in, out]` (row-major), each orientation made at its first
-/// use: `w^T` for `x w`, `w` for `dy w^T`. Kept across steps until the weight changes; one
-/// per `StepLinear`.
+/// use: `w^T` for `x w`, `w` for `dy w^T`. Kept across steps until the weight changes; shared
+/// by every `StepLinear` of a variable weight.
 pub struct PackCache {
     /// The weight's change counter if it is a `Var` (which the optimisers change in place). Any
     /// other tensor is immutable (a target network's snapshot), so its panels never go stale.
     variable: Option<Arc<AtomicU64>>,
-    forward: Mutex<Slot>,
-    backward: Mutex<Slot>,
+    slots: Arc<Slots>,
 }
 
 impl PackCache {
     /// The cache of the weight `w`'s panels (the values themselves come with each product).
     pub fn new(w: &Tensor) -> Self {
+        let variable = w.is_variable();
         Self {
-            variable: w.is_variable().then(|| counter(w.id())),
-            forward: Mutex::default(),
-            backward: Mutex::default(),
+            variable: variable.then(|| counter(w.id())),
+            slots: if variable {
+                shared_slots(w.id())
+            } else {
+                Arc::default()
+            },
         }
     }
 
@@ -344,7 +388,7 @@ impl PackCache {
         if !one_thread() || !avx512() || !main_path(out, rows, inp, out, 1) {
             return None;
         }
-        let panels = self.panels(&self.forward, w, (out, inp), |buf| {
+        let panels = self.panels(&self.slots.forward, w, (out, inp), |buf| {
             Panels::pack(buf, out, inp, w, 1, out)
         });
         Some(panels.product(x, xs, rows, depth_chunk(out, rows, inp)))
@@ -369,10 +413,111 @@ impl PackCache {
         if !one_thread() || !avx512() || !path || inp * out > BACKWARD_MAX {
             return None;
         }
-        let panels = self.panels(&self.backward, w, (inp, out), |buf| {
+        let panels = self.panels(&self.slots.backward, w, (inp, out), |buf| {
             Panels::pack(buf, inp, out, w, out, 1)
         });
         Some(panels.product(dy, out, rows, kc))
+    }
+}
+
+/// A weight's panels remade block by block while an optimiser updates it in place: each block
+/// of [`Repack::ROWS`] rows goes into the panels as soon as it is updated, while it is in
+/// cache, instead of the whole weight being read again from memory at its next product
+/// (`benches/NOTES.md` entry 16). The panels' bits are those of a fresh pack.
+pub struct Repack {
+    counter: Arc<AtomicU64>,
+    slots: Arc<Slots>,
+    /// The panels of `w^T` (`[out, in]`) and of `w` (`[in, out]`) in use, taken out of their
+    /// slots until [`Repack::finish`]; a repack dropped before leaves the slots empty, so that
+    /// the next product packs afresh.
+    forward: Option<Panels>,
+    backward: Option<Panels>,
+    out: usize,
+}
+
+impl Repack {
+    /// The rows of a block: one panel of `w`.
+    pub const ROWS: usize = MR;
+
+    /// The repack of the weight `w` `[in, out]`, or None where no product reads panels of it
+    /// (its next product, if any, packs them).
+    pub fn begin(w: &Tensor) -> Option<Self> {
+        if !w.is_variable() || w.dtype() != candle_core::DType::F32 || !avx512() {
+            return None;
+        }
+        let (inp, out) = w.dims2().ok()?;
+        let slots = {
+            let map = SHARED.lock().unwrap_or_else(|e| e.into_inner());
+            map.get(&w.id()).and_then(Weak::upgrade)?
+        };
+        let take = |slot: &Mutex<Slot>, dims: (usize, usize)| {
+            let mut slot = slot.lock().expect("pack cache lock");
+            let panels = slot.panels.take()?;
+            if (panels.m, panels.k) != dims {
+                slot.panels = Some(panels);
+                return None;
+            }
+            Arc::try_unwrap(panels)
+                .map_err(|shared| slot.panels = Some(shared))
+                .ok()
+        };
+        let forward = take(&slots.forward, (out, inp));
+        let backward = take(&slots.backward, (inp, out));
+        if forward.is_none() && backward.is_none() {
+            return None;
+        }
+        Some(Self {
+            counter: counter(w.id()),
+            slots,
+            forward,
+            backward,
+            out,
+        })
+    }
+
+    /// Rows `row0..` of the updated weight (`row0` a multiple of [`Repack::ROWS`], the block
+    /// [`Repack::ROWS`] rows or the weight's last ones) into both panels.
+    pub fn rows_done(&mut self, row0: usize, block: &[f32]) {
+        let out = self.out;
+        let n = block.len() / out;
+        assert!(
+            row0 % MR == 0 && n <= MR && n * out == block.len(),
+            "repack: a block of whole rows at a panel's start"
+        );
+        if let Some(f) = &mut self.forward {
+            let k = f.k;
+            for (p, panel) in f.data.chunks_exact_mut(k * MR).enumerate() {
+                let rows = MR.min(out - p * MR);
+                fill_columns(panel, rows, row0..row0 + n, &block[p * MR..], out);
+            }
+        }
+        if let Some(b) = &mut self.backward {
+            assert!(
+                n == MR.min(b.m - row0),
+                "repack: a block short of its panel"
+            );
+            let panel = &mut b.data[row0 * out..][..out * MR];
+            fill_transposed(panel, n, out, block, out, 1);
+        }
+    }
+
+    /// The panels back in their slots, current for the weight `w` as updated (every row
+    /// passed to [`Repack::rows_done`]); records the change as [`weight_changed`] does.
+    pub fn finish(self, w: &[f32]) {
+        let version = self.counter.fetch_add(1, Ordering::AcqRel) + 1;
+        let spots = spot_check(w);
+        for (slot, panels) in [
+            (&self.slots.forward, self.forward),
+            (&self.slots.backward, self.backward),
+        ] {
+            if let Some(panels) = panels {
+                *slot.lock().expect("pack cache lock") = Slot {
+                    version,
+                    spots,
+                    panels: Some(Arc::new(panels)),
+                };
+            }
+        }
     }
 }
 
@@ -574,6 +719,33 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A repack dropped before it finishes leaves no stale panels: the next products pack
+    /// afresh. A weight without panels in use has no repack.
+    #[test]
+    fn an_unfinished_repack_leaves_fresh_packs() {
+        if skipped() {
+            return;
+        }
+        let (rows, inp, out) = (64, 70, 130);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let w = random(inp * out, &mut rng);
+        let x = random(rows * inp, &mut rng);
+        let var = candle_core::Var::from_slice(&w, (inp, out), &candle_core::Device::Cpu).unwrap();
+        assert!(Repack::begin(var.as_tensor()).is_none(), "no panels yet");
+        let cache = PackCache::new(var.as_tensor());
+        cache.forward(&w, (inp, out), &x, inp, rows).unwrap();
+        let mut repack = Repack::begin(var.as_tensor()).expect("panels in use");
+        let changed: Vec<f32> = w.iter().map(|v| v * 0.5).collect();
+        repack.rows_done(0, &changed[..Repack::ROWS * out]);
+        drop(repack);
+        let got = cache.forward(&changed, (inp, out), &x, inp, rows).unwrap();
+        let want = gemm_ref(rows, out, inp, (&x, inp, 1), (&changed, out, 1));
+        assert!(
+            same_bits(&got, &want),
+            "a stale panel after an unfinished repack"
+        );
     }
 
     /// A variable weight is repacked after `weight_changed`, and not after another weight's
