@@ -481,7 +481,7 @@ impl Repack {
         let out = self.out;
         let n = block.len() / out;
         assert!(
-            row0 % MR == 0 && n <= MR && n * out == block.len(),
+            row0.is_multiple_of(MR) && n <= MR && n * out == block.len(),
             "repack: a block of whole rows at a panel's start"
         );
         if let Some(f) = &mut self.forward {
