@@ -467,11 +467,7 @@ fn table3_grades_the_talking_levels_from_their_final_evaluations() {
 fn learning_curves_are_each_seeds_tests_with_its_grade() {
     let q = quick();
     let df = read_csv(q.out.join("learning_curves.csv")).unwrap();
-    let names: Vec<String> = df
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names = common::column_names(&df);
     assert_eq!(names, ["series", "seed", "grade", "epoch", "test_success"]);
     let series = df.column("series").unwrap().str().unwrap().clone();
     let grade = df.column("grade").unwrap().str().unwrap().clone();

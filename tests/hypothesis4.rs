@@ -120,11 +120,7 @@ fn figure_csvs_have_their_columns_and_match_the_runs() {
         ("fig6_mean_nonzero_gradient", "geo_mean", "geo_std"),
     ] {
         let df = read_csv(q.out.join(format!("{f}.csv"))).unwrap();
-        let names: Vec<String> = df
-            .get_column_names()
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let names = common::column_names(&df);
         assert_eq!(names, ["series", "source", "epoch", centre, spread, "n"]);
         if f == "fig5_nonzero_fraction" {
             // Every point of a mean curve averages all seeds (a checkpoint of one seed only,
@@ -347,11 +343,7 @@ fn learning_curves_are_per_seed_with_the_seeds_grades() {
         .collect();
 
     let df = read_csv(q.out.join("learning_curves.csv")).unwrap();
-    let names: Vec<String> = df
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names = common::column_names(&df);
     assert_eq!(names, ["series", "seed", "grade", "epoch", "test_success"]);
     let series = df.column("series").unwrap().str().unwrap().clone();
     let grade = df.column("grade").unwrap().str().unwrap().clone();

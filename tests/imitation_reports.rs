@@ -102,11 +102,7 @@ fn check_report(h: Hypothesis) {
     );
     // The curves are seed by seed, each row with its seed's grade: no mean over seeds.
     let curves = read_csv(q.out.join("curves.csv")).unwrap();
-    let names: Vec<String> = curves
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names = common::column_names(&curves);
     assert_eq!(names, ["series", "seed", "grade", "epoch", "value"]);
     let c_series = curves.column("series").unwrap().str().unwrap().clone();
     let c_grade = curves.column("grade").unwrap().str().unwrap().clone();

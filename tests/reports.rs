@@ -2,6 +2,8 @@
 //! exactly, report directories are replaced atomically, and the statistics match hand-checked
 //! numbers. Set `REPORT_SAMPLES_DIR` to keep the sample figures for viewing.
 
+mod common;
+
 use std::collections::HashSet;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -393,11 +395,7 @@ fn csv_round_trip_is_exact_and_keeps_missing_cells() {
     assert!(row1.ends_with(",,-4"), "{row1}");
 
     let df = read_csv(&path).unwrap();
-    let names: Vec<String> = df
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names = common::column_names(&df);
     assert_eq!(names, ["seed", "arch", "value", "maybe", "delta"]);
     let back = column_f64(&df, "value").unwrap();
     for (want, got) in awkward_floats().iter().zip(&back) {

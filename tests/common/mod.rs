@@ -378,3 +378,11 @@ pub fn wait_for_entry(dir: &Path, prefix: &str) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// A table's column names, in order.
+pub fn column_names(df: &polars_core::frame::DataFrame) -> Vec<String> {
+    df.get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+}
