@@ -13,8 +13,9 @@
 //!
 //! Weight gradients are deferred ([`WeightTape`]): per step, candle would form `x^T dy`, a
 //! zero-filled gradient buffer and a sum for every weight; instead each backward step records
-//! `(x, dy)` and the weight gradient of the whole episode is one product of the stacked
-//! records (`[in, T rows] x [T rows, out]`).
+//! `(x, dy)` and the weight gradient of the whole episode is one product over the records
+//! (`[in, T rows] x [T rows, out]`; `model::packed` packs them straight into its operands
+//! where it can, else they are stacked for gemm).
 //!
 //! The GEMM call itself (`gemm_product` over `Operand`s) is here too: the step, the
 //! deferred weight gradients and `model::packed` all use it, and the modules of the step form
@@ -355,17 +356,29 @@ pub type WeightTape = Tape<(Tensor, Tensor)>;
 
 impl WeightTape {
     /// Add `sum_t x_t^T dy_t`, computed as one product, to the gradient of `w` in `grads`;
-    /// empties the tape.
-    pub fn collect(&self, w: &Tensor, grads: &mut GradStore) -> CResult<()> {
+    /// empties the tape. `from_records` computes it from the records themselves where it can
+    /// (`model::packed::tape_weight_grad`, a higher layer); else gemm multiplies the stacked
+    /// records.
+    pub fn collect(
+        &self,
+        w: &Tensor,
+        grads: &mut GradStore,
+        from_records: impl FnOnce(&[Tensor], &[Tensor]) -> CResult<Option<Tensor>>,
+    ) -> CResult<()> {
         let entries = std::mem::take(&mut *self.entries());
         if entries.is_empty() {
             return Ok(());
         }
         let (xs, dys): (Vec<Tensor>, Vec<Tensor>) = entries.into_iter().unzip();
-        let (x, dy) = (Tensor::cat(&xs, 0)?, Tensor::cat(&dys, 0)?);
-        let dw = match x.dtype() {
-            candle_core::DType::F64 => x_t_dy::<f64>(&x, &dy)?,
-            _ => x_t_dy::<f32>(&x, &dy)?,
+        let dw = match from_records(&xs, &dys)? {
+            Some(dw) => dw,
+            None => {
+                let (x, dy) = (Tensor::cat(&xs, 0)?, Tensor::cat(&dys, 0)?);
+                match x.dtype() {
+                    candle_core::DType::F64 => x_t_dy::<f64>(&x, &dy)?,
+                    _ => x_t_dy::<f32>(&x, &dy)?,
+                }
+            }
         };
         add_grad(grads, w, dw)
     }

@@ -75,7 +75,7 @@ impl Linear {
     pub fn collect_weight_grad(&self, grads: &mut GradStore, weights: bool) -> Result<()> {
         if let Some(tape) = &self.tape {
             if weights {
-                tape.collect(&self.w, grads)?;
+                tape.collect(&self.w, grads, super::packed::tape_weight_grad)?;
             } else {
                 tape.clear();
             }

@@ -14,10 +14,14 @@
 //! forced by `DLG_ANALYZE_KERNELS`, several threads per product, a shape off the main path)
 //! the products go to gemm as before.
 //!
-//! Panels go stale when the weight changes: every in-place update of a parameter calls
-//! [`weight_changed`], and a panel of that weight made before is made again at its next use.
-//! A change made without it (outside this crate's optimisers) is caught by a spot check of
-//! a few elements (`spot_check`).
+//! Panels go stale when the weight changes: the fused optimiser remakes them as it updates the
+//! weight ([`Repack`]); any other in-place update calls [`weight_changed`], and a panel of that
+//! weight made before is made again at its next use. A change made without either (outside
+//! this crate's optimisers) is caught by a spot check of a few elements (`spot_check`).
+//!
+//! The weight gradient of an episode, `x^T dy` over a weight's tape of records, runs over the
+//! same microkernels too ([`tape_weight_grad`]), with both operands packed straight from the
+//! records instead of stacked first and packed again by gemm.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -211,11 +215,32 @@ impl Panels {
     /// `self b` as a column-major `[m, n]` (so row-major `[n, m]`), with `b(kk, j) =
     /// rhs[kk + j * rhs_cs]`, summed over `k` in chunks of `kc`.
     fn product(&self, rhs: &[f32], rhs_cs: usize, n: usize, kc: usize) -> Vec<f32> {
-        let (m, k) = (self.m, self.k);
         assert!(
-            n == 0 || (n - 1) * rhs_cs + k <= rhs.len(),
+            n == 0 || (n - 1) * rhs_cs + self.k <= rhs.len(),
             "packed product: operand out of bounds"
         );
+        // SAFETY: `b(kk, j)` for `kk < k`, `j < n` is inside `rhs` (asserted above).
+        unsafe {
+            self.product_with(n, kc, (1, rhs_cs), |col, depth| {
+                rhs.as_ptr().add(col * rhs_cs + depth)
+            })
+        }
+    }
+
+    /// `self b` as in [`Panels::product`], with `b(kk, j)` at `rhs(col, depth)` plus
+    /// `(kk - depth) * rs + (j - col) * cs` for the column block starting at `col` (a multiple of
+    /// `NR`) and the depth chunk starting at `depth`.
+    ///
+    /// # Safety
+    /// Every such `b(kk, j)` with `kk < k` and `j < n` is a readable f32.
+    unsafe fn product_with(
+        &self,
+        n: usize,
+        kc: usize,
+        (rs, cs): (usize, usize),
+        rhs: impl Fn(usize, usize) -> *const f32,
+    ) -> Vec<f32> {
+        let (m, k) = (self.m, self.k);
         assert!(avx512(), "packed product: needs AVX-512");
         assert!(k > 0 && kc > 0, "packed product: empty depth");
         let mut dst: Vec<f32> = Vec::with_capacity(m * n);
@@ -232,9 +257,9 @@ impl Panels {
                     let cols = NR.min(n - col);
                     // SAFETY: the machine has AVX-512 (asserted above). The kernel reads `kb`
                     // columns of `MR` floats of the panel (in bounds: the panel has `k - depth`
-                    // left), `kb` rows of `cols` columns of `rhs` (in bounds, asserted above),
-                    // and writes `rows` x `cols` values of `dst` at unit row stride and column
-                    // stride `m`, inside its `m * n`.
+                    // left), `kb` rows of `cols` columns of the right operand (readable: the
+                    // caller's), and writes `rows` x `cols` values of `dst` at unit row stride
+                    // and column stride `m`, inside its `m * n`.
                     unsafe {
                         microkernel(rows, cols)(
                             rows,
@@ -242,12 +267,12 @@ impl Panels {
                             kb,
                             dst.as_mut_ptr().add(col * m + p * MR),
                             lhs.as_ptr(),
-                            rhs.as_ptr().add(col * rhs_cs + depth),
+                            rhs(col, depth),
                             m as isize,
                             1,
                             MR as isize,
-                            1,
-                            rhs_cs as isize,
+                            rs as isize,
+                            cs as isize,
                             1.0,
                             1.0,
                             status,
@@ -267,6 +292,134 @@ impl Panels {
         unsafe { dst.set_len(m * n) };
         dst
     }
+}
+
+/// [`weight_grad`] of a weight's tape records (`x_r`, `dy_r` tensors), or None where gemm
+/// must compute it: f64, or a record that is not a matrix of unit column stride (`dy_r`
+/// contiguous).
+pub fn tape_weight_grad(xs: &[Tensor], dys: &[Tensor]) -> candle_core::Result<Option<Tensor>> {
+    use candle_core::{CpuStorage, DType, Storage};
+    let (Some(x0), Some(dy0)) = (xs.first(), dys.first()) else {
+        return Ok(None);
+    };
+    if x0.dtype() != DType::F32 || dy0.dtype() != DType::F32 {
+        return Ok(None);
+    }
+    let (inp, out) = (x0.dim(1)?, dy0.dim(1)?);
+    let held: Vec<_> = xs
+        .iter()
+        .chain(dys)
+        .map(|t| t.storage_and_layout())
+        .collect();
+    let (mut xv, mut dyv) = (Vec::with_capacity(xs.len()), Vec::with_capacity(dys.len()));
+    let mut x_rows = Vec::with_capacity(xs.len());
+    for (i, (storage, layout)) in held.iter().enumerate() {
+        let Storage::Cpu(CpuStorage::F32(values)) = &**storage else {
+            return Ok(None);
+        };
+        let (&[rows, cols], &[rs, cs]) = (layout.dims(), layout.stride()) else {
+            return Ok(None);
+        };
+        let values = &values[layout.start_offset()..];
+        if i < xs.len() {
+            if cols != inp || (cols > 1 && cs != 1) {
+                return Ok(None);
+            }
+            xv.push((values, rs));
+            x_rows.push(rows);
+        } else {
+            // Records of unequal rows are left to gemm's path, whose stacking reports them.
+            let unequal = x_rows[i - xs.len()] != rows;
+            if unequal || cols != out || (rows > 1 && rs != out) || (cols > 1 && cs != 1) {
+                return Ok(None);
+            }
+            dyv.push(&values[..rows * out]);
+        }
+    }
+    weight_grad(&xv, &dyv, inp, out)
+        .map(|dw| Tensor::from_vec(dw, (inp, out), x0.device()))
+        .transpose()
+}
+
+/// The weight gradient `sum_r x_r^T dy_r` of a weight's tape, `x_r` `[rows_r, in]` and `dy_r`
+/// `[rows_r, out]`, as row-major `[in, out]` with the bits of gemm's `x^T dy` over the stacked
+/// records; or None where gemm must compute it. Both operands are packed straight from the
+/// records (`dy^T` into panels, `x` into gemm's column blocks), so the records are not stacked
+/// first, and gemm does not pack them again (`benches/NOTES.md` entry 16).
+pub fn weight_grad(
+    xs: &[(&[f32], usize)],
+    dys: &[&[f32]],
+    inp: usize,
+    out: usize,
+) -> Option<Vec<f32>> {
+    let n: usize = dys.iter().map(|d| d.len() / out.max(1)).sum();
+    // gemm's view of `x^T dy` (row-major destination, transposed): `[out, n] x [n, in]`, lhs
+    // `dy^T` (column stride `out`), rhs `x` (row stride `in`).
+    if !one_thread() || !avx512() || !main_path(out, inp, n, out, inp) {
+        return None;
+    }
+    assert_eq!(xs.len(), dys.len(), "weight gradient: one x per dy");
+    let (panels, blocks) = (out.div_ceil(MR), inp.div_ceil(NR));
+    let (lhs_len, rhs_len) = (panels * n * MR, blocks * n * NR);
+    let (mut lhs_buf, mut rhs) = SCRATCH.with_borrow_mut(std::mem::take);
+    // Grown as needed and not cleared: every value read below is written first (the padding
+    // of the last panel and of the last column block included).
+    lhs_buf.resize(lhs_len.max(lhs_buf.len()), 0.0);
+    rhs.resize(rhs_len.max(rhs.len()), 0.0);
+    let mut lhs = Panels {
+        m: out,
+        k: n,
+        data: lhs_buf,
+    };
+    let (full, tail) = (inp / NR, inp % NR);
+    let mut k0 = 0;
+    for (&(x, x_rs), &dy) in xs.iter().zip(dys) {
+        let rows = dy.len() / out;
+        assert!(
+            rows == 0 || (rows - 1) * x_rs + inp <= x.len(),
+            "weight gradient: x record out of bounds"
+        );
+        // `dy^T` into the panels: column `kk` of a panel is a run of `dy`'s row `kk`.
+        for (p, panel) in lhs.data[..lhs_len].chunks_exact_mut(n * MR).enumerate() {
+            let prows = MR.min(out - p * MR);
+            fill_columns(panel, prows, k0..k0 + rows, &dy[p * MR..], out);
+            if prows < MR {
+                for kk in k0..k0 + rows {
+                    panel[kk * MR + prows..(kk + 1) * MR].fill(0.0);
+                }
+            }
+        }
+        // `x` into blocks of `NR` columns, each `[n][NR]` (gemm's packed-rhs layout), row by
+        // row so that `x` is read in order.
+        for r in 0..rows {
+            let row = &x[r * x_rs..][..inp];
+            let at = (k0 + r) * NR;
+            for (c, src) in row.chunks_exact(NR).enumerate() {
+                rhs[c * n * NR + at..][..NR].copy_from_slice(src);
+            }
+            if tail > 0 {
+                let block = &mut rhs[full * n * NR + at..][..NR];
+                block[..tail].copy_from_slice(&row[full * NR..]);
+                block[tail..].fill(0.0);
+            }
+        }
+        k0 += rows;
+    }
+    let kc = depth_chunk(out, inp, n);
+    // SAFETY: column block `col / NR` holds `n` rows of `NR` values, so every `b(kk, j)` with
+    // `kk < n` and `j < inp` is inside `rhs`.
+    let dw = unsafe {
+        lhs.product_with(inp, kc, (NR, 1), |col, depth| {
+            rhs.as_ptr().add((col / NR) * n * NR + depth * NR)
+        })
+    };
+    SCRATCH.set((lhs.data, rhs));
+    Some(dw)
+}
+
+thread_local! {
+    /// [`weight_grad`]'s packed operands, kept for the next product on this thread.
+    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = Default::default();
 }
 
 /// One orientation's panels, the weight's version they were made at and the bits of a few of
@@ -689,6 +842,45 @@ mod tests {
                     same_bits(&got, &want),
                     "transposed input grad {rows}x{inp}x{out}"
                 );
+            }
+        }
+    }
+
+    /// The weight gradient packed straight from a tape's records has the bits of gemm's
+    /// `x^T dy` over the stacked records: records of unequal lengths, `x` read as a column
+    /// block of a wider matrix, partial panels and column blocks, several depth chunks, the
+    /// sizes the models use; None where gemm takes another path.
+    #[test]
+    fn weight_grad_from_records_gives_gemms_bits() {
+        if skipped() {
+            return;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let cases: [(usize, usize, &[usize]); 7] = [
+            (128, 384, &[32; 8]),
+            (512, 2048, &[64; 5]),
+            (130, 200, &[7, 33, 64, 1]),
+            (64, 3, &[20, 20]),
+            (17, 700, &[300, 400, 350]),
+            (5, 7, &[1, 1]),
+            (1, 64, &[30]),
+        ];
+        for (inp, out, rows) in cases {
+            let wide = inp + 3;
+            let xs: Vec<Vec<f32>> = rows.iter().map(|&r| random(r * wide, &mut rng)).collect();
+            let dys: Vec<Vec<f32>> = rows.iter().map(|&r| random(r * out, &mut rng)).collect();
+            let x: Vec<f32> = xs
+                .iter()
+                .flat_map(|x| x.chunks_exact(wide).flat_map(|row| row[3..].to_vec()))
+                .collect();
+            let dy: Vec<f32> = dys.concat();
+            let n = x.len() / inp;
+            let want = gemm_ref(inp, out, n, (&x, 1, inp), (&dy, out, 1));
+            let records: Vec<(&[f32], usize)> = xs.iter().map(|x| (&x[3..], wide)).collect();
+            let dyr: Vec<&[f32]> = dys.iter().map(|d| &d[..]).collect();
+            match weight_grad(&records, &dyr, inp, out) {
+                Some(got) => assert!(same_bits(&got, &want), "{inp}x{out}, rows {rows:?}"),
+                None => assert!(!main_path(out, inp, n, out, inp), "{inp}x{out}: no panels"),
             }
         }
     }
