@@ -801,8 +801,10 @@ fn clip_polygon(poly: Vec<(f64, f64)>, r: [f64; 4]) -> Vec<(f64, f64)> {
 /// Series with more points than this are drawn with thin lines (see `line_chart`).
 const DENSE_SERIES: usize = 400;
 
-/// For each series, how many later series (drawn over it) lie on it: at half or more of its
-/// points or more, a later series has a point at the same x within 0.5 % of the y axis.
+/// For each series, how many later series of another colour (drawn over it) lie on it: at
+/// half or more of its points, a later series has a point at the same x within 0.5 % of the y
+/// axis. A later series of the same colour hides nothing (seed-by-seed curves in a grade's
+/// colour), and widening under it would only thicken the stroke.
 fn covered_by_later(series: &[Series], frame: &Frame) -> Vec<usize> {
     let span = (frame.ty(frame.y.1) - frame.ty(frame.y.0))
         .abs()
@@ -831,7 +833,7 @@ fn covered_by_later(series: &[Series], frame: &Frame) -> Vec<usize> {
                 return 0;
             }
             (i + 1..series.len())
-                .filter(|&j| covers(&pts[j], &pts[i]))
+                .filter(|&j| series[j].color != series[i].color && covers(&pts[j], &pts[i]))
                 .count()
         })
         .collect()
@@ -1172,7 +1174,8 @@ mod tests {
     }
 
     /// Three series at exactly 1.0 (the first under both others, the second under the third)
-    /// and one elsewhere: only the covered ones are widened.
+    /// and one elsewhere, each of its own colour: only the covered ones are widened; series of
+    /// one colour are not.
     #[test]
     fn series_under_later_ones_are_counted() {
         let x = [0.0, 100.0, 200.0];
@@ -1181,13 +1184,20 @@ mod tests {
             y: (0.0, 1.0),
             log: false,
         };
+        let coloured = |c: usize, y: &[f64]| Series {
+            color: c,
+            ..line(&x, y)
+        };
         let series = [
-            line(&x, &[1.0, 1.0, 1.0]),
-            line(&x, &[1.0, 1.0, 1.0]),
-            line(&x, &[0.2, 0.1, 0.0]),
-            line(&x, &[1.0, 0.999, 1.0]),
+            coloured(0, &[1.0, 1.0, 1.0]),
+            coloured(1, &[1.0, 1.0, 1.0]),
+            coloured(2, &[0.2, 0.1, 0.0]),
+            coloured(3, &[1.0, 0.999, 1.0]),
         ];
         assert_eq!(covered_by_later(&series, &frame), vec![2, 1, 0, 0]);
+        // Of one colour (seeds of one grade): nothing to show around, so none is widened.
+        let same = [line(&x, &[1.0, 1.0, 1.0]), line(&x, &[1.0, 1.0, 1.0])];
+        assert_eq!(covered_by_later(&same, &frame), vec![0, 0]);
         // Apart by more than 0.5 % of the axis, or at other epochs: not covered.
         let apart = [
             line(&x, &[0.9, 0.9, 0.9]),
