@@ -355,7 +355,10 @@ pub fn weight_grad(
     let n: usize = dys.iter().map(|d| d.len() / out.max(1)).sum();
     // gemm's view of `x^T dy` (row-major destination, transposed): `[out, n] x [n, in]`, lhs
     // `dy^T` (column stride `out`), rhs `x` (row stride `in`).
-    if !one_thread() || !avx512() || !main_path(out, inp, n, out, inp) {
+    // A narrow `dy` (a head's few actions, a toy network) would be padded to whole panels of
+    // `MR` rows, several times its size: gemm packs it tighter.
+    let padded = out.div_ceil(MR) * MR;
+    if !one_thread() || !avx512() || !main_path(out, inp, n, out, inp) || 4 * padded > 5 * out {
         return None;
     }
     assert_eq!(xs.len(), dys.len(), "weight gradient: one x per dy");
@@ -413,9 +416,15 @@ pub fn weight_grad(
             rhs.as_ptr().add((col / NR) * n * NR + depth * NR)
         })
     };
-    SCRATCH.set((lhs.data, rhs));
+    // Kept for the next episode's product, unless an evaluation's large batch made them big.
+    if lhs.data.len() + rhs.len() <= SCRATCH_KEPT {
+        SCRATCH.set((lhs.data, rhs));
+    }
     Some(dw)
 }
+
+/// The most f32 values [`weight_grad`] keeps between products (16 MiB).
+const SCRATCH_KEPT: usize = 4 << 20;
 
 thread_local! {
     /// [`weight_grad`]'s packed operands, kept for the next product on this thread.
@@ -859,7 +868,7 @@ mod tests {
         let cases: [(usize, usize, &[usize]); 7] = [
             (128, 384, &[32; 8]),
             (512, 2048, &[64; 5]),
-            (130, 200, &[7, 33, 64, 1]),
+            (130, 210, &[7, 33, 64, 1]),
             (64, 3, &[20, 20]),
             (17, 700, &[300, 400, 350]),
             (5, 7, &[1, 1]),
@@ -880,7 +889,10 @@ mod tests {
             let dyr: Vec<&[f32]> = dys.iter().map(|d| &d[..]).collect();
             match weight_grad(&records, &dyr, inp, out) {
                 Some(got) => assert!(same_bits(&got, &want), "{inp}x{out}, rows {rows:?}"),
-                None => assert!(!main_path(out, inp, n, out, inp), "{inp}x{out}: no panels"),
+                None => assert!(
+                    !main_path(out, inp, n, out, inp) || out < 64,
+                    "{inp}x{out}: no panels"
+                ),
             }
         }
     }
