@@ -111,16 +111,32 @@ impl Panels {
             buf.clear();
             buf.resize(len, 0.0);
         }
-        for (p, panel) in buf.chunks_exact_mut(k * MR).enumerate() {
-            let rows = MR.min(m - p * MR);
-            if rs == 1 {
-                // `w^T`: a panel's column is a run of the weight's row.
-                fill_columns(panel, rows, 0..k, &src[p * MR..], cs);
-            } else {
+        if rs == 1 {
+            // `w^T`: a panel's column is a run of the weight's row.
+            fill_panel_columns(&mut buf, m, k, 0..k, src, cs);
+        } else {
+            for (p, panel) in buf.chunks_exact_mut(k * MR).enumerate() {
+                let rows = MR.min(m - p * MR);
                 fill_transposed(panel, rows, k, &src[p * MR * rs..], rs, cs);
             }
         }
         Self { m, k, data: buf }
+    }
+}
+
+/// Columns `kks` of every panel of an `[m, k]` matrix packed in `data`, row `i` of column `kk`
+/// from `src[i + (kk - kks.start) * cs]` (a run of `src` per column and panel).
+fn fill_panel_columns(
+    data: &mut [f32],
+    m: usize,
+    k: usize,
+    kks: std::ops::Range<usize>,
+    src: &[f32],
+    cs: usize,
+) {
+    let panels = data.chunks_exact_mut(k * MR).take(m.div_ceil(MR));
+    for (p, panel) in panels.enumerate() {
+        fill_columns(panel, MR.min(m - p * MR), kks.clone(), &src[p * MR..], cs);
     }
 }
 
@@ -383,13 +399,11 @@ pub fn weight_grad(
             "weight gradient: x record out of bounds"
         );
         // `dy^T` into the panels: column `kk` of a panel is a run of `dy`'s row `kk`.
-        for (p, panel) in lhs.data[..lhs_len].chunks_exact_mut(n * MR).enumerate() {
-            let prows = MR.min(out - p * MR);
-            fill_columns(panel, prows, k0..k0 + rows, &dy[p * MR..], out);
-            if prows < MR {
-                for kk in k0..k0 + rows {
-                    panel[kk * MR + prows..(kk + 1) * MR].fill(0.0);
-                }
+        fill_panel_columns(&mut lhs.data, out, n, k0..k0 + rows, dy, out);
+        if !out.is_multiple_of(MR) {
+            let last = &mut lhs.data[(panels - 1) * n * MR..][..n * MR];
+            for kk in k0..k0 + rows {
+                last[kk * MR + out % MR..(kk + 1) * MR].fill(0.0);
             }
         }
         // `x` into blocks of `NR` columns, each `[n][NR]` (gemm's packed-rhs layout), row by
@@ -647,11 +661,7 @@ impl Repack {
             "repack: a block of whole rows at a panel's start"
         );
         if let Some(f) = &mut self.forward {
-            let k = f.k;
-            for (p, panel) in f.data.chunks_exact_mut(k * MR).enumerate() {
-                let rows = MR.min(out - p * MR);
-                fill_columns(panel, rows, row0..row0 + n, &block[p * MR..], out);
-            }
+            fill_panel_columns(&mut f.data, out, f.k, row0..row0 + n, block, out);
         }
         if let Some(b) = &mut self.backward {
             assert!(
